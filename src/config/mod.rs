@@ -1,0 +1,388 @@
+//! Configuration: TOML in (`raw`), a validated model out (`model`), errors that name the key.
+pub mod model;
+pub mod raw;
+
+use std::fmt;
+use std::path::Path;
+
+pub use model::*;
+
+/// A value that failed validation: which key, what it was, what would be valid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid {
+    pub key: String,
+    pub value: String,
+    pub reason: String,
+}
+
+impl Invalid {
+    pub fn new(
+        key: impl Into<String>,
+        value: impl fmt::Display,
+        reason: impl Into<String>,
+    ) -> Self {
+        Self {
+            key: key.into(),
+            value: value.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} = {}: {}", self.key, self.value, self.reason)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read the file: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Syntax { path: String, message: String },
+    #[error("{path}: {invalid}")]
+    Invalid { path: String, invalid: Invalid },
+}
+
+/// Parses and validates TOML text; `path` is only used in messages.
+pub fn parse(text: &str, path: &str) -> Result<Config, ConfigError> {
+    let raw: raw::RawConfig = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+        path: path.to_string(),
+        message: one_line(&e),
+    })?;
+    Config::from_raw(raw).map_err(|invalid| ConfigError::Invalid {
+        path: path.to_string(),
+        invalid,
+    })
+}
+
+/// Reads, parses and validates a config file.
+pub fn load(path: &Path) -> Result<Config, ConfigError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: shown.clone(),
+        source,
+    })?;
+    parse(&text, &shown)
+}
+
+/// The defaults alone: a Leader and one follower.
+pub fn default_config() -> Config {
+    // An empty document always validates; the fallback only guards against a future bug.
+    parse("", "(defaults)").unwrap_or_else(|e| panic!("built-in defaults are invalid: {e}"))
+}
+
+/// toml's messages span several lines with a caret diagram; keep the line/column and the gist.
+fn one_line(e: &toml::de::Error) -> String {
+    let msg = e.message().trim().to_string();
+    match e.span() {
+        Some(_) => {
+            let full = e.to_string();
+            let location = full
+                .lines()
+                .next()
+                .unwrap_or_default()
+                .trim_start_matches("TOML parse error at ")
+                .to_string();
+            format!("{location}: {msg}")
+        }
+        None => msg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        match parse(text, "test.toml") {
+            Ok(_) => panic!("expected an error for:\n{text}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn defaults_are_the_original_pair() {
+        let c = default_config();
+        assert_eq!(c.topology.rovers.len(), 2);
+        assert_eq!(c.topology.leader().name, "Leader");
+        assert_eq!(c.topology.rovers[1].name, "Rover");
+        assert_eq!(c.topology.rovers[1].start.z, 14.96 - 14.03);
+        assert_eq!(c.band.optimal(), 13.5);
+        assert_eq!(c.control.period_s, 0.1);
+        assert_eq!(c.run.duration_s, Some(60.0));
+        assert_eq!(c.control.law, LawConfig::Seed(SeedGains::default()));
+    }
+
+    #[test]
+    fn chain_shorthand_names_and_ports() {
+        let c = parse("[convoy]\nfollowers = 4\n", "t").unwrap();
+        let names: Vec<_> = c.topology.rovers.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["Leader", "Rover", "Follower2", "Follower3", "Follower4"]
+        );
+        for (i, r) in c.topology.rovers.iter().enumerate() {
+            assert_eq!(r.port, DEFAULT_BASE_PORT + i as u16);
+            if i > 0 {
+                assert_eq!(r.follows, Some(RoverId(i - 1)));
+            }
+        }
+        assert_eq!(c.topology.depth(RoverId(4)), 4);
+    }
+
+    #[test]
+    fn tree_is_ordered_parents_first() {
+        let c = parse(
+            r#"
+            [[rover]]
+            name = "B"
+            follows = "A"
+            [[rover]]
+            name = "A"
+            follows = "L"
+            [[rover]]
+            name = "L"
+            [[rover]]
+            name = "C"
+            follows = "L"
+            "#,
+            "t",
+        )
+        .unwrap();
+        let names: Vec<_> = c.topology.rovers.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names, ["L", "A", "C", "B"]);
+        assert_eq!(c.topology.by_name("B").unwrap().follows, Some(RoverId(1)));
+        assert_eq!(c.topology.children(RoverId(0)).count(), 2);
+        // Siblings start side by side, not on top of each other.
+        let a = c.topology.by_name("A").unwrap().start;
+        let cc = c.topology.by_name("C").unwrap().start;
+        assert!((a.x - cc.x).abs() > 3.0);
+    }
+
+    #[test]
+    fn duration_zero_means_until_signal() {
+        let c = parse("[run]\nduration_s = 0\n", "t").unwrap();
+        assert_eq!(c.run.duration_s, None);
+    }
+
+    // Malformed configs, each with the message a user sees.
+    #[test]
+    fn band_inverted() {
+        assert_eq!(
+            err("[band]\ntoo_close = 15\ntoo_far = 12\n"),
+            "test.toml: band.too_close = 15: must be less than band.too_far (12)"
+        );
+    }
+
+    #[test]
+    fn band_equal() {
+        assert_eq!(
+            err("[band]\ntoo_close = 13\ntoo_far = 13\n"),
+            "test.toml: band.too_close = 13: must be less than band.too_far (13)"
+        );
+    }
+
+    #[test]
+    fn negative_period() {
+        assert_eq!(
+            err("[control]\nperiod_ms = -5\n"),
+            "test.toml: control.period_ms = -5: must be a finite number greater than 0"
+        );
+    }
+
+    #[test]
+    fn nan_time_scale() {
+        assert_eq!(
+            err("[simulator]\ntime_scale = nan\n"),
+            "test.toml: simulator.time_scale = NaN: must be a finite number greater than 0"
+        );
+    }
+
+    #[test]
+    fn infinite_gain() {
+        assert_eq!(
+            err("[control.seed]\nk_p = inf\n"),
+            "test.toml: control.seed.k_p = inf: must be a finite number"
+        );
+    }
+
+    #[test]
+    fn unknown_key() {
+        let e = err("[band]\ntoo_near = 3\n");
+        assert!(e.starts_with("test.toml: line 2, column 1: unknown field `too_near`, expected `too_close` or `too_far`"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type() {
+        let e = err("[run]\nduration_s = \"long\"\n");
+        assert!(
+            e.starts_with(
+                "test.toml: line 2, column 14: invalid type: string \"long\", expected f64"
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn syntax_error() {
+        let e = err("[band\n");
+        assert!(e.starts_with("test.toml: line 1, column 6:"), "{e}");
+    }
+
+    #[test]
+    fn duplicate_names() {
+        assert_eq!(
+            err("[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"Leader\"\nfollows = \"Leader\"\n"),
+            "test.toml: rover[1].name = \"Leader\": is used by another rover: names must be unique"
+        );
+    }
+
+    #[test]
+    fn duplicate_ports() {
+        assert_eq!(
+            err("[[rover]]\nname = \"Leader\"\nport = 5000\n[[rover]]\nname = \"Rover\"\nfollows = \"Leader\"\nport = 5000\n"),
+            "test.toml: rover[1].port = 5000: is already used by Leader; set simulator.shared_port = true to put rovers on one channel"
+        );
+    }
+
+    #[test]
+    fn follows_nobody() {
+        assert_eq!(
+            err("[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"Rover\"\nfollows = \"Ghost\"\n"),
+            "test.toml: rover[1].follows = \"Ghost\": names no rover; known rovers: Leader, Rover"
+        );
+    }
+
+    #[test]
+    fn cycle() {
+        assert_eq!(
+            err("[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"A\"\nfollows = \"B\"\n[[rover]]\nname = \"B\"\nfollows = \"A\"\n"),
+            "test.toml: rover[1].follows = \"A\": is part of a cycle: following must lead back to the Leader"
+        );
+    }
+
+    #[test]
+    fn all_in_a_cycle_has_no_root() {
+        assert_eq!(
+            err("[[rover]]\nname = \"A\"\nfollows = \"B\"\n[[rover]]\nname = \"B\"\nfollows = \"A\"\n"),
+            "test.toml: rover.follows = (every rover follows another): there is a cycle: exactly one rover (the Leader) must have no `follows`"
+        );
+    }
+
+    #[test]
+    fn two_roots() {
+        assert_eq!(
+            err("[[rover]]\nname = \"L1\"\n[[rover]]\nname = \"L2\"\n[[rover]]\nname = \"F\"\nfollows = \"L1\"\n"),
+            "test.toml: rover.follows = L1, L2: exactly one rover (the Leader) may have no `follows`"
+        );
+    }
+
+    #[test]
+    fn self_follow() {
+        assert_eq!(
+            err("[[rover]]\nname = \"L\"\n[[rover]]\nname = \"F\"\nfollows = \"F\"\n"),
+            "test.toml: rover[1].follows = \"F\": a rover cannot follow itself"
+        );
+    }
+
+    #[test]
+    fn bad_mode() {
+        assert_eq!(
+            err("[simulator]\nmode = \"unity\"\n"),
+            "test.toml: simulator.mode = \"unity\": must be \"embedded\" or \"external\""
+        );
+    }
+
+    #[test]
+    fn bad_law() {
+        assert_eq!(
+            err("[control]\nlaw = \"magic\"\n"),
+            "test.toml: control.law = \"magic\": must be \"seed\""
+        );
+    }
+
+    #[test]
+    fn bad_threading() {
+        assert_eq!(
+            err("[daemon]\nthreading = \"fibers\"\n"),
+            "test.toml: daemon.threading = \"fibers\": must be \"threaded\" or \"sequential\""
+        );
+    }
+
+    #[test]
+    fn port_out_of_range() {
+        assert_eq!(
+            err("[simulator]\nbase_port = 70000\n"),
+            "test.toml: simulator.base_port = 70000: must be a port from 0 to 65535"
+        );
+    }
+
+    #[test]
+    fn bad_host() {
+        assert_eq!(
+            err("[simulator]\nhost = \"localhost:80\"\n"),
+            "test.toml: simulator.host = \"localhost:80\": must be an IP address such as \"127.0.0.1\""
+        );
+    }
+
+    #[test]
+    fn zero_followers() {
+        assert_eq!(
+            err("[convoy]\nfollowers = 0\n"),
+            "test.toml: convoy.followers = 0: must be a whole number from 1 to 1024"
+        );
+    }
+
+    #[test]
+    fn negative_seed() {
+        assert_eq!(
+            err("[run]\nseed = -1\n"),
+            "test.toml: run.seed = -1: must be a whole number, 0 or more"
+        );
+    }
+
+    #[test]
+    fn leader_speeds_inverted() {
+        assert_eq!(
+            err("[leader]\nmin_speed = 3\nmax_speed = 2\n"),
+            "test.toml: leader.min_speed = 3: must be less than leader.max_speed (2)"
+        );
+    }
+
+    #[test]
+    fn lone_leader() {
+        assert_eq!(
+            err("[[rover]]\nname = \"Leader\"\n"),
+            "test.toml: rover = 1: needs a Leader and at least one follower"
+        );
+    }
+
+    #[test]
+    fn bad_name() {
+        assert_eq!(
+            err("[[rover]]\nname = \"Lea der\"\n[[rover]]\nname = \"F\"\nfollows = \"Lea der\"\n"),
+            "test.toml: rover[0].name = \"Lea der\": must be 1-64 ASCII letters, digits, '_' or '-', and not \"World\""
+        );
+    }
+
+    #[test]
+    fn ephemeral_port_needs_embedded() {
+        assert_eq!(
+            err("[simulator]\nmode = \"external\"\nbase_port = 0\n"),
+            "test.toml: rover[0].port = 0: port 0 (ephemeral) only works with simulator.mode = \"embedded\""
+        );
+    }
+
+    #[test]
+    fn shorthand_and_list() {
+        assert_eq!(
+            err("[convoy]\nfollowers = 2\n[[rover]]\nname = \"L\"\n"),
+            "test.toml: convoy = [convoy] and [[rover]]: give either the [convoy] shorthand or a list of [[rover]], not both"
+        );
+    }
+}

@@ -1,0 +1,105 @@
+//! Serde structs that mirror the TOML file one to one; `model.rs` validates them.
+use serde::Deserialize;
+
+/// The whole file as written. Every section is optional; absent keys take the defaults of
+/// the validated model.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    pub simulator: Option<RawSimulator>,
+    pub leader: Option<RawLeader>,
+    pub band: Option<RawBand>,
+    pub control: Option<RawControl>,
+    pub daemon: Option<RawDaemon>,
+    pub run: Option<RawRun>,
+    pub convoy: Option<RawConvoy>,
+    pub rover: Option<Vec<RawRover>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSimulator {
+    pub mode: Option<String>,
+    pub host: Option<String>,
+    pub base_port: Option<i64>,
+    pub shared_port: Option<bool>,
+    pub time_scale: Option<f64>,
+    pub min_message_gap_ms: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLeader {
+    pub min_speed: Option<f64>,
+    pub max_speed: Option<f64>,
+    pub max_accel: Option<f64>,
+    pub min_accel: Option<f64>,
+    pub max_turn_rate_dps: Option<f64>,
+    pub min_turn_rate_dps: Option<f64>,
+    pub straight_share: Option<f64>,
+    pub segment_min_s: Option<f64>,
+    pub segment_max_s: Option<f64>,
+    pub trend_flips_per_min: Option<f64>,
+    pub gps_hz: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBand {
+    pub too_close: Option<f64>,
+    pub too_far: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawControl {
+    pub period_ms: Option<f64>,
+    pub law: Option<String>,
+    pub seed: Option<RawSeedGains>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSeedGains {
+    pub k_p: Option<f64>,
+    pub k_i: Option<f64>,
+    pub k_d: Option<f64>,
+    pub growth: Option<f64>,
+    pub mid: Option<f64>,
+    pub coeff: Option<f64>,
+    pub v_max: Option<f64>,
+    pub wheel_radius: Option<f64>,
+    pub axle_length: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDaemon {
+    pub threading: Option<String>,
+    pub io_timeout_ms: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRun {
+    pub duration_s: Option<f64>,
+    pub out: Option<String>,
+    pub seed: Option<i64>,
+}
+
+/// Shorthand for a chain: `followers = N` gives Leader <- Rover <- Follower2 <- ...
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConvoy {
+    pub followers: Option<i64>,
+    pub leader: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRover {
+    pub name: Option<String>,
+    pub follows: Option<String>,
+    pub port: Option<i64>,
+    pub start: Option<Vec<f64>>,
+}

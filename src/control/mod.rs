@@ -1,0 +1,81 @@
+//! Control laws: pure `step(observation) -> command` functions, no I/O and no clocks.
+pub mod frame;
+pub mod seed;
+
+use crate::config::LawConfig;
+
+pub use frame::{leader_in_follower_frame, FrameView};
+pub use seed::SeedLaw;
+
+/// What a Supervisor knows at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub follower_x: f64,
+    pub follower_z: f64,
+    /// Compass heading, degrees clockwise from +z.
+    pub follower_heading_deg: f64,
+    pub leader_x: f64,
+    pub leader_z: f64,
+}
+
+/// Wheel powers for `setLRPower`, integers in [-100, 100].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Command {
+    pub left: i32,
+    pub right: i32,
+}
+
+impl Command {
+    pub const STOP: Command = Command { left: 0, right: 0 };
+}
+
+/// The intermediate values of one step, recorded per tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Diagnostics {
+    /// Leader position in the follower's frame: x to the right, z forward.
+    pub leader_follower_x: f64,
+    pub leader_follower_z: f64,
+    /// Angle of the leader in the follower's frame, radians, clockwise positive, in (-pi, pi].
+    pub theta_rad: f64,
+    pub distance: f64,
+    /// distance - optimal.
+    pub linear_error: f64,
+    pub v_without_angle: f64,
+    pub v: f64,
+    pub omega: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    pub command: Command,
+    pub diag: Diagnostics,
+}
+
+/// A control law chosen by the config.
+#[derive(Debug, Clone)]
+pub enum Controller {
+    Seed(SeedLaw),
+}
+
+impl Controller {
+    /// `optimal` is the band's optimal distance, `period_s` the control period.
+    pub fn new(law: &LawConfig, optimal: f64, period_s: f64) -> Self {
+        match law {
+            LawConfig::Seed(g) => Controller::Seed(SeedLaw::new(*g, optimal, period_s)),
+        }
+    }
+
+    /// One pure control tick.
+    pub fn step(&mut self, obs: &Observation) -> Output {
+        match self {
+            Controller::Seed(law) => law.step(obs),
+        }
+    }
+
+    /// Forgets integral and derivative memory, as when the controller starts afresh.
+    pub fn reset(&mut self) {
+        match self {
+            Controller::Seed(law) => law.reset(),
+        }
+    }
+}

@@ -1,0 +1,151 @@
+//! One client socket to a simulator channel: request/reply with timeouts and a minimum gap between messages.
+use std::io::{self, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::{Duration, Instant};
+
+use tracing::warn;
+
+use crate::wire::{LineReader, ReadError, Reply, Request};
+
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("cannot connect to {addr}: {source}")]
+    Connect { addr: SocketAddr, source: io::Error },
+    #[error("write to {addr} failed: {source}")]
+    Write { addr: SocketAddr, source: io::Error },
+    #[error("no reply from {addr} to `{request}` within {timeout:?}")]
+    Timeout {
+        addr: SocketAddr,
+        request: String,
+        timeout: Duration,
+    },
+    #[error("{addr} closed the connection")]
+    Closed { addr: SocketAddr },
+    #[error("read from {addr} failed: {source}")]
+    Read { addr: SocketAddr, source: io::Error },
+}
+
+pub struct Link {
+    addr: SocketAddr,
+    writer: TcpStream,
+    reader: LineReader<TcpStream>,
+    /// Real Unity mangles two messages that arrive in one read, so writes are spaced.
+    min_gap: Duration,
+    last_write: Option<Instant>,
+    /// Longest wait for one reply.
+    timeout: Duration,
+}
+
+impl Link {
+    /// Connects, retrying until `connect_for` has passed (an external simulator may still be starting).
+    pub fn connect(
+        addr: SocketAddr,
+        timeout: Duration,
+        min_gap: Duration,
+        connect_for: Duration,
+    ) -> Result<Link, LinkError> {
+        let deadline = Instant::now() + connect_for;
+        let stream = loop {
+            match TcpStream::connect_timeout(&addr, timeout) {
+                Ok(s) => break s,
+                Err(source) if Instant::now() >= deadline => {
+                    return Err(LinkError::Connect { addr, source })
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(50)),
+            }
+        };
+        let setup = |s: &TcpStream| -> io::Result<()> {
+            s.set_nodelay(true)?;
+            s.set_read_timeout(Some(timeout))?;
+            s.set_write_timeout(Some(timeout))
+        };
+        setup(&stream).map_err(|source| LinkError::Connect { addr, source })?;
+        let reader = stream
+            .try_clone()
+            .map_err(|source| LinkError::Connect { addr, source })?;
+        Ok(Link {
+            addr,
+            writer: stream,
+            reader: LineReader::new(reader),
+            min_gap,
+            last_write: None,
+            timeout,
+        })
+    }
+
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Sends one message (an action with no reply).
+    pub fn send(&mut self, request: &Request) -> Result<(), LinkError> {
+        if let Some(last) = self.last_write {
+            let since = last.elapsed();
+            if since < self.min_gap {
+                std::thread::sleep(self.min_gap - since);
+            }
+        }
+        let line = request.to_line();
+        self.writer
+            .write_all(line.as_bytes())
+            .map_err(|source| LinkError::Write {
+                addr: self.addr,
+                source,
+            })?;
+        self.last_write = Some(Instant::now());
+        Ok(())
+    }
+
+    /// Sends a request and waits for the reply of the same instance; other lines are logged and skipped.
+    pub fn request(&mut self, request: &Request) -> Result<Reply, LinkError> {
+        self.send(request)?;
+        let instance = match request {
+            Request::Call { instance, .. } => instance.as_str(),
+            Request::Ready => "",
+        };
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            match self.reader.read_line() {
+                Ok(line) => match Reply::parse(&line) {
+                    Ok(reply) if reply.instance == instance => return Ok(reply),
+                    Ok(reply) => {
+                        warn!(addr = %self.addr, expected = instance, got = %reply.instance, "reply for another instance; skipped")
+                    }
+                    Err(e) => warn!(addr = %self.addr, error = %e, "malformed reply; skipped"),
+                },
+                Err(ReadError::Wire(e)) => {
+                    warn!(addr = %self.addr, error = %e, "bad line from the simulator; skipped")
+                }
+                Err(e) if e.is_timeout() => {}
+                Err(ReadError::Closed) => return Err(LinkError::Closed { addr: self.addr }),
+                Err(ReadError::Io(source)) => {
+                    return Err(LinkError::Read {
+                        addr: self.addr,
+                        source,
+                    })
+                }
+            }
+            if Instant::now() >= deadline {
+                return Err(LinkError::Timeout {
+                    addr: self.addr,
+                    request: request.to_string(),
+                    timeout: self.timeout,
+                });
+            }
+        }
+    }
+
+    /// Reads one raw line (the confirmation after `ready`), or `None` on timeout.
+    pub fn read_raw_line(&mut self) -> Result<Option<String>, LinkError> {
+        match self.reader.read_line() {
+            Ok(line) => Ok(Some(line)),
+            Err(e) if e.is_timeout() => Ok(None),
+            Err(ReadError::Wire(_)) => Ok(None),
+            Err(ReadError::Closed) => Err(LinkError::Closed { addr: self.addr }),
+            Err(ReadError::Io(source)) => Err(LinkError::Read {
+                addr: self.addr,
+                source,
+            }),
+        }
+    }
+}

@@ -1,0 +1,21 @@
+//! convoy: a daemon that drives convoys of rovers over the SimGen protocol, and the headless
+//! simulator it drives.
+//!
+//! - [`wire`]: the SimGen text protocol, parsing and framing.
+//! - [`config`]: TOML in, validated model out.
+//! - [`control`]: pure control laws, `Controller::step(observation) -> command`.
+//! - [`board`]: the lock-free pose board shared by the Supervisors.
+//! - [`supervisor`]: one Leader/Follower pair per thread, and the Leader's observer.
+//! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
+//! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
+//! - [`record`]: per-tick CSV and the run summary.
+//! - [`cli`]: the `convoy` command line.
+pub mod board;
+pub mod cli;
+pub mod config;
+pub mod control;
+pub mod daemon;
+pub mod record;
+pub mod sim;
+pub mod supervisor;
+pub mod wire;

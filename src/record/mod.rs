@@ -1,0 +1,297 @@
+//! Per-tick CSV records, per-follower band tallies, and the run summary (CSV and table).
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::config::{BandState, LawConfig};
+
+/// One control tick of one follower. The original recorder's columns come first, under
+/// their original names, so the original analysis scripts read these files unchanged.
+#[derive(Debug, Clone, Serialize)]
+pub struct TickRow {
+    /// Simulated seconds since the run started.
+    pub time: f64,
+    pub delta_time: f64,
+    pub follower_world_cs_x: f64,
+    pub follower_world_cs_z: f64,
+    pub follower_compass_heading: f64,
+    pub leader_world_cs_x: f64,
+    pub leader_world_cs_z: f64,
+    pub leader_follower_cs_x: f64,
+    pub leader_follower_cs_z: f64,
+    /// Bearing of the leader in the follower's frame, degrees, clockwise positive.
+    pub compass_relative_error_heading: f64,
+    pub linear_distance_error: f64,
+    pub omega: f64,
+    pub v: f64,
+    pub v_without_angle_error: f64,
+    pub v_max: f64,
+    pub left_wheel_velocity: i32,
+    pub right_wheel_velocity: i32,
+    pub follower_wheel_radius: f64,
+    pub follower_axle_length: f64,
+    pub proportional_gain: f64,
+    pub integral_gain: f64,
+    pub derivative_gain: f64,
+    pub logistic_function_mid: f64,
+    pub logistic_function_growth_rate: f64,
+    pub lin_val_err_deriv_coeff: f64,
+    pub max_follower_distance: f64,
+    pub min_follower_distance: f64,
+    pub optimal_follower_distance: f64,
+    // Beyond the original recorder:
+    pub rover: String,
+    pub leader: String,
+    pub distance: f64,
+    pub band_state: &'static str,
+    pub follower_speed: f64,
+    pub leader_compass_heading: f64,
+    pub leader_speed: f64,
+    /// Age of the leader's pose on the board when the command was computed, ms (wall clock).
+    pub leader_pose_age_ms: f64,
+}
+
+/// The gains of a law, flattened to the recorder's columns.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct GainColumns {
+    pub proportional_gain: f64,
+    pub integral_gain: f64,
+    pub derivative_gain: f64,
+    pub logistic_function_mid: f64,
+    pub logistic_function_growth_rate: f64,
+    pub lin_val_err_deriv_coeff: f64,
+    pub v_max: f64,
+    pub follower_wheel_radius: f64,
+    pub follower_axle_length: f64,
+}
+
+impl GainColumns {
+    pub fn of(law: &LawConfig) -> Self {
+        match law {
+            LawConfig::Seed(g) => GainColumns {
+                proportional_gain: g.k_p,
+                integral_gain: g.k_i,
+                derivative_gain: g.k_d,
+                logistic_function_mid: g.mid,
+                logistic_function_growth_rate: g.growth,
+                lin_val_err_deriv_coeff: g.coeff,
+                v_max: g.v_max,
+                follower_wheel_radius: g.wheel_radius,
+                follower_axle_length: g.axle_length,
+            },
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot create {path}: {source}")]
+    Create { path: PathBuf, source: io::Error },
+    #[error("cannot write {path}: {source}")]
+    Write { path: PathBuf, source: csv::Error },
+}
+
+/// Writes one follower's ticks to `DIR/records/<rover>.csv`.
+pub struct Recorder {
+    path: PathBuf,
+    writer: csv::Writer<BufWriter<File>>,
+}
+
+impl Recorder {
+    pub fn create(out_dir: &Path, rover: &str) -> Result<Recorder, RecordError> {
+        let dir = out_dir.join("records");
+        std::fs::create_dir_all(&dir).map_err(|source| RecordError::Create {
+            path: dir.clone(),
+            source,
+        })?;
+        let path = dir.join(format!("{rover}.csv"));
+        let file = File::create(&path).map_err(|source| RecordError::Create {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(Recorder {
+            path,
+            writer: csv::Writer::from_writer(BufWriter::new(file)),
+        })
+    }
+
+    pub fn write(&mut self, row: &TickRow) -> Result<(), RecordError> {
+        self.writer
+            .serialize(row)
+            .map_err(|source| RecordError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.writer.flush().map_err(|e| RecordError::Write {
+            path: self.path.clone(),
+            source: e.into(),
+        })
+    }
+}
+
+/// How many ticks a follower spent in each band state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Tally {
+    pub in_band: u64,
+    pub too_far: u64,
+    pub too_close: u64,
+}
+
+impl Tally {
+    pub fn add(&mut self, state: BandState) {
+        match state {
+            BandState::InBand => self.in_band += 1,
+            BandState::TooFar => self.too_far += 1,
+            BandState::TooClose => self.too_close += 1,
+        }
+    }
+
+    pub fn ticks(&self) -> u64 {
+        self.in_band + self.too_far + self.too_close
+    }
+
+    fn pct(&self, n: u64) -> f64 {
+        match self.ticks() {
+            0 => 0.0,
+            t => 100.0 * n as f64 / t as f64,
+        }
+    }
+
+    pub fn in_band_pct(&self) -> f64 {
+        self.pct(self.in_band)
+    }
+    pub fn too_far_pct(&self) -> f64 {
+        self.pct(self.too_far)
+    }
+    pub fn too_close_pct(&self) -> f64 {
+        self.pct(self.too_close)
+    }
+}
+
+/// One row of `summary.csv`: a follower's whole run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SummaryRow {
+    pub rover: String,
+    pub leader: String,
+    pub in_band_pct: f64,
+    pub too_far_pct: f64,
+    pub too_close_pct: f64,
+    pub ticks: u64,
+    pub min_distance: f64,
+    // The gains, spelled out: the csv crate cannot serialize flattened structs.
+    pub proportional_gain: f64,
+    pub integral_gain: f64,
+    pub derivative_gain: f64,
+    pub logistic_function_mid: f64,
+    pub logistic_function_growth_rate: f64,
+    pub lin_val_err_deriv_coeff: f64,
+    pub v_max: f64,
+}
+
+impl SummaryRow {
+    pub fn new(
+        rover: &str,
+        leader: &str,
+        tally: &Tally,
+        min_distance: f64,
+        gains: GainColumns,
+    ) -> Self {
+        SummaryRow {
+            rover: rover.to_string(),
+            leader: leader.to_string(),
+            in_band_pct: tally.in_band_pct(),
+            too_far_pct: tally.too_far_pct(),
+            too_close_pct: tally.too_close_pct(),
+            ticks: tally.ticks(),
+            min_distance,
+            proportional_gain: gains.proportional_gain,
+            integral_gain: gains.integral_gain,
+            derivative_gain: gains.derivative_gain,
+            logistic_function_mid: gains.logistic_function_mid,
+            logistic_function_growth_rate: gains.logistic_function_growth_rate,
+            lin_val_err_deriv_coeff: gains.lin_val_err_deriv_coeff,
+            v_max: gains.v_max,
+        }
+    }
+}
+
+pub fn write_summary(path: &Path, rows: &[SummaryRow]) -> Result<(), RecordError> {
+    let file = File::create(path).map_err(|source| RecordError::Create {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut w = csv::Writer::from_writer(BufWriter::new(file));
+    let err = |source: csv::Error| RecordError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    for r in rows {
+        w.serialize(r).map_err(err)?;
+    }
+    w.flush().map_err(|e| err(e.into()))
+}
+
+/// The table printed at the end of a run.
+pub fn summary_table(rows: &[SummaryRow]) -> String {
+    let mut s = format!(
+        "{:<12} {:<12} {:>8} {:>8} {:>9} {:>7} {:>8}\n",
+        "follower", "leader", "in band", "too far", "too close", "ticks", "min dist"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<12} {:<12} {:>7.1}% {:>7.1}% {:>8.1}% {:>7} {:>8.2}\n",
+            r.rover,
+            r.leader,
+            r.in_band_pct,
+            r.too_far_pct,
+            r.too_close_pct,
+            r.ticks,
+            r.min_distance
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tally_percentages() {
+        let mut t = Tally::default();
+        for _ in 0..3 {
+            t.add(BandState::InBand);
+        }
+        t.add(BandState::TooFar);
+        assert_eq!(t.ticks(), 4);
+        assert_eq!(t.in_band_pct(), 75.0);
+        assert_eq!(t.too_far_pct(), 25.0);
+        assert_eq!(t.too_close_pct(), 0.0);
+        assert_eq!(Tally::default().in_band_pct(), 0.0);
+    }
+
+    #[test]
+    fn summary_round_trips_through_csv() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = Tally::default();
+        t.add(BandState::TooClose);
+        let rows = vec![SummaryRow::new(
+            "Rover",
+            "Leader",
+            &t,
+            11.5,
+            GainColumns::default(),
+        )];
+        let path = dir.path().join("summary.csv");
+        write_summary(&path, &rows).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.starts_with("rover,leader,in_band_pct,too_far_pct,too_close_pct,ticks,min_distance,proportional_gain"), "{text}");
+        assert!(text.contains("Rover,Leader,0.0,0.0,100.0,1,11.5"), "{text}");
+        assert!(summary_table(&rows).contains("Rover"));
+    }
+}

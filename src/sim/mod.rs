@@ -1,0 +1,8 @@
+//! The headless simulator: world model, rover dynamics, Leader behaviour, and its TCP server.
+pub mod leader;
+pub mod rover;
+pub mod server;
+pub mod world;
+
+pub use server::{SimHandle, SimOptions};
+pub use world::{World, PHYSICS_STEP_S};

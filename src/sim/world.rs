@@ -1,0 +1,248 @@
+//! The simulated world: rovers on a flat plane, stepped by the caller; no I/O, no clocks.
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::leader::LeaderDrive;
+use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
+use crate::config::{Config, RoverId};
+
+/// Fixed physics step of the Unity simulation, s.
+pub const PHYSICS_STEP_S: f64 = 0.02;
+
+#[derive(Debug, Clone)]
+pub struct World {
+    time_s: f64,
+    names: Vec<String>,
+    parent: Vec<Option<RoverId>>,
+    /// Index 0 is the Leader, driven kinematically by `leader`; the rest are followers.
+    rovers: Vec<DiffDrive>,
+    leader: LeaderDrive,
+    leader_started: bool,
+    /// The Leader's GPS only refreshes at `gps_hz`, as in Unity.
+    leader_gps: (f64, f64),
+    gps_period_s: f64,
+    next_gps_s: f64,
+}
+
+impl World {
+    pub fn new(cfg: &Config) -> World {
+        Self::with_params(cfg, RoverParams::UNITY)
+    }
+
+    pub fn with_params(cfg: &Config, params: RoverParams) -> World {
+        let topo = &cfg.topology;
+        let rovers: Vec<DiffDrive> = topo
+            .rovers
+            .iter()
+            .map(|r| {
+                DiffDrive::new(
+                    params,
+                    RoverState {
+                        x: r.start.x,
+                        z: r.start.z,
+                        heading_deg: r.start.heading_deg,
+                        ..RoverState::default()
+                    },
+                )
+            })
+            .collect();
+        let lead = rovers[0].state;
+        World {
+            time_s: 0.0,
+            names: topo.rovers.iter().map(|r| r.name.clone()).collect(),
+            parent: topo.rovers.iter().map(|r| r.follows).collect(),
+            rovers,
+            leader: LeaderDrive::new(cfg.leader.clone(), ChaCha8Rng::seed_from_u64(cfg.run.seed)),
+            leader_started: false,
+            leader_gps: (lead.x, lead.z),
+            gps_period_s: 1.0 / cfg.leader.gps_hz,
+            next_gps_s: 1.0 / cfg.leader.gps_hz,
+        }
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    pub fn len(&self) -> usize {
+        self.rovers.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rovers.is_empty()
+    }
+
+    pub fn id_of(&self, name: &str) -> Option<RoverId> {
+        self.names.iter().position(|n| n == name).map(RoverId)
+    }
+
+    pub fn name(&self, id: RoverId) -> &str {
+        &self.names[id.0]
+    }
+
+    /// Starts the Leader's random drive (the `ready` message).
+    pub fn start_leader(&mut self) {
+        self.leader_started = true;
+    }
+
+    pub fn leader_started(&self) -> bool {
+        self.leader_started
+    }
+
+    /// True state of a rover (for tests and the referee's ground truth).
+    pub fn state(&self, id: RoverId) -> RoverState {
+        self.rovers[id.0].state
+    }
+
+    /// GPS as the simulation reports it: the Leader's lags at its refresh rate.
+    pub fn gps(&self, id: RoverId) -> (f64, f64) {
+        if id.0 == 0 {
+            self.leader_gps
+        } else {
+            let s = self.rovers[id.0].state;
+            (s.x, s.z)
+        }
+    }
+
+    pub fn compass(&self, id: RoverId) -> f64 {
+        self.rovers[id.0].state.heading_deg
+    }
+
+    /// Distance from a rover to the one it follows; for the Leader, to its first follower.
+    pub fn distance(&self, id: RoverId) -> Option<f64> {
+        let other = match self.parent[id.0] {
+            Some(p) => p,
+            None => RoverId(self.parent.iter().position(|p| *p == Some(id))?),
+        };
+        let a = self.rovers[id.0].state;
+        let b = self.rovers[other.0].state;
+        Some((a.x - b.x).hypot(a.z - b.z))
+    }
+
+    /// Wheel powers for a follower; the Leader drives itself and ignores them.
+    pub fn set_power(&mut self, id: RoverId, left: f64, right: f64) {
+        if id.0 == 0 {
+            return;
+        }
+        let t = self.time_s;
+        self.rovers[id.0].command(
+            t,
+            Wheels {
+                left,
+                right,
+                brake: 0.0,
+            },
+        );
+    }
+
+    /// `setForwardPower(p)`: both wheels at p.
+    pub fn set_forward_power(&mut self, id: RoverId, power: f64) {
+        self.set_power(id, power, power);
+    }
+
+    /// `incrementPower(p)`: both wheels p more than last commanded.
+    pub fn increment_power(&mut self, id: RoverId, delta: f64) {
+        if id.0 == 0 {
+            return;
+        }
+        let w = self.rovers[id.0].last_commanded();
+        self.set_power(id, w.left + delta, w.right + delta);
+    }
+
+    /// `break(x)`: cut power and brake with strength x (0..100).
+    pub fn brake(&mut self, id: RoverId, strength: f64) {
+        if id.0 == 0 {
+            return;
+        }
+        let t = self.time_s;
+        self.rovers[id.0].command(
+            t,
+            Wheels {
+                left: 0.0,
+                right: 0.0,
+                brake: if strength.is_finite() { strength } else { 0.0 },
+            },
+        );
+    }
+
+    /// Advances the world by one physics step of `dt` seconds.
+    pub fn step(&mut self, dt: f64) {
+        if self.leader_started {
+            let m = self.leader.step(dt);
+            let s = &mut self.rovers[0].state;
+            s.speed = m.speed;
+            s.yaw_rate_dps = m.turn_rate_dps;
+            s.heading_deg = (s.heading_deg + m.turn_rate_dps * dt).rem_euclid(360.0);
+            let h = s.heading_deg.to_radians();
+            s.x += m.speed * h.sin() * dt;
+            s.z += m.speed * h.cos() * dt;
+        }
+        let t = self.time_s;
+        for r in self.rovers.iter_mut().skip(1) {
+            r.step(t, dt);
+        }
+        self.time_s += dt;
+        if self.time_s + 1e-9 >= self.next_gps_s {
+            let s = self.rovers[0].state;
+            self.leader_gps = (s.x, s.z);
+            self.next_gps_s += self.gps_period_s;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config;
+
+    #[test]
+    fn leader_waits_for_ready_and_gps_lags() {
+        let cfg = config::default_config();
+        let mut w = World::new(&cfg);
+        for _ in 0..50 {
+            w.step(PHYSICS_STEP_S);
+        }
+        assert_eq!(w.state(RoverId(0)).speed, 0.0);
+        w.start_leader();
+        let mut changes = 0;
+        let mut last = w.gps(RoverId(0));
+        for _ in 0..500 {
+            w.step(PHYSICS_STEP_S);
+            let g = w.gps(RoverId(0));
+            if g != last {
+                changes += 1;
+                last = g;
+            }
+        }
+        // 10 s at 4 Hz.
+        assert!((39..=41).contains(&changes), "{changes}");
+        assert!(w.state(RoverId(0)).speed > 1.0);
+    }
+
+    #[test]
+    fn distance_is_to_the_rover_followed() {
+        let cfg = config::default_config();
+        let w = World::new(&cfg);
+        let d = w.distance(RoverId(1)).unwrap();
+        assert!((d - 14.03).abs() < 1e-9);
+        assert_eq!(w.distance(RoverId(0)), Some(d));
+    }
+
+    #[test]
+    fn same_seed_same_world() {
+        let cfg = config::default_config();
+        let run = |seed: u64| {
+            let mut c = cfg.clone();
+            c.run.seed = seed;
+            let mut w = World::new(&c);
+            w.start_leader();
+            w.set_power(RoverId(1), 60.0, 50.0);
+            for _ in 0..3000 {
+                w.step(PHYSICS_STEP_S);
+            }
+            (w.state(RoverId(0)), w.state(RoverId(1)))
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5).0, run(6).0);
+    }
+}
