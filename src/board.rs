@@ -103,7 +103,7 @@ impl Board {
                 // A writer preempted mid-write holds readers up for a whole time slice
                 // unless they give the core back.
                 spins += 1;
-                if spins % 64 == 0 {
+                if spins.is_multiple_of(64) {
                     std::thread::yield_now();
                 } else {
                     std::hint::spin_loop();
