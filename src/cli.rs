@@ -32,6 +32,14 @@ pub struct Overrides {
     /// Seed of every random source.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Lockstep: the world advances only on `World,step(n)`, one control period at a
+    /// time, so a run is a pure function of config and seed.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// A scripted Leader: a name under config/scenarios/ (straight, sharp-turns,
+    /// brake-and-go, zigzag, slalom-slow) or a path to a scenario file.
+    #[arg(long)]
+    pub scenario: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -57,6 +65,7 @@ pub enum Command {
         /// Write every wheel command received to this CSV file.
         #[arg(long)]
         command_log: Option<PathBuf>,
+
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -129,7 +138,10 @@ fn install_signals() -> Result<Arc<AtomicBool>, Failure> {
     Ok(flag)
 }
 
-fn apply(cfg: &mut Config, o: &Overrides) -> Result<(), Failure> {
+fn apply(cfg: &mut Config, o: &Overrides, config_path: &Path) -> Result<(), Failure> {
+    if let Some(name) = &o.scenario {
+        cfg.scenario = Some(config::load_scenario(name, Some(config_path))?);
+    }
     if let Some(ts) = o.time_scale {
         if !(ts > 0.0 && ts.is_finite()) {
             return Err(Failure::BadInput(anyhow::anyhow!(
@@ -140,6 +152,16 @@ fn apply(cfg: &mut Config, o: &Overrides) -> Result<(), Failure> {
     }
     if let Some(seed) = o.seed {
         cfg.run.seed = seed;
+    }
+    if o.lockstep {
+        cfg.simulator.lockstep = true;
+        let steps = cfg.control.period_s / crate::sim::PHYSICS_STEP_S;
+        if (steps.round() - steps).abs() > 1e-9 {
+            return Err(Failure::BadInput(anyhow::anyhow!(
+                "--lockstep: control.period_ms = {} must be a multiple of the 20 ms physics step",
+                cfg.control.period_s * 1000.0
+            )));
+        }
     }
     Ok(())
 }
@@ -162,7 +184,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             overrides,
         } => {
             let mut cfg = load(&config)?;
-            apply(&mut cfg, &overrides)?;
+            apply(&mut cfg, &overrides, &config)?;
             if let Some(d) = duration {
                 if !(d >= 0.0 && d.is_finite()) {
                     return Err(Failure::BadInput(anyhow::anyhow!(
@@ -192,13 +214,14 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             overrides,
         } => {
             let mut cfg = load(&config)?;
-            apply(&mut cfg, &overrides)?;
+            apply(&mut cfg, &overrides, &config)?;
             let shutdown = install_signals()?;
             let handle = sim::server::start(
                 &cfg,
                 &SimOptions {
                     time_scale: None,
                     command_log,
+                    lockstep: None,
                 },
             )
             .context("cannot start the simulator")

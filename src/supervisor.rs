@@ -12,7 +12,22 @@ use crate::daemon::link::{Link, LinkError};
 use crate::record::{GainColumns, RecordError, Recorder, SummaryRow, Tally, TickRow};
 use crate::wire::{Action, Request};
 
-/// Wall clock to simulated time for one run.
+/// One instant of a run, as every thread of the run counts it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamp {
+    /// Simulated seconds since the run started.
+    pub sim_s: f64,
+    /// The stamp put on poses: wall-clock ns since the run started in real time,
+    /// simulated ns in lockstep, so that ages are deterministic there.
+    pub ns: u64,
+}
+
+/// Where the current time comes from.
+pub trait Clock {
+    fn now(&self) -> Stamp;
+}
+
+/// Real time: wall clock scaled to simulated time.
 #[derive(Debug, Clone, Copy)]
 pub struct RunClock {
     pub start: Instant,
@@ -31,6 +46,31 @@ impl RunClock {
     /// Wall-clock instant of tick `k`.
     pub fn tick_at(&self, k: u64) -> Instant {
         self.start + self.period_wall().mul_f64(k as f64)
+    }
+}
+
+impl Clock for RunClock {
+    fn now(&self) -> Stamp {
+        let at = Instant::now();
+        Stamp {
+            sim_s: self.sim_time(at),
+            ns: at.saturating_duration_since(self.start).as_nanos() as u64,
+        }
+    }
+}
+
+/// Lockstep: the time is the world's, as the last `World,step` reply gave it.
+#[derive(Debug, Clone, Copy)]
+pub struct StepClock {
+    pub sim_s: f64,
+}
+
+impl Clock for StepClock {
+    fn now(&self) -> Stamp {
+        Stamp {
+            sim_s: self.sim_s,
+            ns: (self.sim_s * 1e9).round() as u64,
+        }
     }
 }
 
@@ -96,7 +136,6 @@ impl MotionEstimate {
 /// Polls the Leader's GPS and publishes its pose, heading and speed derived from motion.
 pub struct LeaderObserver {
     name: String,
-    board: Arc<Board>,
     writer: SlotWriter,
     motion: MotionEstimate,
     start_heading_deg: f64,
@@ -108,7 +147,6 @@ impl LeaderObserver {
         let leader = cfg.topology.leader();
         Self {
             name: leader.name.clone(),
-            board: Arc::clone(writer.board()),
             writer,
             motion: MotionEstimate::default(),
             start_heading_deg: leader.start.heading_deg,
@@ -126,19 +164,25 @@ impl LeaderObserver {
         Ok(())
     }
 
-    pub fn tick(&mut self, link: &mut Link, clock: &RunClock) -> Result<(), TickError> {
+    pub fn tick(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         let reply = link.request(&self.gps)?;
-        let sampled = Instant::now();
+        let now = clock.now();
         let [x, z] = values::<2>(&reply.values, "GPS()")?;
-        self.motion.update(x, z, clock.sim_time(sampled));
-        self.writer.publish(Pose {
+        let pose = self.observe(x, z, now);
+        self.writer.publish(pose);
+        Ok(())
+    }
+
+    /// The pure part of a tick: a GPS fix in, the Leader's pose out.
+    pub fn observe(&mut self, x: f64, z: f64, now: Stamp) -> Pose {
+        self.motion.update(x, z, now.sim_s);
+        Pose {
             x,
             z,
             heading_deg: self.motion.heading_deg.unwrap_or(self.start_heading_deg),
             speed: self.motion.speed,
-            sampled_ns: self.board.ns_at(sampled),
-        });
-        Ok(())
+            sampled_ns: now.ns,
+        }
     }
 }
 
@@ -157,6 +201,8 @@ pub struct Supervisor {
     tally: Tally,
     min_distance: f64,
     motion: MotionEstimate,
+    /// The follower's pose from this tick's sample phase, for the act phase.
+    sampled: Option<(Pose, f64)>,
     gps: Request,
     compass: Request,
 }
@@ -179,6 +225,7 @@ impl Supervisor {
             tally: Tally::default(),
             min_distance: f64::INFINITY,
             motion: MotionEstimate::default(),
+            sampled: None,
             gps: Request::call(spec.name.clone(), Action::Gps),
             compass: Request::call(spec.name.clone(), Action::GetCompass),
         }
@@ -188,46 +235,75 @@ impl Supervisor {
         &self.name
     }
 
-    /// One control tick: sample, publish, decide, command, record.
-    pub fn tick(&mut self, link: &mut Link, clock: &RunClock) -> Result<(), TickError> {
+    /// One control tick in real time: sample, then act at once.
+    pub fn tick(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        self.sample(link, clock)?;
+        self.act(link, clock)
+    }
+
+    /// Phase 1: read the follower's GPS and compass and publish its pose, so the next
+    /// Supervisor sees it as early as possible.
+    pub fn sample(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        self.sampled = None;
         let gps = link.request(&self.gps)?;
-        let sampled = Instant::now();
+        let now = clock.now();
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
         let compass = link.request(&self.compass)?;
         let [heading] = values::<1>(&compass.values, "getCompass()")?;
-        let t = clock.sim_time(sampled);
-        self.motion.update(x, z, t);
-        // Published before the controller runs so the next Supervisor sees it at once.
-        self.writer.publish(Pose {
+        let pose = self.observe(x, z, heading, now);
+        self.writer.publish(pose);
+        Ok(())
+    }
+
+    /// The pure part of phase 1.
+    pub fn observe(&mut self, x: f64, z: f64, heading_deg: f64, now: Stamp) -> Pose {
+        self.motion.update(x, z, now.sim_s);
+        let pose = Pose {
             x,
             z,
-            heading_deg: heading,
+            heading_deg,
             speed: self.motion.speed,
-            sampled_ns: self.board.ns_at(sampled),
-        });
-        let Some(leader) = self.board.read(self.leader) else {
-            link.send(&set_power(&self.name, Command::STOP))?;
-            return Ok(());
+            sampled_ns: now.ns,
+        };
+        self.sampled = Some((pose, now.sim_s));
+        pose
+    }
+
+    /// Phase 2: read the leader from the board, decide, command the wheels, record.
+    pub fn act(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        let leader = self.board.read(self.leader);
+        let (command, row) = self.decide(leader, clock.now());
+        link.send(&set_power(&self.name, command))?;
+        if let Some(row) = row {
+            self.recorder.write(&row)?;
+        }
+        Ok(())
+    }
+
+    /// The pure part of phase 2: the command for this tick and the row to record, if the
+    /// tick had both a sample of the follower and a pose of its leader.
+    pub fn decide(&mut self, leader: Option<Pose>, now: Stamp) -> (Command, Option<TickRow>) {
+        let (Some((own, t)), Some(leader)) = (self.sampled.take(), leader) else {
+            return (Command::STOP, None);
         };
         let out = self.controller.step(&Observation {
-            follower_x: x,
-            follower_z: z,
-            follower_heading_deg: heading,
+            follower_x: own.x,
+            follower_z: own.z,
+            follower_heading_deg: own.heading_deg,
             leader_x: leader.x,
             leader_z: leader.z,
         });
-        link.send(&set_power(&self.name, out.command))?;
-        let leader_age = self.board.age(&leader);
+        let leader_age_ms = now.ns.saturating_sub(leader.sampled_ns) as f64 / 1e6;
         let state = self.band.classify(out.diag.distance);
         self.tally.add(state);
         self.min_distance = self.min_distance.min(out.diag.distance);
         let g = &self.gains;
-        self.recorder.write(&TickRow {
+        let row = TickRow {
             time: t,
             delta_time: self.period_s,
-            follower_world_cs_x: x,
-            follower_world_cs_z: z,
-            follower_compass_heading: heading,
+            follower_world_cs_x: own.x,
+            follower_world_cs_z: own.z,
+            follower_compass_heading: own.heading_deg,
             leader_world_cs_x: leader.x,
             leader_world_cs_z: leader.z,
             leader_follower_cs_x: out.diag.leader_follower_x,
@@ -255,12 +331,12 @@ impl Supervisor {
             leader: self.leader_name.clone(),
             distance: out.diag.distance,
             band_state: state.as_str(),
-            follower_speed: self.motion.speed,
+            follower_speed: own.speed,
             leader_compass_heading: leader.heading_deg,
             leader_speed: leader.speed,
-            leader_pose_age_ms: leader_age.as_secs_f64() * 1000.0,
-        })?;
-        Ok(())
+            leader_pose_age_ms: leader_age_ms,
+        };
+        (out.command, Some(row))
     }
 
     /// Stops the follower: `setLRPower(0,0)`.

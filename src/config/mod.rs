@@ -70,6 +70,53 @@ pub fn load(path: &Path) -> Result<Config, ConfigError> {
     parse(&text, &shown)
 }
 
+/// Reads a scenario file (only a `[scenario]` section). `name` is either a path to a
+/// `.toml` file or a name looked up as `scenarios/NAME.toml` beside the config file, then
+/// under `config/scenarios/`.
+pub fn load_scenario(name: &str, config_path: Option<&Path>) -> Result<Scenario, ConfigError> {
+    let candidates: Vec<std::path::PathBuf> = if name.ends_with(".toml") || name.contains('/') {
+        vec![name.into()]
+    } else {
+        let file = format!("{name}.toml");
+        let mut c = Vec::new();
+        if let Some(dir) = config_path.and_then(Path::parent) {
+            c.push(dir.join("scenarios").join(&file));
+        }
+        c.push(Path::new("config/scenarios").join(&file));
+        c
+    };
+    let path = candidates
+        .iter()
+        .find(|p| p.is_file())
+        .cloned()
+        .unwrap_or_else(|| candidates[0].clone());
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(&path).map_err(|source| ConfigError::Read {
+        path: shown.clone(),
+        source,
+    })?;
+    let raw: raw::RawScenarioFile = toml::from_str(&text).map_err(|e| ConfigError::Syntax {
+        path: shown.clone(),
+        message: one_line(&e),
+    })?;
+    let section = raw.scenario.ok_or_else(|| ConfigError::Invalid {
+        path: shown.clone(),
+        invalid: Invalid::new(
+            "scenario",
+            "(missing)",
+            "a scenario file needs a [scenario] section",
+        ),
+    })?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| name.to_string());
+    Scenario::from_raw(section, &stem).map_err(|invalid| ConfigError::Invalid {
+        path: shown,
+        invalid,
+    })
+}
+
 /// The defaults alone: a Leader and one follower.
 pub fn default_config() -> Config {
     // An empty document always validates; the fallback only guards against a future bug.
@@ -375,6 +422,80 @@ mod tests {
         assert_eq!(
             err("[simulator]\nmode = \"external\"\nbase_port = 0\n"),
             "test.toml: rover[0].port = 0: port 0 (ephemeral) only works with simulator.mode = \"embedded\""
+        );
+    }
+
+    #[test]
+    fn inline_scenario() {
+        let c = parse(
+            "[scenario]\nrepeat = false\n[[scenario.segment]]\nspeed = 2\nturn_rate_dps = -3\nduration_s = 5\n",
+            "t",
+        )
+        .unwrap();
+        let s = c.scenario.unwrap();
+        assert_eq!(
+            (s.name.as_str(), s.repeat, s.jitter),
+            ("inline", false, 0.05)
+        );
+        assert_eq!(
+            s.segments,
+            vec![Segment {
+                speed: 2.0,
+                turn_rate_dps: -3.0,
+                duration_s: 5.0
+            }]
+        );
+    }
+
+    #[test]
+    fn scenario_without_segments() {
+        assert_eq!(
+            err("[scenario]\nrepeat = true\n"),
+            "test.toml: scenario.segment = (none): a scenario needs at least one [[scenario.segment]]"
+        );
+    }
+
+    #[test]
+    fn scenario_segment_without_duration() {
+        assert_eq!(
+            err("[[scenario.segment]]\nspeed = 2\n"),
+            "test.toml: scenario.segment[0].duration_s = (missing): every segment needs a duration_s"
+        );
+    }
+
+    #[test]
+    fn scenario_negative_speed() {
+        assert_eq!(
+            err("[[scenario.segment]]\nspeed = -1\nduration_s = 3\n"),
+            "test.toml: scenario.segment[0].speed = -1: must be a finite number, 0 or more"
+        );
+    }
+
+    #[test]
+    fn lockstep_needs_whole_physics_steps() {
+        assert_eq!(
+            err("[simulator]\nlockstep = true\n[control]\nperiod_ms = 50\n"),
+            "test.toml: control.period_ms = 50: must be a multiple of the 20 ms physics step with simulator.lockstep = true"
+        );
+    }
+
+    #[test]
+    fn shipped_scenarios_load() {
+        for name in [
+            "straight",
+            "sharp-turns",
+            "brake-and-go",
+            "zigzag",
+            "slalom-slow",
+        ] {
+            let s = load_scenario(name, Some(Path::new("config/convoy.toml"))).unwrap();
+            assert_eq!(s.name, name);
+            assert!(!s.segments.is_empty());
+        }
+        let e = load_scenario("nope", None).unwrap_err().to_string();
+        assert!(
+            e.starts_with("config/scenarios/nope.toml: cannot read the file"),
+            "{e}"
         );
     }
 

@@ -37,6 +37,8 @@ pub struct SimulatorConfig {
     pub time_scale: f64,
     /// Minimum wall-clock gap between two messages written on one socket (Unity needs 10 ms).
     pub min_message_gap: Duration,
+    /// The world advances only when the daemon says `World,step(n)` (our simulator only).
+    pub lockstep: bool,
 }
 
 /// Parameters of the simulated Leader's random drive.
@@ -237,6 +239,76 @@ impl Topology {
     }
 }
 
+/// One piece of a scripted Leader's drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// Speed target, units/s; the Leader gets there as fast as `[leader] max_accel` allows.
+    pub speed: f64,
+    /// Turn rate, degrees/s, clockwise positive; clamped to `[leader] max_turn_rate_dps`.
+    pub turn_rate_dps: f64,
+    pub duration_s: f64,
+}
+
+/// A scripted Leader: `None` in `Config::scenario` means the random drive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub repeat: bool,
+    /// Each segment's speed, turn rate and duration are scaled by 1 + U(-jitter, jitter).
+    pub jitter: f64,
+    pub segments: Vec<Segment>,
+}
+
+impl Scenario {
+    /// Validates a `[scenario]` section.
+    pub fn from_raw(
+        raw: super::raw::RawScenario,
+        fallback_name: &str,
+    ) -> Result<Scenario, Invalid> {
+        let segments_raw = raw.segment.unwrap_or_default();
+        if segments_raw.is_empty() {
+            return Err(Invalid::new(
+                "scenario.segment",
+                "(none)",
+                "a scenario needs at least one [[scenario.segment]]",
+            ));
+        }
+        let mut segments = Vec::with_capacity(segments_raw.len());
+        for (i, s) in segments_raw.into_iter().enumerate() {
+            let key = |k: &str| format!("scenario.segment[{i}].{k}");
+            let speed = s.speed.ok_or_else(|| {
+                Invalid::new(key("speed"), "(missing)", "every segment needs a speed")
+            })?;
+            let duration = s.duration_s.ok_or_else(|| {
+                Invalid::new(
+                    key("duration_s"),
+                    "(missing)",
+                    "every segment needs a duration_s",
+                )
+            })?;
+            segments.push(Segment {
+                speed: non_negative(&key("speed"), Some(speed), 0.0)?,
+                turn_rate_dps: finite(&key("turn_rate_dps"), s.turn_rate_dps, 0.0)?,
+                duration_s: positive(&key("duration_s"), Some(duration), 1.0)?,
+            });
+        }
+        let jitter = raw.jitter.unwrap_or(0.05);
+        if !(0.0..=0.5).contains(&jitter) {
+            return Err(Invalid::new(
+                "scenario.jitter",
+                jitter,
+                "must be between 0 and 0.5",
+            ));
+        }
+        Ok(Scenario {
+            name: raw.name.unwrap_or_else(|| fallback_name.to_string()),
+            repeat: raw.repeat.unwrap_or(true),
+            jitter,
+            segments,
+        })
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
     pub simulator: SimulatorConfig,
@@ -246,6 +318,8 @@ pub struct Config {
     pub daemon: DaemonConfig,
     pub run: RunConfig,
     pub topology: Topology,
+    /// A scripted Leader instead of the random drive.
+    pub scenario: Option<Scenario>,
 }
 
 /// First port of the default layout: rover i listens on `DEFAULT_BASE_PORT + i`.
@@ -345,6 +419,7 @@ impl Config {
             min_message_gap: Duration::from_secs_f64(
                 non_negative("simulator.min_message_gap_ms", s.min_message_gap_ms, 0.0)? / 1000.0,
             ),
+            lockstep: s.lockstep.unwrap_or(false),
         };
 
         let l = raw.leader.unwrap_or_default();
@@ -460,6 +535,14 @@ impl Config {
             period_s: period_ms / 1000.0,
             law,
         };
+        let steps = period_ms / 20.0;
+        if simulator.lockstep && (steps.round() - steps).abs() > 1e-9 {
+            return Err(Invalid::new(
+                "control.period_ms",
+                period_ms,
+                "must be a multiple of the 20 ms physics step with simulator.lockstep = true",
+            ));
+        }
 
         let dm = raw.daemon.unwrap_or_default();
         let threading = match dm.threading.as_deref() {
@@ -492,7 +575,12 @@ impl Config {
         };
 
         let topology = topology(raw.convoy, raw.rover, base_port, shared_port, mode)?;
+        let scenario = raw
+            .scenario
+            .map(|s| Scenario::from_raw(s, "inline"))
+            .transpose()?;
         Ok(Config {
+            scenario,
             simulator,
             leader,
             band,

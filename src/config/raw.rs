@@ -14,6 +14,32 @@ pub struct RawConfig {
     pub run: Option<RawRun>,
     pub convoy: Option<RawConvoy>,
     pub rover: Option<Vec<RawRover>>,
+    pub scenario: Option<RawScenario>,
+}
+
+/// A scripted Leader. Also the whole content of a file under `config/scenarios/`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    pub name: Option<String>,
+    pub repeat: Option<bool>,
+    pub jitter: Option<f64>,
+    pub segment: Option<Vec<RawSegment>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSegment {
+    pub speed: Option<f64>,
+    pub turn_rate_dps: Option<f64>,
+    pub duration_s: Option<f64>,
+}
+
+/// A scenario file: only a `[scenario]` section.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenarioFile {
+    pub scenario: Option<RawScenario>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -25,6 +51,7 @@ pub struct RawSimulator {
     pub shared_port: Option<bool>,
     pub time_scale: Option<f64>,
     pub min_message_gap_ms: Option<f64>,
+    pub lockstep: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]

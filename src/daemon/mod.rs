@@ -1,4 +1,8 @@
 //! The daemon: builds the topology's threads, runs them until the duration or a signal, then stops every rover.
+//!
+//! Two schedules. Real time: every thread ticks on one wall-clock schedule. Lockstep: a
+//! coordinator tells every thread to sample, then to act, then advances the world with
+//! `World,step(n)`, so a run is a pure function of the config and the seed.
 pub mod link;
 
 use std::net::SocketAddr;
@@ -8,13 +12,15 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use tracing::{error, info, warn};
 
 use crate::board::Board;
 use crate::config::{Config, RoverId, SimMode, Threading};
 use crate::record::{self, RecordError, Recorder, SummaryRow};
-use crate::sim::{self, SimOptions};
-use crate::supervisor::{LeaderObserver, RunClock, Supervisor, TickError};
+use crate::sim::{self, SimOptions, PHYSICS_STEP_S};
+use crate::supervisor::{Clock, LeaderObserver, RunClock, StepClock, Supervisor, TickError};
+use crate::wire::{Action, Request, WORLD_INSTANCE};
 use link::{Link, LinkError};
 
 #[derive(Debug, thiserror::Error)]
@@ -32,6 +38,8 @@ pub enum DaemonError {
     },
     #[error("thread {0} panicked")]
     Panicked(String),
+    #[error("lockstep: the simulator's reply to {0} carries no time")]
+    BadTime(&'static str),
 }
 
 /// What a finished run leaves behind.
@@ -45,6 +53,84 @@ pub struct RunReport {
 
 /// How long to keep trying to reach an external simulator at start-up.
 const CONNECT_FOR: Duration = Duration::from_secs(5);
+
+/// One thing a thread drives on its socket. Few exist and they live for the whole run,
+/// so the size difference between the variants does not matter.
+#[allow(clippy::large_enum_variant)]
+enum Unit {
+    Observer(LeaderObserver),
+    Supervisor(Supervisor),
+}
+
+/// What one thread owns: its units (one, or all of them in sequential mode) and its socket.
+struct Worker {
+    units: Vec<Unit>,
+    link: Option<Link>,
+    addr: SocketAddr,
+}
+
+impl Worker {
+    fn sample(&mut self, clock: &dyn Clock) {
+        for u in self.units.iter_mut() {
+            with_link(&mut self.link, self.addr, &mut |l| match u {
+                Unit::Observer(o) => o.tick(l, clock),
+                Unit::Supervisor(s) => s.sample(l, clock),
+            });
+        }
+    }
+
+    fn act(&mut self, clock: &dyn Clock) {
+        for u in self.units.iter_mut() {
+            if let Unit::Supervisor(s) = u {
+                with_link(&mut self.link, self.addr, &mut |l| s.act(l, clock));
+            }
+        }
+    }
+
+    /// Real time: each unit samples and acts in turn, as the original did.
+    fn tick(&mut self, clock: &dyn Clock) {
+        for u in self.units.iter_mut() {
+            with_link(&mut self.link, self.addr, &mut |l| match u {
+                Unit::Observer(o) => o.tick(l, clock),
+                Unit::Supervisor(s) => s.tick(l, clock),
+            });
+        }
+    }
+
+    /// Returns once the simulator has applied every line this worker sent.
+    fn fence(&mut self) {
+        let time = Request::call(WORLD_INSTANCE, Action::Time);
+        with_link(&mut self.link, self.addr, &mut |l| {
+            l.request(&time).map(|_| ()).map_err(TickError::from)
+        });
+    }
+
+    /// Sends `setLRPower(0,0)` to every follower and hands the Supervisors back.
+    fn finish(mut self) -> Vec<Supervisor> {
+        let mut out = Vec::new();
+        for u in self.units.drain(..) {
+            if let Unit::Supervisor(mut s) = u {
+                match self.link.as_mut() {
+                    Some(l) => {
+                        if let Err(e) = s.stop(l) {
+                            error!(rover = s.name(), error = %e, "could not stop the rover");
+                        }
+                    }
+                    None => error!(rover = s.name(), "no connection: could not stop the rover"),
+                }
+                out.push(s);
+            }
+        }
+        out
+    }
+}
+
+/// A lockstep phase, with the world's time.
+#[derive(Debug, Clone, Copy)]
+enum Phase {
+    Sample(f64),
+    Act(f64),
+}
 
 /// Runs the convoy until `cfg.run.duration_s` of simulated time has passed or `shutdown` is set.
 pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonError> {
@@ -76,134 +162,68 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     let mut supervisors = Vec::new();
     for (spec, writer) in cfg.topology.followers().zip(writers) {
         let recorder = Recorder::create(&out_dir, &spec.name)?;
-        supervisors.push(Supervisor::new(cfg, spec.id, writer, recorder));
+        supervisors.push((spec.id, Supervisor::new(cfg, spec.id, writer, recorder)));
     }
 
     let mut observer = LeaderObserver::new(cfg, leader_writer);
-    let mut leader_link = connect(addr_of(RoverId(0)))?;
-    let clock = RunClock {
-        start: Instant::now(),
-        time_scale: cfg.simulator.time_scale,
-        period_s: cfg.control.period_s,
-    };
+    let leader_addr = addr_of(RoverId(0));
+    let mut leader_link = connect(leader_addr)?;
     observer.start(&mut leader_link)?;
-    if let Err(e) = observer.tick(&mut leader_link, &clock) {
-        warn!(error = %e, "first Leader GPS failed");
-    }
-    let clock = RunClock {
-        start: Instant::now(),
-        ..clock
-    };
-    info!(
-        followers = supervisors.len(),
-        threading = ?cfg.daemon.threading,
-        time_scale = clock.time_scale,
-        "convoy running"
-    );
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let mut threads: Vec<(String, JoinHandle<Vec<Supervisor>>)> = Vec::new();
-    let spawn = |name: String, body: Box<dyn FnOnce() -> Vec<Supervisor> + Send>| {
-        std::thread::Builder::new()
-            .name(name.clone())
-            .spawn(body)
-            .map(|h| (name.clone(), h))
-            .map_err(|source| DaemonError::Thread { name, source })
-    };
+    let mut workers: Vec<(String, Worker)> = Vec::new();
     match cfg.daemon.threading {
         Threading::Threaded => {
-            let s = Arc::clone(&stop);
-            let addr = leader_link.addr();
-            threads.push(spawn(
+            workers.push((
                 "leader-observer".into(),
-                Box::new(move || {
-                    let mut link = Some(leader_link);
-                    tick_loop(&clock, &s, |_| {
-                        with_link(&mut link, addr, &mut |l| observer.tick(l, &clock));
-                    });
-                    Vec::new()
-                }),
-            )?);
-            for mut sup in supervisors {
-                let addr = addr_of(
-                    cfg.topology
-                        .by_name(sup.name())
-                        .map_or(RoverId(0), |r| r.id),
-                );
-                let mut link = Some(connect(addr)?);
-                let s = Arc::clone(&stop);
-                threads.push(spawn(
+                Worker {
+                    units: vec![Unit::Observer(observer)],
+                    link: Some(leader_link),
+                    addr: leader_addr,
+                },
+            ));
+            for (id, sup) in supervisors {
+                let addr = addr_of(id);
+                workers.push((
                     format!("supervisor-{}", sup.name()),
-                    Box::new(move || {
-                        tick_loop(&clock, &s, |_| {
-                            with_link(&mut link, addr, &mut |l| sup.tick(l, &clock));
-                        });
-                        if let Some(l) = link.as_mut() {
-                            if let Err(e) = sup.stop(l) {
-                                error!(rover = sup.name(), error = %e, "could not stop the rover");
-                            }
-                        }
-                        vec![sup]
-                    }),
-                )?);
+                    Worker {
+                        units: vec![Unit::Supervisor(sup)],
+                        link: Some(connect(addr)?),
+                        addr,
+                    },
+                ));
             }
         }
         Threading::Sequential => {
-            let s = Arc::clone(&stop);
-            let addr = leader_link.addr();
-            threads.push(spawn(
+            let mut units = vec![Unit::Observer(observer)];
+            units.extend(supervisors.into_iter().map(|(_, s)| Unit::Supervisor(s)));
+            workers.push((
                 "sequential".into(),
-                Box::new(move || {
-                    let mut link = Some(leader_link);
-                    tick_loop(&clock, &s, |_| {
-                        with_link(&mut link, addr, &mut |l| observer.tick(l, &clock));
-                        for sup in supervisors.iter_mut() {
-                            with_link(&mut link, addr, &mut |l| sup.tick(l, &clock));
-                        }
-                    });
-                    for sup in supervisors.iter_mut() {
-                        if let Some(l) = link.as_mut() {
-                            if let Err(e) = sup.stop(l) {
-                                error!(rover = sup.name(), error = %e, "could not stop the rover");
-                            }
-                        }
-                    }
-                    supervisors
-                }),
-            )?);
+                Worker {
+                    units,
+                    link: Some(leader_link),
+                    addr: leader_addr,
+                },
+            ));
         }
     }
+    info!(
+        followers = cfg.topology.rovers.len() - 1,
+        threading = ?cfg.daemon.threading,
+        lockstep = cfg.simulator.lockstep,
+        time_scale = cfg.simulator.time_scale,
+        "convoy running"
+    );
 
-    // Wait for the duration or a signal.
-    loop {
-        if shutdown.load(Ordering::SeqCst) {
-            info!("signal received: stopping every rover");
-            break;
-        }
-        if let Some(d) = cfg.run.duration_s {
-            if clock.sim_time(Instant::now()) >= d {
-                break;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    stop.store(true, Ordering::SeqCst);
-    let sim_seconds = clock.sim_time(Instant::now());
-
-    let mut finished: Vec<Supervisor> = Vec::new();
-    let mut panicked = None;
-    for (name, h) in threads {
-        match h.join() {
-            Ok(sups) => finished.extend(sups),
-            Err(_) => panicked = Some(name),
-        }
-    }
+    let outcome = if cfg.simulator.lockstep {
+        run_lockstep(cfg, workers, &shutdown, connect(leader_addr)?)
+    } else {
+        run_real_time(cfg, workers, &shutdown)
+    };
     if let Some(h) = embedded {
         h.stop();
     }
-    if let Some(name) = panicked {
-        return Err(DaemonError::Panicked(name));
-    }
+    let (finished, sim_seconds) = outcome?;
+
     let mut rows = Vec::new();
     let mut flush_error = None;
     for sup in finished {
@@ -228,6 +248,150 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
         out_dir,
         sim_seconds,
     })
+}
+
+fn spawn<T: Send + 'static>(
+    name: String,
+    body: impl FnOnce() -> T + Send + 'static,
+) -> Result<(String, JoinHandle<T>), DaemonError> {
+    std::thread::Builder::new()
+        .name(name.clone())
+        .spawn(body)
+        .map(|h| (name.clone(), h))
+        .map_err(|source| DaemonError::Thread { name, source })
+}
+
+fn join_all(
+    threads: Vec<(String, JoinHandle<Vec<Supervisor>>)>,
+) -> Result<Vec<Supervisor>, DaemonError> {
+    let mut finished = Vec::new();
+    let mut panicked = None;
+    for (name, h) in threads {
+        match h.join() {
+            Ok(sups) => finished.extend(sups),
+            Err(_) => panicked = Some(name),
+        }
+    }
+    match panicked {
+        Some(name) => Err(DaemonError::Panicked(name)),
+        None => Ok(finished),
+    }
+}
+
+/// Every thread ticks on one wall-clock schedule until the duration or a signal.
+fn run_real_time(
+    cfg: &Config,
+    workers: Vec<(String, Worker)>,
+    shutdown: &AtomicBool,
+) -> Result<(Vec<Supervisor>, f64), DaemonError> {
+    let clock = RunClock {
+        start: Instant::now(),
+        time_scale: cfg.simulator.time_scale,
+        period_s: cfg.control.period_s,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut threads = Vec::new();
+    for (name, mut worker) in workers {
+        let s = Arc::clone(&stop);
+        threads.push(spawn(name, move || {
+            tick_loop(&clock, &s, |_| worker.tick(&clock));
+            worker.finish()
+        })?);
+    }
+    loop {
+        if shutdown.load(Ordering::SeqCst) {
+            info!("signal received: stopping every rover");
+            break;
+        }
+        if let Some(d) = cfg.run.duration_s {
+            if clock.sim_time(Instant::now()) >= d {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    stop.store(true, Ordering::SeqCst);
+    let sim_seconds = clock.sim_time(Instant::now());
+    Ok((join_all(threads)?, sim_seconds))
+}
+
+/// The coordinator: sample, act, then `World,step(n)`, one control period at a time.
+fn run_lockstep(
+    cfg: &Config,
+    workers: Vec<(String, Worker)>,
+    shutdown: &AtomicBool,
+    mut world: Link,
+) -> Result<(Vec<Supervisor>, f64), DaemonError> {
+    let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
+    let (done_tx, done_rx) = crossbeam_channel::unbounded::<()>();
+    let mut phase_txs: Vec<Sender<Phase>> = Vec::new();
+    let mut threads = Vec::new();
+    for (name, mut worker) in workers {
+        let (tx, rx): (Sender<Phase>, Receiver<Phase>) = crossbeam_channel::bounded(1);
+        phase_txs.push(tx);
+        let done = done_tx.clone();
+        threads.push(spawn(name, move || {
+            // Ends when the coordinator drops its sender.
+            while let Ok(phase) = rx.recv() {
+                match phase {
+                    Phase::Sample(t) => worker.sample(&StepClock { sim_s: t }),
+                    Phase::Act(t) => {
+                        worker.act(&StepClock { sim_s: t });
+                        worker.fence();
+                    }
+                }
+                if done.send(()).is_err() {
+                    break;
+                }
+            }
+            worker.finish()
+        })?);
+    }
+    drop(done_tx);
+    let time_of =
+        |link: &mut Link, req: &Request, what: &'static str| -> Result<f64, DaemonError> {
+            let reply = link.request(req)?;
+            match reply.values[..] {
+                [t] => Ok(t),
+                _ => Err(DaemonError::BadTime(what)),
+            }
+        };
+    let step = Request::call(WORLD_INSTANCE, Action::Step(steps));
+    let mut t = time_of(
+        &mut world,
+        &Request::call(WORLD_INSTANCE, Action::Time),
+        "time()",
+    )?;
+    let t0 = t;
+    let wait = cfg.daemon.io_timeout * 8;
+    let result = loop {
+        if shutdown.load(Ordering::SeqCst) {
+            info!("signal received: stopping every rover");
+            break Ok(());
+        }
+        if cfg.run.duration_s.is_some_and(|d| t - t0 >= d - 1e-9) {
+            break Ok(());
+        }
+        for phase in [Phase::Sample(t - t0), Phase::Act(t - t0)] {
+            for tx in &phase_txs {
+                let _ = tx.send(phase);
+            }
+            for _ in 0..phase_txs.len() {
+                match done_rx.recv_timeout(wait) {
+                    Ok(()) => {}
+                    Err(RecvTimeoutError::Timeout) => warn!(?phase, "a worker missed its phase"),
+                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+            }
+        }
+        match time_of(&mut world, &step, "step()") {
+            Ok(next) => t = next,
+            Err(e) => break Err(e),
+        }
+    };
+    drop(phase_txs);
+    let finished = join_all(threads)?;
+    result.map(|()| (finished, t - t0))
 }
 
 /// Runs `body` on the link, reconnecting first if an earlier failure dropped it.

@@ -1,6 +1,7 @@
 //! The headless simulator: world model, rover dynamics, Leader behaviour, and its TCP server.
 pub mod leader;
 pub mod rover;
+pub mod script;
 pub mod server;
 pub mod world;
 

@@ -17,7 +17,7 @@ use tracing::{debug, info, warn};
 
 use super::world::{World, PHYSICS_STEP_S};
 use crate::config::{Config, RoverId};
-use crate::wire::{Action, LineReader, ReadError, Reply, Request};
+use crate::wire::{Action, LineReader, ReadError, Reply, Request, WORLD_INSTANCE};
 
 /// How the simulator runs, beyond what the config says.
 #[derive(Debug, Clone, Default)]
@@ -26,6 +26,9 @@ pub struct SimOptions {
     pub time_scale: Option<f64>,
     /// Append every wheel command a client sends, as CSV (`time_s,rover,left,right`).
     pub command_log: Option<PathBuf>,
+    /// Overrides `[simulator] lockstep`: no physics thread; the world advances only on
+    /// `World,step(n)`.
+    pub lockstep: Option<bool>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -93,11 +96,13 @@ struct Shared {
     /// One file for all clients so the order of commands is the order they were applied.
     command_log: Option<Mutex<LineWriter<File>>>,
     stop: Arc<AtomicBool>,
+    lockstep: bool,
 }
 
 /// Binds every channel and starts the physics thread.
 pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
     let time_scale = opts.time_scale.unwrap_or(cfg.simulator.time_scale);
+    let lockstep = opts.lockstep.unwrap_or(cfg.simulator.lockstep);
     let world = Arc::new(Mutex::new(World::new(cfg)));
     let stop = Arc::new(AtomicBool::new(false));
     let command_log = match &opts.command_log {
@@ -118,6 +123,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         world: Arc::clone(&world),
         command_log,
         stop: Arc::clone(&stop),
+        lockstep,
     });
 
     // Rovers that share a port share a listener; each port-0 rover gets its own ephemeral one
@@ -160,14 +166,18 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         );
     }
 
-    let physics_world = Arc::clone(&world);
-    let physics_stop = Arc::clone(&stop);
-    threads.push(
-        std::thread::Builder::new()
-            .name("sim-physics".into())
-            .spawn(move || physics_loop(physics_world, physics_stop, time_scale))
-            .map_err(SimError::Thread)?,
-    );
+    if lockstep {
+        info!("lockstep: the world advances only on World,step(n)");
+    } else {
+        let physics_world = Arc::clone(&world);
+        let physics_stop = Arc::clone(&stop);
+        threads.push(
+            std::thread::Builder::new()
+                .name("sim-physics".into())
+                .spawn(move || physics_loop(physics_world, physics_stop, time_scale))
+                .map_err(SimError::Thread)?,
+        );
+    }
     Ok(SimHandle {
         addrs,
         world,
@@ -300,6 +310,9 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Option<Strin
         }
         Request::Call { instance, action } => (instance, action),
     };
+    if instance == WORLD_INSTANCE {
+        return handle_world(shared, action, peer);
+    }
     let mut w = shared.world.lock();
     let Some(id) = w.id_of(instance) else {
         warn!(%peer, instance = %instance, "request for an unknown instance; no reply");
@@ -344,12 +357,35 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Option<Strin
             log_command(shared, w.time_s(), instance, 0.0, 0.0);
             return None;
         }
-        Action::Step(_) => {
-            warn!(%peer, "step() is only for lockstep mode, which this simulator is not in; no reply");
+        Action::Step(_) | Action::Time => {
+            warn!(%peer, instance = %instance, action = action.name(), "only the World instance has this action; no reply");
             return None;
         }
     };
     Some(Reply::new(instance.clone(), values).to_line())
+}
+
+/// The lockstep extension: `World,step(n)` and `World,time()`, both answered `World,t;`.
+fn handle_world(shared: &Shared, action: &Action, peer: &SocketAddr) -> Option<String> {
+    let t = match action {
+        Action::Time => shared.world.lock().time_s(),
+        Action::Step(n) if shared.lockstep => {
+            let mut w = shared.world.lock();
+            for _ in 0..*n {
+                w.step(PHYSICS_STEP_S);
+            }
+            w.time_s()
+        }
+        Action::Step(_) => {
+            warn!(%peer, "World,step() needs lockstep mode, which this simulator is not in; no reply");
+            return None;
+        }
+        other => {
+            warn!(%peer, action = other.name(), "the World instance only has step() and time(); no reply");
+            return None;
+        }
+    };
+    Some(Reply::new(WORLD_INSTANCE, vec![t]).to_line())
 }
 
 fn log_command(shared: &Shared, t: f64, rover: &str, left: f64, right: f64) {

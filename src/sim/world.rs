@@ -2,12 +2,29 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::leader::LeaderDrive;
+use super::leader::{LeaderDrive, LeaderMotion};
 use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
+use super::script::ScriptDrive;
 use crate::config::{Config, RoverId};
 
 /// Fixed physics step of the Unity simulation, s.
 pub const PHYSICS_STEP_S: f64 = 0.02;
+
+/// What moves the Leader.
+#[derive(Debug, Clone)]
+enum Drive {
+    Random(LeaderDrive),
+    Script(ScriptDrive),
+}
+
+impl Drive {
+    fn step(&mut self, dt: f64) -> LeaderMotion {
+        match self {
+            Drive::Random(d) => d.step(dt),
+            Drive::Script(d) => d.step(dt),
+        }
+    }
+}
 
 #[derive(Debug, Clone)]
 pub struct World {
@@ -16,7 +33,7 @@ pub struct World {
     parent: Vec<Option<RoverId>>,
     /// Index 0 is the Leader, driven kinematically by `leader`; the rest are followers.
     rovers: Vec<DiffDrive>,
-    leader: LeaderDrive,
+    leader: Drive,
     leader_started: bool,
     /// The Leader's GPS only refreshes at `gps_hz`, as in Unity.
     leader_gps: (f64, f64),
@@ -52,7 +69,13 @@ impl World {
             names: topo.rovers.iter().map(|r| r.name.clone()).collect(),
             parent: topo.rovers.iter().map(|r| r.follows).collect(),
             rovers,
-            leader: LeaderDrive::new(cfg.leader.clone(), ChaCha8Rng::seed_from_u64(cfg.run.seed)),
+            leader: {
+                let rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
+                match &cfg.scenario {
+                    None => Drive::Random(LeaderDrive::new(cfg.leader.clone(), rng)),
+                    Some(s) => Drive::Script(ScriptDrive::new(s.clone(), cfg.leader.clone(), rng)),
+                }
+            },
             leader_started: false,
             leader_gps: (lead.x, lead.z),
             gps_period_s: 1.0 / cfg.leader.gps_hz,

@@ -70,6 +70,10 @@ pub enum Action {
     /// `step(n)`: our lockstep extension, addressed to [`WORLD_INSTANCE`]; replies once
     /// the world has advanced `n >= 1` ticks.
     Step(u32),
+    /// `time()`: our lockstep extension, addressed to [`WORLD_INSTANCE`]; replies with the
+    /// simulated time. Because a connection's lines are handled in order, its reply also
+    /// proves that every earlier line on that connection has been applied.
+    Time,
 }
 
 impl Action {
@@ -84,6 +88,7 @@ impl Action {
             Action::IncrementPower(_) => "incrementPower",
             Action::Break(_) => "break",
             Action::Step(_) => "step",
+            Action::Time => "time",
         }
     }
 
@@ -91,7 +96,11 @@ impl Action {
     /// wait for a reply to the others: none will ever come.
     pub fn has_reply(&self) -> bool {
         match self {
-            Action::Gps | Action::GetCompass | Action::Distance | Action::Step(_) => true,
+            Action::Gps
+            | Action::GetCompass
+            | Action::Distance
+            | Action::Step(_)
+            | Action::Time => true,
             Action::SetLrPower { .. }
             | Action::SetForwardPower(_)
             | Action::IncrementPower(_)
@@ -110,6 +119,7 @@ impl Action {
             "incrementPower" => ("incrementPower", 1),
             "break" => ("break", 1),
             "step" => ("step", 1),
+            "time" => ("time", 0),
             other => return Err(WireError::UnknownAction(snippet(other))),
         };
         if args.len() != expected {
@@ -130,6 +140,7 @@ impl Action {
             "setForwardPower" => Action::SetForwardPower(parse_number(args[0])?),
             "incrementPower" => Action::IncrementPower(parse_number(args[0])?),
             "break" => Action::Break(parse_number(args[0])?),
+            "time" => Action::Time,
             _ => Action::Step(parse_step_count(args[0])?),
         };
         Ok(action)
@@ -141,7 +152,9 @@ impl fmt::Display for Action {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let name = self.name();
         match self {
-            Action::Gps | Action::GetCompass | Action::Distance => write!(f, "{name}()"),
+            Action::Gps | Action::GetCompass | Action::Distance | Action::Time => {
+                write!(f, "{name}()")
+            }
             Action::SetLrPower { left, right } => {
                 write!(f, "{name}({},{})", Number(*left), Number(*right))
             }
@@ -382,6 +395,7 @@ mod tests {
         );
         assert_round_trip(call("Rover", Action::Break(30.0)), "Rover,break(30)");
         assert_round_trip(call("World", Action::Step(1)), "World,step(1)");
+        assert_round_trip(call("World", Action::Time), "World,time()");
         assert_round_trip(
             call("World", Action::Step(u32::MAX)),
             "World,step(4294967295)",
@@ -410,6 +424,7 @@ mod tests {
             (Action::IncrementPower(1.0), "incrementPower", false),
             (Action::Break(1.0), "break", false),
             (Action::Step(3), "step", true),
+            (Action::Time, "time", true),
         ];
         for (action, name, has_reply) in cases {
             assert_eq!(action.name(), name);
