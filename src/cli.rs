@@ -11,6 +11,7 @@ use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
 use crate::record;
 use crate::sim::{self, SimOptions};
+use crate::tune;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -71,6 +72,73 @@ pub enum Command {
     },
     /// Validate a config and print the resolved topology.
     Check { config: PathBuf },
+    /// Run in-process episodes (no sockets) over a range of seeds, on all cores.
+    Eval {
+        config: PathBuf,
+        /// Seeds, inclusive: `A..B` or one number.
+        #[arg(long, default_value = "1..100", value_parser = parse_seeds)]
+        seeds: (u64, u64),
+        /// A scripted Leader (see `run --scenario`).
+        #[arg(long)]
+        scenario: Option<String>,
+        /// Replace the topology with a chain of N followers.
+        #[arg(long)]
+        followers: Option<usize>,
+        /// Perturb the plant per episode and add GPS noise (the robustness check).
+        #[arg(long)]
+        perturb: bool,
+        /// Seconds per episode (default: the config's duration, or 60).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Benchmarks that print figures.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Episodes per second and the real-time factor of a 60 s pair episode, on one core and on all.
+    Episodes {
+        /// Config (default: the built-in pair).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Seconds of wall time per measurement.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// `A..B` (inclusive) or `N`.
+fn parse_seeds(s: &str) -> Result<(u64, u64), String> {
+    let bad = || format!("{s:?}: expected a seed range A..B (inclusive) or one seed N");
+    let (a, b) = match s.split_once("..") {
+        Some((a, b)) => (a.trim(), b.trim()),
+        None => (s.trim(), s.trim()),
+    };
+    let a: u64 = a.parse().map_err(|_| bad())?;
+    let b: u64 = b.parse().map_err(|_| bad())?;
+    if a > b {
+        return Err(format!("{s:?}: the range is empty (A > B)"));
+    }
+    Ok((a, b))
+}
+
+/// Replaces the topology with a chain of `n` followers with the default names.
+fn chain_of(cfg: &mut Config, n: usize) -> Result<(), Failure> {
+    let t = config::parse(
+        &format!("[simulator]\nbase_port = 0\n[convoy]\nfollowers = {n}\n"),
+        "--followers",
+    )?;
+    cfg.topology = t.topology;
+    Ok(())
 }
 
 /// Bad input (exit 2) versus a failure at run time (exit 1).
@@ -208,6 +276,78 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             print!("{}", record::summary_table(&report.rows));
             Ok(())
         }
+        Command::Eval {
+            config,
+            seeds,
+            scenario,
+            followers,
+            perturb,
+            duration,
+            json,
+        } => {
+            let mut cfg = load(&config)?;
+            if let Some(name) = &scenario {
+                cfg.scenario = Some(config::load_scenario(name, Some(&config))?);
+            }
+            if let Some(n) = followers {
+                chain_of(&mut cfg, n)?;
+            }
+            if let Some(d) = duration {
+                if !(d > 0.0 && d.is_finite()) {
+                    return Err(Failure::BadInput(anyhow::anyhow!(
+                        "--duration {d}: must be a finite number greater than 0"
+                    )));
+                }
+                cfg.run.duration_s = Some(d);
+            }
+            let plant = |seed: u64| {
+                if perturb {
+                    tune::perturb::plant(seed)
+                } else {
+                    tune::Plant::default()
+                }
+            };
+            let results = tune::eval::evaluate(&cfg, seeds, &plant);
+            let e = tune::eval::summarize(&cfg, seeds, &results, perturb);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&e).map_err(|e| Failure::Runtime(e.into()))?
+                );
+            } else {
+                print!("{}", tune::eval::table(&e));
+            }
+            Ok(())
+        }
+        Command::Bench { what } => match what {
+            BenchCommand::Episodes {
+                config,
+                seconds,
+                json,
+            } => {
+                let cfg = match config {
+                    Some(p) => load(&p)?,
+                    None => config::default_config(),
+                };
+                if !(seconds > 0.0 && seconds.is_finite()) {
+                    return Err(Failure::BadInput(anyhow::anyhow!(
+                        "--seconds {seconds}: must be a finite number greater than 0"
+                    )));
+                }
+                let rows =
+                    tune::bench::bench_episodes(&cfg, std::time::Duration::from_secs_f64(seconds));
+                if json {
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(&rows)
+                            .map_err(|e| Failure::Runtime(e.into()))?
+                    );
+                } else {
+                    print!("{}", tune::bench::table(&rows));
+                }
+                Ok(())
+            }
+        },
         Command::Sim {
             config,
             command_log,

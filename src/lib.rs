@@ -9,6 +9,7 @@
 //! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
 //! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
 //! - [`record`]: per-tick CSV and the run summary.
+//! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
 //! - [`cli`]: the `convoy` command line.
 pub mod board;
 pub mod cli;
@@ -18,4 +19,5 @@ pub mod daemon;
 pub mod record;
 pub mod sim;
 pub mod supervisor;
+pub mod tune;
 pub mod wire;

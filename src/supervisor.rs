@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 
 use crate::board::{Board, Pose, SlotWriter};
-use crate::config::{Band, Config, RoverId};
-use crate::control::{Command, Controller, Observation};
+use crate::config::{Band, BandState, Config, RoverId};
+use crate::control::{Command, Controller, Diagnostics, Observation};
 use crate::daemon::link::{Link, LinkError};
 use crate::record::{GainColumns, RecordError, Recorder, SummaryRow, Tally, TickRow};
 use crate::wire::{Action, Request};
@@ -168,9 +168,14 @@ impl LeaderObserver {
         let reply = link.request(&self.gps)?;
         let now = clock.now();
         let [x, z] = values::<2>(&reply.values, "GPS()")?;
+        self.feed(x, z, now);
+        Ok(())
+    }
+
+    /// A tick without a socket: observe a GPS fix and publish the pose.
+    pub fn feed(&mut self, x: f64, z: f64, now: Stamp) {
         let pose = self.observe(x, z, now);
         self.writer.publish(pose);
-        Ok(())
     }
 
     /// The pure part of a tick: a GPS fix in, the Leader's pose out.
@@ -186,6 +191,35 @@ impl LeaderObserver {
     }
 }
 
+/// What one tick decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    pub command: Command,
+    /// `None` when the tick lacked a sample of the follower or a pose of its leader.
+    pub tick: Option<TickBasis>,
+}
+
+/// Everything a tick's decision rested on, for the records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickBasis {
+    pub time_s: f64,
+    pub own: Pose,
+    pub leader: Pose,
+    pub leader_age_ms: f64,
+    pub command: Command,
+    pub diag: Diagnostics,
+    pub state: BandState,
+}
+
+/// A follower's figures over the ticks so far.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Figures {
+    pub tally: Tally,
+    /// Infinite before the first tick.
+    pub min_distance: f64,
+    pub spacing_rms: f64,
+}
+
 /// One follower's control loop state.
 pub struct Supervisor {
     name: String,
@@ -197,9 +231,12 @@ pub struct Supervisor {
     band: Band,
     period_s: f64,
     gains: GainColumns,
-    recorder: Recorder,
+    /// `None` in the tuner's in-process episodes, which keep only the figures.
+    recorder: Option<Recorder>,
     tally: Tally,
     min_distance: f64,
+    /// Sum of squared spacing errors (distance - optimal), for the RMS.
+    spacing_sq_sum: f64,
     motion: MotionEstimate,
     /// The follower's pose from this tick's sample phase, for the act phase.
     sampled: Option<(Pose, f64)>,
@@ -208,7 +245,7 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    pub fn new(cfg: &Config, id: RoverId, writer: SlotWriter, recorder: Recorder) -> Self {
+    pub fn new(cfg: &Config, id: RoverId, writer: SlotWriter, recorder: Option<Recorder>) -> Self {
         let spec = cfg.topology.get(id);
         let leader = spec.follows.unwrap_or(RoverId(0));
         Self {
@@ -224,6 +261,7 @@ impl Supervisor {
             recorder,
             tally: Tally::default(),
             min_distance: f64::INFINITY,
+            spacing_sq_sum: 0.0,
             motion: MotionEstimate::default(),
             sampled: None,
             gps: Request::call(spec.name.clone(), Action::Gps),
@@ -250,9 +288,14 @@ impl Supervisor {
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
         let compass = link.request(&self.compass)?;
         let [heading] = values::<1>(&compass.values, "getCompass()")?;
-        let pose = self.observe(x, z, heading, now);
-        self.writer.publish(pose);
+        self.feed(x, z, heading, now);
         Ok(())
+    }
+
+    /// Phase 1 without a socket: observe a sample and publish it to the board.
+    pub fn feed(&mut self, x: f64, z: f64, heading_deg: f64, now: Stamp) {
+        let pose = self.observe(x, z, heading_deg, now);
+        self.writer.publish(pose);
     }
 
     /// The pure part of phase 1.
@@ -272,50 +315,78 @@ impl Supervisor {
     /// Phase 2: read the leader from the board, decide, command the wheels, record.
     pub fn act(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         let leader = self.board.read(self.leader);
-        let (command, row) = self.decide(leader, clock.now());
-        link.send(&set_power(&self.name, command))?;
-        if let Some(row) = row {
-            self.recorder.write(&row)?;
+        let decision = self.decide(leader, clock.now());
+        link.send(&set_power(&self.name, decision.command))?;
+        if let (Some(d), true) = (decision.tick, self.recorder.is_some()) {
+            let row = self.row(&d);
+            if let Some(r) = self.recorder.as_mut() {
+                r.write(&row)?;
+            }
         }
         Ok(())
     }
 
-    /// The pure part of phase 2: the command for this tick and the row to record, if the
-    /// tick had both a sample of the follower and a pose of its leader.
-    pub fn decide(&mut self, leader: Option<Pose>, now: Stamp) -> (Command, Option<TickRow>) {
+    /// The pure part of phase 2: the command for this tick and, if the tick had both a
+    /// sample of the follower and a pose of its leader, what it was based on.
+    pub fn decide(&mut self, leader: Option<Pose>, now: Stamp) -> Decision {
         let (Some((own, t)), Some(leader)) = (self.sampled.take(), leader) else {
-            return (Command::STOP, None);
+            return Decision {
+                command: Command::STOP,
+                tick: None,
+            };
         };
+        let leader_age_ms = now.ns.saturating_sub(leader.sampled_ns) as f64 / 1e6;
         let out = self.controller.step(&Observation {
             follower_x: own.x,
             follower_z: own.z,
             follower_heading_deg: own.heading_deg,
+            follower_speed: own.speed,
             leader_x: leader.x,
             leader_z: leader.z,
+            leader_heading_deg: leader.heading_deg,
+            leader_speed: leader.speed,
+            leader_age_s: leader_age_ms / 1000.0,
+            now_s: t,
         });
-        let leader_age_ms = now.ns.saturating_sub(leader.sampled_ns) as f64 / 1e6;
         let state = self.band.classify(out.diag.distance);
         self.tally.add(state);
         self.min_distance = self.min_distance.min(out.diag.distance);
+        self.spacing_sq_sum += out.diag.linear_error * out.diag.linear_error;
+        Decision {
+            command: out.command,
+            tick: Some(TickBasis {
+                time_s: t,
+                own,
+                leader,
+                leader_age_ms,
+                command: out.command,
+                diag: out.diag,
+                state,
+            }),
+        }
+    }
+
+    /// The record of one tick.
+    fn row(&self, d: &TickBasis) -> TickRow {
         let g = &self.gains;
-        let row = TickRow {
-            time: t,
+        TickRow {
+            time: d.time_s,
             delta_time: self.period_s,
-            follower_world_cs_x: own.x,
-            follower_world_cs_z: own.z,
-            follower_compass_heading: own.heading_deg,
-            leader_world_cs_x: leader.x,
-            leader_world_cs_z: leader.z,
-            leader_follower_cs_x: out.diag.leader_follower_x,
-            leader_follower_cs_z: out.diag.leader_follower_z,
-            compass_relative_error_heading: out.diag.theta_rad.to_degrees(),
-            linear_distance_error: out.diag.linear_error,
-            omega: out.diag.omega,
-            v: out.diag.v,
-            v_without_angle_error: out.diag.v_without_angle,
+            follower_world_cs_x: d.own.x,
+            follower_world_cs_z: d.own.z,
+            follower_compass_heading: d.own.heading_deg,
+            leader_world_cs_x: d.leader.x,
+            leader_world_cs_z: d.leader.z,
+            leader_follower_cs_x: d.diag.leader_follower_x,
+            leader_follower_cs_z: d.diag.leader_follower_z,
+            compass_relative_error_heading: d.diag.theta_rad.to_degrees(),
+            linear_distance_error: d.diag.linear_error,
+            omega: d.diag.omega,
+            v: d.diag.v,
+            v_without_angle_error: d.diag.v_without_angle,
             v_max: g.v_max,
-            left_wheel_velocity: out.command.left,
-            right_wheel_velocity: out.command.right,
+            left_wheel_velocity: d.command.left,
+            right_wheel_velocity: d.command.right,
             follower_wheel_radius: g.follower_wheel_radius,
             follower_axle_length: g.follower_axle_length,
             proportional_gain: g.proportional_gain,
@@ -329,14 +400,29 @@ impl Supervisor {
             optimal_follower_distance: self.band.optimal(),
             rover: self.name.clone(),
             leader: self.leader_name.clone(),
-            distance: out.diag.distance,
-            band_state: state.as_str(),
-            follower_speed: own.speed,
-            leader_compass_heading: leader.heading_deg,
-            leader_speed: leader.speed,
-            leader_pose_age_ms: leader_age_ms,
-        };
-        (out.command, Some(row))
+            distance: d.diag.distance,
+            band_state: d.state.as_str(),
+            follower_speed: d.own.speed,
+            leader_compass_heading: d.leader.heading_deg,
+            leader_speed: d.leader.speed,
+            leader_pose_age_ms: d.leader_age_ms,
+        }
+    }
+
+    /// The figures so far, without flushing anything.
+    pub fn figures(&self) -> Figures {
+        Figures {
+            tally: self.tally,
+            min_distance: self.min_distance,
+            spacing_rms: self.spacing_rms(),
+        }
+    }
+
+    fn spacing_rms(&self) -> f64 {
+        match self.tally.ticks() {
+            0 => 0.0,
+            n => (self.spacing_sq_sum / n as f64).sqrt(),
+        }
     }
 
     /// Stops the follower: `setLRPower(0,0)`.
@@ -346,14 +432,21 @@ impl Supervisor {
 
     /// Flushes the records and returns the run's figures.
     pub fn finish(mut self) -> (SummaryRow, Result<(), RecordError>) {
-        let flushed = self.recorder.flush();
+        let flushed = self.recorder.as_mut().map_or(Ok(()), Recorder::flush);
         let min = if self.min_distance.is_finite() {
             self.min_distance
         } else {
             0.0
         };
         (
-            SummaryRow::new(&self.name, &self.leader_name, &self.tally, min, self.gains),
+            SummaryRow::new(
+                &self.name,
+                &self.leader_name,
+                &self.tally,
+                min,
+                self.spacing_rms(),
+                self.gains,
+            ),
             flushed,
         )
     }

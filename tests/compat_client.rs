@@ -115,6 +115,7 @@ fn drive(
             follower_heading_deg: h[0],
             leader_x: l[0],
             leader_z: l[1],
+            ..Default::default()
         });
         client.send(&format!(
             "Rover,setLRPower({},{})",

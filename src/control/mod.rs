@@ -8,14 +8,23 @@ pub use frame::{leader_in_follower_frame, FrameView};
 pub use seed::SeedLaw;
 
 /// What a Supervisor knows at one tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Observation {
     pub follower_x: f64,
     pub follower_z: f64,
     /// Compass heading, degrees clockwise from +z.
     pub follower_heading_deg: f64,
+    /// From successive GPS fixes, units/s.
+    pub follower_speed: f64,
     pub leader_x: f64,
     pub leader_z: f64,
+    /// The leader's heading as the board has it (for the Leader: derived from its motion).
+    pub leader_heading_deg: f64,
+    pub leader_speed: f64,
+    /// How old the leader's pose is, s.
+    pub leader_age_s: f64,
+    /// Simulated time of this tick, s.
+    pub now_s: f64,
 }
 
 /// Wheel powers for `setLRPower`, integers in [-100, 100].

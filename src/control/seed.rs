@@ -181,6 +181,7 @@ mod tests {
             follower_heading_deg: 0.0,
             leader_x: 0.0,
             leader_z: 13.5,
+            ..Default::default()
         });
         assert_eq!(out.command.left, out.command.right);
         assert!(out.diag.omega.abs() < 1e-12);
@@ -195,6 +196,7 @@ mod tests {
             follower_heading_deg: 0.0,
             leader_x: 3.0,
             leader_z: 13.0,
+            ..Default::default()
         };
         let first = l.step(&obs);
         let second = l.step(&obs);
@@ -241,6 +243,7 @@ mod tests {
                 follower_heading_deg: f(fh),
                 leader_x: f(lx),
                 leader_z: f(lz),
+                ..Default::default()
             });
             let rel = |a: f64, b: f64| (a - b).abs() <= 1e-6 * (1.0 + b.abs());
             assert!(

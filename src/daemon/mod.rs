@@ -162,7 +162,10 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     let mut supervisors = Vec::new();
     for (spec, writer) in cfg.topology.followers().zip(writers) {
         let recorder = Recorder::create(&out_dir, &spec.name)?;
-        supervisors.push((spec.id, Supervisor::new(cfg, spec.id, writer, recorder)));
+        supervisors.push((
+            spec.id,
+            Supervisor::new(cfg, spec.id, writer, Some(recorder)),
+        ));
     }
 
     let mut observer = LeaderObserver::new(cfg, leader_writer);

@@ -183,6 +183,8 @@ pub struct SummaryRow {
     pub too_close_pct: f64,
     pub ticks: u64,
     pub min_distance: f64,
+    /// Root mean square of (distance - optimal) over the run.
+    pub spacing_rms: f64,
     // The gains, spelled out: the csv crate cannot serialize flattened structs.
     pub proportional_gain: f64,
     pub integral_gain: f64,
@@ -199,6 +201,7 @@ impl SummaryRow {
         leader: &str,
         tally: &Tally,
         min_distance: f64,
+        spacing_rms: f64,
         gains: GainColumns,
     ) -> Self {
         SummaryRow {
@@ -209,6 +212,7 @@ impl SummaryRow {
             too_close_pct: tally.too_close_pct(),
             ticks: tally.ticks(),
             min_distance,
+            spacing_rms,
             proportional_gain: gains.proportional_gain,
             integral_gain: gains.integral_gain,
             derivative_gain: gains.derivative_gain,
@@ -285,13 +289,17 @@ mod tests {
             "Leader",
             &t,
             11.5,
+            1.5,
             GainColumns::default(),
         )];
         let path = dir.path().join("summary.csv");
         write_summary(&path, &rows).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
-        assert!(text.starts_with("rover,leader,in_band_pct,too_far_pct,too_close_pct,ticks,min_distance,proportional_gain"), "{text}");
-        assert!(text.contains("Rover,Leader,0.0,0.0,100.0,1,11.5"), "{text}");
+        assert!(text.starts_with("rover,leader,in_band_pct,too_far_pct,too_close_pct,ticks,min_distance,spacing_rms,proportional_gain"), "{text}");
+        assert!(
+            text.contains("Rover,Leader,0.0,0.0,100.0,1,11.5,1.5"),
+            "{text}"
+        );
         assert!(summary_table(&rows).contains("Rover"));
     }
 }

@@ -1,6 +1,7 @@
 //! The simulated world: rovers on a flat plane, stepped by the caller; no I/O, no clocks.
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
 use super::leader::{LeaderDrive, LeaderMotion};
 use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
@@ -39,6 +40,25 @@ pub struct World {
     leader_gps: (f64, f64),
     gps_period_s: f64,
     next_gps_s: f64,
+    /// Optional GPS noise, for robustness episodes: fixes are drawn once per physics step
+    /// (followers) or per refresh (the Leader), so repeated reads agree.
+    noise: Option<GpsNoise>,
+}
+
+#[derive(Debug, Clone)]
+struct GpsNoise {
+    rng: ChaCha8Rng,
+    normal: Normal<f64>,
+    fixes: Vec<(f64, f64)>,
+}
+
+impl GpsNoise {
+    fn draw(&mut self, x: f64, z: f64) -> (f64, f64) {
+        (
+            x + self.normal.sample(&mut self.rng),
+            z + self.normal.sample(&mut self.rng),
+        )
+    }
 }
 
 impl World {
@@ -80,7 +100,31 @@ impl World {
             leader_gps: (lead.x, lead.z),
             gps_period_s: 1.0 / cfg.leader.gps_hz,
             next_gps_s: 1.0 / cfg.leader.gps_hz,
+            noise: None,
         }
+    }
+
+    /// Adds Gaussian noise of standard deviation `sd` to every GPS fix, seeded apart from
+    /// the Leader's drive. `sd <= 0` or non-finite turns it off.
+    pub fn set_gps_noise(&mut self, sd: f64, seed: u64) {
+        self.noise = Normal::new(0.0, sd)
+            .ok()
+            .filter(|_| sd > 0.0 && sd.is_finite())
+            .map(|normal| {
+                let mut n = GpsNoise {
+                    rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6a09_e667_f3bc_c908),
+                    normal,
+                    fixes: Vec::with_capacity(self.rovers.len()),
+                };
+                let (lx, lz) = self.leader_gps;
+                let f = n.draw(lx, lz);
+                n.fixes.push(f);
+                for r in self.rovers.iter().skip(1) {
+                    let f = n.draw(r.state.x, r.state.z);
+                    n.fixes.push(f);
+                }
+                n
+            });
     }
 
     pub fn time_s(&self) -> f64 {
@@ -119,6 +163,9 @@ impl World {
 
     /// GPS as the simulation reports it: the Leader's lags at its refresh rate.
     pub fn gps(&self, id: RoverId) -> (f64, f64) {
+        if let Some(n) = &self.noise {
+            return n.fixes[id.0];
+        }
         if id.0 == 0 {
             self.leader_gps
         } else {
@@ -205,10 +252,20 @@ impl World {
             r.step(t, dt);
         }
         self.time_s += dt;
-        if self.time_s + 1e-9 >= self.next_gps_s {
+        let refreshed = self.time_s + 1e-9 >= self.next_gps_s;
+        if refreshed {
             let s = self.rovers[0].state;
             self.leader_gps = (s.x, s.z);
             self.next_gps_s += self.gps_period_s;
+        }
+        if let Some(n) = self.noise.as_mut() {
+            if refreshed {
+                let (x, z) = self.leader_gps;
+                n.fixes[0] = n.draw(x, z);
+            }
+            for (i, r) in self.rovers.iter().enumerate().skip(1) {
+                n.fixes[i] = n.draw(r.state.x, r.state.z);
+            }
         }
     }
 }
@@ -249,6 +306,28 @@ mod tests {
         let d = w.distance(RoverId(1)).unwrap();
         assert!((d - 14.03).abs() < 1e-9);
         assert_eq!(w.distance(RoverId(0)), Some(d));
+    }
+
+    #[test]
+    fn gps_noise_is_seeded_and_stable_between_steps() {
+        let cfg = config::default_config();
+        let mut w = World::new(&cfg);
+        w.set_gps_noise(0.1, 3);
+        w.start_leader();
+        w.step(PHYSICS_STEP_S);
+        let a = w.gps(RoverId(1));
+        assert_eq!(a, w.gps(RoverId(1)));
+        let truth = w.state(RoverId(1));
+        let err = (a.0 - truth.x).hypot(a.1 - truth.z);
+        assert!(err > 0.0 && err < 1.0, "{err}");
+        let mut errs = Vec::new();
+        for _ in 0..2000 {
+            w.step(PHYSICS_STEP_S);
+            let g = w.gps(RoverId(1));
+            errs.push(g.0 - w.state(RoverId(1)).x);
+        }
+        let sd = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+        assert!((sd - 0.1).abs() < 0.01, "{sd}");
     }
 
     #[test]

@@ -1,0 +1,91 @@
+//! `convoy bench episodes`: how fast the in-process episodes run, on one core and on all.
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::episode::{run_episode, Plant};
+use crate::config::Config;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeBench {
+    pub followers: usize,
+    pub episode_s: f64,
+    pub threads: usize,
+    pub episodes: u64,
+    pub wall_s: f64,
+    pub episodes_per_s: f64,
+    /// Simulated seconds per wall second.
+    pub real_time_factor: f64,
+    /// Wall time of one episode, microseconds (for all cores: wall time / episodes).
+    pub us_per_episode: f64,
+}
+
+/// Runs 60 s episodes of `cfg` for at least `min_wall`, on one thread, then on all.
+pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
+    let mut cfg = cfg.clone();
+    cfg.run.duration_s = Some(60.0);
+    let plant = Plant::default();
+    let followers = cfg.topology.rovers.len() - 1;
+    let one = |seed: u64| {
+        let mut c = cfg.clone();
+        c.run.seed = seed;
+        // Keep the optimiser from dropping the work.
+        std::hint::black_box(run_episode(&c, &plant));
+    };
+    // Warm up.
+    one(0);
+    let report = |threads: usize, episodes: u64, wall: Duration| {
+        let wall_s = wall.as_secs_f64();
+        let eps = episodes as f64 / wall_s;
+        EpisodeBench {
+            followers,
+            episode_s: 60.0,
+            threads,
+            episodes,
+            wall_s,
+            episodes_per_s: eps,
+            real_time_factor: eps * 60.0,
+            us_per_episode: 1e6 / eps,
+        }
+    };
+    let mut out = Vec::new();
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed() < min_wall {
+        one(n);
+        n += 1;
+    }
+    out.push(report(1, n, start.elapsed()));
+
+    let threads = rayon::current_num_threads();
+    let batch = (n.max(1) * threads as u64).max(threads as u64);
+    let start = Instant::now();
+    let mut total = 0u64;
+    while start.elapsed() < min_wall {
+        (total..total + batch).into_par_iter().for_each(one);
+        total += batch;
+    }
+    out.push(report(threads, total, start.elapsed()));
+    out
+}
+
+pub fn table(rows: &[EpisodeBench]) -> String {
+    let mut s = format!(
+        "{:<8} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12}\n",
+        "threads", "followers", "episodes", "wall s", "episodes/s", "real-time x", "us/episode"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<8} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1}\n",
+            r.threads,
+            r.followers,
+            r.episodes,
+            r.wall_s,
+            r.episodes_per_s,
+            r.real_time_factor,
+            r.us_per_episode
+        ));
+    }
+    s
+}

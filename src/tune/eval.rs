@@ -1,0 +1,148 @@
+//! Evaluation over many seeds: episodes on all cores, described per follower.
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::episode::{run_episode, EpisodeResult, Plant};
+use super::stats::Describe;
+use crate::config::Config;
+
+/// Per follower, over all episodes.
+#[derive(Debug, Clone, Serialize)]
+pub struct FollowerSummary {
+    pub rover: String,
+    pub position: usize,
+    /// Percentages of each episode.
+    pub in_band_pct: Describe,
+    pub too_far_pct: Describe,
+    pub too_close_pct: Describe,
+    pub min_distance: Describe,
+    pub spacing_rms: Describe,
+    /// Episodes with any tick too close.
+    pub episodes_too_close: usize,
+    /// 5th percentile of the in-band percentage.
+    pub in_band_p5: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Evaluation {
+    pub seeds: (u64, u64),
+    pub episodes: usize,
+    pub duration_s: f64,
+    pub scenario: Option<String>,
+    pub perturbed: bool,
+    pub followers: Vec<FollowerSummary>,
+}
+
+/// Runs one episode per seed in `seeds` (inclusive) on all cores; `plant` gives each seed's plant.
+pub fn evaluate(
+    cfg: &Config,
+    seeds: (u64, u64),
+    plant: &(dyn Fn(u64) -> Plant + Sync),
+) -> Vec<EpisodeResult> {
+    (seeds.0..=seeds.1)
+        .into_par_iter()
+        .map(|seed| {
+            let mut c = cfg.clone();
+            c.run.seed = seed;
+            run_episode(&c, &plant(seed))
+        })
+        .collect()
+}
+
+pub fn summarize(
+    cfg: &Config,
+    seeds: (u64, u64),
+    results: &[EpisodeResult],
+    perturbed: bool,
+) -> Evaluation {
+    let n = results.first().map_or(0, |r| r.followers.len());
+    let followers = (0..n)
+        .map(|i| {
+            let col = |f: &dyn Fn(&super::FollowerResult) -> f64| -> Vec<f64> {
+                results
+                    .iter()
+                    .filter_map(|r| r.followers.get(i))
+                    .map(f)
+                    .collect()
+            };
+            let in_band = col(&|f| 100.0 * f.in_band);
+            let mut sorted = in_band.clone();
+            sorted.sort_by(f64::total_cmp);
+            let empty = Describe::EMPTY;
+            let first = &results[0].followers[i];
+            FollowerSummary {
+                rover: first.rover.clone(),
+                position: first.position,
+                in_band_pct: Describe::of(&in_band).unwrap_or(empty),
+                too_far_pct: Describe::of(&col(&|f| 100.0 * f.too_far)).unwrap_or(empty),
+                too_close_pct: Describe::of(&col(&|f| 100.0 * f.too_close)).unwrap_or(empty),
+                min_distance: Describe::of(&col(&|f| f.min_distance)).unwrap_or(empty),
+                spacing_rms: Describe::of(&col(&|f| f.spacing_rms)).unwrap_or(empty),
+                episodes_too_close: results
+                    .iter()
+                    .filter(|r| r.followers.get(i).is_some_and(|f| f.too_close > 0.0))
+                    .count(),
+                in_band_p5: super::stats::quantile(&sorted, 0.05),
+            }
+        })
+        .collect();
+    Evaluation {
+        seeds,
+        episodes: results.len(),
+        duration_s: cfg.run.duration_s.unwrap_or(60.0),
+        scenario: cfg.scenario.as_ref().map(|s| s.name.clone()),
+        perturbed,
+        followers,
+    }
+}
+
+/// The table of the original report's Figures 3 and 4, per follower.
+pub fn table(e: &Evaluation) -> String {
+    let mut s = format!(
+        "{} episodes of {} s, seeds {}..{}{}{}\n",
+        e.episodes,
+        e.duration_s,
+        e.seeds.0,
+        e.seeds.1,
+        e.scenario
+            .as_ref()
+            .map(|n| format!(", scenario {n}"))
+            .unwrap_or_default(),
+        if e.perturbed { ", perturbed plant" } else { "" }
+    );
+    s.push_str(&format!(
+        "{:<11} {:<12} {:>6} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}\n",
+        "follower", "", "count", "mean", "std", "min", "25%", "50%", "75%", "max"
+    ));
+    for f in &e.followers {
+        for (i, (name, d)) in [
+            ("in band %", &f.in_band_pct),
+            ("too far %", &f.too_far_pct),
+            ("too close %", &f.too_close_pct),
+            ("min dist", &f.min_distance),
+            ("spacing rms", &f.spacing_rms),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            s.push_str(&format!(
+                "{:<11} {:<12} {:>6} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}\n",
+                if i == 0 { f.rover.as_str() } else { "" },
+                name,
+                d.count,
+                d.mean,
+                d.std,
+                d.min,
+                d.p25,
+                d.p50,
+                d.p75,
+                d.max
+            ));
+        }
+        s.push_str(&format!(
+            "{:<11} in band 5th percentile {:.2} %, episodes ever too close: {}\n",
+            "", f.in_band_p5, f.episodes_too_close
+        ));
+    }
+    s
+}
