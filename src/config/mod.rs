@@ -349,7 +349,7 @@ mod tests {
     fn bad_law() {
         assert_eq!(
             err("[control]\nlaw = \"magic\"\n"),
-            "test.toml: control.law = \"magic\": must be \"seed\""
+            "test.toml: control.law = \"magic\": must be \"seed\" or \"predictive\""
         );
     }
 

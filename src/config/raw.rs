@@ -83,6 +83,30 @@ pub struct RawControl {
     pub period_ms: Option<f64>,
     pub law: Option<String>,
     pub seed: Option<RawSeedGains>,
+    pub predictive: Option<RawPredictiveGains>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPredictiveGains {
+    pub k_e: Option<f64>,
+    pub k_v: Option<f64>,
+    pub k_i: Option<f64>,
+    pub i_max: Option<f64>,
+    pub t_v: Option<f64>,
+    pub k_theta: Option<f64>,
+    pub k_i_theta: Option<f64>,
+    pub i_theta_max: Option<f64>,
+    pub alpha: Option<f64>,
+    pub beta: Option<f64>,
+    pub kappa: Option<f64>,
+    pub lookahead_s: Option<f64>,
+    pub top_speed: Option<f64>,
+    pub tau_up_s: Option<f64>,
+    pub tau_down_s: Option<f64>,
+    pub yaw_gain_dps: Option<f64>,
+    pub yaw_half_speed: Option<f64>,
+    pub dead_time_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -1,10 +1,12 @@
 //! Control laws: pure `step(observation) -> command` functions, no I/O and no clocks.
 pub mod frame;
+pub mod predictive;
 pub mod seed;
 
 use crate::config::LawConfig;
 
 pub use frame::{leader_in_follower_frame, FrameView};
+pub use predictive::{PredictiveGains, PredictiveLaw};
 pub use seed::SeedLaw;
 
 /// What a Supervisor knows at one tick.
@@ -64,6 +66,7 @@ pub struct Output {
 #[derive(Debug, Clone)]
 pub enum Controller {
     Seed(SeedLaw),
+    Predictive(PredictiveLaw),
 }
 
 impl Controller {
@@ -71,6 +74,9 @@ impl Controller {
     pub fn new(law: &LawConfig, optimal: f64, period_s: f64) -> Self {
         match law {
             LawConfig::Seed(g) => Controller::Seed(SeedLaw::new(*g, optimal, period_s)),
+            LawConfig::Predictive(g) => {
+                Controller::Predictive(PredictiveLaw::new(*g, optimal, period_s))
+            }
         }
     }
 
@@ -78,6 +84,7 @@ impl Controller {
     pub fn step(&mut self, obs: &Observation) -> Output {
         match self {
             Controller::Seed(law) => law.step(obs),
+            Controller::Predictive(law) => law.step(obs),
         }
     }
 
@@ -85,6 +92,7 @@ impl Controller {
     pub fn reset(&mut self) {
         match self {
             Controller::Seed(law) => law.reset(),
+            Controller::Predictive(law) => law.reset(),
         }
     }
 }

@@ -81,6 +81,18 @@ impl GainColumns {
                 follower_wheel_radius: g.wheel_radius,
                 follower_axle_length: g.axle_length,
             },
+            // The columns are the seed law's; other laws leave them empty (NaN).
+            LawConfig::Predictive(_) => GainColumns {
+                proportional_gain: f64::NAN,
+                integral_gain: f64::NAN,
+                derivative_gain: f64::NAN,
+                logistic_function_mid: f64::NAN,
+                logistic_function_growth_rate: f64::NAN,
+                lin_val_err_deriv_coeff: f64::NAN,
+                v_max: f64::NAN,
+                follower_wheel_radius: f64::NAN,
+                follower_axle_length: f64::NAN,
+            },
         }
     }
 }

@@ -1,0 +1,349 @@
+//! The predictive law: feed-forward of the leader's motion, model inversion of the rover's
+//! heavy momentum and dead time, reverse power to brake, and integrals that cannot wind up.
+//!
+//! See docs/control.md for the equations.
+use super::{frame, Command, Diagnostics, Observation, Output};
+
+/// Gains of the predictive law and the nominal plant it inverts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictiveGains {
+    /// Desired speed per unit of spacing error, 1/s.
+    pub k_e: f64,
+    /// Desired speed per unit/s of closing rate (damping), dimensionless.
+    pub k_v: f64,
+    /// Integral of the spacing error, 1/s^2; the integral is clamped to +-`i_max`.
+    pub k_i: f64,
+    pub i_max: f64,
+    /// Time constant of the commanded speed response, s.
+    pub t_v: f64,
+    /// Desired yaw rate per degree of bearing, 1/s.
+    pub k_theta: f64,
+    /// Integral of the bearing (absorbs yaw-gain mismatch), 1/s^2, clamped to +-`i_theta_max` deg/s.
+    pub k_i_theta: f64,
+    pub i_theta_max: f64,
+    /// Alpha-beta filter of the leader's position fixes.
+    pub alpha: f64,
+    pub beta: f64,
+    /// Weight of the GPS in the follower's own speed estimate, per tick.
+    pub kappa: f64,
+    /// How far ahead of its last fix the leader is pursued, s.
+    pub lookahead_s: f64,
+    // The nominal plant, as the law believes it to be.
+    pub top_speed: f64,
+    pub tau_up_s: f64,
+    pub tau_down_s: f64,
+    pub yaw_gain_dps: f64,
+    pub yaw_half_speed: f64,
+    pub dead_time_s: f64,
+}
+
+impl Default for PredictiveGains {
+    fn default() -> Self {
+        Self {
+            k_e: 0.5,
+            k_v: 0.6,
+            k_i: 0.05,
+            i_max: 2.0,
+            t_v: 1.0,
+            k_theta: 1.5,
+            k_i_theta: 0.2,
+            i_theta_max: 3.0,
+            alpha: 0.5,
+            beta: 0.2,
+            kappa: 0.2,
+            lookahead_s: 0.2,
+            top_speed: 4.4,
+            tau_up_s: 4.5,
+            tau_down_s: 7.0,
+            yaw_gain_dps: 0.12,
+            yaw_half_speed: 3.5,
+            dead_time_s: 0.1,
+        }
+    }
+}
+
+/// Alpha-beta tracker of a leader's position from its fixes.
+#[derive(Debug, Clone, Copy, Default)]
+struct Track {
+    /// Last fix as received, to spot new ones (the Leader's GPS repeats between refreshes).
+    last_fix: Option<(f64, f64)>,
+    last_t: f64,
+    x: f64,
+    z: f64,
+    vx: f64,
+    vz: f64,
+}
+
+impl Track {
+    fn update(&mut self, fx: f64, fz: f64, t: f64, alpha: f64, beta: f64) {
+        match self.last_fix {
+            None => {
+                *self = Track {
+                    last_fix: Some((fx, fz)),
+                    last_t: t,
+                    x: fx,
+                    z: fz,
+                    vx: 0.0,
+                    vz: 0.0,
+                };
+            }
+            Some(f) if f == (fx, fz) => {}
+            Some(_) => {
+                let dt = t - self.last_t;
+                if dt <= 0.0 {
+                    return;
+                }
+                let (px, pz) = (self.x + self.vx * dt, self.z + self.vz * dt);
+                let (rx, rz) = (fx - px, fz - pz);
+                self.x = px + alpha * rx;
+                self.z = pz + alpha * rz;
+                self.vx += beta / dt * rx;
+                self.vz += beta / dt * rz;
+                self.last_fix = Some((fx, fz));
+                self.last_t = t;
+            }
+        }
+    }
+
+    /// Estimated position `ahead_s` after the last fix's time.
+    fn at(&self, t: f64) -> (f64, f64) {
+        let dt = t - self.last_t;
+        (self.x + self.vx * dt, self.z + self.vz * dt)
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct PredictiveLaw {
+    g: PredictiveGains,
+    optimal: f64,
+    dt: f64,
+    leader: Track,
+    /// The follower's speed estimate, units/s.
+    speed: f64,
+    last_own: Option<(f64, f64)>,
+    /// Average wheel power sent in recent ticks, newest last, for the dead-time model.
+    power_history: [f64; 8],
+    i_e: f64,
+    i_theta: f64,
+}
+
+impl PredictiveLaw {
+    pub fn new(g: PredictiveGains, optimal: f64, dt: f64) -> Self {
+        Self {
+            g,
+            optimal,
+            dt,
+            leader: Track::default(),
+            speed: 0.0,
+            last_own: None,
+            power_history: [0.0; 8],
+            i_e: 0.0,
+            i_theta: 0.0,
+        }
+    }
+
+    pub fn reset(&mut self) {
+        *self = Self::new(self.g, self.optimal, self.dt);
+    }
+
+    pub fn gains(&self) -> &PredictiveGains {
+        &self.g
+    }
+
+    fn steady_speed(&self, power: f64) -> f64 {
+        power.signum() * self.g.top_speed * (power.abs() / 100.0).sqrt()
+    }
+
+    /// The power whose steady speed is `v` (inverse of `steady_speed`), clamped.
+    fn power_for(&self, v: f64) -> f64 {
+        let r = (v / self.g.top_speed).clamp(-1.0, 1.0);
+        100.0 * r * r.abs()
+    }
+
+    /// The power in effect now: the one sent a dead time ago.
+    fn applied_power(&self) -> f64 {
+        let ticks = (self.g.dead_time_s / self.dt).round() as usize;
+        let n = self.power_history.len();
+        self.power_history[n - 1 - ticks.min(n - 1)]
+    }
+
+    pub fn step(&mut self, obs: &Observation) -> Output {
+        let g = self.g;
+        let dt = self.dt;
+        let t = obs.now_s;
+
+        // Own speed: the rover model run on the powers in effect, corrected by GPS.
+        let p_now = self.applied_power();
+        let target = self.steady_speed(p_now);
+        let tau = if target.abs() > self.speed.abs() && target * self.speed >= 0.0 {
+            g.tau_up_s
+        } else {
+            g.tau_down_s
+        };
+        self.speed += (target - self.speed) * (dt / tau);
+        let h = obs.follower_heading_deg.to_radians();
+        let (hs, hc) = h.sin_cos();
+        if let Some((px, pz)) = self.last_own {
+            let along = ((obs.follower_x - px) * hs + (obs.follower_z - pz) * hc) / dt;
+            self.speed += g.kappa * (along - self.speed);
+        }
+        self.last_own = Some((obs.follower_x, obs.follower_z));
+
+        // The leader: tracked from its fixes, pursued slightly ahead of the last one.
+        self.leader
+            .update(obs.leader_x, obs.leader_z, t, g.alpha, g.beta);
+        let (lx, lz) = self.leader.at(t + g.lookahead_s);
+
+        // Spacing on the fix as the band counts it; closing rate from both velocities.
+        let view = frame::leader_in_follower_frame(
+            obs.follower_x,
+            obs.follower_z,
+            obs.follower_heading_deg,
+            obs.leader_x,
+            obs.leader_z,
+        );
+        let e = view.distance - self.optimal;
+        let (ux, uz) = if view.distance > 1e-9 {
+            (
+                (obs.leader_x - obs.follower_x) / view.distance,
+                (obs.leader_z - obs.follower_z) / view.distance,
+            )
+        } else {
+            (hs, hc)
+        };
+        let v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
+        let v_own_los = self.speed * (hs * ux + hc * uz);
+        let e_rate = v_lead_los - v_own_los;
+        // Where the spacing will be when this command takes effect.
+        let e_pred = e + e_rate * g.dead_time_s;
+
+        // Speed wanted along the heading; the integral stops growing while it saturates.
+        let cos_b = (hs * ux + hc * uz).max(0.2);
+        let i_next = (self.i_e + e_pred * dt).clamp(-g.i_max, g.i_max);
+        let v_des_los = v_lead_los + g.k_e * e_pred + g.k_v * e_rate + g.k_i * i_next;
+        let v_des = (v_des_los / cos_b).clamp(-g.top_speed, g.top_speed);
+        // Accelerate toward it within t_v, inverting the first-order lag.
+        let a_des = (v_des - self.speed) / g.t_v;
+        let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
+            g.tau_up_s
+        } else {
+            g.tau_down_s
+        };
+        let v_ss = self.speed + tau_a * a_des;
+        let power = self.power_for(v_ss);
+        if power.abs() < 100.0 {
+            self.i_e = i_next;
+        }
+
+        // Heading: toward the predicted leader, yaw rate inverted through the yaw gain.
+        let pursuit = frame::leader_in_follower_frame(
+            obs.follower_x,
+            obs.follower_z,
+            obs.follower_heading_deg,
+            lx,
+            lz,
+        );
+        let theta_deg = pursuit.theta_rad.to_degrees();
+        let i_theta_next =
+            (self.i_theta + g.k_i_theta * theta_deg * dt).clamp(-g.i_theta_max, g.i_theta_max);
+        let omega_dps = g.k_theta * theta_deg + i_theta_next;
+        let yaw_gain = g.yaw_gain_dps / (1.0 + self.speed.abs() / g.yaw_half_speed);
+        let diff = (omega_dps / yaw_gain).clamp(-200.0, 200.0);
+        if diff.abs() < 200.0 {
+            self.i_theta = i_theta_next;
+        }
+        // Steering first: the common power gives way when a wheel would saturate.
+        let room = 100.0 - diff.abs() / 2.0;
+        let common = power.clamp(-room, room);
+        let command = Command {
+            left: to_power(common + diff / 2.0),
+            right: to_power(common - diff / 2.0),
+        };
+        self.power_history.rotate_left(1);
+        let n = self.power_history.len();
+        self.power_history[n - 1] = f64::from(command.left + command.right) / 2.0;
+        Output {
+            command,
+            diag: Diagnostics {
+                leader_follower_x: view.x,
+                leader_follower_z: view.z,
+                theta_rad: pursuit.theta_rad,
+                distance: view.distance,
+                linear_error: e,
+                v_without_angle: v_des,
+                v: self.speed,
+                omega: omega_dps,
+            },
+        }
+    }
+}
+
+fn to_power(x: f64) -> i32 {
+    if x.is_nan() {
+        return 0;
+    }
+    x.clamp(-100.0, 100.0).round_ties_even() as i32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs(fz: f64, lz: f64, t: f64) -> Observation {
+        Observation {
+            follower_z: fz,
+            leader_z: lz,
+            now_s: t,
+            ..Observation::default()
+        }
+    }
+
+    #[test]
+    fn too_far_speeds_up_too_close_brakes() {
+        let mut far = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        let c = far.step(&obs(0.0, 16.0, 0.0)).command;
+        assert!(c.left > 0 && c.left == c.right, "{c:?}");
+        let mut near = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        // Moving at 3 u/s toward a leader at 11 units: brake with reverse power.
+        let mut c = Command::default();
+        for k in 0..5 {
+            let t = k as f64 * 0.1;
+            c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).command;
+        }
+        assert!(c.left < 0 && c.right < 0, "{c:?}");
+    }
+
+    #[test]
+    fn leader_to_the_right_turns_clockwise() {
+        let mut l = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        let c = l
+            .step(&Observation {
+                leader_x: 5.0,
+                leader_z: 13.0,
+                ..Observation::default()
+            })
+            .command;
+        assert!(c.left > c.right, "{c:?}");
+    }
+
+    #[test]
+    fn tracker_learns_a_constant_velocity() {
+        let mut tr = Track::default();
+        for k in 0..40 {
+            let t = k as f64 * 0.25;
+            tr.update(2.0 * t, 1.0 + t, t, 0.5, 0.2);
+        }
+        assert!((tr.vx - 2.0).abs() < 0.01 && (tr.vz - 1.0).abs() < 0.01, "{tr:?}");
+        let (x, _) = tr.at(10.0);
+        assert!((x - 20.0).abs() < 0.05);
+    }
+
+    #[test]
+    fn reset_forgets_everything() {
+        let mut l = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        let first = l.step(&obs(0.0, 16.0, 0.0));
+        l.step(&obs(0.1, 16.2, 0.1));
+        l.reset();
+        assert_eq!(l.step(&obs(0.0, 16.0, 0.0)), first);
+    }
+}
