@@ -274,6 +274,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 report.out_dir.join("records").display()
             );
             print!("{}", record::summary_table(&report.rows));
+            print!("{}", record::timing_table(&report.rows));
             Ok(())
         }
         Command::Eval {

@@ -9,6 +9,7 @@
 //! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
 //! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
 //! - [`record`]: per-tick CSV and the run summary.
+//! - [`metrics`]: what the daemon measures about itself (histograms, Prometheus, JSON).
 //! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
 //! - [`cli`]: the `convoy` command line.
 pub mod board;
@@ -16,6 +17,7 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod metrics;
 pub mod record;
 pub mod sim;
 pub mod supervisor;

@@ -9,6 +9,7 @@ use crate::board::{Board, Pose, SlotWriter};
 use crate::config::{Band, BandState, Config, RoverId};
 use crate::control::{Command, Controller, Diagnostics, Observation};
 use crate::daemon::link::{Link, LinkError};
+use crate::metrics::{CommandTiming, FollowerMetrics};
 use crate::record::{GainColumns, RecordError, Recorder, SummaryRow, Tally, TickRow};
 use crate::wire::{Action, Request};
 
@@ -242,6 +243,11 @@ pub struct Supervisor {
     sampled: Option<(Pose, f64)>,
     gps: Request,
     compass: Request,
+    /// Timing figures for the summary and the metrics endpoint; `None` in the tuner's
+    /// episodes, which send no commands.
+    metrics: Option<Arc<FollowerMetrics>>,
+    /// When this tick's own pose request went out (run clock ns), for the tick latency.
+    tick_started_ns: Option<u64>,
 }
 
 impl Supervisor {
@@ -266,7 +272,37 @@ impl Supervisor {
             sampled: None,
             gps: Request::call(spec.name.clone(), Action::Gps),
             compass: Request::call(spec.name.clone(), Action::GetCompass),
+            metrics: None,
+            tick_started_ns: None,
         }
+    }
+
+    /// The rover this Supervisor drives.
+    pub fn id(&self) -> RoverId {
+        self.writer.id()
+    }
+
+    /// The rover it follows.
+    pub fn leader(&self) -> RoverId {
+        self.leader
+    }
+
+    pub fn leader_name(&self) -> &str {
+        &self.leader_name
+    }
+
+    /// The leader's latest pose on the board.
+    pub fn leader_pose(&self) -> Option<Pose> {
+        self.board.read(self.leader)
+    }
+
+    /// From now on every command is timed into `metrics`.
+    pub fn attach_metrics(&mut self, metrics: Arc<FollowerMetrics>) {
+        self.metrics = Some(metrics);
+    }
+
+    pub fn metrics(&self) -> Option<&Arc<FollowerMetrics>> {
+        self.metrics.as_ref()
     }
 
     pub fn name(&self) -> &str {
@@ -283,6 +319,7 @@ impl Supervisor {
     /// Supervisor sees it as early as possible.
     pub fn sample(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         self.sampled = None;
+        self.tick_started_ns = Some(clock.now().ns);
         let gps = link.request(&self.gps)?;
         let now = clock.now();
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
@@ -317,6 +354,14 @@ impl Supervisor {
         let leader = self.board.read(self.leader);
         let decision = self.decide(leader, clock.now());
         link.send(&set_power(&self.name, decision.command))?;
+        if let Some(m) = &self.metrics {
+            m.on_command(&CommandTiming {
+                tick_started_ns: self.tick_started_ns.take(),
+                sent_ns: clock.now().ns,
+                leader_sampled_ns: decision.tick.map(|d| d.leader.sampled_ns),
+                outcome: decision.tick.map(|d| (d.diag.distance, d.state)),
+            });
+        }
         if let (Some(d), true) = (decision.tick, self.recorder.is_some()) {
             let row = self.row(&d);
             if let Some(r) = self.recorder.as_mut() {
@@ -438,17 +483,19 @@ impl Supervisor {
         } else {
             0.0
         };
-        (
-            SummaryRow::new(
-                &self.name,
-                &self.leader_name,
-                &self.tally,
-                min,
-                self.spacing_rms(),
-                self.gains,
-            ),
-            flushed,
-        )
+        let row = SummaryRow::new(
+            &self.name,
+            &self.leader_name,
+            &self.tally,
+            min,
+            self.spacing_rms(),
+            self.gains,
+        );
+        let row = match &self.metrics {
+            Some(m) => row.with_timing(&m.snapshot()),
+            None => row,
+        };
+        (row, flushed)
     }
 }
 

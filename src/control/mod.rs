@@ -62,8 +62,10 @@ pub struct Output {
     pub diag: Diagnostics,
 }
 
-/// A control law chosen by the config.
+/// A control law chosen by the config. One per Supervisor, living for the whole run, so
+/// the size difference between the variants does not matter.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum Controller {
     Seed(SeedLaw),
     Predictive(PredictiveLaw),

@@ -333,7 +333,10 @@ mod tests {
             let t = k as f64 * 0.25;
             tr.update(2.0 * t, 1.0 + t, t, 0.5, 0.2);
         }
-        assert!((tr.vx - 2.0).abs() < 0.01 && (tr.vz - 1.0).abs() < 0.01, "{tr:?}");
+        assert!(
+            (tr.vx - 2.0).abs() < 0.01 && (tr.vz - 1.0).abs() < 0.01,
+            "{tr:?}"
+        );
         let (x, _) = tr.at(10.0);
         assert!((x - 20.0).abs() < 0.05);
     }

@@ -17,6 +17,7 @@ use tracing::{error, info, warn};
 
 use crate::board::Board;
 use crate::config::{Config, RoverId, SimMode, Threading};
+use crate::metrics::Registry;
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions, PHYSICS_STEP_S};
 use crate::supervisor::{Clock, LeaderObserver, RunClock, StepClock, Supervisor, TickError};
@@ -167,6 +168,10 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
             Supervisor::new(cfg, spec.id, writer, Some(recorder)),
         ));
     }
+    let _registry = Arc::new(Registry::attach(
+        cfg,
+        supervisors.iter_mut().map(|(_, s)| s),
+    ));
 
     let mut observer = LeaderObserver::new(cfg, leader_writer);
     let leader_addr = addr_of(RoverId(0));

@@ -3,9 +3,10 @@ use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{BandState, LawConfig};
+use crate::metrics::FollowerSnapshot;
 
 /// One control tick of one follower. The original recorder's columns come first, under
 /// their original names, so the original analysis scripts read these files unchanged.
@@ -103,6 +104,8 @@ pub enum RecordError {
     Create { path: PathBuf, source: io::Error },
     #[error("cannot write {path}: {source}")]
     Write { path: PathBuf, source: csv::Error },
+    #[error("cannot read {path}: {source}")]
+    Read { path: PathBuf, source: csv::Error },
 }
 
 /// Writes one follower's ticks to `DIR/records/<rover>.csv`.
@@ -186,7 +189,7 @@ impl Tally {
 }
 
 /// One row of `summary.csv`: a follower's whole run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SummaryRow {
     pub rover: String,
     pub leader: String,
@@ -205,6 +208,24 @@ pub struct SummaryRow {
     pub logistic_function_growth_rate: f64,
     pub lin_val_err_deriv_coeff: f64,
     pub v_max: f64,
+    // Timing, on the run clock (wall in real time, simulated in lockstep); 0 without metrics.
+    /// Commands sent (`setLRPower`), the final stop excluded.
+    pub commands: u64,
+    /// Command intervals longer than 1.5 control periods.
+    pub deadline_misses: u64,
+    /// Commands that stopped the follower because its own or its leader's pose was missing.
+    pub stale_stops: u64,
+    pub command_interval_p50_ms: f64,
+    pub command_interval_p99_ms: f64,
+    pub command_interval_max_ms: f64,
+    /// Command sent minus the leader's pose sampled: the chain lag.
+    pub leader_pose_age_p50_ms: f64,
+    pub leader_pose_age_p99_ms: f64,
+    pub leader_pose_age_max_ms: f64,
+    /// Own pose request sent to command sent.
+    pub tick_latency_p50_ms: f64,
+    pub tick_latency_p99_ms: f64,
+    pub tick_latency_max_ms: f64,
 }
 
 impl SummaryRow {
@@ -232,8 +253,50 @@ impl SummaryRow {
             logistic_function_growth_rate: gains.logistic_function_growth_rate,
             lin_val_err_deriv_coeff: gains.lin_val_err_deriv_coeff,
             v_max: gains.v_max,
+            commands: 0,
+            deadline_misses: 0,
+            stale_stops: 0,
+            command_interval_p50_ms: 0.0,
+            command_interval_p99_ms: 0.0,
+            command_interval_max_ms: 0.0,
+            leader_pose_age_p50_ms: 0.0,
+            leader_pose_age_p99_ms: 0.0,
+            leader_pose_age_max_ms: 0.0,
+            tick_latency_p50_ms: 0.0,
+            tick_latency_p99_ms: 0.0,
+            tick_latency_max_ms: 0.0,
         }
     }
+
+    /// The same row with the timing columns filled from a follower's metrics.
+    pub fn with_timing(self, m: &FollowerSnapshot) -> Self {
+        let (c, a, l) = (m.command_interval, m.leader_pose_age, m.tick_latency);
+        SummaryRow {
+            commands: m.commands,
+            deadline_misses: m.deadline_misses,
+            stale_stops: m.stale_stops,
+            command_interval_p50_ms: c.p50_ms,
+            command_interval_p99_ms: c.p99_ms,
+            command_interval_max_ms: c.max_ms,
+            leader_pose_age_p50_ms: a.p50_ms,
+            leader_pose_age_p99_ms: a.p99_ms,
+            leader_pose_age_max_ms: a.max_ms,
+            tick_latency_p50_ms: l.p50_ms,
+            tick_latency_p99_ms: l.p99_ms,
+            tick_latency_max_ms: l.max_ms,
+            ..self
+        }
+    }
+}
+
+/// Reads a `summary.csv` back (the benchmarks read their runs' summaries).
+pub fn read_summary(path: &Path) -> Result<Vec<SummaryRow>, RecordError> {
+    let err = |source: csv::Error| RecordError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut r = csv::Reader::from_path(path).map_err(err)?;
+    r.deserialize().map(|row| row.map_err(err)).collect()
 }
 
 pub fn write_summary(path: &Path, rows: &[SummaryRow]) -> Result<(), RecordError> {
@@ -270,6 +333,45 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
             r.min_distance
         ));
     }
+    s
+}
+
+/// The timing table printed after the band table: p50 / p99 / max per follower, ms.
+pub fn timing_table(rows: &[SummaryRow]) -> String {
+    let mut s = format!(
+        "{:<12} {:>22} {:>22} {:>22} {:>8} {:>7}\n",
+        "follower",
+        "cmd interval p50/p99/max",
+        "leader age p50/p99/max",
+        "tick lat p50/p99/max",
+        "commands",
+        "misses"
+    );
+    let three = |a: f64, b: f64, c: f64| format!("{a:.1}/{b:.1}/{c:.1}");
+    for r in rows {
+        s.push_str(&format!(
+            "{:<12} {:>22} {:>22} {:>22} {:>8} {:>7}\n",
+            r.rover,
+            three(
+                r.command_interval_p50_ms,
+                r.command_interval_p99_ms,
+                r.command_interval_max_ms
+            ),
+            three(
+                r.leader_pose_age_p50_ms,
+                r.leader_pose_age_p99_ms,
+                r.leader_pose_age_max_ms
+            ),
+            three(
+                r.tick_latency_p50_ms,
+                r.tick_latency_p99_ms,
+                r.tick_latency_max_ms
+            ),
+            r.commands,
+            r.deadline_misses
+        ));
+    }
+    s.push_str("(ms, on the run clock: wall time in real time, simulated time in lockstep)\n");
     s
 }
 
@@ -313,5 +415,10 @@ mod tests {
             "{text}"
         );
         assert!(summary_table(&rows).contains("Rover"));
+        assert_eq!(read_summary(&path).unwrap(), rows);
+        assert!(text.lines().next().unwrap().ends_with(
+            "v_max,commands,deadline_misses,stale_stops,command_interval_p50_ms,command_interval_p99_ms,command_interval_max_ms,leader_pose_age_p50_ms,leader_pose_age_p99_ms,leader_pose_age_max_ms,tick_latency_p50_ms,tick_latency_p99_ms,tick_latency_max_ms"
+        ));
+        assert!(timing_table(&rows).contains("Rover"));
     }
 }
