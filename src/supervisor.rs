@@ -48,6 +48,12 @@ impl RunClock {
     pub fn tick_at(&self, k: u64) -> Instant {
         self.start + self.period_wall().mul_f64(k as f64)
     }
+    /// Tick `k` as `Stamp::ns` counts it: ns since the run started.
+    pub fn tick_ns(&self, k: u64) -> u64 {
+        self.tick_at(k)
+            .saturating_duration_since(self.start)
+            .as_nanos() as u64
+    }
 }
 
 impl Clock for RunClock {

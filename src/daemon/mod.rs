@@ -3,6 +3,7 @@
 //! Two schedules. Real time: every thread ticks on one wall-clock schedule. Lockstep: a
 //! coordinator tells every thread to sample, then to act, then advances the world with
 //! `World,step(n)`, so a run is a pure function of the config and the seed.
+pub mod doorbell;
 pub mod link;
 
 use std::net::SocketAddr;
@@ -17,11 +18,12 @@ use tracing::{error, info, warn};
 
 use crate::board::Board;
 use crate::config::{Config, RoverId, SimMode, Threading};
-use crate::metrics::Registry;
+use crate::metrics::{FollowerMetrics, Registry};
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions, PHYSICS_STEP_S};
 use crate::supervisor::{Clock, LeaderObserver, RunClock, StepClock, Supervisor, TickError};
 use crate::wire::{Action, Request, WORLD_INSTANCE};
+use doorbell::Doorbells;
 use link::{Link, LinkError};
 
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +56,14 @@ pub struct RunReport {
 
 /// How long to keep trying to reach an external simulator at start-up.
 const CONNECT_FOR: Duration = Duration::from_secs(5);
+
+/// Stack of every daemon thread. Set explicitly so that 257 threads stay small: a tick
+/// needs a few KiB, the default would reserve 2 MiB each.
+pub const THREAD_STACK_BYTES: usize = 256 * 1024;
+
+/// In step, a Supervisor waits for its leader's pose of this tick at most this share of a
+/// period past the tick instant, then acts on the latest pose it has.
+pub const IN_STEP_WAIT_SHARE: f64 = 0.2;
 
 /// One thing a thread drives on its socket. Few exist and they live for the whole run,
 /// so the size difference between the variants does not matter.
@@ -95,6 +105,44 @@ impl Worker {
                 Unit::Observer(o) => o.tick(l, clock),
                 Unit::Supervisor(s) => s.tick(l, clock),
             });
+        }
+    }
+
+    /// Real time, threaded: sample at the tick instant and ring this rover's doorbell, then
+    /// wait (at most `IN_STEP_WAIT_SHARE` of a period past the tick) until the leader's
+    /// slot holds a pose sampled in this tick, and act on it. Every thread of a chain
+    /// samples at the same instant, so Supervisor[i+1] acts on Follower[i]'s pose of this
+    /// tick as soon as it is published: no wave that waits hop by hop, no pose a period old.
+    fn tick_in_step(&mut self, clock: &RunClock, k: u64, bells: &Doorbells) {
+        let tick_ns = clock.tick_ns(k);
+        let deadline = clock.tick_at(k) + clock.period_wall().mul_f64(IN_STEP_WAIT_SHARE);
+        for u in self.units.iter_mut() {
+            match u {
+                Unit::Observer(o) => {
+                    with_link(&mut self.link, self.addr, &mut |l| o.tick(l, clock));
+                    // The Leader is always slot 0.
+                    bells.ring(RoverId(0));
+                }
+                Unit::Supervisor(s) => {
+                    let metrics = s.metrics().cloned();
+                    let mut sampled = false;
+                    with_link_noting(&mut self.link, self.addr, metrics.as_ref(), &mut |l| {
+                        let r = s.sample(l, clock);
+                        sampled = r.is_ok();
+                        r
+                    });
+                    bells.ring(s.id());
+                    if !sampled {
+                        continue;
+                    }
+                    bells.wait_until(s.leader(), deadline, || {
+                        s.leader_pose().is_some_and(|p| p.sampled_ns >= tick_ns)
+                    });
+                    with_link_noting(&mut self.link, self.addr, metrics.as_ref(), &mut |l| {
+                        s.act(l, clock)
+                    });
+                }
+            }
         }
     }
 
@@ -264,6 +312,7 @@ fn spawn<T: Send + 'static>(
 ) -> Result<(String, JoinHandle<T>), DaemonError> {
     std::thread::Builder::new()
         .name(name.clone())
+        .stack_size(THREAD_STACK_BYTES)
         .spawn(body)
         .map(|h| (name.clone(), h))
         .map_err(|source| DaemonError::Thread { name, source })
@@ -298,11 +347,21 @@ fn run_real_time(
         period_s: cfg.control.period_s,
     };
     let stop = Arc::new(AtomicBool::new(false));
+    // Threaded Supervisors sample in step; the sequential baseline ticks as the original did.
+    let in_step = cfg.daemon.threading == Threading::Threaded;
+    let bells = Arc::new(Doorbells::new(cfg.topology.rovers.len()));
     let mut threads = Vec::new();
     for (name, mut worker) in workers {
         let s = Arc::clone(&stop);
+        let bells = Arc::clone(&bells);
         threads.push(spawn(name, move || {
-            tick_loop(&clock, &s, |_| worker.tick(&clock));
+            tick_loop(&clock, &s, |k| {
+                if in_step {
+                    worker.tick_in_step(&clock, k, &bells)
+                } else {
+                    worker.tick(&clock)
+                }
+            });
             worker.finish()
         })?);
     }
@@ -431,6 +490,26 @@ fn with_link(
             *link = None;
         }
         Err(e) => warn!(error = %e, "tick skipped"),
+    }
+}
+
+/// `with_link`, counting a reconnection into the follower's metrics.
+fn with_link_noting(
+    link: &mut Option<Link>,
+    addr: SocketAddr,
+    metrics: Option<&Arc<FollowerMetrics>>,
+    body: &mut dyn FnMut(&mut Link) -> Result<(), TickError>,
+) {
+    let was_down = link.is_none();
+    let mut ran = false;
+    with_link(link, addr, &mut |l| {
+        ran = true;
+        body(l)
+    });
+    if was_down && ran {
+        if let Some(m) = metrics {
+            m.on_reconnect();
+        }
     }
 }
 

@@ -19,6 +19,10 @@ use super::world::{World, PHYSICS_STEP_S};
 use crate::config::{Config, RoverId};
 use crate::wire::{Action, LineReader, ReadError, Reply, Request, WORLD_INSTANCE};
 
+/// Stack of every simulator thread: a request needs a few KiB, and a chain of 256 has
+/// over 500 simulator threads, which the default 2 MiB would make needlessly large.
+pub const THREAD_STACK_BYTES: usize = 256 * 1024;
+
 /// How the simulator runs, beyond what the config says.
 #[derive(Debug, Clone, Default)]
 pub struct SimOptions {
@@ -161,6 +165,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         threads.push(
             std::thread::Builder::new()
                 .name(format!("sim-listen-{}", local.port()))
+                .stack_size(THREAD_STACK_BYTES)
                 .spawn(move || accept_loop(listener, shared))
                 .map_err(SimError::Thread)?,
         );
@@ -174,6 +179,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         threads.push(
             std::thread::Builder::new()
                 .name("sim-physics".into())
+                .stack_size(THREAD_STACK_BYTES)
                 .spawn(move || physics_loop(physics_world, physics_stop, time_scale))
                 .map_err(SimError::Thread)?,
         );
@@ -230,6 +236,7 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
                 let shared = Arc::clone(&shared);
                 match std::thread::Builder::new()
                     .name(format!("sim-client-{}", peer.port()))
+                    .stack_size(THREAD_STACK_BYTES)
                     .spawn(move || serve_client(stream, peer, shared))
                 {
                     Ok(h) => clients.push(h),
