@@ -114,6 +114,32 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The chain run on the embedded simulator in real time, threaded and sequential side by
+    /// side: per N, gap and mode the last follower's command interval, leader-pose age and
+    /// tick latency, deadline misses, CPU time, peak RSS, and the sequential/threaded ratios.
+    Chain {
+        /// Chain lengths.
+        #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32,64")]
+        followers: Vec<usize>,
+        /// Minimum gaps between two messages on one socket, ms (10 is real Unity's).
+        #[arg(long, value_delimiter = ',', default_value = "0,10")]
+        gap_ms: Vec<f64>,
+        /// Which modes to run.
+        #[arg(long, value_delimiter = ',', default_value = "threaded,sequential")]
+        modes: Vec<String>,
+        /// Wall seconds per run (time scale 1).
+        #[arg(long, default_value_t = 5.0)]
+        duration: f64,
+        /// Sequential runs are lengthened to six ticks, but to at most this many seconds.
+        #[arg(long, default_value_t = 15.0)]
+        max_sequential: f64,
+        /// Control period, ms.
+        #[arg(long, default_value_t = 100.0)]
+        period_ms: f64,
+        /// Print one JSON object instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// `A..B` (inclusive) or `N`.
@@ -321,6 +347,23 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
         Command::Bench { what } => match what {
+            BenchCommand::Chain {
+                followers,
+                gap_ms,
+                modes,
+                duration,
+                max_sequential,
+                period_ms,
+                json,
+            } => bench_chain(
+                followers,
+                gap_ms,
+                &modes,
+                duration,
+                max_sequential,
+                period_ms,
+                json,
+            ),
             BenchCommand::Episodes {
                 config,
                 seconds,
@@ -376,6 +419,86 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
     }
+}
+
+fn bad(message: String) -> Failure {
+    Failure::BadInput(anyhow::anyhow!(message))
+}
+
+fn bench_chain(
+    followers: Vec<usize>,
+    gaps_ms: Vec<f64>,
+    modes: &[String],
+    duration_s: f64,
+    max_sequential_s: f64,
+    period_ms: f64,
+    json: bool,
+) -> Result<(), Failure> {
+    use crate::bench::chain;
+    use crate::config::Threading;
+    if let Some(n) = followers.iter().find(|n| !(1..=1024).contains(*n)) {
+        return Err(bad(format!("--followers {n}: must be from 1 to 1024")));
+    }
+    if let Some(g) = gaps_ms.iter().find(|g| !(**g >= 0.0 && g.is_finite())) {
+        return Err(bad(format!(
+            "--gap-ms {g}: must be a finite number, 0 or more"
+        )));
+    }
+    for (flag, v) in [
+        ("--duration", duration_s),
+        ("--max-sequential", max_sequential_s),
+        ("--period-ms", period_ms),
+    ] {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(bad(format!(
+                "{flag} {v}: must be a finite number greater than 0"
+            )));
+        }
+    }
+    let modes = modes
+        .iter()
+        .map(|m| match m.as_str() {
+            "threaded" => Ok(Threading::Threaded),
+            "sequential" => Ok(Threading::Sequential),
+            other => Err(bad(format!(
+                "--modes {other:?}: must be \"threaded\" or \"sequential\""
+            ))),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let exe = std::env::current_exe()
+        .context("cannot find the convoy binary to run")
+        .map_err(Failure::Runtime)?;
+    let opts = chain::ChainOptions {
+        exe,
+        followers,
+        gaps_ms,
+        modes,
+        duration_s,
+        max_sequential_s,
+        period_ms,
+        scratch: std::env::temp_dir().join(format!("convoy-bench-chain-{}", std::process::id())),
+    };
+    if !json {
+        print!("{}", chain::case_header());
+    }
+    let report = chain::run(&opts, |c| {
+        if !json {
+            print!("{}", chain::case_line(c));
+            use std::io::Write;
+            let _ = std::io::stdout().flush();
+        }
+    })
+    .context("the chain benchmark failed")
+    .map_err(Failure::Runtime)?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?
+        );
+    } else {
+        print!("{}", chain::tail(&report));
+    }
+    Ok(())
 }
 
 /// The resolved topology, as `check` prints it.

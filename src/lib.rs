@@ -11,7 +11,9 @@
 //! - [`record`]: per-tick CSV and the run summary.
 //! - [`metrics`]: what the daemon measures about itself (histograms, Prometheus, JSON).
 //! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
+//! - [`bench`]: the chain benchmark (threaded against sequential) and the simulator's throughput.
 //! - [`cli`]: the `convoy` command line.
+pub mod bench;
 pub mod board;
 pub mod cli;
 pub mod config;

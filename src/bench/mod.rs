@@ -1,0 +1,6 @@
+//! Benchmarks that print figures: the chain run threaded against sequential, and the simulator's throughput.
+//!
+//! - [`chain`]: `convoy bench chain`, one `convoy run` child per case, with the ratios.
+//! - [`resources`]: CPU time and peak RSS of a process.
+pub mod chain;
+pub mod resources;
