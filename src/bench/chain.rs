@@ -86,7 +86,9 @@ pub struct ChainCase {
     /// The fewest commands any follower got, against the ticks the run lasted.
     pub commands_min: u64,
     pub ticks_expected: u64,
-    /// No deadline miss anywhere and every follower commanded at every tick.
+    /// Every follower got a command in every tick of the run: a tick sends each follower
+    /// at most one, so the fewest commands equal the ticks. (A deadline miss is a
+    /// separate figure: two commands in consecutive ticks can lie more than 1.5 periods apart.)
     pub every_tick: bool,
     /// Of the whole process (daemon and embedded simulator).
     pub cpu_s: f64,
@@ -271,7 +273,7 @@ fn summarize(
         },
         commands_min,
         ticks_expected,
-        every_tick: deadline_misses == 0 && commands_min >= ticks_expected,
+        every_tick: commands_min >= ticks_expected,
         cpu_s,
         cpu_pct_of_one_core: 100.0 * cpu_s / wall_s,
         peak_rss_mb: peak_rss_bytes as f64 / (1024.0 * 1024.0),

@@ -23,6 +23,12 @@ use crate::wire::{Action, LineReader, ReadError, Reply, Request, WORLD_INSTANCE}
 /// over 500 simulator threads, which the default 2 MiB would make needlessly large.
 pub const THREAD_STACK_BYTES: usize = 256 * 1024;
 
+/// An idle listener polls for connections at this interval, doubling up to the maximum:
+/// with one listener per rover, 257 listeners polling every 10 ms cost more CPU than the
+/// whole chain's traffic.
+const ACCEPT_POLL_MIN: Duration = Duration::from_millis(10);
+const ACCEPT_POLL_MAX: Duration = Duration::from_millis(100);
+
 /// How the simulator runs, beyond what the config says.
 #[derive(Debug, Clone, Default)]
 pub struct SimOptions {
@@ -230,9 +236,11 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
 
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     let mut clients = Vec::new();
+    let mut idle = ACCEPT_POLL_MIN;
     while !shared.stop.load(Ordering::Relaxed) {
         match listener.accept() {
             Ok((stream, peer)) => {
+                idle = ACCEPT_POLL_MIN;
                 let shared = Arc::clone(&shared);
                 match std::thread::Builder::new()
                     .name(format!("sim-client-{}", peer.port()))
@@ -247,7 +255,8 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
                 clients.retain(|h: &JoinHandle<()>| !h.is_finished());
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
-                std::thread::sleep(Duration::from_millis(10));
+                std::thread::sleep(idle);
+                idle = (idle * 2).min(ACCEPT_POLL_MAX);
             }
             Err(e) => {
                 warn!(error = %e, "accept failed");
