@@ -140,6 +140,16 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// GPS requests per second the simulator serves on loopback, closed loop, per client count.
+    Sim {
+        #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+        clients: Vec<usize>,
+        /// Wall seconds per client count.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// `A..B` (inclusive) or `N`.
@@ -347,6 +357,33 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
         Command::Bench { what } => match what {
+            BenchCommand::Sim {
+                clients,
+                seconds,
+                json,
+            } => {
+                if let Some(c) = clients.iter().find(|c| !(1..=1024).contains(*c)) {
+                    return Err(bad(format!("--clients {c}: must be from 1 to 1024")));
+                }
+                if !(seconds > 0.0 && seconds.is_finite()) {
+                    return Err(bad(format!(
+                        "--seconds {seconds}: must be a finite number greater than 0"
+                    )));
+                }
+                let rows = crate::bench::sim::run(&clients, seconds)
+                    .context("the simulator benchmark failed")
+                    .map_err(Failure::Runtime)?;
+                if json {
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(&rows)
+                            .map_err(|e| Failure::Runtime(e.into()))?
+                    );
+                } else {
+                    print!("{}", crate::bench::sim::table(&rows));
+                }
+                Ok(())
+            }
             BenchCommand::Chain {
                 followers,
                 gap_ms,

@@ -1,6 +1,8 @@
 //! Benchmarks that print figures: the chain run threaded against sequential, and the simulator's throughput.
 //!
 //! - [`chain`]: `convoy bench chain`, one `convoy run` child per case, with the ratios.
+//! - [`sim`]: `convoy bench sim`, GPS requests per second the simulator serves.
 //! - [`resources`]: CPU time and peak RSS of a process.
 pub mod chain;
 pub mod resources;
+pub mod sim;

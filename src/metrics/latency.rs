@@ -47,6 +47,12 @@ impl Latency {
         self.sum_ns = self.sum_ns.saturating_add(ns);
     }
 
+    /// Adds every value of `other` (same bounds, so nothing can fall outside).
+    pub fn merge(&mut self, other: &Latency) {
+        let _ = self.histogram.add(&other.histogram);
+        self.sum_ns = self.sum_ns.saturating_add(other.sum_ns);
+    }
+
     pub fn count(&self) -> u64 {
         self.histogram.len()
     }
@@ -126,5 +132,10 @@ mod tests {
         assert_eq!(l.count(), 2);
         assert_eq!(l.quantile_ms(0.0), 0.0);
         assert!(l.max_ms() >= 99_000.0, "{}", l.max_ms());
+        let mut m = Latency::new();
+        m.record_ns(5_000_000);
+        m.merge(&l);
+        assert_eq!(m.count(), 3);
+        assert!((m.quantile_ms(0.5) - 5.0).abs() < 0.05);
     }
 }
