@@ -24,6 +24,10 @@ pub struct Pose {
 
 const FIELDS: usize = 5;
 
+/// Each slot on cache lines of its own: in a chain, thread i+1 writes slot i+1 while it
+/// reads slot i, and two slots on one line would make every write of one invalidate the
+/// other's readers (false sharing). 128, not 64: x86 prefetches lines in pairs.
+#[repr(align(128))]
 struct Slot {
     /// Even: stable; odd: a write is in progress. 0: never written.
     seq: AtomicU64,
@@ -91,6 +95,7 @@ impl Board {
     }
 
     /// The latest pose of a rover, or `None` before its first write or for an unknown id.
+    #[inline]
     pub fn read(&self, id: RoverId) -> Option<Pose> {
         let slot = self.slots.get(id.0)?;
         let mut spins = 0u32;
@@ -135,6 +140,7 @@ impl SlotWriter {
         &self.board
     }
 
+    #[inline]
     pub fn publish(&mut self, pose: Pose) {
         let slot = &self.board.slots[self.index];
         let seq = slot.seq.load(Ordering::Relaxed);
