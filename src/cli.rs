@@ -56,6 +56,9 @@ pub enum Command {
         /// Output directory for records/ and summary.csv.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Serve /metrics and /status on this loopback address (overrides `[daemon] metrics_addr`).
+        #[arg(long)]
+        metrics_addr: Option<String>,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -285,6 +288,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             config,
             duration,
             out,
+            metrics_addr,
             overrides,
         } => {
             let mut cfg = load(&config)?;
@@ -299,6 +303,12 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             }
             if let Some(out) = out {
                 cfg.run.out = out;
+            }
+            if let Some(a) = metrics_addr {
+                cfg.daemon.metrics_addr = Some(
+                    config::metrics_addr("--metrics-addr", &a)
+                        .map_err(|e| Failure::BadInput(anyhow::anyhow!("{e}")))?,
+                );
             }
             let shutdown = install_signals()?;
             let report = daemon::run(&cfg, shutdown)

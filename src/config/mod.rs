@@ -362,6 +362,21 @@ mod tests {
     }
 
     #[test]
+    fn metrics_addr_is_loopback_only() {
+        let c = parse("[daemon]\nmetrics_addr = \"127.0.0.1:0\"\n", "t").unwrap();
+        assert_eq!(c.daemon.metrics_addr, Some("127.0.0.1:0".parse().unwrap()));
+        assert_eq!(default_config().daemon.metrics_addr, None);
+        assert_eq!(
+            err("[daemon]\nmetrics_addr = \"0.0.0.0:9464\"\n"),
+            "test.toml: daemon.metrics_addr = \"0.0.0.0:9464\": must be a loopback address (127.0.0.1 or [::1]): the endpoint has no authentication"
+        );
+        assert_eq!(
+            err("[daemon]\nmetrics_addr = \"localhost\"\n"),
+            "test.toml: daemon.metrics_addr = \"localhost\": must be an address and port such as \"127.0.0.1:9464\" (port 0 picks a free one)"
+        );
+    }
+
+    #[test]
     fn port_out_of_range() {
         assert_eq!(
             err("[simulator]\nbase_port = 70000\n"),

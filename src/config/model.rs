@@ -1,5 +1,5 @@
 //! The validated configuration: every number checked, names resolved to `RoverId`s.
-use std::net::IpAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -185,6 +185,8 @@ pub struct DaemonConfig {
     pub threading: Threading,
     /// Read and write timeout of every socket, wall clock.
     pub io_timeout: Duration,
+    /// Where to serve `/metrics` and `/status`; `None`: no endpoint. Always loopback.
+    pub metrics_addr: Option<SocketAddr>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -378,6 +380,24 @@ fn fraction(key: &str, value: Option<f64>, default: f64) -> Result<f64, Invalid>
         Ok(v)
     } else {
         Err(Invalid::new(key, v, "must be between 0 and 1"))
+    }
+}
+
+/// A loopback address and port: the endpoint has no authentication, so it never listens
+/// beyond this machine.
+pub fn metrics_addr(key: &str, text: &str) -> Result<SocketAddr, Invalid> {
+    match text.parse::<SocketAddr>() {
+        Ok(a) if a.ip().is_loopback() => Ok(a),
+        Ok(_) => Err(Invalid::new(
+            key,
+            format!("{text:?}"),
+            "must be a loopback address (127.0.0.1 or [::1]): the endpoint has no authentication",
+        )),
+        Err(_) => Err(Invalid::new(
+            key,
+            format!("{text:?}"),
+            "must be an address and port such as \"127.0.0.1:9464\" (port 0 picks a free one)",
+        )),
     }
 }
 
@@ -624,6 +644,11 @@ impl Config {
             io_timeout: Duration::from_secs_f64(
                 positive("daemon.io_timeout_ms", dm.io_timeout_ms, 500.0)? / 1000.0,
             ),
+            metrics_addr: dm
+                .metrics_addr
+                .as_deref()
+                .map(|a| metrics_addr("daemon.metrics_addr", a))
+                .transpose()?,
         };
 
         let r = raw.run.unwrap_or_default();

@@ -128,6 +128,8 @@ pub struct RawSeedGains {
 pub struct RawDaemon {
     pub threading: Option<String>,
     pub io_timeout_ms: Option<f64>,
+    /// Serve `/metrics` and `/status` here (off when absent).
+    pub metrics_addr: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]

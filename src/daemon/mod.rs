@@ -43,6 +43,8 @@ pub enum DaemonError {
     Panicked(String),
     #[error("lockstep: the simulator's reply to {0} carries no time")]
     BadTime(&'static str),
+    #[error("{0}")]
+    Metrics(#[from] crate::metrics::http::MetricsError),
 }
 
 /// What a finished run leaves behind.
@@ -216,10 +218,12 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
             Supervisor::new(cfg, spec.id, writer, Some(recorder)),
         ));
     }
-    let _registry = Arc::new(Registry::attach(
+    let registry = Arc::new(Registry::attach(
         cfg,
         supervisors.iter_mut().map(|(_, s)| s),
     ));
+    // Lives until the run returns; dropping it stops the endpoint.
+    let _metrics = start_metrics(cfg, &registry)?;
 
     let mut observer = LeaderObserver::new(cfg, leader_writer);
     let leader_addr = addr_of(RoverId(0));
@@ -304,6 +308,22 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
         out_dir,
         sim_seconds,
     })
+}
+
+/// Starts the metrics endpoint if `[daemon] metrics_addr` asks for one, and says where on
+/// stdout (`metrics http://ADDR/metrics`): with port 0 that is the only way to know.
+fn start_metrics(
+    cfg: &Config,
+    registry: &Arc<Registry>,
+) -> Result<Option<crate::metrics::http::MetricsServer>, DaemonError> {
+    let Some(addr) = cfg.daemon.metrics_addr else {
+        return Ok(None);
+    };
+    let server = crate::metrics::http::MetricsServer::start(addr, Arc::clone(registry))?;
+    println!("metrics http://{}/metrics", server.addr());
+    use std::io::Write;
+    let _ = std::io::stdout().flush();
+    Ok(Some(server))
 }
 
 fn spawn<T: Send + 'static>(

@@ -4,7 +4,11 @@
 //! - [`latency`]: an HDR histogram of durations.
 //! - [`follower`]: one follower's figures, written by its Supervisor once a tick.
 //! - [`Registry`]: every follower of a run, for the endpoint and the summary.
+//! - [`exposition`]: Prometheus text and `/status` JSON.
+//! - [`http`]: the endpoint, `[daemon] metrics_addr`.
+pub mod exposition;
 pub mod follower;
+pub mod http;
 pub mod latency;
 
 use std::sync::Arc;

@@ -1,0 +1,168 @@
+//! The metrics endpoint: `/metrics` (Prometheus text) and `/status` (JSON) on a loopback address.
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use tiny_http::{Header, Response, Server};
+use tracing::{debug, info, warn};
+
+use super::{exposition, Registry};
+
+#[derive(Debug, thiserror::Error)]
+pub enum MetricsError {
+    #[error("cannot serve metrics on {addr}: {message}")]
+    Bind { addr: SocketAddr, message: String },
+    #[error("cannot start the metrics thread: {0}")]
+    Thread(std::io::Error),
+}
+
+/// A running endpoint; dropping it stops the server.
+pub struct MetricsServer {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl MetricsServer {
+    /// Binds `addr` (port 0 picks one) and serves `registry` until dropped.
+    pub fn start(addr: SocketAddr, registry: Arc<Registry>) -> Result<MetricsServer, MetricsError> {
+        let server = Server::http(addr).map_err(|e| MetricsError::Bind {
+            addr,
+            message: e.to_string(),
+        })?;
+        let bound = server.server_addr().to_ip().unwrap_or(addr);
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("metrics-http".into())
+            .stack_size(crate::daemon::THREAD_STACK_BYTES)
+            .spawn(move || serve(&server, &registry, &s))
+            .map_err(MetricsError::Thread)?;
+        info!(addr = %bound, "metrics endpoint: /metrics (Prometheus), /status (JSON)");
+        Ok(MetricsServer {
+            addr: bound,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// The address it listens on, with the port it was given.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+}
+
+impl Drop for MetricsServer {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn header(value: &'static str) -> Option<Header> {
+    Header::from_bytes("Content-Type", value).ok()
+}
+
+fn serve(server: &Server, registry: &Registry, stop: &AtomicBool) {
+    while !stop.load(Ordering::SeqCst) {
+        let request = match server.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(r)) => r,
+            Ok(None) => continue,
+            Err(e) => {
+                warn!(error = %e, "metrics endpoint: accept failed");
+                std::thread::sleep(Duration::from_millis(100));
+                continue;
+            }
+        };
+        // The query string, if any, does not choose anything.
+        let path = request.url().split('?').next().unwrap_or("").to_string();
+        let (code, body, kind) = match path.as_str() {
+            "/metrics" => (
+                200,
+                exposition::prometheus(registry),
+                "text/plain; version=0.0.4; charset=utf-8",
+            ),
+            "/status" => match serde_json::to_string_pretty(&exposition::status(registry)) {
+                Ok(json) => (200, json, "application/json"),
+                Err(e) => (500, format!("{e}\n"), "text/plain; charset=utf-8"),
+            },
+            _ => (
+                404,
+                "not found: try /metrics or /status\n".to_string(),
+                "text/plain; charset=utf-8",
+            ),
+        };
+        let mut response = Response::from_string(body).with_status_code(code);
+        if let Some(h) = header(kind) {
+            response = response.with_header(h);
+        }
+        if let Err(e) = request.respond(response) {
+            debug!(error = %e, "metrics endpoint: the client went away");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Threading;
+    use crate::metrics::FollowerMetrics;
+    use std::io::{Read, Write};
+    use std::net::TcpStream;
+    use std::time::Instant;
+
+    fn get(addr: SocketAddr, path: &str) -> String {
+        let mut s = TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        write!(
+            s,
+            "GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut text = String::new();
+        s.read_to_string(&mut text).unwrap();
+        text
+    }
+
+    #[test]
+    fn serves_metrics_status_and_404_over_tcp() {
+        let reg = Arc::new(Registry {
+            started: Instant::now(),
+            period_s: 0.1,
+            threading: Threading::Threaded,
+            lockstep: false,
+            followers: vec![Arc::new(FollowerMetrics::new(
+                "Rover",
+                "Leader",
+                100_000_000,
+            ))],
+        });
+        let server = MetricsServer::start("127.0.0.1:0".parse().unwrap(), reg).unwrap();
+        let addr = server.addr();
+        assert_ne!(addr.port(), 0);
+        let m = get(addr, "/metrics");
+        assert!(m.starts_with("HTTP/1.1 200"), "{m}");
+        assert!(m.contains("text/plain; version=0.0.4"), "{m}");
+        assert!(
+            m.contains("convoy_follower_commands_total{rover=\"Rover\",leader=\"Leader\"} 0"),
+            "{m}"
+        );
+        let s = get(addr, "/status?pretty");
+        assert!(
+            s.contains("application/json") && s.contains("\"rover\": \"Rover\""),
+            "{s}"
+        );
+        assert!(get(addr, "/nope").starts_with("HTTP/1.1 404"));
+        drop(server);
+        // The server's own accept thread lets go of the socket shortly after.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while TcpStream::connect(addr).is_ok() {
+            assert!(Instant::now() < deadline, "still listening 5 s after drop");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
