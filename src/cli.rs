@@ -20,6 +20,10 @@ use crate::tune;
     about = "Drives convoys of rovers over the SimGen protocol"
 )]
 pub struct Cli {
+    /// Log as JSON lines (one object per event) instead of human-readable text; the level
+    /// still comes from RUST_LOG (default info).
+    #[arg(long, global = true)]
+    pub log_json: bool,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -205,7 +209,7 @@ pub fn main() -> ExitCode {
             };
         }
     };
-    init_tracing();
+    init_tracing(cli.log_json);
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::BadInput(e)) => {
@@ -219,15 +223,19 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn init_tracing() {
+fn init_tracing(json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
+    let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_thread_names(true)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+        .with_thread_names(true);
+    let _ = if json {
+        fmt.json().try_init()
+    } else {
+        fmt.with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .try_init()
+    };
 }
 
 /// One flag set by the first SIGINT/SIGTERM; a second signal exits at once with 130.
