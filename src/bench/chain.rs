@@ -387,25 +387,27 @@ pub fn targets(cases: &[ChainCase], period_ms: f64) -> Vec<Target> {
             detail: format!("{} ms", figures.join(", ")),
         });
     }
-    for gap in [0.0, 10.0] {
-        let (Some(a), Some(b)) = (
+    // The targets are at a 10 ms gap; with none, ages are a fraction of a
+    // millisecond and their ratio says little, so there the target is the 5 ms bound.
+    {
+        let gap = 10.0;
+        if let (Some(a), Some(b)) = (
             find(cases, 2, gap, "threaded"),
             find(cases, 64, gap, "threaded"),
-        ) else {
-            continue;
-        };
-        out.push(Target {
-            target: format!(
-                "threaded p99 leader-pose age flat in N: N=64 within 1.5x of N=2, {gap} ms gap"
-            ),
-            met: b.leader_pose_age_p99_ms <= 1.5 * a.leader_pose_age_p99_ms,
-            detail: format!(
-                "N=2 {:.2} ms, N=64 {:.2} ms ({:.2}x)",
-                a.leader_pose_age_p99_ms,
-                b.leader_pose_age_p99_ms,
-                ratio(b.leader_pose_age_p99_ms, a.leader_pose_age_p99_ms)
-            ),
-        });
+        ) {
+            out.push(Target {
+                target: format!(
+                    "threaded p99 leader-pose age flat in N: N=64 within 1.5x of N=2, {gap} ms gap"
+                ),
+                met: b.leader_pose_age_p99_ms <= 1.5 * a.leader_pose_age_p99_ms,
+                detail: format!(
+                    "N=2 {:.2} ms, N=64 {:.2} ms ({:.2}x)",
+                    a.leader_pose_age_p99_ms,
+                    b.leader_pose_age_p99_ms,
+                    ratio(b.leader_pose_age_p99_ms, a.leader_pose_age_p99_ms)
+                ),
+            });
+        }
     }
     let gap0 = threaded(0.0);
     if let Some(worst) = gap0.iter().max_by(|a, b| {
