@@ -325,11 +325,14 @@ impl Supervisor {
     /// Supervisor sees it as early as possible.
     pub fn sample(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         self.sampled = None;
-        self.tick_started_ns = Some(clock.now().ns);
-        let gps = link.request(&self.gps)?;
+        // The pose is stamped when its GPS request goes out: the simulator samples the
+        // position after that, never before, so ages are never understated. (The reply's
+        // arrival is not seen: with a message gap it comes while the compass request waits.)
         let now = clock.now();
+        self.tick_started_ns = Some(now.ns);
+        // Both requests go out before either reply is read: one round trip, not two.
+        let (gps, compass) = link.request_two(&self.gps, &self.compass)?;
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
-        let compass = link.request(&self.compass)?;
         let [heading] = values::<1>(&compass.values, "getCompass()")?;
         self.feed(x, z, heading, now);
         Ok(())

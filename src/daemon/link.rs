@@ -135,6 +135,59 @@ impl Link {
         }
     }
 
+    /// Sends both requests, then waits for both replies, in order. With no gap to keep this
+    /// is one round trip instead of two; with a gap the writes are spaced as ever. A
+    /// connection answers in order, so each reply is the one of its request.
+    pub fn request_two(
+        &mut self,
+        first: &Request,
+        second: &Request,
+    ) -> Result<(Reply, Reply), LinkError> {
+        self.send(first)?;
+        self.send(second)?;
+        let a = self.await_reply(first)?;
+        let b = self.await_reply(second)?;
+        Ok((a, b))
+    }
+
+    /// Waits for the reply to `request`, already sent; other lines are logged and skipped.
+    fn await_reply(&mut self, request: &Request) -> Result<Reply, LinkError> {
+        let instance = match request {
+            Request::Call { instance, .. } => instance.as_str(),
+            Request::Ready => "",
+        };
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            match self.reader.read_line() {
+                Ok(line) => match Reply::parse(&line) {
+                    Ok(reply) if reply.instance == instance => return Ok(reply),
+                    Ok(reply) => {
+                        warn!(addr = %self.addr, expected = instance, got = %reply.instance, "reply for another instance; skipped")
+                    }
+                    Err(e) => warn!(addr = %self.addr, error = %e, "malformed reply; skipped"),
+                },
+                Err(ReadError::Wire(e)) => {
+                    warn!(addr = %self.addr, error = %e, "bad line from the simulator; skipped")
+                }
+                Err(e) if e.is_timeout() => {}
+                Err(ReadError::Closed) => return Err(LinkError::Closed { addr: self.addr }),
+                Err(ReadError::Io(source)) => {
+                    return Err(LinkError::Read {
+                        addr: self.addr,
+                        source,
+                    })
+                }
+            }
+            if Instant::now() >= deadline {
+                return Err(LinkError::Timeout {
+                    addr: self.addr,
+                    request: request.to_string(),
+                    timeout: self.timeout,
+                });
+            }
+        }
+    }
+
     /// Reads one raw line (the confirmation after `ready`), or `None` on timeout.
     pub fn read_raw_line(&mut self) -> Result<Option<String>, LinkError> {
         match self.reader.read_line() {
@@ -147,5 +200,49 @@ impl Link {
                 source,
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::Action;
+    use std::io::{BufRead, BufReader};
+    use std::net::TcpListener;
+
+    /// The peer reads both requests before it answers either: a client that waited for the
+    /// first reply before sending the second request would time out here.
+    #[test]
+    fn request_two_sends_both_before_reading() {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let peer = std::thread::spawn(move || {
+            let (stream, _) = listener.accept().unwrap();
+            let mut w = stream.try_clone().unwrap();
+            let mut lines = BufReader::new(stream).lines();
+            let first = lines.next().unwrap().unwrap();
+            let second = lines.next().unwrap().unwrap();
+            w.write_all(b"Rover,1.5,2.5;\nRover,90;\n").unwrap();
+            (first, second)
+        });
+        let mut link = Link::connect(
+            addr,
+            Duration::from_secs(2),
+            Duration::ZERO,
+            Duration::from_secs(2),
+        )
+        .unwrap();
+        let (a, b) = link
+            .request_two(
+                &Request::call("Rover", Action::Gps),
+                &Request::call("Rover", Action::GetCompass),
+            )
+            .unwrap();
+        assert_eq!((a.values, b.values), (vec![1.5, 2.5], vec![90.0]));
+        let (first, second) = peer.join().unwrap();
+        assert_eq!(
+            (first.as_str(), second.as_str()),
+            ("Rover,GPS()", "Rover,getCompass()")
+        );
     }
 }
