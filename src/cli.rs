@@ -392,13 +392,11 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                     .context("the simulator benchmark failed")
                     .map_err(Failure::Runtime)?;
                 if json {
-                    println!(
-                        "{}",
-                        serde_json::to_string_pretty(&rows)
-                            .map_err(|e| Failure::Runtime(e.into()))?
-                    );
+                    let text = serde_json::to_string_pretty(&rows)
+                        .map_err(|e| Failure::Runtime(e.into()))?;
+                    emit(&format!("{text}\n"));
                 } else {
-                    print!("{}", crate::bench::sim::table(&rows));
+                    emit(&crate::bench::sim::table(&rows));
                 }
                 Ok(())
             }
@@ -534,26 +532,29 @@ fn bench_chain(
         scratch: std::env::temp_dir().join(format!("convoy-bench-chain-{}", std::process::id())),
     };
     if !json {
-        print!("{}", chain::case_header());
+        emit(&chain::case_header());
     }
     let report = chain::run(&opts, |c| {
         if !json {
-            print!("{}", chain::case_line(c));
-            use std::io::Write;
-            let _ = std::io::stdout().flush();
+            emit(&chain::case_line(c));
         }
     })
     .context("the chain benchmark failed")
     .map_err(Failure::Runtime)?;
     if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?
-        );
+        let text = serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?;
+        emit(&format!("{text}\n"));
     } else {
-        print!("{}", chain::tail(&report));
+        emit(&chain::tail(&report));
     }
     Ok(())
+}
+
+/// Writes to stdout and flushes; a closed stdout (`| head`) is not worth a panic.
+fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
 }
 
 /// The resolved topology, as `check` prints it.
