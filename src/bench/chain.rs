@@ -94,6 +94,9 @@ pub struct ChainCase {
     pub cpu_s: f64,
     pub cpu_pct_of_one_core: f64,
     pub peak_rss_mb: f64,
+    /// The machine's 1-minute load average as the case started: the machine is shared,
+    /// and other work on its two cores shows up in the tails.
+    pub load_1m: Option<f64>,
 }
 
 /// Sequential over threaded, for one N and gap.
@@ -171,6 +174,7 @@ pub fn run_case(
     mode: Threading,
 ) -> Result<ChainCase, BenchError> {
     let wall_s = case_duration_s(o, followers, gap_ms, mode);
+    let load_1m = load_average().map(|l| l[0]);
     let dir = o
         .scratch
         .join(format!("n{followers}-gap{gap_ms}-{}", mode_name(mode)));
@@ -230,6 +234,7 @@ pub fn run_case(
         usage.cpu_s,
         usage.peak_rss_bytes,
     )
+    .map(|c| ChainCase { load_1m, ..c })
     .ok_or(BenchError::EmptySummary(followers))
 }
 
@@ -277,6 +282,7 @@ fn summarize(
         cpu_s,
         cpu_pct_of_one_core: 100.0 * cpu_s / wall_s,
         peak_rss_mb: peak_rss_bytes as f64 / (1024.0 * 1024.0),
+        load_1m: None,
     })
 }
 
@@ -460,15 +466,15 @@ pub fn targets(cases: &[ChainCase], period_ms: f64) -> Vec<Target> {
 /// The header of the cases table.
 pub fn case_header() -> String {
     format!(
-        "{:>4} {:>4} {:<10} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>6} {:>6}\n",
+        "{:>4} {:>4} {:<10} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>6} {:>6} {:>5}\n",
         "N", "gap", "mode", "wall s", "cmd p50", "cmd p99", "age p50", "age p99", "lat p50", "lat p99",
-        "misses", "miss %", "every", "cpu s", "rss MB"
+        "misses", "miss %", "every", "cpu s", "rss MB", "load"
     )
 }
 
 pub fn case_line(c: &ChainCase) -> String {
     format!(
-        "{:>4} {:>4} {:<10} {:>6.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>7.2} {:>6} {:>6.2} {:>6.1}\n",
+        "{:>4} {:>4} {:<10} {:>6.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>7.2} {:>6} {:>6.2} {:>6.1} {:>5}\n",
         c.followers,
         c.gap_ms,
         c.mode,
@@ -483,7 +489,8 @@ pub fn case_line(c: &ChainCase) -> String {
         c.deadline_miss_pct,
         if c.every_tick { "yes" } else { "no" },
         c.cpu_s,
-        c.peak_rss_mb
+        c.peak_rss_mb,
+        c.load_1m.map_or("-".to_string(), |l| format!("{l:.1}"))
     )
 }
 
@@ -527,7 +534,8 @@ pub fn tail(r: &ChainReport) -> String {
     s.push_str(&format!(
         "\n{} cores; load average before {}, after {}. Times in ms; cmd = command interval, age = leader-pose age\n\
          (command sent minus leader pose sampled), lat = tick latency (own pose request to command); misses and\n\
-         miss % over every follower; cpu and rss of the whole process, embedded simulator included.\n",
+         miss % over every follower; cpu and rss of the whole process, embedded simulator included;\n\
+         load: the machine's 1-minute load average as the case started.\n",
         r.cores,
         load(r.load_before),
         load(r.load_after)
@@ -599,6 +607,7 @@ mod tests {
             cpu_s: 1.0,
             cpu_pct_of_one_core: 20.0,
             peak_rss_mb: 10.0,
+            load_1m: Some(1.0),
         }
     }
 

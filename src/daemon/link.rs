@@ -143,8 +143,20 @@ impl Link {
         first: &Request,
         second: &Request,
     ) -> Result<(Reply, Reply), LinkError> {
-        self.send(first)?;
-        self.send(second)?;
+        if self.min_gap.is_zero() {
+            // Nothing to space: one write, one segment, one wake-up of the simulator.
+            let lines = first.to_line() + &second.to_line();
+            self.writer
+                .write_all(lines.as_bytes())
+                .map_err(|source| LinkError::Write {
+                    addr: self.addr,
+                    source,
+                })?;
+            self.last_write = Some(Instant::now());
+        } else {
+            self.send(first)?;
+            self.send(second)?;
+        }
         let a = self.await_reply(first)?;
         let b = self.await_reply(second)?;
         Ok((a, b))
