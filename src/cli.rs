@@ -134,8 +134,9 @@ pub enum BenchCommand {
         /// Which modes to run.
         #[arg(long, value_delimiter = ',', default_value = "threaded,sequential")]
         modes: Vec<String>,
-        /// Wall seconds per run (time scale 1).
-        #[arg(long, default_value_t = 5.0)]
+        /// Wall seconds per run (time scale 1): 10 s is 100 commands, so the p99 is not
+        /// simply the worst one.
+        #[arg(long, default_value_t = 10.0)]
         duration: f64,
         /// Sequential runs are lengthened to six ticks, but to at most this many seconds.
         #[arg(long, default_value_t = 15.0)]
