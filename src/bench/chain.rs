@@ -380,17 +380,27 @@ pub fn targets(cases: &[ChainCase], period_ms: f64) -> Vec<Target> {
         .collect();
     seq10.sort_by_key(|c| c.followers);
     if seq10.len() >= 2 {
+        // Judged on the typical interval (p50), which the message gaps set; one stall of
+        // a busy machine can lift a p99 of short chains above a longer chain's.
         let grows = seq10
             .windows(2)
-            .all(|w| w[1].command_interval_p99_ms >= w[0].command_interval_p99_ms);
+            .all(|w| w[1].command_interval_p50_ms >= w[0].command_interval_p50_ms);
+        let (first, last) = (seq10[0], seq10[seq10.len() - 1]);
         let figures: Vec<String> = seq10
             .iter()
-            .map(|c| format!("N={}: {:.0}", c.followers, c.command_interval_p99_ms))
+            .map(|c| {
+                format!(
+                    "N={}: {:.0}/{:.0}",
+                    c.followers, c.command_interval_p50_ms, c.command_interval_p99_ms
+                )
+            })
             .collect();
         out.push(Target {
-            target: "sequential p99 command interval grows with N, 10 ms gap".into(),
-            met: grows,
-            detail: format!("{} ms", figures.join(", ")),
+            target:
+                "sequential command interval grows with N, 10 ms gap (p50 never falls as N grows)"
+                    .into(),
+            met: grows && last.command_interval_p99_ms > first.command_interval_p99_ms,
+            detail: format!("p50/p99 {} ms", figures.join(", ")),
         });
     }
     // The targets are at a 10 ms gap; with none, ages are a fraction of a
@@ -629,7 +639,17 @@ mod tests {
                 .met
         };
         assert!(!met("threaded p99 command interval"), "120 ms is over 110");
-        assert!(met("sequential p99 command interval grows"));
+        assert!(met("sequential command interval grows"));
+        // A p99 outlier of a short chain does not hide the growth; a falling p50 would.
+        let mut noisy = cases.clone();
+        noisy[1].command_interval_p99_ms = 300.0;
+        assert!(targets(&noisy, 100.0)
+            .iter()
+            .any(|x| x.target.starts_with("sequential command interval grows") && x.met));
+        noisy[3].command_interval_p50_ms = 90.0;
+        assert!(targets(&noisy, 100.0)
+            .iter()
+            .any(|x| x.target.starts_with("sequential command interval grows") && !x.met));
         assert!(!met("threaded p99 leader-pose age flat"), "35 > 1.5 x 20");
         assert!(met("N=16"));
         let r = ratios(&cases);
