@@ -94,6 +94,42 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Search the control law's gains on in-process episodes (random, grid or CMA-ES).
+    Tune {
+        config: PathBuf,
+        /// Evaluations of the workload (each: every seed, random Leader and every scenario).
+        #[arg(long, default_value_t = 200)]
+        budget: usize,
+        /// Seeds to tune on, inclusive.
+        #[arg(long, default_value = "1..20", value_parser = parse_seeds)]
+        seeds: (u64, u64),
+        /// Seeds to report on afterwards, never tuned on.
+        #[arg(long, default_value = "10001..10200", value_parser = parse_seeds)]
+        holdout: (u64, u64),
+        /// Scripted scenarios besides the random Leader, comma-separated ("none" for none).
+        #[arg(
+            long,
+            default_value = "straight,sharp-turns,brake-and-go,zigzag,slalom-slow"
+        )]
+        scenarios: String,
+        #[arg(long, value_enum, default_value = "cmaes")]
+        method: MethodArg,
+        /// Seed of the search itself.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Replace the topology with a chain of N followers.
+        #[arg(long)]
+        followers: Option<usize>,
+        /// Also tune on a perturbed plant with noisy GPS (one episode per seed).
+        #[arg(long)]
+        perturb: bool,
+        /// Write the best gains as a config snippet that `convoy run` accepts.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Benchmarks that print figures.
     Bench {
         #[command(subcommand)]
@@ -114,6 +150,13 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum MethodArg {
+    Random,
+    Grid,
+    Cmaes,
 }
 
 /// `A..B` (inclusive) or `N`.
@@ -316,6 +359,90 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 );
             } else {
                 print!("{}", tune::eval::table(&e));
+            }
+            Ok(())
+        }
+        Command::Tune {
+            config,
+            budget,
+            seeds,
+            holdout,
+            scenarios,
+            method,
+            seed,
+            followers,
+            perturb,
+            out,
+            quiet,
+        } => {
+            let mut cfg = load(&config)?;
+            if let Some(n) = followers {
+                chain_of(&mut cfg, n)?;
+            }
+            if cfg.run.duration_s.is_none() {
+                cfg.run.duration_s = Some(60.0);
+            }
+            let mut drives = vec![None];
+            for name in scenarios
+                .split(',')
+                .map(str::trim)
+                .filter(|n| !n.is_empty() && *n != "none")
+            {
+                drives.push(Some(config::load_scenario(name, Some(&config))?));
+            }
+            let method = match method {
+                MethodArg::Random => tune::search::Method::Random,
+                MethodArg::Grid => tune::search::Method::Grid,
+                MethodArg::Cmaes => tune::search::Method::Cmaes,
+            };
+            let workload = tune::search::Workload {
+                seeds,
+                drives: drives.clone(),
+                perturb,
+            };
+            let r = tune::search::tune(&cfg, method, budget.max(1), seed, &workload, !quiet);
+            let held = tune::search::Workload {
+                seeds: holdout,
+                drives,
+                perturb,
+            };
+            let before =
+                tune::search::score(&tune::search::episodes(&cfg, &cfg.control.law, &held));
+            let after = tune::search::score(&tune::search::episodes(&cfg, &r.law, &held));
+            let line = |name: &str, s: &tune::search::Score| {
+                format!(
+                    "{name:<28} objective {:.4}  in band {:.2} %  too close {:.3} %  min distance {:.2}  worst RMS ratio {:.3}",
+                    s.objective,
+                    100.0 * s.in_band,
+                    100.0 * s.too_close,
+                    s.min_distance,
+                    s.worst_rms_ratio
+                )
+            };
+            let report = format!(
+                "{} evaluations ({:?}), tuned on seeds {}..{} with {} drive(s)\n{}\n{}\nheld-out seeds {}..{}:\n{}\n{}\n",
+                r.trials,
+                r.method,
+                seeds.0,
+                seeds.1,
+                workload.drives.len(),
+                line("start (tuning seeds)", &r.start),
+                line("best (tuning seeds)", &r.best.score),
+                holdout.0,
+                holdout.1,
+                line("start (held-out seeds)", &before),
+                line("best (held-out seeds)", &after),
+            );
+            print!("{report}");
+            let text = tune::search::snippet(
+                &r.law,
+                &format!("convoy tune {} --method {:?} --budget {budget} --seeds {}..{} --seed {seed}\n{report}", config.display(), r.method, seeds.0, seeds.1),
+            );
+            match out {
+                Some(path) => std::fs::write(&path, &text)
+                    .with_context(|| format!("cannot write {}", path.display()))
+                    .map_err(Failure::Runtime)?,
+                None => print!("{text}"),
             }
             Ok(())
         }

@@ -347,6 +347,7 @@ impl Supervisor {
             leader_speed: leader.speed,
             leader_age_s: leader_age_ms / 1000.0,
             now_s: t,
+            leader_is_follower: self.leader != RoverId(0),
         });
         let state = self.band.classify(out.diag.distance);
         self.tally.add(state);

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use super::raw::{RawConfig, RawRover};
-pub use crate::control::PredictiveGains;
 use super::Invalid;
+pub use crate::control::PredictiveGains;
 
 /// Index of a rover in `Topology::rovers`; the root (the Leader) is always 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -544,18 +544,48 @@ impl Config {
                     i_max: non_negative("control.predictive.i_max", g.i_max, d.i_max)?,
                     t_v: positive("control.predictive.t_v", g.t_v, d.t_v)?,
                     k_theta: non_negative("control.predictive.k_theta", g.k_theta, d.k_theta)?,
-                    k_i_theta: non_negative("control.predictive.k_i_theta", g.k_i_theta, d.k_i_theta)?,
-                    i_theta_max: non_negative("control.predictive.i_theta_max", g.i_theta_max, d.i_theta_max)?,
+                    k_i_theta: non_negative(
+                        "control.predictive.k_i_theta",
+                        g.k_i_theta,
+                        d.k_i_theta,
+                    )?,
+                    i_theta_max: non_negative(
+                        "control.predictive.i_theta_max",
+                        g.i_theta_max,
+                        d.i_theta_max,
+                    )?,
                     alpha: fraction("control.predictive.alpha", g.alpha, d.alpha)?,
                     beta: fraction("control.predictive.beta", g.beta, d.beta)?,
                     kappa: fraction("control.predictive.kappa", g.kappa, d.kappa)?,
-                    lookahead_s: non_negative("control.predictive.lookahead_s", g.lookahead_s, d.lookahead_s)?,
+                    lookahead_s: non_negative(
+                        "control.predictive.lookahead_s",
+                        g.lookahead_s,
+                        d.lookahead_s,
+                    )?,
+                    k_a: non_negative("control.predictive.k_a", g.k_a, d.k_a)?,
+                    a_filter: fraction("control.predictive.a_filter", g.a_filter, d.a_filter)?,
                     top_speed: positive("control.predictive.top_speed", g.top_speed, d.top_speed)?,
                     tau_up_s: positive("control.predictive.tau_up_s", g.tau_up_s, d.tau_up_s)?,
-                    tau_down_s: positive("control.predictive.tau_down_s", g.tau_down_s, d.tau_down_s)?,
-                    yaw_gain_dps: positive("control.predictive.yaw_gain_dps", g.yaw_gain_dps, d.yaw_gain_dps)?,
-                    yaw_half_speed: positive("control.predictive.yaw_half_speed", g.yaw_half_speed, d.yaw_half_speed)?,
-                    dead_time_s: non_negative("control.predictive.dead_time_s", g.dead_time_s, d.dead_time_s)?,
+                    tau_down_s: positive(
+                        "control.predictive.tau_down_s",
+                        g.tau_down_s,
+                        d.tau_down_s,
+                    )?,
+                    yaw_gain_dps: positive(
+                        "control.predictive.yaw_gain_dps",
+                        g.yaw_gain_dps,
+                        d.yaw_gain_dps,
+                    )?,
+                    yaw_half_speed: positive(
+                        "control.predictive.yaw_half_speed",
+                        g.yaw_half_speed,
+                        d.yaw_half_speed,
+                    )?,
+                    dead_time_s: non_negative(
+                        "control.predictive.dead_time_s",
+                        g.dead_time_s,
+                        d.dead_time_s,
+                    )?,
                 })
             }
             Some(other) => {

@@ -101,6 +101,8 @@ pub struct RawPredictiveGains {
     pub beta: Option<f64>,
     pub kappa: Option<f64>,
     pub lookahead_s: Option<f64>,
+    pub k_a: Option<f64>,
+    pub a_filter: Option<f64>,
     pub top_speed: Option<f64>,
     pub tau_up_s: Option<f64>,
     pub tau_down_s: Option<f64>,

@@ -27,6 +27,9 @@ pub struct Observation {
     pub leader_age_s: f64,
     /// Simulated time of this tick, s.
     pub now_s: f64,
+    /// The leader followed is itself a follower: its pose carries a compass heading and a
+    /// per-tick speed, rather than the head Leader's 4 Hz GPS.
+    pub leader_is_follower: bool,
 }
 
 /// Wheel powers for `setLRPower`, integers in [-100, 100].
@@ -62,8 +65,10 @@ pub struct Output {
     pub diag: Diagnostics,
 }
 
-/// A control law chosen by the config.
+/// A control law chosen by the config. One lives per Supervisor and the tuner steps it in
+/// a hot loop, so the laws are stored inline rather than boxed.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum Controller {
     Seed(SeedLaw),
     Predictive(PredictiveLaw),

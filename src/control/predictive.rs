@@ -28,6 +28,10 @@ pub struct PredictiveGains {
     pub kappa: f64,
     /// How far ahead of its last fix the leader is pursued, s.
     pub lookahead_s: f64,
+    /// Feed-forward of the leader's acceleration along the line of sight, dimensionless.
+    pub k_a: f64,
+    /// Low-pass weight of that acceleration estimate, per tick.
+    pub a_filter: f64,
     // The nominal plant, as the law believes it to be.
     pub top_speed: f64,
     pub tau_up_s: f64,
@@ -44,7 +48,7 @@ impl Default for PredictiveGains {
             k_v: 0.6,
             k_i: 0.05,
             i_max: 2.0,
-            t_v: 1.0,
+            t_v: 0.7,
             k_theta: 1.5,
             k_i_theta: 0.2,
             i_theta_max: 3.0,
@@ -52,6 +56,8 @@ impl Default for PredictiveGains {
             beta: 0.2,
             kappa: 0.2,
             lookahead_s: 0.2,
+            k_a: 1.0,
+            a_filter: 1.0,
             top_speed: 4.4,
             tau_up_s: 4.5,
             tau_down_s: 7.0,
@@ -125,6 +131,8 @@ pub struct PredictiveLaw {
     power_history: [f64; 8],
     i_e: f64,
     i_theta: f64,
+    last_v_lead: Option<f64>,
+    a_lead: f64,
 }
 
 impl PredictiveLaw {
@@ -139,6 +147,8 @@ impl PredictiveLaw {
             power_history: [0.0; 8],
             i_e: 0.0,
             i_theta: 0.0,
+            last_v_lead: None,
+            a_lead: 0.0,
         }
     }
 
@@ -211,8 +221,19 @@ impl PredictiveLaw {
         } else {
             (hs, hc)
         };
-        let v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
+        let mut v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
+        if obs.leader_is_follower {
+            // A follower's pose on the board carries its compass heading and its speed over
+            // the last tick: fresher than what the tracker can infer from positions.
+            let (ls, lc) = obs.leader_heading_deg.to_radians().sin_cos();
+            v_lead_los = obs.leader_speed * (ls * ux + lc * uz);
+        }
         let v_own_los = self.speed * (hs * ux + hc * uz);
+        if let Some(prev) = self.last_v_lead {
+            let a = (v_lead_los - prev) / dt;
+            self.a_lead += g.a_filter * (a - self.a_lead);
+        }
+        self.last_v_lead = Some(v_lead_los);
         let e_rate = v_lead_los - v_own_los;
         // Where the spacing will be when this command takes effect.
         let e_pred = e + e_rate * g.dead_time_s;
@@ -223,7 +244,7 @@ impl PredictiveLaw {
         let v_des_los = v_lead_los + g.k_e * e_pred + g.k_v * e_rate + g.k_i * i_next;
         let v_des = (v_des_los / cos_b).clamp(-g.top_speed, g.top_speed);
         // Accelerate toward it within t_v, inverting the first-order lag.
-        let a_des = (v_des - self.speed) / g.t_v;
+        let a_des = (v_des - self.speed) / g.t_v + g.k_a * self.a_lead;
         let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
             g.tau_up_s
         } else {
@@ -304,9 +325,10 @@ mod tests {
         let c = far.step(&obs(0.0, 16.0, 0.0)).command;
         assert!(c.left > 0 && c.left == c.right, "{c:?}");
         let mut near = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
-        // Moving at 3 u/s toward a leader at 11 units: brake with reverse power.
+        // Both at 3 u/s, the leader only 11 units ahead: once the law has learnt the
+        // leader's speed, it brakes with reverse power.
         let mut c = Command::default();
-        for k in 0..5 {
+        for k in 0..30 {
             let t = k as f64 * 0.1;
             c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).command;
         }
@@ -333,7 +355,10 @@ mod tests {
             let t = k as f64 * 0.25;
             tr.update(2.0 * t, 1.0 + t, t, 0.5, 0.2);
         }
-        assert!((tr.vx - 2.0).abs() < 0.01 && (tr.vz - 1.0).abs() < 0.01, "{tr:?}");
+        assert!(
+            (tr.vx - 2.0).abs() < 0.01 && (tr.vz - 1.0).abs() < 0.01,
+            "{tr:?}"
+        );
         let (x, _) = tr.at(10.0);
         assert!((x - 20.0).abs() < 0.05);
     }

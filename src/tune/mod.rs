@@ -3,6 +3,7 @@ pub mod bench;
 pub mod episode;
 pub mod eval;
 pub mod perturb;
+pub mod search;
 pub mod stats;
 
 pub use episode::{run_episode, EpisodeResult, FollowerResult, Plant};
