@@ -125,7 +125,8 @@ pub struct Workload {
     pub seeds: (u64, u64),
     /// `None` is the random Leader; each scenario adds one episode per seed.
     pub drives: Vec<Option<Scenario>>,
-    /// Adds, per seed, a random-Leader episode on a perturbed plant with noisy GPS.
+    /// Adds, per seed, a random-Leader episode of the Leader and its first follower on a
+    /// perturbed plant with noisy GPS (the robustness check is made on a pair).
     pub perturb: bool,
 }
 
@@ -153,7 +154,8 @@ pub fn score(results: &[EpisodeResult]) -> Score {
     let mut too_close = 0.0;
     let mut n = 0.0;
     let mut min_distance = f64::INFINITY;
-    let positions = results.first().map_or(0, |r| r.followers.len());
+    let positions = results.iter().map(|r| r.followers.len()).max().unwrap_or(0);
+    let mut per_position = vec![0usize; positions];
     let mut rms = vec![0.0; positions];
     for r in results {
         for (i, f) in r.followers.iter().enumerate() {
@@ -163,10 +165,14 @@ pub fn score(results: &[EpisodeResult]) -> Score {
             min_distance = min_distance.min(f.min_distance);
             if let Some(x) = rms.get_mut(i) {
                 *x += f.spacing_rms;
+                per_position[i] += 1;
             }
         }
     }
     let n = if n > 0.0 { n } else { 1.0 };
+    for (x, k) in rms.iter_mut().zip(&per_position) {
+        *x /= (*k).max(1) as f64;
+    }
     // The first follower's spacing carries the Leader's 4 Hz GPS sawtooth; string
     // stability is judged from the second follower down.
     let worst_rms_ratio = rms
@@ -185,7 +191,7 @@ pub fn score(results: &[EpisodeResult]) -> Score {
             }
         })
         .sum();
-    let mean_rms = rms.iter().sum::<f64>() / (results.len().max(1) * positions.max(1)) as f64;
+    let mean_rms = rms.iter().sum::<f64>() / positions.max(1) as f64;
     let objective = in_band / n
         - TOO_CLOSE_WEIGHT * too_close / n
         - RMS_GROWTH_WEIGHT * growth
@@ -219,6 +225,7 @@ pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<EpisodeResul
             c.control.law = *law;
             c.scenario = (*drive).clone();
             let plant = if *perturbed {
+                c.topology.rovers.truncate(2);
                 super::perturb::plant(*seed)
             } else {
                 Plant::default()
