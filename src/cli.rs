@@ -411,9 +411,10 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             let after = tune::search::score(&tune::search::episodes(&cfg, &r.law, &held));
             let line = |name: &str, s: &tune::search::Score| {
                 format!(
-                    "{name:<28} objective {:.4}  in band {:.2} %  too close {:.3} %  min distance {:.2}  worst RMS ratio {:.3}",
+                    "{name:<24} objective {:.4}  in band {:.2} % (worst group {:.2} %)  too close {:.3} %  min distance {:.2}  worst RMS ratio {:.3}",
                     s.objective,
                     100.0 * s.in_band,
+                    100.0 * s.worst_group_in_band,
                     100.0 * s.too_close,
                     s.min_distance,
                     s.worst_rms_ratio

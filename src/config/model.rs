@@ -556,7 +556,9 @@ impl Config {
                     )?,
                     alpha: fraction("control.predictive.alpha", g.alpha, d.alpha)?,
                     beta: fraction("control.predictive.beta", g.beta, d.beta)?,
-                    kappa: fraction("control.predictive.kappa", g.kappa, d.kappa)?,
+                    alpha_own: fraction("control.predictive.alpha_own", g.alpha_own, d.alpha_own)?,
+                    beta_own: fraction("control.predictive.beta_own", g.beta_own, d.beta_own)?,
+                    a_filter_head: fraction("control.predictive.a_filter_head", g.a_filter_head, d.a_filter_head)?,
                     lookahead_s: non_negative(
                         "control.predictive.lookahead_s",
                         g.lookahead_s,

@@ -24,14 +24,18 @@ pub struct PredictiveGains {
     /// Alpha-beta filter of the leader's position fixes.
     pub alpha: f64,
     pub beta: f64,
-    /// Weight of the GPS in the follower's own speed estimate, per tick.
-    pub kappa: f64,
+    /// Alpha-beta gains of the follower's own position and speed estimate, whose speed is
+    /// carried between fixes by the rover model.
+    pub alpha_own: f64,
+    pub beta_own: f64,
     /// How far ahead of its last fix the leader is pursued, s.
     pub lookahead_s: f64,
     /// Feed-forward of the leader's acceleration along the line of sight, dimensionless.
     pub k_a: f64,
-    /// Low-pass weight of that acceleration estimate, per tick.
+    /// Low-pass weight of that acceleration estimate, per tick, for a follower's leader
+    /// (board speeds) and for the head Leader (its tracker, fed by 4 Hz fixes).
     pub a_filter: f64,
+    pub a_filter_head: f64,
     // The nominal plant, as the law believes it to be.
     pub top_speed: f64,
     pub tau_up_s: f64,
@@ -54,10 +58,12 @@ impl Default for PredictiveGains {
             i_theta_max: 3.0,
             alpha: 0.5,
             beta: 0.2,
-            kappa: 0.2,
+            alpha_own: 0.3,
+            beta_own: 0.05,
             lookahead_s: 0.2,
             k_a: 1.0,
             a_filter: 1.0,
+            a_filter_head: 0.3,
             top_speed: 4.4,
             tau_up_s: 4.5,
             tau_down_s: 7.0,
@@ -126,7 +132,8 @@ pub struct PredictiveLaw {
     leader: Track,
     /// The follower's speed estimate, units/s.
     speed: f64,
-    last_own: Option<(f64, f64)>,
+    /// The follower's position estimate, `None` before the first fix.
+    own: Option<(f64, f64)>,
     /// Average wheel power sent in recent ticks, newest last, for the dead-time model.
     power_history: [f64; 8],
     i_e: f64,
@@ -143,7 +150,7 @@ impl PredictiveLaw {
             dt,
             leader: Track::default(),
             speed: 0.0,
-            last_own: None,
+            own: None,
             power_history: [0.0; 8],
             i_e: 0.0,
             i_theta: 0.0,
@@ -182,7 +189,8 @@ impl PredictiveLaw {
         let dt = self.dt;
         let t = obs.now_s;
 
-        // Own speed: the rover model run on the powers in effect, corrected by GPS.
+        // Own speed: the rover model run on the powers in effect carries the estimate from
+        // tick to tick; an alpha-beta filter on the GPS fixes corrects it.
         let p_now = self.applied_power();
         let target = self.steady_speed(p_now);
         let tau = if target.abs() > self.speed.abs() && target * self.speed >= 0.0 {
@@ -190,14 +198,18 @@ impl PredictiveLaw {
         } else {
             g.tau_down_s
         };
-        self.speed += (target - self.speed) * (dt / tau);
         let h = obs.follower_heading_deg.to_radians();
         let (hs, hc) = h.sin_cos();
-        if let Some((px, pz)) = self.last_own {
-            let along = ((obs.follower_x - px) * hs + (obs.follower_z - pz) * hc) / dt;
-            self.speed += g.kappa * (along - self.speed);
+        match self.own {
+            None => self.own = Some((obs.follower_x, obs.follower_z)),
+            Some((px, pz)) => {
+                let (px, pz) = (px + self.speed * hs * dt, pz + self.speed * hc * dt);
+                let (rx, rz) = (obs.follower_x - px, obs.follower_z - pz);
+                self.own = Some((px + g.alpha_own * rx, pz + g.alpha_own * rz));
+                self.speed += g.beta_own / dt * (rx * hs + rz * hc);
+            }
         }
-        self.last_own = Some((obs.follower_x, obs.follower_z));
+        self.speed += (target - self.speed) * (dt / tau);
 
         // The leader: tracked from its fixes, pursued slightly ahead of the last one.
         self.leader
@@ -231,7 +243,12 @@ impl PredictiveLaw {
         let v_own_los = self.speed * (hs * ux + hc * uz);
         if let Some(prev) = self.last_v_lead {
             let a = (v_lead_los - prev) / dt;
-            self.a_lead += g.a_filter * (a - self.a_lead);
+            let w = if obs.leader_is_follower {
+                g.a_filter
+            } else {
+                g.a_filter_head
+            };
+            self.a_lead += w * (a - self.a_lead);
         }
         self.last_v_lead = Some(v_lead_los);
         let e_rate = v_lead_los - v_own_los;

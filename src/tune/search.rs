@@ -45,8 +45,10 @@ pub fn space(law: &LawConfig) -> Vec<Param> {
             p("k_i_theta", 0.0, 1.0),
             p("alpha", 0.1, 1.0),
             p("beta", 0.01, 0.8),
-            p("kappa", 0.01, 1.0),
+            p("alpha_own", 0.02, 1.0),
+            p("beta_own", 0.002, 0.3),
             p("a_filter", 0.05, 1.0),
+            p("a_filter_head", 0.02, 1.0),
             p("lookahead_s", 0.0, 1.0),
         ],
     }
@@ -82,8 +84,10 @@ fn predictive_field<'a>(g: &'a mut PredictiveGains, name: &str) -> Option<&'a mu
         "k_i_theta" => &mut g.k_i_theta,
         "alpha" => &mut g.alpha,
         "beta" => &mut g.beta,
-        "kappa" => &mut g.kappa,
+        "alpha_own" => &mut g.alpha_own,
+        "beta_own" => &mut g.beta_own,
         "a_filter" => &mut g.a_filter,
+        "a_filter_head" => &mut g.a_filter_head,
         "lookahead_s" => &mut g.lookahead_s,
         _ => return None,
     })
@@ -133,12 +137,17 @@ pub struct Workload {
 /// How a set of gains did.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Score {
-    /// Maximised: mean in-band fraction minus 5x the too-close fraction, minus the growth
-    /// of the spacing-error RMS down the chain, minus a small share of the RMS itself.
+    /// Maximised: the worst group's mean in-band fraction (random Leader, scenarios,
+    /// perturbed pair), minus 5x the worst group's too-close fraction, minus the growth of
+    /// the spacing-error RMS down the chain, minus a small share of the RMS itself.
     pub objective: f64,
+    /// Mean in-band fraction over every follower of every episode.
     pub in_band: f64,
+    /// The lowest of the groups' mean in-band fractions.
+    pub worst_group_in_band: f64,
     pub too_close: f64,
-    /// Largest ratio of mean spacing-error RMS from follower i to i+1 (0 for a pair).
+    /// Largest ratio of mean spacing-error RMS from follower i to i+1, from the second
+    /// follower down, unperturbed episodes (0 for a pair).
     pub worst_rms_ratio: f64,
     pub min_distance: f64,
 }
@@ -149,60 +158,76 @@ const RMS_GROWTH_WEIGHT: f64 = 0.5;
 /// A small reward for tight spacing, so gains that all keep 100 % in band still differ.
 const RMS_WEIGHT: f64 = 0.02;
 
-pub fn score(results: &[EpisodeResult]) -> Score {
+/// Which part of the workload an episode belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Group {
+    Random,
+    Scenario,
+    Perturbed,
+}
+
+pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
+    let mut groups: Vec<(Group, f64, f64, f64)> = Vec::new(); // group, in band, too close, n
     let mut in_band = 0.0;
     let mut too_close = 0.0;
     let mut n = 0.0;
     let mut min_distance = f64::INFINITY;
-    let positions = results.iter().map(|r| r.followers.len()).max().unwrap_or(0);
-    let mut per_position = vec![0usize; positions];
+    let positions = results.iter().map(|(_, r)| r.followers.len()).max().unwrap_or(0);
     let mut rms = vec![0.0; positions];
-    for r in results {
+    let mut per_position = vec![0usize; positions];
+    for (g, r) in results {
+        let slot = match groups.iter().position(|x| x.0 == *g) {
+            Some(i) => i,
+            None => {
+                groups.push((*g, 0.0, 0.0, 0.0));
+                groups.len() - 1
+            }
+        };
         for (i, f) in r.followers.iter().enumerate() {
             in_band += f.in_band;
             too_close += f.too_close;
             n += 1.0;
+            groups[slot].1 += f.in_band;
+            groups[slot].2 += f.too_close;
+            groups[slot].3 += 1.0;
             min_distance = min_distance.min(f.min_distance);
-            if let Some(x) = rms.get_mut(i) {
-                *x += f.spacing_rms;
+            if *g != Group::Perturbed {
+                rms[i] += f.spacing_rms;
                 per_position[i] += 1;
             }
         }
     }
-    let n = if n > 0.0 { n } else { 1.0 };
     for (x, k) in rms.iter_mut().zip(&per_position) {
         *x /= (*k).max(1) as f64;
     }
+    let n = if n > 0.0 { n } else { 1.0 };
+    let worst_in_band = groups
+        .iter()
+        .map(|g| g.1 / g.3.max(1.0))
+        .fold(f64::INFINITY, f64::min);
+    let worst_too_close = groups
+        .iter()
+        .map(|g| g.2 / g.3.max(1.0))
+        .fold(0.0, f64::max);
     // The first follower's spacing carries the Leader's 4 Hz GPS sawtooth; string
     // stability is judged from the second follower down.
-    let worst_rms_ratio = rms
+    let ratios: Vec<f64> = rms
         .windows(2)
         .skip(1)
         .map(|w| if w[0] > 0.0 { w[1] / w[0] } else { 1.0 })
-        .fold(0.0, f64::max);
-    let growth: f64 = rms
-        .windows(2)
-        .skip(1)
-        .map(|w| {
-            if w[0] > 0.0 {
-                (w[1] / w[0] - 1.0).max(0.0)
-            } else {
-                0.0
-            }
-        })
-        .sum();
+        .collect();
+    let worst_rms_ratio = ratios.iter().copied().fold(0.0, f64::max);
+    let growth: f64 = ratios.iter().map(|r| (r - 1.0).max(0.0)).sum();
     let mean_rms = rms.iter().sum::<f64>() / positions.max(1) as f64;
-    let objective = in_band / n
-        - TOO_CLOSE_WEIGHT * too_close / n
+    let worst_in_band = if worst_in_band.is_finite() { worst_in_band } else { 0.0 };
+    let objective = worst_in_band
+        - TOO_CLOSE_WEIGHT * worst_too_close
         - RMS_GROWTH_WEIGHT * growth
         - RMS_WEIGHT * mean_rms;
     Score {
-        objective: if objective.is_finite() {
-            objective
-        } else {
-            f64::MIN
-        },
+        objective: if objective.is_finite() { objective } else { f64::MIN },
         in_band: in_band / n,
+        worst_group_in_band: worst_in_band,
         too_close: too_close / n,
         worst_rms_ratio,
         min_distance,
@@ -210,7 +235,7 @@ pub fn score(results: &[EpisodeResult]) -> Score {
 }
 
 /// Every episode of the workload for one law, on all cores.
-pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<EpisodeResult> {
+pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<(Group, EpisodeResult)> {
     let none = None;
     let jobs: Vec<(u64, &Option<Scenario>, bool)> = (w.seeds.0..=w.seeds.1)
         .flat_map(|s| {
@@ -224,13 +249,15 @@ pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<EpisodeResul
             c.run.seed = *seed;
             c.control.law = *law;
             c.scenario = (*drive).clone();
-            let plant = if *perturbed {
+            let (group, plant) = if *perturbed {
                 c.topology.rovers.truncate(2);
-                super::perturb::plant(*seed)
+                (Group::Perturbed, super::perturb::plant(*seed))
+            } else if drive.is_some() {
+                (Group::Scenario, Plant::default())
             } else {
-                Plant::default()
+                (Group::Random, Plant::default())
             };
-            run_episode(&c, &plant)
+            (group, run_episode(&c, &plant))
         })
         .collect()
 }
@@ -420,7 +447,9 @@ pub fn snippet(law: &LawConfig, header: &str) -> String {
                 ("i_theta_max", g.i_theta_max),
                 ("alpha", g.alpha),
                 ("beta", g.beta),
-                ("kappa", g.kappa),
+                ("alpha_own", g.alpha_own),
+                ("beta_own", g.beta_own),
+                ("a_filter_head", g.a_filter_head),
                 ("lookahead_s", g.lookahead_s),
                 ("top_speed", g.top_speed),
                 ("tau_up_s", g.tau_up_s),
