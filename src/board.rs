@@ -20,9 +20,12 @@ pub struct Pose {
     pub speed: f64,
     /// When the pose was sampled: nanoseconds since the board's epoch (monotonic clock).
     pub sampled_ns: u64,
+    /// The acceleration the rover's own controller last asked for, units/s^2 (0 for the
+    /// Leader): a follower can act on it before its leader's wheels have responded.
+    pub intent_accel: f64,
 }
 
-const FIELDS: usize = 5;
+const FIELDS: usize = 6;
 
 struct Slot {
     /// Even: stable; odd: a write is in progress. 0: never written.
@@ -119,6 +122,7 @@ impl Board {
                     heading_deg: f64::from_bits(v[2]),
                     speed: f64::from_bits(v[3]),
                     sampled_ns: v[4],
+                    intent_accel: f64::from_bits(v[5]),
                 });
             }
             spins += 1;
@@ -146,6 +150,7 @@ impl SlotWriter {
             pose.heading_deg.to_bits(),
             pose.speed.to_bits(),
             pose.sampled_ns,
+            pose.intent_accel.to_bits(),
         ];
         for (cell, bits) in slot.data.iter().zip(v) {
             cell.store(bits, Ordering::Relaxed);
@@ -170,6 +175,7 @@ mod tests {
             heading_deg: 3.0,
             speed: 4.0,
             sampled_ns: 5,
+            intent_accel: 6.0,
         };
         w[0].publish(p);
         assert_eq!(board.read(RoverId(0)), Some(p));
@@ -196,6 +202,7 @@ mod tests {
                         heading_deg: f + 0.5,
                         speed: -f,
                         sampled_ns: k,
+                        intent_accel: 3.0 * f,
                     });
                     k += 1;
                     // Real writers publish at the control rate; a writer that never pauses

@@ -187,6 +187,7 @@ impl LeaderObserver {
             heading_deg: self.motion.heading_deg.unwrap_or(self.start_heading_deg),
             speed: self.motion.speed,
             sampled_ns: now.ns,
+            intent_accel: 0.0,
         }
     }
 }
@@ -307,6 +308,7 @@ impl Supervisor {
             heading_deg,
             speed: self.motion.speed,
             sampled_ns: now.ns,
+            intent_accel: self.controller.intent_accel(),
         };
         self.sampled = Some((pose, now.sim_s));
         pose
@@ -348,6 +350,7 @@ impl Supervisor {
             leader_age_s: leader_age_ms / 1000.0,
             now_s: t,
             leader_is_follower: self.leader != RoverId(0),
+            leader_intent_accel: leader.intent_accel,
         });
         let state = self.band.classify(out.diag.distance);
         self.tally.add(state);

@@ -558,6 +558,7 @@ impl Config {
                     beta: fraction("control.predictive.beta", g.beta, d.beta)?,
                     alpha_own: fraction("control.predictive.alpha_own", g.alpha_own, d.alpha_own)?,
                     beta_own: fraction("control.predictive.beta_own", g.beta_own, d.beta_own)?,
+                    w_intent: fraction("control.predictive.w_intent", g.w_intent, d.w_intent)?,
                     a_filter_head: fraction("control.predictive.a_filter_head", g.a_filter_head, d.a_filter_head)?,
                     lookahead_s: non_negative(
                         "control.predictive.lookahead_s",

@@ -102,6 +102,7 @@ pub struct RawPredictiveGains {
     pub alpha_own: Option<f64>,
     pub beta_own: Option<f64>,
     pub a_filter_head: Option<f64>,
+    pub w_intent: Option<f64>,
     pub lookahead_s: Option<f64>,
     pub k_a: Option<f64>,
     pub a_filter: Option<f64>,

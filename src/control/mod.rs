@@ -30,6 +30,8 @@ pub struct Observation {
     /// The leader followed is itself a follower: its pose carries a compass heading and a
     /// per-tick speed, rather than the head Leader's 4 Hz GPS.
     pub leader_is_follower: bool,
+    /// The acceleration the leader's own controller last asked for (0 when unknown).
+    pub leader_intent_accel: f64,
 }
 
 /// Wheel powers for `setLRPower`, integers in [-100, 100].
@@ -90,6 +92,15 @@ impl Controller {
         match self {
             Controller::Seed(law) => law.step(obs),
             Controller::Predictive(law) => law.step(obs),
+        }
+    }
+
+    /// The acceleration this law last asked for, units/s^2, published on the board for
+    /// the rover behind (0 for laws that do not think in accelerations).
+    pub fn intent_accel(&self) -> f64 {
+        match self {
+            Controller::Seed(_) => 0.0,
+            Controller::Predictive(law) => law.intent_accel(),
         }
     }
 

@@ -32,6 +32,9 @@ pub struct PredictiveGains {
     pub lookahead_s: f64,
     /// Feed-forward of the leader's acceleration along the line of sight, dimensionless.
     pub k_a: f64,
+    /// Share of the leader's published intended acceleration (rather than the one inferred
+    /// from its speeds) in that feed-forward, for a leader that is a follower.
+    pub w_intent: f64,
     /// Low-pass weight of that acceleration estimate, per tick, for a follower's leader
     /// (board speeds) and for the head Leader (its tracker, fed by 4 Hz fixes).
     pub a_filter: f64,
@@ -49,7 +52,7 @@ impl Default for PredictiveGains {
     fn default() -> Self {
         Self {
             k_e: 0.5,
-            k_v: 0.6,
+            k_v: 0.9,
             k_i: 0.05,
             i_max: 2.0,
             t_v: 0.7,
@@ -62,6 +65,7 @@ impl Default for PredictiveGains {
             beta_own: 0.05,
             lookahead_s: 0.2,
             k_a: 1.0,
+            w_intent: 1.0,
             a_filter: 1.0,
             a_filter_head: 0.3,
             top_speed: 4.4,
@@ -140,6 +144,7 @@ pub struct PredictiveLaw {
     i_theta: f64,
     last_v_lead: Option<f64>,
     a_lead: f64,
+    intent: f64,
 }
 
 impl PredictiveLaw {
@@ -156,11 +161,16 @@ impl PredictiveLaw {
             i_theta: 0.0,
             last_v_lead: None,
             a_lead: 0.0,
+            intent: 0.0,
         }
     }
 
     pub fn reset(&mut self) {
         *self = Self::new(self.g, self.optimal, self.dt);
+    }
+
+    pub fn intent_accel(&self) -> f64 {
+        self.intent
     }
 
     pub fn gains(&self) -> &PredictiveGains {
@@ -261,7 +271,13 @@ impl PredictiveLaw {
         let v_des_los = v_lead_los + g.k_e * e_pred + g.k_v * e_rate + g.k_i * i_next;
         let v_des = (v_des_los / cos_b).clamp(-g.top_speed, g.top_speed);
         // Accelerate toward it within t_v, inverting the first-order lag.
-        let a_des = (v_des - self.speed) / g.t_v + g.k_a * self.a_lead;
+        let a_ff = if obs.leader_is_follower {
+            (1.0 - g.w_intent) * self.a_lead + g.w_intent * obs.leader_intent_accel
+        } else {
+            self.a_lead
+        };
+        let a_des = (v_des - self.speed) / g.t_v + g.k_a * a_ff;
+        self.intent = a_des;
         let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
             g.tau_up_s
         } else {

@@ -49,6 +49,7 @@ pub fn space(law: &LawConfig) -> Vec<Param> {
             p("beta_own", 0.002, 0.3),
             p("a_filter", 0.05, 1.0),
             p("a_filter_head", 0.02, 1.0),
+            p("w_intent", 0.0, 1.0),
             p("lookahead_s", 0.0, 1.0),
         ],
     }
@@ -88,6 +89,7 @@ fn predictive_field<'a>(g: &'a mut PredictiveGains, name: &str) -> Option<&'a mu
         "beta_own" => &mut g.beta_own,
         "a_filter" => &mut g.a_filter,
         "a_filter_head" => &mut g.a_filter_head,
+        "w_intent" => &mut g.w_intent,
         "lookahead_s" => &mut g.lookahead_s,
         _ => return None,
     })
@@ -137,9 +139,10 @@ pub struct Workload {
 /// How a set of gains did.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Score {
-    /// Maximised: the worst group's mean in-band fraction (random Leader, scenarios,
-    /// perturbed pair), minus 5x the worst group's too-close fraction, minus the growth of
-    /// the spacing-error RMS down the chain, minus a small share of the RMS itself.
+    /// Maximised: minus 20x the shortfall of each group (random Leader, scenarios, perturbed
+    /// pair) below its in-band target (99.5 %, 99.5 %, 99 %), minus 5x the worst group's
+    /// too-close fraction, minus the growth of the spacing-error RMS down the chain, minus a
+    /// small share of the RMS itself, plus a tenth of the worst group's in-band fraction.
     pub objective: f64,
     /// Mean in-band fraction over every follower of every episode.
     pub in_band: f64,
@@ -157,6 +160,16 @@ const TOO_CLOSE_WEIGHT: f64 = 5.0;
 const RMS_GROWTH_WEIGHT: f64 = 0.5;
 /// A small reward for tight spacing, so gains that all keep 100 % in band still differ.
 const RMS_WEIGHT: f64 = 0.02;
+
+const SHORTFALL_WEIGHT: f64 = 20.0;
+
+/// The mean in-band fraction each group must reach (the targets).
+fn target(g: Group) -> f64 {
+    match g {
+        Group::Random | Group::Scenario => 0.995,
+        Group::Perturbed => 0.99,
+    }
+}
 
 /// Which part of the workload an episode belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -220,7 +233,14 @@ pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
     let growth: f64 = ratios.iter().map(|r| (r - 1.0).max(0.0)).sum();
     let mean_rms = rms.iter().sum::<f64>() / positions.max(1) as f64;
     let worst_in_band = if worst_in_band.is_finite() { worst_in_band } else { 0.0 };
-    let objective = worst_in_band
+    // Falling short of a group's target costs far more than anything else, so the search
+    // first meets every target, then works on string stability and tightness.
+    let shortfall: f64 = groups
+        .iter()
+        .map(|g| (target(g.0) - g.1 / g.3.max(1.0)).max(0.0))
+        .sum();
+    let objective = 0.1 * worst_in_band
+        - SHORTFALL_WEIGHT * shortfall
         - TOO_CLOSE_WEIGHT * worst_too_close
         - RMS_GROWTH_WEIGHT * growth
         - RMS_WEIGHT * mean_rms;
@@ -450,6 +470,7 @@ pub fn snippet(law: &LawConfig, header: &str) -> String {
                 ("alpha_own", g.alpha_own),
                 ("beta_own", g.beta_own),
                 ("a_filter_head", g.a_filter_head),
+                ("w_intent", g.w_intent),
                 ("lookahead_s", g.lookahead_s),
                 ("top_speed", g.top_speed),
                 ("tau_up_s", g.tau_up_s),
