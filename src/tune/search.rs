@@ -495,7 +495,13 @@ mod tests {
     fn tuning_is_reproducible() {
         let mut cfg = crate::config::default_config();
         cfg.run.duration_s = Some(20.0);
-        cfg.control.law = LawConfig::Predictive(PredictiveGains::default());
+        // A poor start, so that the search finds better points and a seed shows in them.
+        cfg.control.law = LawConfig::Predictive(PredictiveGains {
+            k_e: 0.05,
+            k_theta: 0.2,
+            k_a: 0.0,
+            ..PredictiveGains::default()
+        });
         let w = Workload {
             seeds: (1, 2),
             drives: vec![None],
