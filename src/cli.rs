@@ -20,6 +20,10 @@ use crate::tune;
     about = "Drives convoys of rovers over the SimGen protocol"
 )]
 pub struct Cli {
+    /// Log as JSON lines (one object per event) instead of human-readable text; the level
+    /// still comes from RUST_LOG (default info).
+    #[arg(long, global = true)]
+    pub log_json: bool,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -56,6 +60,9 @@ pub enum Command {
         /// Output directory for records/ and summary.csv.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Serve /metrics and /status on this loopback address (overrides `[daemon] metrics_addr`).
+        #[arg(long)]
+        metrics_addr: Option<String>,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -150,6 +157,42 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The chain run on the embedded simulator in real time, threaded and sequential side by
+    /// side: per N, gap and mode the last follower's command interval, leader-pose age and
+    /// tick latency, deadline misses, CPU time, peak RSS, and the sequential/threaded ratios.
+    Chain {
+        /// Chain lengths.
+        #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32,64")]
+        followers: Vec<usize>,
+        /// Minimum gaps between two messages on one socket, ms (10 is real Unity's).
+        #[arg(long, value_delimiter = ',', default_value = "0,10")]
+        gap_ms: Vec<f64>,
+        /// Which modes to run.
+        #[arg(long, value_delimiter = ',', default_value = "threaded,sequential")]
+        modes: Vec<String>,
+        /// Wall seconds per run (time scale 1).
+        #[arg(long, default_value_t = 5.0)]
+        duration: f64,
+        /// Sequential runs are lengthened to six ticks, but to at most this many seconds.
+        #[arg(long, default_value_t = 15.0)]
+        max_sequential: f64,
+        /// Control period, ms.
+        #[arg(long, default_value_t = 100.0)]
+        period_ms: f64,
+        /// Print one JSON object instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// GPS requests per second the simulator serves on loopback, closed loop, per client count.
+    Sim {
+        #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+        clients: Vec<usize>,
+        /// Wall seconds per client count.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -209,7 +252,7 @@ pub fn main() -> ExitCode {
             };
         }
     };
-    init_tracing();
+    init_tracing(cli.log_json);
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::BadInput(e)) => {
@@ -223,15 +266,19 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn init_tracing() {
+fn init_tracing(json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
+    let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_thread_names(true)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
+        .with_thread_names(true);
+    let _ = if json {
+        fmt.json().try_init()
+    } else {
+        fmt.with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .try_init()
+    };
 }
 
 /// One flag set by the first SIGINT/SIGTERM; a second signal exits at once with 130.
@@ -292,6 +339,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             config,
             duration,
             out,
+            metrics_addr,
             overrides,
         } => {
             let mut cfg = load(&config)?;
@@ -307,6 +355,12 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             if let Some(out) = out {
                 cfg.run.out = out;
             }
+            if let Some(a) = metrics_addr {
+                cfg.daemon.metrics_addr = Some(
+                    config::metrics_addr("--metrics-addr", &a)
+                        .map_err(|e| Failure::BadInput(anyhow::anyhow!("{e}")))?,
+                );
+            }
             let shutdown = install_signals()?;
             let report = daemon::run(&cfg, shutdown)
                 .context("the run failed")
@@ -317,6 +371,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 report.out_dir.join("records").display()
             );
             print!("{}", record::summary_table(&report.rows));
+            print!("{}", record::timing_table(&report.rows));
             Ok(())
         }
         Command::Eval {
@@ -448,6 +503,48 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
         Command::Bench { what } => match what {
+            BenchCommand::Sim {
+                clients,
+                seconds,
+                json,
+            } => {
+                if let Some(c) = clients.iter().find(|c| !(1..=1024).contains(*c)) {
+                    return Err(bad(format!("--clients {c}: must be from 1 to 1024")));
+                }
+                if !(seconds > 0.0 && seconds.is_finite()) {
+                    return Err(bad(format!(
+                        "--seconds {seconds}: must be a finite number greater than 0"
+                    )));
+                }
+                let rows = crate::bench::sim::run(&clients, seconds)
+                    .context("the simulator benchmark failed")
+                    .map_err(Failure::Runtime)?;
+                if json {
+                    let text = serde_json::to_string_pretty(&rows)
+                        .map_err(|e| Failure::Runtime(e.into()))?;
+                    emit(&format!("{text}\n"));
+                } else {
+                    emit(&crate::bench::sim::table(&rows));
+                }
+                Ok(())
+            }
+            BenchCommand::Chain {
+                followers,
+                gap_ms,
+                modes,
+                duration,
+                max_sequential,
+                period_ms,
+                json,
+            } => bench_chain(
+                followers,
+                gap_ms,
+                &modes,
+                duration,
+                max_sequential,
+                period_ms,
+                json,
+            ),
             BenchCommand::Episodes {
                 config,
                 seconds,
@@ -503,6 +600,89 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
     }
+}
+
+fn bad(message: String) -> Failure {
+    Failure::BadInput(anyhow::anyhow!(message))
+}
+
+fn bench_chain(
+    followers: Vec<usize>,
+    gaps_ms: Vec<f64>,
+    modes: &[String],
+    duration_s: f64,
+    max_sequential_s: f64,
+    period_ms: f64,
+    json: bool,
+) -> Result<(), Failure> {
+    use crate::bench::chain;
+    use crate::config::Threading;
+    if let Some(n) = followers.iter().find(|n| !(1..=1024).contains(*n)) {
+        return Err(bad(format!("--followers {n}: must be from 1 to 1024")));
+    }
+    if let Some(g) = gaps_ms.iter().find(|g| !(**g >= 0.0 && g.is_finite())) {
+        return Err(bad(format!(
+            "--gap-ms {g}: must be a finite number, 0 or more"
+        )));
+    }
+    for (flag, v) in [
+        ("--duration", duration_s),
+        ("--max-sequential", max_sequential_s),
+        ("--period-ms", period_ms),
+    ] {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(bad(format!(
+                "{flag} {v}: must be a finite number greater than 0"
+            )));
+        }
+    }
+    let modes = modes
+        .iter()
+        .map(|m| match m.as_str() {
+            "threaded" => Ok(Threading::Threaded),
+            "sequential" => Ok(Threading::Sequential),
+            other => Err(bad(format!(
+                "--modes {other:?}: must be \"threaded\" or \"sequential\""
+            ))),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let exe = std::env::current_exe()
+        .context("cannot find the convoy binary to run")
+        .map_err(Failure::Runtime)?;
+    let opts = chain::ChainOptions {
+        exe,
+        followers,
+        gaps_ms,
+        modes,
+        duration_s,
+        max_sequential_s,
+        period_ms,
+        scratch: std::env::temp_dir().join(format!("convoy-bench-chain-{}", std::process::id())),
+    };
+    if !json {
+        emit(&chain::case_header());
+    }
+    let report = chain::run(&opts, |c| {
+        if !json {
+            emit(&chain::case_line(c));
+        }
+    })
+    .context("the chain benchmark failed")
+    .map_err(Failure::Runtime)?;
+    if json {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?;
+        emit(&format!("{text}\n"));
+    } else {
+        emit(&chain::tail(&report));
+    }
+    Ok(())
+}
+
+/// Writes to stdout and flushes; a closed stdout (`| head`) is not worth a panic.
+fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|()| out.flush());
 }
 
 /// The resolved topology, as `check` prints it.

@@ -9,13 +9,17 @@
 //! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
 //! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
 //! - [`record`]: per-tick CSV and the run summary.
+//! - [`metrics`]: what the daemon measures about itself (histograms, Prometheus, JSON).
 //! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
+//! - [`bench`]: the chain benchmark (threaded against sequential) and the simulator's throughput.
 //! - [`cli`]: the `convoy` command line.
+pub mod bench;
 pub mod board;
 pub mod cli;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod metrics;
 pub mod record;
 pub mod sim;
 pub mod supervisor;

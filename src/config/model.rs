@@ -1,5 +1,5 @@
 //! The validated configuration: every number checked, names resolved to `RoverId`s.
-use std::net::IpAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -185,6 +185,8 @@ pub struct DaemonConfig {
     pub threading: Threading,
     /// Read and write timeout of every socket, wall clock.
     pub io_timeout: Duration,
+    /// Where to serve `/metrics` and `/status`; `None`: no endpoint. Always loopback.
+    pub metrics_addr: Option<SocketAddr>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -381,6 +383,24 @@ fn fraction(key: &str, value: Option<f64>, default: f64) -> Result<f64, Invalid>
     }
 }
 
+/// A loopback address and port: the endpoint has no authentication, so it never listens
+/// beyond this machine.
+pub fn metrics_addr(key: &str, text: &str) -> Result<SocketAddr, Invalid> {
+    match text.parse::<SocketAddr>() {
+        Ok(a) if a.ip().is_loopback() => Ok(a),
+        Ok(_) => Err(Invalid::new(
+            key,
+            format!("{text:?}"),
+            "must be a loopback address (127.0.0.1 or [::1]): the endpoint has no authentication",
+        )),
+        Err(_) => Err(Invalid::new(
+            key,
+            format!("{text:?}"),
+            "must be an address and port such as \"127.0.0.1:9464\" (port 0 picks a free one)",
+        )),
+    }
+}
+
 fn port(key: &str, value: i64) -> Result<u16, Invalid> {
     u16::try_from(value).map_err(|_| Invalid::new(key, value, "must be a port from 0 to 65535"))
 }
@@ -559,7 +579,11 @@ impl Config {
                     alpha_own: fraction("control.predictive.alpha_own", g.alpha_own, d.alpha_own)?,
                     beta_own: fraction("control.predictive.beta_own", g.beta_own, d.beta_own)?,
                     w_intent: fraction("control.predictive.w_intent", g.w_intent, d.w_intent)?,
-                    a_filter_head: fraction("control.predictive.a_filter_head", g.a_filter_head, d.a_filter_head)?,
+                    a_filter_head: fraction(
+                        "control.predictive.a_filter_head",
+                        g.a_filter_head,
+                        d.a_filter_head,
+                    )?,
                     lookahead_s: non_negative(
                         "control.predictive.lookahead_s",
                         g.lookahead_s,
@@ -629,6 +653,11 @@ impl Config {
             io_timeout: Duration::from_secs_f64(
                 positive("daemon.io_timeout_ms", dm.io_timeout_ms, 500.0)? / 1000.0,
             ),
+            metrics_addr: dm
+                .metrics_addr
+                .as_deref()
+                .map(|a| metrics_addr("daemon.metrics_addr", a))
+                .transpose()?,
         };
 
         let r = raw.run.unwrap_or_default();

@@ -19,6 +19,16 @@ use super::world::{World, PHYSICS_STEP_S};
 use crate::config::{Config, RoverId};
 use crate::wire::{Action, LineReader, ReadError, Reply, Request, WORLD_INSTANCE};
 
+/// Stack of every simulator thread: a request needs a few KiB, and a chain of 256 has
+/// over 500 simulator threads, which the default 2 MiB would make needlessly large.
+pub const THREAD_STACK_BYTES: usize = 256 * 1024;
+
+/// An idle listener polls for connections at this interval, doubling up to the maximum:
+/// with one listener per rover, 257 listeners polling every 10 ms cost more CPU than the
+/// whole chain's traffic.
+const ACCEPT_POLL_MIN: Duration = Duration::from_millis(10);
+const ACCEPT_POLL_MAX: Duration = Duration::from_millis(100);
+
 /// How the simulator runs, beyond what the config says.
 #[derive(Debug, Clone, Default)]
 pub struct SimOptions {
@@ -161,6 +171,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         threads.push(
             std::thread::Builder::new()
                 .name(format!("sim-listen-{}", local.port()))
+                .stack_size(THREAD_STACK_BYTES)
                 .spawn(move || accept_loop(listener, shared))
                 .map_err(SimError::Thread)?,
         );
@@ -174,6 +185,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         threads.push(
             std::thread::Builder::new()
                 .name("sim-physics".into())
+                .stack_size(THREAD_STACK_BYTES)
                 .spawn(move || physics_loop(physics_world, physics_stop, time_scale))
                 .map_err(SimError::Thread)?,
         );
@@ -224,12 +236,15 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
 
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     let mut clients = Vec::new();
+    let mut idle = ACCEPT_POLL_MIN;
     while !shared.stop.load(Ordering::Relaxed) {
         match listener.accept() {
             Ok((stream, peer)) => {
+                idle = ACCEPT_POLL_MIN;
                 let shared = Arc::clone(&shared);
                 match std::thread::Builder::new()
                     .name(format!("sim-client-{}", peer.port()))
+                    .stack_size(THREAD_STACK_BYTES)
                     .spawn(move || serve_client(stream, peer, shared))
                 {
                     Ok(h) => clients.push(h),
@@ -240,7 +255,8 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
                 clients.retain(|h: &JoinHandle<()>| !h.is_finished());
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
-                std::thread::sleep(Duration::from_millis(10));
+                std::thread::sleep(idle);
+                idle = (idle * 2).min(ACCEPT_POLL_MAX);
             }
             Err(e) => {
                 warn!(error = %e, "accept failed");

@@ -185,7 +185,11 @@ pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
     let mut too_close = 0.0;
     let mut n = 0.0;
     let mut min_distance = f64::INFINITY;
-    let positions = results.iter().map(|(_, r)| r.followers.len()).max().unwrap_or(0);
+    let positions = results
+        .iter()
+        .map(|(_, r)| r.followers.len())
+        .max()
+        .unwrap_or(0);
     let mut rms = vec![0.0; positions];
     let mut per_position = vec![0usize; positions];
     for (g, r) in results {
@@ -232,7 +236,11 @@ pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
     let worst_rms_ratio = ratios.iter().copied().fold(0.0, f64::max);
     let growth: f64 = ratios.iter().map(|r| (r - 1.0).max(0.0)).sum();
     let mean_rms = rms.iter().sum::<f64>() / positions.max(1) as f64;
-    let worst_in_band = if worst_in_band.is_finite() { worst_in_band } else { 0.0 };
+    let worst_in_band = if worst_in_band.is_finite() {
+        worst_in_band
+    } else {
+        0.0
+    };
     // Falling short of a group's target costs far more than anything else, so the search
     // first meets every target, then works on string stability and tightness.
     let shortfall: f64 = groups
@@ -245,7 +253,11 @@ pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
         - RMS_GROWTH_WEIGHT * growth
         - RMS_WEIGHT * mean_rms;
     Score {
-        objective: if objective.is_finite() { objective } else { f64::MIN },
+        objective: if objective.is_finite() {
+            objective
+        } else {
+            f64::MIN
+        },
         in_band: in_band / n,
         worst_group_in_band: worst_in_band,
         too_close: too_close / n,
@@ -372,7 +384,8 @@ pub fn tune(
             }
         }
         Method::Cmaes => {
-            let population = (4 + (3.0 * (params.len() as f64).ln()) as usize).clamp(2, remaining.max(2));
+            let population =
+                (4 + (3.0 * (params.len() as f64).ln()) as usize).clamp(2, remaining.max(2));
             let objective = |x: &DVector<f64>| -> f64 { -evaluate(x.as_slice()).objective };
             match CMAESOptions::new(start_unit.clone(), 0.2)
                 .population_size(population)
@@ -513,7 +526,11 @@ mod tests {
             assert_eq!(a.law, b.law, "{method:?}");
             assert_eq!(a.best.score, b.best.score);
             assert_eq!(a.trials, b.trials);
-            assert!(a.trials > 1 && a.trials <= 8, "{method:?}: {} trials", a.trials);
+            assert!(
+                a.trials > 1 && a.trials <= 8,
+                "{method:?}: {} trials",
+                a.trials
+            );
             let c = tune(&cfg, method, 8, 8, &w, false);
             assert_ne!(
                 a.best.unit, c.best.unit,
