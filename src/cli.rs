@@ -7,6 +7,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+use crate::analysis::{self, AnalysisError};
 use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
 use crate::record;
@@ -47,6 +48,9 @@ pub enum Command {
         /// Output directory for records/ and summary.csv.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Do not write replay.html, paths.svg and deviation.svg at the end.
+        #[arg(long)]
+        no_replay: bool,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -62,12 +66,46 @@ pub enum Command {
     },
     /// Validate a config and print the resolved topology.
     Check { config: PathBuf },
+    /// Write replay.html, paths.svg and deviation.svg into a run directory.
+    Replay {
+        /// A directory written by `convoy run --out DIR`.
+        dir: PathBuf,
+    },
+    /// Statistics across runs, per position in the chain.
+    Report {
+        /// Run directories or summary.csv files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Watch a running simulator from outside and judge the run.
+    Referee {
+        config: PathBuf,
+        /// Verdict JSON file [default: <[run] out>/referee.json].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Polls per simulated second.
+        #[arg(long, default_value_t = 10.0)]
+        rate: f64,
+    },
 }
 
 /// Bad input (exit 2) versus a failure at run time (exit 1).
 enum Failure {
     BadInput(anyhow::Error),
     Runtime(anyhow::Error),
+}
+
+impl From<AnalysisError> for Failure {
+    fn from(e: AnalysisError) -> Self {
+        if e.is_bad_input() {
+            Failure::BadInput(e.into())
+        } else {
+            Failure::Runtime(e.into())
+        }
+    }
 }
 
 impl From<ConfigError> for Failure {
@@ -159,6 +197,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             config,
             duration,
             out,
+            no_replay,
             overrides,
         } => {
             let mut cfg = load(&config)?;
@@ -184,7 +223,21 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 report.out_dir.join("records").display()
             );
             print!("{}", record::summary_table(&report.rows));
+            if !no_replay {
+                let written = analysis::command::write_views(&report.out_dir)
+                    .context("cannot write the replay and plots")
+                    .map_err(Failure::Runtime)?;
+                for p in written {
+                    println!("wrote {}", p.display());
+                }
+            }
             Ok(())
+        }
+        Command::Replay { dir } => Ok(analysis::command::replay(&dir)?),
+        Command::Report { inputs, json } => Ok(analysis::command::report(&inputs, json)?),
+        Command::Referee { config, out, rate } => {
+            let shutdown = install_signals()?;
+            Ok(analysis::command::referee(&config, out, rate, &shutdown)?)
         }
         Command::Sim {
             config,

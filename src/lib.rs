@@ -9,7 +9,9 @@
 //! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
 //! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
 //! - [`record`]: per-tick CSV and the run summary.
+//! - [`analysis`]: after a run: browser replay, SVG plots, cross-run report, the referee.
 //! - [`cli`]: the `convoy` command line.
+pub mod analysis;
 pub mod board;
 pub mod cli;
 pub mod config;

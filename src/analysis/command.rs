@@ -1,0 +1,73 @@
+//! The analysis commands as the CLI runs them: `convoy replay`, `convoy report`,
+//! `convoy referee`, and the views `convoy run` writes at the end of a run.
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use super::referee::{self, RefereeOptions};
+use super::run::RunData;
+use super::{plots, replay, report, write_file, AnalysisError};
+use crate::config;
+
+/// Writes `replay.html`, `paths.svg` and `deviation.svg` into a run directory; returns their paths.
+pub fn write_views(dir: &Path) -> Result<Vec<PathBuf>, AnalysisError> {
+    let run = RunData::load(dir)?;
+    let mut written = vec![replay::write(&run)?];
+    written.extend(plots::write(&run)?);
+    Ok(written)
+}
+
+/// `convoy replay DIR`.
+pub fn replay(dir: &Path) -> Result<(), AnalysisError> {
+    if !dir.is_dir() {
+        return Err(AnalysisError::Usage(format!(
+            "{}: not a run directory (expected the --out directory of `convoy run`)",
+            dir.display()
+        )));
+    }
+    for p in write_views(dir)? {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// `convoy report DIR... [--json]`.
+pub fn report(inputs: &[PathBuf], json: bool) -> Result<(), AnalysisError> {
+    let r = report::from_inputs(inputs)?;
+    if json {
+        let text = serde_json::to_string_pretty(&r)
+            .map_err(|e| AnalysisError::Runtime(format!("cannot encode the report: {e}")))?;
+        println!("{text}");
+    } else {
+        print!("{}", report::table(&r));
+    }
+    Ok(())
+}
+
+/// `convoy referee CONFIG [--out FILE] [--rate HZ]`.
+pub fn referee(
+    config_path: &Path,
+    out: Option<PathBuf>,
+    rate_hz: f64,
+    shutdown: &AtomicBool,
+) -> Result<(), AnalysisError> {
+    let cfg = config::load(config_path)?;
+    let out = out.unwrap_or_else(|| referee::default_out(&cfg));
+    let opts = RefereeOptions {
+        rate_hz,
+        wait_for_start: Duration::from_secs(60),
+    };
+    let verdict = referee::run(&cfg, &opts, shutdown)?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| AnalysisError::Write {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    let text = serde_json::to_string_pretty(&verdict)
+        .map_err(|e| AnalysisError::Runtime(format!("cannot encode the verdict: {e}")))?;
+    write_file(&out, text.as_bytes())?;
+    print!("{}", verdict.table());
+    println!("verdict in {}", out.display());
+    Ok(())
+}

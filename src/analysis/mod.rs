@@ -1,0 +1,82 @@
+//! Post-run analysis: a run directory read back (`run`), the browser replay (`replay`), static
+//! SVG plots (`plots`), statistics across runs (`report`) and the independent referee (`referee`).
+//!
+//! - [`table`]: CSV files read by column name, so extra or reordered columns do no harm.
+//! - [`run`]: `summary.csv` and `records/<rover>.csv` of one run, with every rover's track.
+//! - [`replay`]: `replay.html`, one self-contained page (data, script and style inline).
+//! - [`plots`]: `paths.svg` and `deviation.svg`.
+//! - [`report`]: the in-band / too-far / too-close statistics and spacing-error RMS per chain position.
+//! - [`referee`]: polls every rover's GPS from outside the daemon and writes a verdict.
+//! - [`command`]: the `convoy replay`, `report` and `referee` commands, called by `cli`.
+pub mod command;
+pub mod plots;
+pub mod referee;
+pub mod replay;
+pub mod report;
+pub mod run;
+pub mod table;
+
+use std::io;
+use std::path::PathBuf;
+
+use crate::config::ConfigError;
+use crate::daemon::link::LinkError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AnalysisError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: PathBuf, source: io::Error },
+    #[error("{path}: {source}")]
+    Csv { path: PathBuf, source: csv::Error },
+    #[error("{path}: no column `{column}`")]
+    MissingColumn { path: PathBuf, column: String },
+    #[error("{path}, line {line}: `{column}` = {value:?}: {reason}")]
+    BadValue {
+        path: PathBuf,
+        line: u64,
+        column: String,
+        value: String,
+        reason: &'static str,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("{0}")]
+    Usage(String),
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("cannot write {path}: {source}")]
+    Write { path: PathBuf, source: io::Error },
+    #[error("cannot draw {path}: {message}")]
+    Plot { path: PathBuf, message: String },
+    #[error("{0}")]
+    Link(#[from] LinkError),
+    #[error("{0}")]
+    Runtime(String),
+}
+
+impl AnalysisError {
+    /// Whether the error comes from what the user gave (exit 2) rather than from running (exit 1).
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            AnalysisError::Read { .. }
+            | AnalysisError::Csv { .. }
+            | AnalysisError::MissingColumn { .. }
+            | AnalysisError::BadValue { .. }
+            | AnalysisError::Invalid { .. }
+            | AnalysisError::Usage(_)
+            | AnalysisError::Config(_) => true,
+            AnalysisError::Write { .. }
+            | AnalysisError::Plot { .. }
+            | AnalysisError::Link(_)
+            | AnalysisError::Runtime(_) => false,
+        }
+    }
+}
+
+/// Writes a whole file, naming it in the error.
+pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> Result<(), AnalysisError> {
+    std::fs::write(path, bytes).map_err(|source| AnalysisError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}

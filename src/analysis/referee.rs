@@ -1,0 +1,523 @@
+//! The referee: a process of its own that knows nothing of the daemon. It opens its own
+//! sockets to the simulator, polls every rover's GPS at a fixed rate of simulated time, and
+//! judges the run from outside: band shares per follower, closest approaches, collisions.
+//!
+//! Its window opens when the Leader starts moving (the daemon's `ready`), so it lines up with
+//! the daemon's own run clock, and lasts the config's `[run] duration_s` of simulated time.
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use tracing::{info, warn};
+
+use super::AnalysisError;
+use crate::config::{Band, Config};
+use crate::daemon::link::{Link, LinkError};
+use crate::record::Tally;
+use crate::wire::{Action, Request};
+
+/// Two rover centres closer than this have collided.
+pub const COLLISION_DISTANCE: f64 = 3.0;
+/// Highest polling rate accepted, in Hz of simulated time.
+pub const MAX_RATE_HZ: f64 = 1000.0;
+
+#[derive(Debug, Clone)]
+pub struct RefereeOptions {
+    /// Polls per simulated second.
+    pub rate_hz: f64,
+    /// Longest wall-clock wait for the Leader to start moving.
+    pub wait_for_start: Duration,
+}
+
+/// Everything the referee tallies; pure, fed one sample of every rover's position at a time.
+#[derive(Debug, Clone)]
+pub struct Scoreboard {
+    names: Vec<String>,
+    parent: Vec<Option<usize>>,
+    depth: Vec<usize>,
+    band: Band,
+    tallies: Vec<Tally>,
+    /// Per rover: the closest it came to its leader, and when.
+    closest_to_leader: Vec<Option<(f64, f64)>>,
+    /// (a, b, distance, time).
+    closest_pair: Option<(usize, usize, f64, f64)>,
+    collisions: BTreeMap<(usize, usize), CollisionRecord>,
+    samples: u64,
+    first_s: Option<f64>,
+    last_s: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct CollisionRecord {
+    first_at_s: f64,
+    min_distance: f64,
+    samples: u64,
+}
+
+impl Scoreboard {
+    pub fn new(cfg: &Config) -> Scoreboard {
+        let rovers = &cfg.topology.rovers;
+        Scoreboard {
+            names: rovers.iter().map(|r| r.name.clone()).collect(),
+            parent: rovers.iter().map(|r| r.follows.map(|p| p.0)).collect(),
+            depth: rovers.iter().map(|r| cfg.topology.depth(r.id)).collect(),
+            band: cfg.band,
+            tallies: vec![Tally::default(); rovers.len()],
+            closest_to_leader: vec![None; rovers.len()],
+            closest_pair: None,
+            collisions: BTreeMap::new(),
+            samples: 0,
+            first_s: None,
+            last_s: 0.0,
+        }
+    }
+
+    /// One sample: every rover's GPS position (in topology order) at simulated time `time_s`.
+    pub fn observe(&mut self, time_s: f64, pos: &[(f64, f64)]) {
+        if pos.len() != self.names.len() {
+            return;
+        }
+        let dist = |a: usize, b: usize| (pos[a].0 - pos[b].0).hypot(pos[a].1 - pos[b].1);
+        for i in 0..pos.len() {
+            if let Some(p) = self.parent[i] {
+                let d = dist(i, p);
+                self.tallies[i].add(self.band.classify(d));
+                if self.closest_to_leader[i].is_none_or(|(m, _)| d < m) {
+                    self.closest_to_leader[i] = Some((d, time_s));
+                }
+            }
+            for j in i + 1..pos.len() {
+                let d = dist(i, j);
+                if self.closest_pair.is_none_or(|(_, _, m, _)| d < m) {
+                    self.closest_pair = Some((i, j, d, time_s));
+                }
+                if d < COLLISION_DISTANCE {
+                    let c = self.collisions.entry((i, j)).or_insert(CollisionRecord {
+                        first_at_s: time_s,
+                        min_distance: d,
+                        samples: 0,
+                    });
+                    c.min_distance = c.min_distance.min(d);
+                    c.samples += 1;
+                }
+            }
+        }
+        self.samples += 1;
+        self.first_s.get_or_insert(time_s);
+        self.last_s = time_s;
+    }
+
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+
+    pub fn verdict(
+        &self,
+        rate_hz: f64,
+        time_scale: f64,
+        duration_s: Option<f64>,
+        skipped: u64,
+    ) -> Verdict {
+        let followers = (0..self.names.len())
+            .filter_map(|i| {
+                let p = self.parent[i]?;
+                let t = &self.tallies[i];
+                Some(FollowerVerdict {
+                    rover: self.names[i].clone(),
+                    leader: self.names[p].clone(),
+                    depth: self.depth[i],
+                    samples: t.ticks(),
+                    in_band_pct: t.in_band_pct(),
+                    too_far_pct: t.too_far_pct(),
+                    too_close_pct: t.too_close_pct(),
+                    min_distance_to_leader: self.closest_to_leader[i].map(|(d, _)| d),
+                    min_distance_at_s: self.closest_to_leader[i].map(|(_, t)| t),
+                })
+            })
+            .collect();
+        let collisions: Vec<Collision> = self
+            .collisions
+            .iter()
+            .map(|(&(a, b), c)| Collision {
+                a: self.names[a].clone(),
+                b: self.names[b].clone(),
+                first_at_s: c.first_at_s,
+                min_distance: c.min_distance,
+                samples: c.samples,
+            })
+            .collect();
+        Verdict {
+            rate_hz,
+            time_scale,
+            duration_s,
+            observed_s: self.first_s.map_or(0.0, |f| self.last_s - f),
+            samples: self.samples,
+            skipped,
+            too_close: self.band.too_close,
+            too_far: self.band.too_far,
+            followers,
+            closest_pair: self.closest_pair.map(|(a, b, d, t)| ClosestPair {
+                a: self.names[a].clone(),
+                b: self.names[b].clone(),
+                distance: d,
+                at_s: t,
+            }),
+            collision_distance: COLLISION_DISTANCE,
+            collision: !collisions.is_empty(),
+            collisions,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FollowerVerdict {
+    pub rover: String,
+    pub leader: String,
+    pub depth: usize,
+    pub samples: u64,
+    pub in_band_pct: f64,
+    pub too_far_pct: f64,
+    pub too_close_pct: f64,
+    pub min_distance_to_leader: Option<f64>,
+    pub min_distance_at_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClosestPair {
+    pub a: String,
+    pub b: String,
+    pub distance: f64,
+    pub at_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Collision {
+    pub a: String,
+    pub b: String,
+    pub first_at_s: f64,
+    pub min_distance: f64,
+    pub samples: u64,
+}
+
+/// What the referee saw; times are simulated seconds since the Leader started moving.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Verdict {
+    pub rate_hz: f64,
+    pub time_scale: f64,
+    /// The window asked for; `None`: until a signal.
+    pub duration_s: Option<f64>,
+    /// From the first sample to the last.
+    pub observed_s: f64,
+    pub samples: u64,
+    /// Polls dropped because a reply did not come in time.
+    pub skipped: u64,
+    pub too_close: f64,
+    pub too_far: f64,
+    pub followers: Vec<FollowerVerdict>,
+    pub closest_pair: Option<ClosestPair>,
+    pub collision_distance: f64,
+    pub collision: bool,
+    pub collisions: Vec<Collision>,
+}
+
+impl Verdict {
+    /// The printed table.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "referee: {} samples over {:.1} s simulated at {} Hz (time scale {}){}\n",
+            self.samples,
+            self.observed_s,
+            self.rate_hz,
+            self.time_scale,
+            if self.skipped > 0 {
+                format!(", {} skipped", self.skipped)
+            } else {
+                String::new()
+            }
+        );
+        s.push_str(&format!(
+            "{:<12} {:<12} {:>8} {:>8} {:>9} {:>7} {:>8}\n",
+            "follower", "leader", "in band", "too far", "too close", "samples", "min dist"
+        ));
+        for f in &self.followers {
+            s.push_str(&format!(
+                "{:<12} {:<12} {:>7.1}% {:>7.1}% {:>8.1}% {:>7} {:>8}\n",
+                f.rover,
+                f.leader,
+                f.in_band_pct,
+                f.too_far_pct,
+                f.too_close_pct,
+                f.samples,
+                f.min_distance_to_leader
+                    .map_or("-".to_string(), |d| format!("{d:.2}"))
+            ));
+        }
+        if let Some(p) = &self.closest_pair {
+            s.push_str(&format!(
+                "closest pair: {} and {}, {:.2} apart at t = {:.1} s\n",
+                p.a, p.b, p.distance, p.at_s
+            ));
+        }
+        if self.collisions.is_empty() {
+            s.push_str(&format!(
+                "no collision (no two rover centres closer than {})\n",
+                self.collision_distance
+            ));
+        }
+        for c in &self.collisions {
+            s.push_str(&format!(
+                "COLLISION: {} and {} closer than {} from t = {:.1} s ({} samples, min {:.2})\n",
+                c.a, c.b, self.collision_distance, c.first_at_s, c.samples, c.min_distance
+            ));
+        }
+        s
+    }
+}
+
+/// One socket per distinct channel, and which socket serves each rover.
+struct Channels {
+    links: Vec<Link>,
+    link_of: Vec<usize>,
+    gps: Vec<Request>,
+}
+
+impl Channels {
+    fn open(cfg: &Config) -> Result<Channels, AnalysisError> {
+        let mut addrs: Vec<SocketAddr> = Vec::new();
+        let mut link_of = Vec::new();
+        for r in &cfg.topology.rovers {
+            if r.port == 0 {
+                return Err(AnalysisError::Usage(format!(
+                    "rover {} has port 0: the referee needs the simulator's real ports in the config",
+                    r.name
+                )));
+            }
+            let addr = SocketAddr::new(cfg.simulator.host, r.port);
+            let i = match addrs.iter().position(|a| *a == addr) {
+                Some(i) => i,
+                None => {
+                    addrs.push(addr);
+                    addrs.len() - 1
+                }
+            };
+            link_of.push(i);
+        }
+        let links = addrs
+            .iter()
+            .map(|a| {
+                Link::connect(
+                    *a,
+                    cfg.daemon.io_timeout,
+                    cfg.simulator.min_message_gap,
+                    Duration::from_secs(5),
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let gps = cfg
+            .topology
+            .rovers
+            .iter()
+            .map(|r| Request::call(r.name.clone(), Action::Gps))
+            .collect();
+        Ok(Channels {
+            links,
+            link_of,
+            gps,
+        })
+    }
+
+    /// Every rover's GPS, in topology order.
+    fn poll(&mut self) -> Result<Vec<(f64, f64)>, LinkError> {
+        let mut out = Vec::with_capacity(self.gps.len());
+        for (i, req) in self.gps.iter().enumerate() {
+            let reply = self.links[self.link_of[i]].request(req)?;
+            match reply.values[..] {
+                [x, z] => out.push((x, z)),
+                _ => {
+                    warn!(rover = %reply.instance, values = reply.values.len(), "GPS reply without two values; sample dropped");
+                    return Err(LinkError::Timeout {
+                        addr: self.links[self.link_of[i]].addr(),
+                        request: req.to_string(),
+                        timeout: Duration::ZERO,
+                    });
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Polls until the config's duration of simulated time has passed since the Leader started
+/// moving, or until `shutdown`; returns the verdict.
+pub fn run(
+    cfg: &Config,
+    opts: &RefereeOptions,
+    shutdown: &AtomicBool,
+) -> Result<Verdict, AnalysisError> {
+    if !(opts.rate_hz > 0.0 && opts.rate_hz <= MAX_RATE_HZ) {
+        return Err(AnalysisError::Usage(format!(
+            "--rate {}: must be a number greater than 0 and at most {MAX_RATE_HZ}",
+            opts.rate_hz
+        )));
+    }
+    let time_scale = cfg.simulator.time_scale;
+    let duration_s = cfg.run.duration_s;
+    let interval = Duration::from_secs_f64(1.0 / (opts.rate_hz * time_scale));
+    let mut channels = Channels::open(cfg)?;
+    let mut board = Scoreboard::new(cfg);
+    let mut skipped = 0u64;
+
+    // Wait for the Leader to move: its GPS differs from the first one read.
+    let waited = Instant::now();
+    let first = loop {
+        match channels.poll() {
+            Ok(p) => break p[0],
+            Err(e @ LinkError::Timeout { .. }) => warn!(error = %e, "no first GPS yet"),
+            Err(e) => return Err(e.into()),
+        }
+        if shutdown.load(Ordering::SeqCst) || waited.elapsed() > opts.wait_for_start {
+            return Err(not_started(opts));
+        }
+    };
+    info!(leader = %cfg.topology.leader().name, "waiting for the Leader to start moving");
+    let start = loop {
+        if shutdown.load(Ordering::SeqCst) {
+            return Ok(board.verdict(opts.rate_hz, time_scale, duration_s, skipped));
+        }
+        if waited.elapsed() > opts.wait_for_start {
+            return Err(not_started(opts));
+        }
+        std::thread::sleep(interval.min(Duration::from_millis(2)));
+        match channels.poll() {
+            Ok(p) if p[0] != first => {
+                let now = Instant::now();
+                board.observe(0.0, &p);
+                break now;
+            }
+            Ok(_) => {}
+            Err(e @ LinkError::Timeout { .. }) => warn!(error = %e, "poll skipped"),
+            Err(e) => return Err(e.into()),
+        }
+    };
+    info!(
+        rate_hz = opts.rate_hz,
+        time_scale, "the Leader moves: refereeing"
+    );
+
+    let mut k: u64 = 1;
+    loop {
+        let due = start + interval.mul_f64(k as f64);
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+        if shutdown.load(Ordering::SeqCst) {
+            info!("signal received: writing the verdict");
+            break;
+        }
+        let t = Instant::now()
+            .saturating_duration_since(start)
+            .as_secs_f64()
+            * time_scale;
+        if duration_s.is_some_and(|d| t > d + 0.5 / opts.rate_hz) {
+            break;
+        }
+        match channels.poll() {
+            Ok(p) => board.observe(t, &p),
+            Err(e @ LinkError::Timeout { .. }) => {
+                skipped += 1;
+                warn!(error = %e, "poll skipped");
+            }
+            Err(e) => {
+                warn!(error = %e, "the simulator went away; judging what was seen");
+                break;
+            }
+        }
+        // A poll that overran skips the samples it missed rather than bunching them.
+        let behind = (Instant::now()
+            .saturating_duration_since(start)
+            .as_secs_f64()
+            / interval.as_secs_f64()) as u64;
+        k = (k + 1).max(behind);
+    }
+    if board.samples() == 0 {
+        return Err(AnalysisError::Runtime("the referee took no sample".into()));
+    }
+    Ok(board.verdict(opts.rate_hz, time_scale, duration_s, skipped))
+}
+
+fn not_started(opts: &RefereeOptions) -> AnalysisError {
+    AnalysisError::Runtime(format!(
+        "the Leader did not start moving within {:?}: is a daemon running against this simulator?",
+        opts.wait_for_start
+    ))
+}
+
+/// Where the verdict goes by default: next to the records, `<[run] out>/referee.json`.
+pub fn default_out(cfg: &Config) -> PathBuf {
+    cfg.run.out.join("referee.json")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config;
+
+    fn chain(n: usize) -> Config {
+        config::parse(&format!("[convoy]\nfollowers = {n}\n"), "t.toml").unwrap()
+    }
+
+    #[test]
+    fn tallies_band_per_follower_against_its_own_leader() {
+        let cfg = chain(2);
+        let mut b = Scoreboard::new(&cfg);
+        // Rover 13 behind the Leader (in band), Follower2 20 behind the Rover (too far).
+        b.observe(0.0, &[(0.0, 40.0), (0.0, 27.0), (0.0, 7.0)]);
+        // Rover 11 behind (too close), Follower2 14 behind (in band).
+        b.observe(0.1, &[(0.0, 40.0), (0.0, 29.0), (0.0, 15.0)]);
+        let v = b.verdict(10.0, 1.0, Some(1.0), 0);
+        assert_eq!(v.samples, 2);
+        let r = &v.followers[0];
+        assert_eq!(
+            (r.rover.as_str(), r.leader.as_str(), r.depth),
+            ("Rover", "Leader", 1)
+        );
+        assert_eq!((r.in_band_pct, r.too_close_pct), (50.0, 50.0));
+        assert_eq!(r.min_distance_to_leader, Some(11.0));
+        assert_eq!(r.min_distance_at_s, Some(0.1));
+        let f2 = &v.followers[1];
+        assert_eq!((f2.in_band_pct, f2.too_far_pct), (50.0, 50.0));
+        assert!(!v.collision);
+        let p = v.closest_pair.unwrap();
+        assert_eq!(
+            (p.a.as_str(), p.b.as_str(), p.distance),
+            ("Leader", "Rover", 11.0)
+        );
+    }
+
+    #[test]
+    fn centres_closer_than_three_units_are_a_collision() {
+        let cfg = chain(2);
+        let mut b = Scoreboard::new(&cfg);
+        b.observe(0.0, &[(0.0, 40.0), (0.0, 27.0), (0.0, 25.0)]);
+        b.observe(0.1, &[(0.0, 40.0), (0.0, 27.0), (0.0, 24.5)]);
+        b.observe(0.2, &[(0.0, 40.0), (0.0, 27.0), (0.0, 20.0)]);
+        let v = b.verdict(10.0, 1.0, None, 0);
+        assert!(v.collision);
+        assert_eq!(v.collisions.len(), 1);
+        let c = &v.collisions[0];
+        assert_eq!(
+            (c.a.as_str(), c.b.as_str(), c.samples),
+            ("Rover", "Follower2", 2)
+        );
+        assert_eq!((c.first_at_s, c.min_distance), (0.0, 2.0));
+        assert!(
+            v.table().contains("COLLISION: Rover and Follower2"),
+            "{}",
+            v.table()
+        );
+    }
+}

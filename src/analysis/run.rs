@@ -1,0 +1,369 @@
+//! One run directory read back: `summary.csv`, `records/<rover>.csv`, and every rover's track
+//! (the Leader's comes from the `leader_world_cs_*` columns of a rover that follows it).
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use super::table::Table;
+use super::AnalysisError;
+use crate::config::{Band, BandState};
+
+/// One row of `summary.csv`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SummaryEntry {
+    pub rover: String,
+    pub leader: String,
+    pub in_band_pct: f64,
+    pub too_far_pct: f64,
+    pub too_close_pct: f64,
+    pub ticks: u64,
+    pub min_distance: f64,
+}
+
+/// One control tick of one follower, as recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tick {
+    pub time: f64,
+    pub x: f64,
+    pub z: f64,
+    pub heading_deg: f64,
+    pub leader_x: f64,
+    pub leader_z: f64,
+    /// Absent in records that lack the `leader_compass_heading` column.
+    pub leader_heading_deg: Option<f64>,
+    pub distance: f64,
+    pub state: BandState,
+    pub band: Band,
+}
+
+impl Tick {
+    /// Distance minus the optimal distance: positive is too far.
+    pub fn deviation(&self) -> f64 {
+        self.distance - self.band.optimal()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FollowerRecords {
+    pub rover: String,
+    pub leader: String,
+    pub ticks: Vec<Tick>,
+}
+
+/// Where a rover was, sample by sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackPoint {
+    pub time: f64,
+    pub x: f64,
+    pub z: f64,
+    pub heading_deg: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    pub name: String,
+    /// `None` for the Leader.
+    pub leader: Option<String>,
+    /// Hops from the Leader: 0 for the Leader, 1 for the first follower.
+    pub depth: usize,
+    pub points: Vec<TrackPoint>,
+}
+
+pub fn read_summary(path: &Path) -> Result<Vec<SummaryEntry>, AnalysisError> {
+    let t = Table::read(path)?;
+    let rover = t.column("rover")?;
+    let leader = t.column("leader")?;
+    let in_band = t.column("in_band_pct")?;
+    let too_far = t.column("too_far_pct")?;
+    let too_close = t.column("too_close_pct")?;
+    let ticks = t.column("ticks")?;
+    let min_distance = t.column("min_distance")?;
+    let mut out = Vec::with_capacity(t.len());
+    for r in 0..t.len() {
+        let n = t.number(r, ticks)?;
+        if !(n >= 0.0 && n.fract() == 0.0) {
+            return Err(t.bad(r, ticks, "not a whole number of ticks"));
+        }
+        let name = t.text(r, rover);
+        if name.is_empty() {
+            return Err(t.bad(r, rover, "empty rover name"));
+        }
+        out.push(SummaryEntry {
+            rover: name.to_string(),
+            leader: t.text(r, leader).to_string(),
+            in_band_pct: t.number(r, in_band)?,
+            too_far_pct: t.number(r, too_far)?,
+            too_close_pct: t.number(r, too_close)?,
+            ticks: n as u64,
+            min_distance: t.number(r, min_distance)?,
+        });
+    }
+    if out.is_empty() {
+        return Err(AnalysisError::Invalid {
+            path: path.to_path_buf(),
+            message: "no follower in the summary".into(),
+        });
+    }
+    Ok(out)
+}
+
+pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
+    let t = Table::read(path)?;
+    let time = t.column("time")?;
+    let x = t.column("follower_world_cs_x")?;
+    let z = t.column("follower_world_cs_z")?;
+    let heading = t.column("follower_compass_heading")?;
+    let lx = t.column("leader_world_cs_x")?;
+    let lz = t.column("leader_world_cs_z")?;
+    let lh = t.optional_column("leader_compass_heading");
+    let distance = t.column("distance")?;
+    let too_far = t.column("max_follower_distance")?;
+    let too_close = t.column("min_follower_distance")?;
+    let state = t.optional_column("band_state");
+    let mut out = Vec::with_capacity(t.len());
+    for r in 0..t.len() {
+        let band = Band {
+            too_close: t.number(r, too_close)?,
+            too_far: t.number(r, too_far)?,
+        };
+        let d = t.number(r, distance)?;
+        let state = match state {
+            Some(c) => match t.text(r, c) {
+                "in_band" => BandState::InBand,
+                "too_far" => BandState::TooFar,
+                "too_close" => BandState::TooClose,
+                _ => return Err(t.bad(r, c, "not one of in_band, too_far, too_close")),
+            },
+            None => band.classify(d),
+        };
+        out.push(Tick {
+            time: t.number(r, time)?,
+            x: t.number(r, x)?,
+            z: t.number(r, z)?,
+            heading_deg: t.number(r, heading)?,
+            leader_x: t.number(r, lx)?,
+            leader_z: t.number(r, lz)?,
+            leader_heading_deg: lh.map(|c| t.number(r, c)).transpose()?,
+            distance: d,
+            state,
+            band,
+        });
+    }
+    Ok(out)
+}
+
+/// Hops from the root for every rover named in `pairs` (rover, leader); the root is the one
+/// leader that is not itself a follower. Errors on a cycle or several roots.
+pub fn depths(
+    pairs: &[(String, String)],
+    path: &Path,
+) -> Result<(String, BTreeMap<String, usize>), AnalysisError> {
+    let parent: BTreeMap<&str, &str> = pairs
+        .iter()
+        .map(|(r, l)| (r.as_str(), l.as_str()))
+        .collect();
+    let invalid = |message: String| AnalysisError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut roots: Vec<&str> = pairs
+        .iter()
+        .map(|(_, l)| l.as_str())
+        .filter(|l| !parent.contains_key(l))
+        .collect();
+    roots.sort_unstable();
+    roots.dedup();
+    let root = match roots[..] {
+        [one] => one.to_string(),
+        [] => return Err(invalid("the followers form a cycle: no leader".into())),
+        _ => return Err(invalid(format!("more than one leader: {roots:?}"))),
+    };
+    let mut out = BTreeMap::new();
+    for (rover, _) in pairs {
+        let mut depth = 0;
+        let mut cur = rover.as_str();
+        while let Some(p) = parent.get(cur) {
+            depth += 1;
+            if depth > pairs.len() {
+                return Err(invalid(format!("{rover} is on a cycle of followers")));
+            }
+            cur = p;
+        }
+        out.insert(rover.clone(), depth);
+    }
+    Ok((root, out))
+}
+
+/// A whole run directory.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    pub dir: PathBuf,
+    pub summary: Vec<SummaryEntry>,
+    /// In the summary's order (the topology's).
+    pub followers: Vec<FollowerRecords>,
+    pub leader: String,
+    pub depth: BTreeMap<String, usize>,
+}
+
+impl RunData {
+    /// Reads `DIR/summary.csv` and `DIR/records/<rover>.csv` for every follower it names.
+    pub fn load(dir: &Path) -> Result<RunData, AnalysisError> {
+        let summary_path = dir.join("summary.csv");
+        let summary = read_summary(&summary_path)?;
+        let pairs: Vec<(String, String)> = summary
+            .iter()
+            .map(|s| (s.rover.clone(), s.leader.clone()))
+            .collect();
+        let (leader, depth) = depths(&pairs, &summary_path)?;
+        let mut followers = Vec::with_capacity(summary.len());
+        for s in &summary {
+            let path = dir.join("records").join(format!("{}.csv", s.rover));
+            followers.push(FollowerRecords {
+                rover: s.rover.clone(),
+                leader: s.leader.clone(),
+                ticks: read_records(&path)?,
+            });
+        }
+        Ok(RunData {
+            dir: dir.to_path_buf(),
+            summary,
+            followers,
+            leader,
+            depth,
+        })
+    }
+
+    /// Simulated seconds from the first to the last tick of any follower.
+    pub fn duration_s(&self) -> f64 {
+        self.followers
+            .iter()
+            .filter_map(|f| f.ticks.last())
+            .map(|t| t.time)
+            .fold(0.0, f64::max)
+    }
+
+    /// Every rover's track, the Leader first, then the followers in the summary's order.
+    pub fn tracks(&self) -> Vec<Track> {
+        let mut out = Vec::with_capacity(self.followers.len() + 1);
+        let first = self
+            .followers
+            .iter()
+            .find(|f| f.leader == self.leader && !f.ticks.is_empty());
+        let mut leader_points: Vec<TrackPoint> = first
+            .map(|f| {
+                f.ticks
+                    .iter()
+                    .map(|t| TrackPoint {
+                        time: t.time,
+                        x: t.leader_x,
+                        z: t.leader_z,
+                        heading_deg: t.leader_heading_deg.unwrap_or(f64::NAN),
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        fill_heading_from_motion(&mut leader_points);
+        out.push(Track {
+            name: self.leader.clone(),
+            leader: None,
+            depth: 0,
+            points: leader_points,
+        });
+        for f in &self.followers {
+            out.push(Track {
+                name: f.rover.clone(),
+                leader: Some(f.leader.clone()),
+                depth: self.depth.get(&f.rover).copied().unwrap_or(1),
+                points: f
+                    .ticks
+                    .iter()
+                    .map(|t| TrackPoint {
+                        time: t.time,
+                        x: t.x,
+                        z: t.z,
+                        heading_deg: t.heading_deg,
+                    })
+                    .collect(),
+            });
+        }
+        out
+    }
+}
+
+/// Replaces missing headings (NaN) with the direction of motion, carried over while standing still.
+fn fill_heading_from_motion(points: &mut [TrackPoint]) {
+    let mut last = 0.0;
+    for i in 0..points.len() {
+        if points[i].heading_deg.is_finite() {
+            last = points[i].heading_deg;
+            continue;
+        }
+        let next = points[i + 1..]
+            .iter()
+            .find(|p| (p.x, p.z) != (points[i].x, points[i].z));
+        if let Some(n) = next {
+            last = (n.x - points[i].x)
+                .atan2(n.z - points[i].z)
+                .to_degrees()
+                .rem_euclid(360.0);
+        }
+        points[i].heading_deg = last;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pairs(p: &[(&str, &str)]) -> Vec<(String, String)> {
+        p.iter()
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn depth_is_hops_from_the_leader() {
+        let (root, d) = depths(
+            &pairs(&[
+                ("Rover", "Leader"),
+                ("F2", "Rover"),
+                ("F3", "F2"),
+                ("S", "Rover"),
+            ]),
+            Path::new("s.csv"),
+        )
+        .unwrap();
+        assert_eq!(root, "Leader");
+        assert_eq!((d["Rover"], d["F2"], d["F3"], d["S"]), (1, 2, 3, 2));
+    }
+
+    #[test]
+    fn cycles_and_two_leaders_are_errors() {
+        let p = Path::new("s.csv");
+        assert!(depths(&pairs(&[("A", "B"), ("B", "A")]), p).is_err());
+        let e = depths(&pairs(&[("A", "X"), ("B", "Y")]), p).unwrap_err();
+        assert!(e.to_string().contains("more than one leader"), "{e}");
+    }
+
+    #[test]
+    fn leader_heading_follows_its_motion_when_not_recorded() {
+        let p = |t, x, z| TrackPoint {
+            time: t,
+            x,
+            z,
+            heading_deg: f64::NAN,
+        };
+        let mut pts = vec![p(0.0, 0.0, 0.0), p(1.0, 1.0, 0.0), p(2.0, 1.0, 1.0)];
+        fill_heading_from_motion(&mut pts);
+        let h: Vec<f64> = pts.iter().map(|p| p.heading_deg.round()).collect();
+        assert_eq!(h, vec![90.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn summary_without_a_column_names_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("summary.csv");
+        std::fs::write(&p, "rover,leader,in_band_pct\nRover,Leader,50\n").unwrap();
+        let e = read_summary(&p).unwrap_err().to_string();
+        assert!(e.contains("no column `too_far_pct`"), "{e}");
+    }
+}
