@@ -190,6 +190,7 @@ impl Supervisor {
 
     /// One control tick: sample, publish, decide, command, record.
     pub fn tick(&mut self, link: &mut Link, clock: &RunClock) -> Result<(), TickError> {
+        let tick_started = Instant::now();
         let gps = link.request(&self.gps)?;
         let sampled = Instant::now();
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
@@ -205,7 +206,7 @@ impl Supervisor {
             speed: self.motion.speed,
             sampled_ns: self.board.ns_at(sampled),
         });
-        let Some(leader) = self.board.read(self.leader) else {
+        let Some(leader) = self.leader_pose(clock, tick_started) else {
             link.send(&set_power(&self.name, Command::STOP))?;
             return Ok(());
         };
@@ -261,6 +262,30 @@ impl Supervisor {
             leader_pose_age_ms: leader_age.as_secs_f64() * 1000.0,
         })?;
         Ok(())
+    }
+
+    /// The leader's pose, waiting (at most half a period) for one sampled in this tick.
+    ///
+    /// Every Supervisor wakes at the same instant, so without the wait about half the reads
+    /// got the leader's pose of the previous tick: the referee measured the daemon's in-band
+    /// shares up to 5 points too high from that alone. In sequential mode the leader always
+    /// ticked first, so this never waits.
+    fn leader_pose(&self, clock: &RunClock, tick_started: Instant) -> Option<Pose> {
+        let period = clock.period_wall();
+        let k = (tick_started
+            .saturating_duration_since(clock.start)
+            .as_secs_f64()
+            / period.as_secs_f64()) as u64;
+        let this_tick_ns = self.board.ns_at(clock.tick_at(k));
+        let deadline = tick_started + period / 2;
+        loop {
+            let pose = self.board.read(self.leader);
+            match pose {
+                Some(p) if p.sampled_ns >= this_tick_ns => return pose,
+                _ if Instant::now() >= deadline => return pose,
+                _ => std::thread::sleep(Duration::from_micros(50)),
+            }
+        }
     }
 
     /// Stops the follower: `setLRPower(0,0)`.
