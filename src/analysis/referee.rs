@@ -329,24 +329,31 @@ impl Channels {
         })
     }
 
-    /// Every rover's GPS, in topology order.
+    /// Every rover's GPS, in topology order. All requests go out before any reply is read,
+    /// so the snapshot spans one round trip rather than one per rover.
     fn poll(&mut self) -> Result<Vec<(f64, f64)>, LinkError> {
-        let mut out = Vec::with_capacity(self.gps.len());
         for (i, req) in self.gps.iter().enumerate() {
-            let reply = self.links[self.link_of[i]].request(req)?;
+            self.links[self.link_of[i]].send(req)?;
+        }
+        let mut out = vec![None; self.gps.len()];
+        for (i, req) in self.gps.iter().enumerate() {
+            let link = &mut self.links[self.link_of[i]];
+            // Replies on one channel come back in the order asked, and `reply` skips any line
+            // for another instance, so one wait per rover collects them all.
+            let reply = link.reply(req)?;
             match reply.values[..] {
-                [x, z] => out.push((x, z)),
+                [x, z] => out[i] = Some((x, z)),
                 _ => {
                     warn!(rover = %reply.instance, values = reply.values.len(), "GPS reply without two values; sample dropped");
                     return Err(LinkError::Timeout {
-                        addr: self.links[self.link_of[i]].addr(),
+                        addr: link.addr(),
                         request: req.to_string(),
                         timeout: Duration::ZERO,
                     });
                 }
             }
         }
-        Ok(out)
+        Ok(out.into_iter().flatten().collect())
     }
 }
 

@@ -99,6 +99,11 @@ impl Link {
     /// Sends a request and waits for the reply of the same instance; other lines are logged and skipped.
     pub fn request(&mut self, request: &Request) -> Result<Reply, LinkError> {
         self.send(request)?;
+        self.reply(request)
+    }
+
+    /// Waits for the reply to a request already sent (callers that pipeline several requests).
+    pub fn reply(&mut self, request: &Request) -> Result<Reply, LinkError> {
         let instance = match request {
             Request::Call { instance, .. } => instance.as_str(),
             Request::Ready => "",

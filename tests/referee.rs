@@ -1,0 +1,158 @@
+//! Simulator, daemon and referee as three processes: the referee, watching from outside,
+//! agrees with the daemon's own summary within 2 points per follower.
+mod common;
+
+use std::process::Stdio;
+
+use common::*;
+
+const FOLLOWERS: usize = 3;
+
+fn external_config(sim: &SimProcess, extra: &str) -> String {
+    let ports = |n: &str| sim.port(n);
+    format!(
+        "[simulator]\nmode = \"external\"\ntime_scale = 20\n{extra}{}",
+        chain_rovers(FOLLOWERS, Some(&ports))
+    )
+}
+
+#[test]
+fn referee_agrees_with_the_daemon_within_two_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let sim_cfg = write(
+        dir.path(),
+        "sim.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\ntime_scale = 20\n[run]\nseed = 4\n{}",
+            chain_rovers(FOLLOWERS, None)
+        ),
+    );
+    let sim = SimProcess::start(&sim_cfg, &["--time-scale", "20"]);
+    let cfg = write(
+        dir.path(),
+        "external.toml",
+        &external_config(&sim, "[run]\nduration_s = 60\n"),
+    );
+    let out = dir.path().join("out");
+    let verdict_path = dir.path().join("verdict.json");
+    // The referee first: its window opens when the daemon's `ready` sets the Leader moving.
+    let referee = convoy()
+        .arg("referee")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&verdict_path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let run = convoy()
+        .arg("run")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .arg("--no-replay")
+        .output()
+        .unwrap();
+    let referee = referee.wait_with_output().unwrap();
+    let table = String::from_utf8_lossy(&referee.stdout).to_string();
+    assert!(
+        run.status.success(),
+        "convoy run: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        referee.status.success(),
+        "convoy referee: {}\n{table}",
+        String::from_utf8_lossy(&referee.stderr)
+    );
+    assert!(
+        table.contains("in band") && table.contains("Follower3"),
+        "{table}"
+    );
+    assert!(
+        !out.join("replay.html").exists(),
+        "--no-replay wrote a replay"
+    );
+
+    let verdict: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&verdict_path).unwrap()).unwrap();
+    let samples = verdict["samples"].as_f64().unwrap();
+    assert!(
+        (samples - 600.0).abs() <= 30.0,
+        "the referee took {samples} samples in 60 s at 10 Hz"
+    );
+    let (h, rows) = read_csv(&out.join("summary.csv"));
+    let followers = verdict["followers"].as_array().unwrap();
+    assert_eq!(followers.len(), rows.len());
+    let mut report = String::new();
+    for (row, judged) in rows.iter().zip(followers) {
+        let rover = &row[col(&h, "rover")];
+        assert_eq!(judged["rover"].as_str(), Some(rover.as_str()));
+        assert_eq!(
+            judged["leader"].as_str(),
+            Some(row[col(&h, "leader")].as_str())
+        );
+        let daemon: f64 = row[col(&h, "in_band_pct")].parse().unwrap();
+        let outside = judged["in_band_pct"].as_f64().unwrap();
+        report.push_str(&format!(
+            "{rover}: daemon {daemon:.1} %, referee {outside:.1} %\n"
+        ));
+        let min_d: f64 = row[col(&h, "min_distance")].parse().unwrap();
+        let min_r = judged["min_distance_to_leader"].as_f64().unwrap();
+        assert!(
+            (min_d - min_r).abs() < 1.0,
+            "{rover}: min distance daemon {min_d}, referee {min_r}"
+        );
+    }
+    println!("{report}");
+    for (row, judged) in rows.iter().zip(followers) {
+        let daemon: f64 = row[col(&h, "in_band_pct")].parse().unwrap();
+        let outside = judged["in_band_pct"].as_f64().unwrap();
+        assert!(
+            (daemon - outside).abs() <= 2.0,
+            "in-band shares disagree by more than 2 points:\n{report}"
+        );
+    }
+    // Regression: Supervisors used to read the previous tick's leader pose about half the
+    // time (every thread wakes at once), which alone put the daemon up to 5 points above
+    // the referee. A pose of this tick is at most a fraction of a period (5 ms here) old.
+    for r in &rows {
+        let rover = &r[col(&h, "rover")];
+        let (rh, ticks) = read_csv(&out.join("records").join(format!("{rover}.csv")));
+        let mut ages: Vec<f64> = ticks
+            .iter()
+            .map(|t| t[col(&rh, "leader_pose_age_ms")].parse().unwrap())
+            .collect();
+        ages.sort_by(f64::total_cmp);
+        let p90 = ages[ages.len() * 9 / 10];
+        assert!(
+            p90 < 2.5,
+            "{rover}: 90 % of leader poses younger than {p90} ms"
+        );
+    }
+}
+
+#[test]
+fn referee_refuses_bad_input_with_exit_two() {
+    let dir = tempfile::tempdir().unwrap();
+    let ephemeral = write(
+        dir.path(),
+        "embedded.toml",
+        &format!("[simulator]\nbase_port = 0\n{}", chain_rovers(1, None)),
+    );
+    let o = convoy().arg("referee").arg(&ephemeral).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("port 0"), "{err}");
+    let o = convoy()
+        .args(["referee", "config/pair.toml", "--rate", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--rate 0"));
+    let o = convoy()
+        .args(["referee", "/nonexistent.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
