@@ -111,6 +111,14 @@ fn report_over_three_runs_matches_the_files() {
         assert_eq!(s["stable"].as_bool(), Some(ratio <= 1.0));
     }
 
+    // convoy replay on a directory written with --no-replay.
+    assert!(!runs[1].join("replay.html").exists());
+    let o = convoy().arg("replay").arg(&runs[1]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["replay.html", "paths.svg", "deviation.svg"] {
+        assert!(runs[1].join(f).is_file(), "convoy replay wrote no {f}");
+    }
+
     // The printed table, and a summary file given instead of its directory.
     let o = convoy()
         .arg("report")

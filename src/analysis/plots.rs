@@ -137,10 +137,8 @@ pub fn deviation_svg(run: &RunData) -> Result<String, String> {
     let duration = run.duration_s().max(1e-3);
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     for t in followers.iter().flat_map(|f| f.ticks.iter()) {
-        lo = lo
-            .min(t.deviation())
-            .min(t.band.too_close - t.band.optimal());
-        hi = hi.max(t.deviation()).max(t.band.too_far - t.band.optimal());
+        lo = lo.min(t.deviation()).min(t.band.too_close - t.optimal);
+        hi = hi.max(t.deviation()).max(t.band.too_far - t.optimal);
     }
     let margin = 0.08 * (hi - lo).max(1e-3);
     let (lo, hi) = (lo - margin, hi + margin);
@@ -165,15 +163,12 @@ pub fn deviation_svg(run: &RunData) -> Result<String, String> {
                 .position(|g| g.rover == f.rover)
                 .map_or(1, |p| p + 1);
             let band = f.ticks[0].band;
+            let optimal = f.ticks[0].optimal;
             let mut chart = ChartBuilder::on(panel)
                 .caption(
                     format!(
                         "{} follows {} (band {}..{}, optimal {})",
-                        f.rover,
-                        f.leader,
-                        band.too_close,
-                        band.too_far,
-                        band.optimal()
+                        f.rover, f.leader, band.too_close, band.too_far, optimal
                     ),
                     ("sans-serif", 15),
                 )
@@ -192,8 +187,8 @@ pub fn deviation_svg(run: &RunData) -> Result<String, String> {
             chart
                 .draw_series([Rectangle::new(
                     [
-                        (0.0, band.too_close - band.optimal()),
-                        (duration, band.too_far - band.optimal()),
+                        (0.0, band.too_close - optimal),
+                        (duration, band.too_far - optimal),
                     ],
                     BAND_FILL.mix(0.18).filled(),
                 )])

@@ -92,7 +92,7 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
                 let band = ticks.first().map(|t| BandData {
                     too_close: t.band.too_close,
                     too_far: t.band.too_far,
-                    optimal: t.band.optimal(),
+                    optimal: t.optimal,
                 });
                 (
                     Some(ticks.iter().map(|t| state_code(t.state)).collect()),

@@ -33,12 +33,14 @@ pub struct Tick {
     pub distance: f64,
     pub state: BandState,
     pub band: Band,
+    /// `optimal_follower_distance`, or the band's midpoint where that column is missing.
+    pub optimal: f64,
 }
 
 impl Tick {
     /// Distance minus the optimal distance: positive is too far.
     pub fn deviation(&self) -> f64 {
-        self.distance - self.band.optimal()
+        self.distance - self.optimal
     }
 }
 
@@ -119,6 +121,7 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
     let too_far = t.column("max_follower_distance")?;
     let too_close = t.column("min_follower_distance")?;
     let state = t.optional_column("band_state");
+    let optimal = t.optional_column("optimal_follower_distance");
     let mut out = Vec::with_capacity(t.len());
     for r in 0..t.len() {
         let band = Band {
@@ -145,6 +148,10 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
             leader_heading_deg: lh.map(|c| t.number(r, c)).transpose()?,
             distance: d,
             state,
+            optimal: match optimal {
+                Some(c) => t.number(r, c)?,
+                None => band.optimal(),
+            },
             band,
         });
     }
@@ -356,6 +363,40 @@ mod tests {
         fill_heading_from_motion(&mut pts);
         let h: Vec<f64> = pts.iter().map(|p| p.heading_deg.round()).collect();
         assert_eq!(h, vec![90.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn records_with_extra_and_reordered_columns_load() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("records")).unwrap();
+        std::fs::write(
+            dir.path().join("summary.csv"),
+            "leader,rover,new_column,in_band_pct,too_far_pct,too_close_pct,ticks,min_distance\n\
+             Leader,Rover,x,50,50,0,2,13\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("records/Rover.csv"),
+            "distance,time,extra,follower_world_cs_z,follower_world_cs_x,follower_compass_heading,\
+             leader_world_cs_x,leader_world_cs_z,max_follower_distance,min_follower_distance,\
+             optimal_follower_distance,band_state\n\
+             13,0,a,1,2,0,2,14,15,12,13.5,in_band\n\
+             16,0.1,b,1.5,2,0,2,17.5,15,12,13.5,too_far\n",
+        )
+        .unwrap();
+        let run = RunData::load(dir.path()).unwrap();
+        assert_eq!(run.leader, "Leader");
+        let ticks = &run.followers[0].ticks;
+        assert_eq!(
+            (ticks[1].x, ticks[1].z, ticks[1].state),
+            (2.0, 1.5, BandState::TooFar)
+        );
+        assert_eq!(ticks[0].deviation(), -0.5);
+        let tracks = run.tracks();
+        assert_eq!(tracks[0].name, "Leader");
+        // No leader heading column: the Leader's heading is its direction of motion (north).
+        assert_eq!(tracks[0].points[0].heading_deg, 0.0);
+        assert_eq!(run.duration_s(), 0.1);
     }
 
     #[test]
