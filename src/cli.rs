@@ -224,7 +224,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             );
             print!("{}", record::summary_table(&report.rows));
             if !no_replay {
-                let written = analysis::command::write_views(&report.out_dir)
+                let written = analysis::command::write_views_after_run(&report.out_dir)
                     .context("cannot write the replay and plots")
                     .map_err(Failure::Runtime)?;
                 for p in written {

@@ -160,3 +160,31 @@ fn report_and_replay_refuse_bad_input_with_exit_two() {
     let o = convoy().args(["report"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// A run stopped before its followers recorded anything is still a successful run.
+#[test]
+fn a_run_too_short_to_record_still_exits_zero() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "short.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\ntime_scale = 20\n[run]\nduration_s = 0.05\n{}",
+            chain_rovers(2, None)
+        ),
+    );
+    let out = dir.path().join("out");
+    let o = convoy()
+        .arg("run")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("summary.csv").is_file());
+    // With any tick recorded the views are there; with none, the warning says why.
+    let views = out.join("replay.html").is_file();
+    let warned = String::from_utf8_lossy(&o.stderr).contains("no replay or plots");
+    assert!(views || warned, "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -4,6 +4,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use tracing::warn;
+
 use super::referee::{self, RefereeOptions};
 use super::run::RunData;
 use super::{plots, replay, report, write_file, AnalysisError};
@@ -15,6 +17,18 @@ pub fn write_views(dir: &Path) -> Result<Vec<PathBuf>, AnalysisError> {
     let mut written = vec![replay::write(&run)?];
     written.extend(plots::write(&run)?);
     Ok(written)
+}
+
+/// What `convoy run` calls at the end: the views, unless the run left nothing to show (a run
+/// stopped before its first recorded tick), which is logged rather than failing the run.
+pub fn write_views_after_run(dir: &Path) -> Result<Vec<PathBuf>, AnalysisError> {
+    match write_views(dir) {
+        Err(e) if e.is_bad_input() => {
+            warn!(error = %e, "no replay or plots for this run");
+            Ok(Vec::new())
+        }
+        other => other,
+    }
 }
 
 /// `convoy replay DIR`.

@@ -110,6 +110,10 @@ pub fn read_summary(path: &Path) -> Result<Vec<SummaryEntry>, AnalysisError> {
 
 pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
     let t = Table::read(path)?;
+    // A follower that never had a leader pose wrote no row, and so no header either.
+    if t.is_empty() {
+        return Ok(Vec::new());
+    }
     let time = t.column("time")?;
     let x = t.column("follower_world_cs_x")?;
     let z = t.column("follower_world_cs_z")?;
