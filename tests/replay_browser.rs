@@ -44,10 +44,14 @@ fn chromium(args: &[&str], url: &str) -> (String, String) {
     (stdout, stderr)
 }
 
-/// What the page wrote into `#replay-state` after opening at `#hash`.
-fn page_state(html: &Path, hash: &str) -> (serde_json::Value, String) {
+/// What the page wrote into `#replay-state` after opening at `#hash` (and letting
+/// `virtual_ms` of virtual time pass, when given).
+fn page_state(html: &Path, hash: &str, virtual_ms: Option<u32>) -> (serde_json::Value, String) {
     let url = format!("file://{}#{hash}", html.display());
-    let (dom, log) = chromium(&["--dump-dom"], &url);
+    let budget = virtual_ms.map(|ms| format!("--virtual-time-budget={ms}"));
+    let mut args = vec!["--dump-dom"];
+    args.extend(budget.as_deref());
+    let (dom, log) = chromium(&args, &url);
     // The page logs nothing; any console line (an error above all) is a failure.
     let console: Vec<&str> = log.lines().filter(|l| l.contains("CONSOLE")).collect();
     assert!(
@@ -134,11 +138,11 @@ fn replay_page_plays_the_run_in_chromium() {
         assert!(text.contains("Follower4"), "{svg} does not name Follower4");
     }
 
-    let (early, dom) = page_state(&html, "t=5&follow=0");
+    let (early, dom) = page_state(&html, "t=5&follow=0", None);
     assert!(dom.contains("data-rovers=\"5\""), "data-rovers is not 5");
     assert_eq!(early["rovers"], 5, "{early}");
     assert_eq!(early["errors"].as_array().map(Vec::len), Some(0));
-    let (late, _) = page_state(&html, "t=25&follow=0");
+    let (late, _) = page_state(&html, "t=25&follow=0", None);
     assert_eq!(late["scrubber"].as_f64(), Some(25.0), "{late}");
     assert_eq!(late["time"].as_f64(), Some(25.0), "{late}");
     let names = ["Leader", "Rover", "Follower2", "Follower3", "Follower4"];
@@ -161,6 +165,15 @@ fn replay_page_plays_the_run_in_chromium() {
             assert!(off < 0.5, "{name} at t={t}: page {p}, records ({x}, {z})");
         }
     }
+
+    // Without a time in the URL the page plays, at 1x: 3 s of (virtual) time, about 3 s on.
+    let (playing, _) = page_state(&html, "", Some(3000));
+    assert_eq!(playing["playing"].as_bool(), Some(true), "{playing}");
+    let t = playing["time"].as_f64().unwrap();
+    assert!(
+        (2.0..=4.0).contains(&t),
+        "after 3 s of playing the page is at {t} s"
+    );
 
     let shot = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("replay.png");
     let _ = std::fs::remove_file(&shot);
