@@ -89,6 +89,9 @@ pub enum Command {
         /// Polls per simulated second.
         #[arg(long, default_value_t = 10.0)]
         rate: f64,
+        /// Also write every sample (time, every rover's GPS) to this CSV file.
+        #[arg(long)]
+        samples: Option<PathBuf>,
     },
 }
 
@@ -235,9 +238,16 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
         }
         Command::Replay { dir } => Ok(analysis::command::replay(&dir)?),
         Command::Report { inputs, json } => Ok(analysis::command::report(&inputs, json)?),
-        Command::Referee { config, out, rate } => {
+        Command::Referee {
+            config,
+            out,
+            rate,
+            samples,
+        } => {
             let shutdown = install_signals()?;
-            Ok(analysis::command::referee(&config, out, rate, &shutdown)?)
+            Ok(analysis::command::referee(
+                &config, out, rate, samples, &shutdown,
+            )?)
         }
         Command::Sim {
             config,

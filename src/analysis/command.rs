@@ -58,20 +58,25 @@ pub fn report(inputs: &[PathBuf], json: bool) -> Result<(), AnalysisError> {
     Ok(())
 }
 
-/// `convoy referee CONFIG [--out FILE] [--rate HZ]`.
+/// `convoy referee CONFIG [--out FILE] [--rate HZ] [--samples FILE]`.
 pub fn referee(
     config_path: &Path,
     out: Option<PathBuf>,
     rate_hz: f64,
+    samples: Option<PathBuf>,
     shutdown: &AtomicBool,
 ) -> Result<(), AnalysisError> {
     let cfg = config::load(config_path)?;
     let out = out.unwrap_or_else(|| referee::default_out(&cfg));
     let opts = RefereeOptions {
         rate_hz,
+        keep_samples: samples.is_some(),
         wait_for_start: Duration::from_secs(60),
     };
-    let verdict = referee::run(&cfg, &opts, shutdown)?;
+    let (verdict, board) = referee::run(&cfg, &opts, shutdown)?;
+    if let Some(path) = &samples {
+        board.write_samples(path)?;
+    }
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| AnalysisError::Write {
             path: dir.to_path_buf(),

@@ -10,6 +10,8 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tracing::{info, warn};
 
@@ -28,9 +30,14 @@ pub const MAX_RATE_HZ: f64 = 1000.0;
 pub struct RefereeOptions {
     /// Polls per simulated second.
     pub rate_hz: f64,
+    /// Keep every sample (time, every rover's GPS) for `--samples`.
+    pub keep_samples: bool,
     /// Longest wall-clock wait for the Leader to start moving.
     pub wait_for_start: Duration,
 }
+
+/// One sample: simulated time, then every rover's GPS (x, z) in topology order.
+pub type Snapshot = (f64, Vec<(f64, f64)>);
 
 /// Everything the referee tallies; pure, fed one sample of every rover's position at a time.
 #[derive(Debug, Clone)]
@@ -48,6 +55,8 @@ pub struct Scoreboard {
     samples: u64,
     first_s: Option<f64>,
     last_s: f64,
+    /// Every sample, when asked to keep them.
+    kept: Option<Vec<Snapshot>>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -72,7 +81,40 @@ impl Scoreboard {
             samples: 0,
             first_s: None,
             last_s: 0.0,
+            kept: None,
         }
+    }
+
+    /// Keeps every sample from now on (see [`Scoreboard::write_samples`]).
+    pub fn keep_samples(&mut self) {
+        self.kept.get_or_insert_with(Vec::new);
+    }
+
+    /// The kept samples as CSV: `time_s` then `<rover>_x,<rover>_z` for every rover.
+    pub fn write_samples(&self, path: &std::path::Path) -> Result<(), AnalysisError> {
+        let err = |e: csv::Error| AnalysisError::Write {
+            path: path.to_path_buf(),
+            source: e.into(),
+        };
+        let mut w = csv::Writer::from_path(path).map_err(err)?;
+        let mut header = vec!["time_s".to_string()];
+        for n in &self.names {
+            header.push(format!("{n}_x"));
+            header.push(format!("{n}_z"));
+        }
+        w.write_record(&header).map_err(err)?;
+        for (t, pos) in self.kept.iter().flatten() {
+            let mut row = vec![format!("{t:.4}")];
+            for (x, z) in pos {
+                row.push(x.to_string());
+                row.push(z.to_string());
+            }
+            w.write_record(&row).map_err(err)?;
+        }
+        w.flush().map_err(|source| AnalysisError::Write {
+            path: path.to_path_buf(),
+            source,
+        })
     }
 
     /// One sample: every rover's GPS position (in topology order) at simulated time `time_s`.
@@ -104,6 +146,9 @@ impl Scoreboard {
                     c.samples += 1;
                 }
             }
+        }
+        if let Some(kept) = self.kept.as_mut() {
+            kept.push((time_s, pos.to_vec()));
         }
         self.samples += 1;
         self.first_s.get_or_insert(time_s);
@@ -358,12 +403,12 @@ impl Channels {
 }
 
 /// Polls until the config's duration of simulated time has passed since the Leader started
-/// moving, or until `shutdown`; returns the verdict.
+/// moving, or until `shutdown`; returns the verdict and the scoreboard it came from.
 pub fn run(
     cfg: &Config,
     opts: &RefereeOptions,
     shutdown: &AtomicBool,
-) -> Result<Verdict, AnalysisError> {
+) -> Result<(Verdict, Scoreboard), AnalysisError> {
     if !(opts.rate_hz > 0.0 && opts.rate_hz <= MAX_RATE_HZ) {
         return Err(AnalysisError::Usage(format!(
             "--rate {}: must be a number greater than 0 and at most {MAX_RATE_HZ}",
@@ -375,6 +420,9 @@ pub fn run(
     let interval = Duration::from_secs_f64(1.0 / (opts.rate_hz * time_scale));
     let mut channels = Channels::open(cfg)?;
     let mut board = Scoreboard::new(cfg);
+    if opts.keep_samples {
+        board.keep_samples();
+    }
     let mut skipped = 0u64;
 
     // Wait for the Leader to move: its GPS differs from the first one read.
@@ -392,7 +440,8 @@ pub fn run(
     info!(leader = %cfg.topology.leader().name, "waiting for the Leader to start moving");
     let start = loop {
         if shutdown.load(Ordering::SeqCst) {
-            return Ok(board.verdict(opts.rate_hz, time_scale, duration_s, skipped));
+            let v = board.verdict(opts.rate_hz, time_scale, duration_s, skipped);
+            return Ok((v, board));
         }
         if waited.elapsed() > opts.wait_for_start {
             return Err(not_started(opts));
@@ -414,9 +463,17 @@ pub fn run(
         time_scale, "the Leader moves: refereeing"
     );
 
+    // Each poll happens at a random instant of its own 1/rate slot. On a fixed grid the
+    // samples would see the Leader's 4 Hz GPS at only five phases of its refresh, and which
+    // five depends on where the grid happens to fall: up to 3 points of in-band share for
+    // the first follower. Dithered, they see every phase alike.
+    let mut dither = ChaCha8Rng::seed_from_u64(cfg.run.seed ^ 0x7265_6665_7265_6565);
     let mut k: u64 = 1;
     loop {
-        let due = start + interval.mul_f64(k as f64);
+        if duration_s.is_some_and(|d| k as f64 / opts.rate_hz >= d - 1e-9) {
+            break;
+        }
+        let due = start + interval.mul_f64(k as f64 + dither.gen::<f64>());
         let now = Instant::now();
         if due > now {
             std::thread::sleep(due - now);
@@ -429,9 +486,6 @@ pub fn run(
             .saturating_duration_since(start)
             .as_secs_f64()
             * time_scale;
-        if duration_s.is_some_and(|d| t > d + 0.5 / opts.rate_hz) {
-            break;
-        }
         match channels.poll() {
             Ok(p) => board.observe(t, &p),
             Err(e @ LinkError::Timeout { .. }) => {
@@ -443,17 +497,18 @@ pub fn run(
                 break;
             }
         }
-        // A poll that overran skips the samples it missed rather than bunching them.
-        let behind = (Instant::now()
+        // A poll that overran its slot skips the slots it missed rather than bunching them.
+        let current = (Instant::now()
             .saturating_duration_since(start)
             .as_secs_f64()
             / interval.as_secs_f64()) as u64;
-        k = (k + 1).max(behind);
+        k = (k + 1).max(current);
     }
     if board.samples() == 0 {
         return Err(AnalysisError::Runtime("the referee took no sample".into()));
     }
-    Ok(board.verdict(opts.rate_hz, time_scale, duration_s, skipped))
+    let v = board.verdict(opts.rate_hz, time_scale, duration_s, skipped);
+    Ok((v, board))
 }
 
 fn not_started(opts: &RefereeOptions) -> AnalysisError {
@@ -502,6 +557,23 @@ mod tests {
         assert_eq!(
             (p.a.as_str(), p.b.as_str(), p.distance),
             ("Leader", "Rover", 11.0)
+        );
+    }
+
+    #[test]
+    fn kept_samples_are_written_one_row_per_poll() {
+        let cfg = chain(1);
+        let mut b = Scoreboard::new(&cfg);
+        b.observe(0.0, &[(0.0, 40.0), (0.0, 27.0)]);
+        b.keep_samples();
+        b.observe(0.1, &[(0.5, 40.0), (0.0, 27.5)]);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.csv");
+        b.write_samples(&p).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert_eq!(
+            text,
+            "time_s,Leader_x,Leader_z,Rover_x,Rover_z\n0.1000,0.5,40,0,27.5\n"
         );
     }
 
