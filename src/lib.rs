@@ -10,7 +10,9 @@
 //! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
 //! - [`record`]: per-tick CSV and the run summary.
 //! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
+//! - [`analysis`]: after a run: browser replay, SVG plots, cross-run report, the referee.
 //! - [`cli`]: the `convoy` command line.
+pub mod analysis;
 pub mod board;
 pub mod cli;
 pub mod config;

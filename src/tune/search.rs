@@ -325,7 +325,8 @@ pub fn tune(
             }
         }
         Method::Cmaes => {
-            let population = (4 + (3.0 * (params.len() as f64).ln()) as usize).clamp(2, remaining.max(2));
+            let population =
+                (4 + (3.0 * (params.len() as f64).ln()) as usize).clamp(2, remaining.max(2));
             let objective = |x: &DVector<f64>| -> f64 { -evaluate(x.as_slice()).objective };
             match CMAESOptions::new(start_unit.clone(), 0.2)
                 .population_size(population)
@@ -457,7 +458,11 @@ mod tests {
             assert_eq!(a.law, b.law, "{method:?}");
             assert_eq!(a.best.score, b.best.score);
             assert_eq!(a.trials, b.trials);
-            assert!(a.trials > 1 && a.trials <= 8, "{method:?}: {} trials", a.trials);
+            assert!(
+                a.trials > 1 && a.trials <= 8,
+                "{method:?}: {} trials",
+                a.trials
+            );
             let c = tune(&cfg, method, 8, 8, &w, false);
             assert_ne!(
                 a.best.unit, c.best.unit,
