@@ -7,6 +7,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+use crate::analysis::{self, AnalysisError};
 use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
 use crate::record;
@@ -63,6 +64,9 @@ pub enum Command {
         /// Serve /metrics and /status on this loopback address (overrides `[daemon] metrics_addr`).
         #[arg(long)]
         metrics_addr: Option<String>,
+        /// Do not write replay.html, paths.svg and deviation.svg at the end.
+        #[arg(long)]
+        no_replay: bool,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -136,6 +140,33 @@ pub enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Write replay.html, paths.svg and deviation.svg into a run directory.
+    Replay {
+        /// A directory written by `convoy run --out DIR`.
+        dir: PathBuf,
+    },
+    /// Statistics across runs, per position in the chain.
+    Report {
+        /// Run directories or summary.csv files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Watch a running simulator from outside and judge the run.
+    Referee {
+        config: PathBuf,
+        /// Verdict JSON file [default: <[run] out>/referee.json].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Polls per simulated second.
+        #[arg(long, default_value_t = 10.0)]
+        rate: f64,
+        /// Also write every sample (time, every rover's GPS) to this CSV file.
+        #[arg(long)]
+        samples: Option<PathBuf>,
     },
     /// Benchmarks that print figures.
     Bench {
@@ -231,6 +262,16 @@ fn chain_of(cfg: &mut Config, n: usize) -> Result<(), Failure> {
 enum Failure {
     BadInput(anyhow::Error),
     Runtime(anyhow::Error),
+}
+
+impl From<AnalysisError> for Failure {
+    fn from(e: AnalysisError) -> Self {
+        if e.is_bad_input() {
+            Failure::BadInput(e.into())
+        } else {
+            Failure::Runtime(e.into())
+        }
+    }
 }
 
 impl From<ConfigError> for Failure {
@@ -340,6 +381,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             duration,
             out,
             metrics_addr,
+            no_replay,
             overrides,
         } => {
             let mut cfg = load(&config)?;
@@ -372,6 +414,14 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             );
             print!("{}", record::summary_table(&report.rows));
             print!("{}", record::timing_table(&report.rows));
+            if !no_replay {
+                let written = analysis::command::write_views_after_run(&report.out_dir)
+                    .context("cannot write the replay and plots")
+                    .map_err(Failure::Runtime)?;
+                for p in written {
+                    println!("wrote {}", p.display());
+                }
+            }
             Ok(())
         }
         Command::Eval {
@@ -573,6 +623,19 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 Ok(())
             }
         },
+        Command::Replay { dir } => Ok(analysis::command::replay(&dir)?),
+        Command::Report { inputs, json } => Ok(analysis::command::report(&inputs, json)?),
+        Command::Referee {
+            config,
+            out,
+            rate,
+            samples,
+        } => {
+            let shutdown = install_signals()?;
+            Ok(analysis::command::referee(
+                &config, out, rate, samples, &shutdown,
+            )?)
+        }
         Command::Sim {
             config,
             command_log,

@@ -12,7 +12,9 @@
 //! - [`metrics`]: what the daemon measures about itself (histograms, Prometheus, JSON).
 //! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
 //! - [`bench`]: the chain benchmark (threaded against sequential) and the simulator's throughput.
+//! - [`analysis`]: after a run: browser replay, SVG plots, cross-run report, the referee.
 //! - [`cli`]: the `convoy` command line.
+pub mod analysis;
 pub mod bench;
 pub mod board;
 pub mod cli;
