@@ -7,9 +7,11 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+use crate::calibrate;
 use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
 use crate::record;
+use crate::sim::rover::RoverParams;
 use crate::sim::{self, SimOptions};
 
 #[derive(Debug, Parser)]
@@ -62,6 +64,24 @@ pub enum Command {
     },
     /// Validate a config and print the resolved topology.
     Check { config: PathBuf },
+    /// Replay Unity records through the rover model and compare; measure the Leader.
+    Calibrate(CalibrateArgs),
+}
+
+/// `convoy calibrate [FILES or DIR...] [--json] [--fit]`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Record files or directories of them [default: ../shared/unity-records/master].
+    pub paths: Vec<PathBuf>,
+    /// Print one JSON object instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Fit the rover constants on the odd-numbered runs, report on the even ones.
+    #[arg(long)]
+    pub fit: bool,
+    /// Take the Leader's [leader] settings from this config instead of the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// Bad input (exit 2) versus a failure at run time (exit 1).
@@ -150,6 +170,7 @@ fn load(path: &Path) -> Result<Config, Failure> {
 
 fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
+        Command::Calibrate(args) => calibrate(args),
         Command::Check { config } => {
             let cfg = load(&config)?;
             print!("{}", describe(&cfg));
@@ -212,6 +233,53 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
     }
+}
+
+fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
+    let leader = match &args.config {
+        Some(p) => load(p)?.leader,
+        None => config::LeaderConfig::default(),
+    };
+    let paths = if args.paths.is_empty() {
+        vec![PathBuf::from(calibrate::DEFAULT_RECORDS)]
+    } else {
+        args.paths
+    };
+    let (prepared, skipped) = calibrate::load_all(&paths)
+        .context("cannot read the records")
+        .map_err(Failure::BadInput)?;
+    if prepared.is_empty() {
+        return Err(Failure::BadInput(anyhow::anyhow!(
+            "no usable record under {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    if args.fit {
+        let out = calibrate::fit::run(&prepared, &RoverParams::UNITY);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
+            );
+        } else {
+            print!("{}", out.text());
+        }
+        return Ok(());
+    }
+    let report = calibrate::Report::build(&prepared, skipped, &RoverParams::UNITY, &leader);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?
+        );
+    } else {
+        print!("{}", report.text());
+    }
+    Ok(())
 }
 
 /// The resolved topology, as `check` prints it.

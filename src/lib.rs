@@ -9,8 +9,10 @@
 //! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
 //! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
 //! - [`record`]: per-tick CSV and the run summary.
+//! - [`calibrate`]: replay Unity's records through the rover model, fit its constants.
 //! - [`cli`]: the `convoy` command line.
 pub mod board;
+pub mod calibrate;
 pub mod cli;
 pub mod config;
 pub mod control;

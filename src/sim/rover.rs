@@ -2,7 +2,7 @@
 use std::collections::VecDeque;
 
 /// Every constant of the rover model, in one place so calibration can replace them.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct RoverParams {
     /// Steady speed at full power, units/s: v_ss(p) = top_speed * sqrt(|p| / 100).
     pub top_speed: f64,
@@ -37,6 +37,23 @@ impl RoverParams {
         dead_time_s: 0.1,
         brake_decel: 2.0,
     };
+}
+
+impl RoverParams {
+    /// Every constant by name, in declaration order (for reports and `calibrate --fit`).
+    pub fn fields(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("top_speed", self.top_speed),
+            ("tau_up_s", self.tau_up_s),
+            ("tau_down_s", self.tau_down_s),
+            ("yaw_gain_dps", self.yaw_gain_dps),
+            ("yaw_half_speed", self.yaw_half_speed),
+            ("max_yaw_dps", self.max_yaw_dps),
+            ("spin_yaw_dps", self.spin_yaw_dps),
+            ("dead_time_s", self.dead_time_s),
+            ("brake_decel", self.brake_decel),
+        ]
+    }
 }
 
 impl Default for RoverParams {

@@ -1,0 +1,323 @@
+//! Fits the rover model's constants to the records: Nelder-Mead over the continuous
+//! constants inside a search over the dead time (whole physics steps, because commands take
+//! effect on step boundaries), trained on odd-numbered runs and checked on even ones.
+use std::fmt::Write;
+
+use super::record::run_number;
+use super::replay::{self, ErrorSummary, Prepared, StartError};
+use super::report::{par_map, FAST_DELTA_TIME};
+use crate::sim::rover::RoverParams;
+use crate::sim::PHYSICS_STEP_S;
+
+/// Every start row of the training records is used when fitting; the loss is cheap enough.
+pub const FIT_STRIDE: usize = 1;
+/// Evaluations of the loss per Nelder-Mead run.
+pub const MAX_EVALS: usize = 1200;
+
+/// Error scales of the loss: the targets, so each horizon weighs the same.
+const SCALE_POSITION_1S: f64 = 0.15;
+const SCALE_HEADING_1S_DEG: f64 = 2.0;
+const SCALE_POSITION_5S: f64 = 1.0;
+
+/// A constant the fit moves, with the range it may take and its first search step.
+pub struct Knob {
+    pub name: &'static str,
+    pub get: fn(&RoverParams) -> f64,
+    pub set: fn(&mut RoverParams, f64),
+    pub lo: f64,
+    pub hi: f64,
+    pub step: f64,
+}
+
+macro_rules! knob {
+    ($field:ident, $lo:expr, $hi:expr, $step:expr) => {
+        Knob {
+            name: stringify!($field),
+            get: |p| p.$field,
+            set: |p, v| p.$field = v,
+            lo: $lo,
+            hi: $hi,
+            step: $step,
+        }
+    };
+}
+
+/// The constants fitted (the dead time is searched separately).
+pub fn knobs() -> Vec<Knob> {
+    vec![
+        knob!(top_speed, 1.0, 8.0, 0.5),
+        knob!(tau_up_s, 0.3, 20.0, 1.0),
+        knob!(tau_down_s, 0.3, 30.0, 1.0),
+        knob!(yaw_gain_dps, 0.005, 0.5, 0.02),
+        knob!(yaw_half_speed, 0.2, 50.0, 1.0),
+        knob!(max_yaw_dps, 0.5, 40.0, 1.0),
+        knob!(spin_yaw_dps, 0.5, 40.0, 1.0),
+    ]
+}
+
+fn robust(x: f64) -> f64 {
+    // Cauchy: outliers (a record's glitch, a collision) cannot dominate the fit.
+    (1.0 + x * x).ln()
+}
+
+/// Mean robust loss of the predictions over every start of the records.
+pub fn loss(records: &[Prepared], params: &RoverParams) -> f64 {
+    let parts: Vec<(f64, usize)> = par_map(records, |p| {
+        let errs = replay::replay(p, params, FIT_STRIDE);
+        let mut sum = 0.0;
+        for e in &errs {
+            sum += robust(e.position[0] / SCALE_POSITION_1S);
+            sum += robust(e.heading_deg[0] / SCALE_HEADING_1S_DEG);
+            if e.position[1].is_finite() {
+                sum += robust(e.position[1] / SCALE_POSITION_5S);
+            }
+        }
+        (sum, errs.len())
+    });
+    let (s, n) = parts
+        .iter()
+        .fold((0.0, 0usize), |(s, n), (a, b)| (s + a, n + b));
+    if n == 0 || !s.is_finite() {
+        f64::INFINITY
+    } else {
+        s / n as f64
+    }
+}
+
+/// Minimises `f` from `x0` with the Nelder-Mead simplex; returns the best point and value.
+pub fn nelder_mead(
+    f: &mut dyn FnMut(&[f64]) -> f64,
+    x0: &[f64],
+    steps: &[f64],
+    max_evals: usize,
+) -> (Vec<f64>, f64) {
+    let n = x0.len();
+    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
+    simplex.push((x0.to_vec(), f(x0)));
+    for i in 0..n {
+        let mut x = x0.to_vec();
+        x[i] += steps[i];
+        let fx = f(&x);
+        simplex.push((x, fx));
+    }
+    let mut evals = n + 1;
+    while evals < max_evals {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let (best, worst) = (simplex[0].1, simplex[n].1);
+        if (worst - best).abs() <= 1e-7 * (best.abs() + 1e-12) {
+            break;
+        }
+        let centroid: Vec<f64> = (0..n)
+            .map(|j| simplex[..n].iter().map(|(x, _)| x[j]).sum::<f64>() / n as f64)
+            .collect();
+        let towards = |t: f64, x: &[f64]| -> Vec<f64> {
+            centroid
+                .iter()
+                .zip(x)
+                .map(|(c, xi)| c + t * (xi - c))
+                .collect()
+        };
+        let xr = towards(-1.0, &simplex[n].0);
+        let fr = f(&xr);
+        evals += 1;
+        if fr < simplex[0].1 {
+            let xe = towards(-2.0, &simplex[n].0);
+            let fe = f(&xe);
+            evals += 1;
+            simplex[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (xr, fr);
+        } else {
+            let (xc, fc) = if fr < simplex[n].1 {
+                let xc = towards(-0.5, &simplex[n].0);
+                let fc = f(&xc);
+                (xc, fc)
+            } else {
+                let xc = towards(0.5, &simplex[n].0);
+                let fc = f(&xc);
+                (xc, fc)
+            };
+            evals += 1;
+            if fc < simplex[n].1.min(fr) {
+                simplex[n] = (xc, fc);
+            } else {
+                let x0 = simplex[0].0.clone();
+                for s in simplex.iter_mut().skip(1) {
+                    let x: Vec<f64> = x0
+                        .iter()
+                        .zip(&s.0)
+                        .map(|(a, b)| a + 0.5 * (b - a))
+                        .collect();
+                    s.1 = f(&x);
+                    s.0 = x;
+                    evals += 1;
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let (x, fx) = simplex.swap_remove(0);
+    (x, fx)
+}
+
+/// Applies a point of the search space to `base`, clamping every knob into its range.
+fn apply(base: &RoverParams, knobs: &[Knob], x: &[f64]) -> RoverParams {
+    let mut p = *base;
+    for (k, v) in knobs.iter().zip(x) {
+        (k.set)(&mut p, v.clamp(k.lo, k.hi));
+    }
+    p
+}
+
+/// Fits the continuous constants for a fixed dead time.
+pub fn fit_continuous(
+    train: &[Prepared],
+    start: &RoverParams,
+    max_evals: usize,
+) -> (RoverParams, f64) {
+    let knobs = knobs();
+    let x0: Vec<f64> = knobs.iter().map(|k| (k.get)(start)).collect();
+    let steps: Vec<f64> = knobs.iter().map(|k| k.step).collect();
+    let mut f = |x: &[f64]| {
+        let p = apply(start, &knobs, x);
+        // Outside the ranges the clamp holds the model still; a penalty keeps the simplex in.
+        let out: f64 = knobs
+            .iter()
+            .zip(x)
+            .map(|(k, v)| ((k.lo - v).max(0.0) + (v - k.hi).max(0.0)) / k.step)
+            .sum();
+        loss(train, &p) + out
+    };
+    let (x, fx) = nelder_mead(&mut f, &x0, &steps, max_evals);
+    (apply(start, &knobs, &x), fx)
+}
+
+/// The records a fit trains on (odd run numbers) and is checked on (even), fast ones only.
+pub fn split(prepared: &[Prepared]) -> (Vec<Prepared>, Vec<Prepared>) {
+    let fast = prepared
+        .iter()
+        .filter(|p| p.record.delta_time <= FAST_DELTA_TIME + 1e-9);
+    let (mut train, mut test) = (Vec::new(), Vec::new());
+    for p in fast {
+        match run_number(&p.record.name) {
+            Some(n) if n % 2 == 1 => train.push(p.clone()),
+            _ => test.push(p.clone()),
+        }
+    }
+    (train, test)
+}
+
+/// What `convoy calibrate --fit` reports.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FitOutcome {
+    pub start: RoverParams,
+    pub fitted: RoverParams,
+    pub train_files: usize,
+    pub test_files: usize,
+    pub train_before: ErrorSummary,
+    pub train_after: ErrorSummary,
+    pub test_before: ErrorSummary,
+    pub test_after: ErrorSummary,
+    /// Loss at each dead time tried (s, loss).
+    pub dead_time_search: Vec<(f64, f64)>,
+}
+
+fn summary(records: &[Prepared], p: &RoverParams) -> ErrorSummary {
+    let errs: Vec<StartError> = par_map(records, |r| replay::replay(r, p, 1))
+        .into_iter()
+        .flatten()
+        .collect();
+    ErrorSummary::of(&errs)
+}
+
+/// Fits from `start`: for each dead time of 0 to 10 physics steps, Nelder-Mead on the rest.
+pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
+    let (train, test) = split(prepared);
+    let mut best: Option<(RoverParams, f64)> = None;
+    let mut search = Vec::new();
+    let mut seed = *start;
+    for steps in 0..=10 {
+        let mut p = seed;
+        p.dead_time_s = steps as f64 * PHYSICS_STEP_S;
+        let (fitted, l) = fit_continuous(&train, &p, MAX_EVALS);
+        tracing::info!("dead time {:.2} s: loss {l:.5}", p.dead_time_s);
+        search.push((p.dead_time_s, l));
+        if best.as_ref().is_none_or(|b| l < b.1) {
+            best = Some((fitted, l));
+            seed = fitted;
+        }
+    }
+    let fitted = best.map(|b| b.0).unwrap_or(*start);
+    FitOutcome {
+        start: *start,
+        fitted,
+        train_files: train.len(),
+        test_files: test.len(),
+        train_before: summary(&train, start),
+        train_after: summary(&train, &fitted),
+        test_before: summary(&test, start),
+        test_after: summary(&test, &fitted),
+        dead_time_search: search,
+    }
+}
+
+impl FitOutcome {
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let row = |s: &mut String, name: &str, e: &ErrorSummary| {
+            let _ = writeln!(
+                s,
+                "  {name:<14} starts {:>6}  p1 med {:.3} p90 {:.3}  h1 med {:.2} p90 {:.2}  p5 med {:.3} p90 {:.3}",
+                e.starts,
+                e.position_1s_median,
+                e.position_1s_p90,
+                e.heading_1s_median_deg,
+                e.heading_1s_p90_deg,
+                e.position_5s_median,
+                e.position_5s_p90
+            );
+        };
+        let _ = writeln!(
+            s,
+            "fit on {} odd-numbered records, checked on {} even-numbered (delta_time <= {FAST_DELTA_TIME}):",
+            self.train_files, self.test_files
+        );
+        row(&mut s, "train before", &self.train_before);
+        row(&mut s, "train after", &self.train_after);
+        row(&mut s, "test before", &self.test_before);
+        row(&mut s, "test after", &self.test_after);
+        let _ = writeln!(s, "dead time search (s, loss):");
+        for (d, l) in &self.dead_time_search {
+            let _ = writeln!(s, "  {d:.2} {l:.5}");
+        }
+        let _ = writeln!(s, "\nfitted constants, ready for src/sim/rover.rs:\n");
+        s.push_str(&rust_literal(&self.fitted));
+        s
+    }
+}
+
+/// `RoverParams` as Rust source.
+pub fn rust_literal(p: &RoverParams) -> String {
+    let mut s = String::from("pub const UNITY: RoverParams = RoverParams {\n");
+    for (name, v) in p.fields() {
+        let _ = writeln!(s, "    {name}: {v:.4},");
+    }
+    s.push_str("};\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nelder_mead_finds_a_quadratic_minimum() {
+        let mut f = |x: &[f64]| (x[0] - 3.0).powi(2) + 10.0 * (x[1] + 1.0).powi(2);
+        let (x, fx) = nelder_mead(&mut f, &[0.0, 0.0], &[1.0, 1.0], 500);
+        assert!(
+            (x[0] - 3.0).abs() < 1e-3 && (x[1] + 1.0).abs() < 1e-3,
+            "{x:?}"
+        );
+        assert!(fx < 1e-6);
+    }
+}

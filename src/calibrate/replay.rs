@@ -1,0 +1,281 @@
+//! Replays a record through the rover model: from each recorded pose, apply the recorded
+//! wheel commands at their real tick times and compare the predicted pose 1 s and 5 s on.
+use super::record::Record;
+use super::timing::{self, TickTimes};
+use crate::sim::rover::{DiffDrive, RoverParams, RoverState, Wheels};
+use crate::sim::PHYSICS_STEP_S;
+
+/// The two prediction horizons, s.
+pub const HORIZONS_S: [f64; 2] = [1.0, 5.0];
+
+/// A record ready to replay: its rows and their real sample times.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub record: Record,
+    pub ticks: TickTimes,
+}
+
+impl Prepared {
+    pub fn new(record: Record) -> Prepared {
+        let ticks = timing::reconstruct(&record);
+        Prepared { record, ticks }
+    }
+}
+
+/// Prediction errors of one start row at both horizons.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartError {
+    /// Position error, units, at 1 s and 5 s (NaN where the record ends first).
+    pub position: [f64; 2],
+    /// Heading error, degrees.
+    pub heading_deg: [f64; 2],
+}
+
+/// Smallest signed difference between two headings, degrees.
+pub fn heading_diff_deg(a: f64, b: f64) -> f64 {
+    (a - b + 180.0).rem_euclid(360.0) - 180.0
+}
+
+/// The rover's speed and yaw rate at row `k`, from the two ticks before it only (no peeking
+/// at the future), extrapolated to the sample instant.
+fn initial_state(p: &Prepared, k: usize) -> RoverState {
+    let rows = &p.record.rows;
+    let t = |i: usize| p.ticks.time_s(i);
+    let (r0, r1, r2) = (&rows[k - 2], &rows[k - 1], &rows[k]);
+    let (ta, tb) = (t(k) - t(k - 1), t(k - 1) - t(k - 2));
+    let h = r1.follower_heading_deg.to_radians();
+    let (s, c) = h.sin_cos();
+    let along = |a: &super::record::Row, b: &super::record::Row| {
+        (b.follower_x - a.follower_x) * s + (b.follower_z - a.follower_z) * c
+    };
+    let va = along(r1, r2) / ta;
+    let vb = along(r0, r1) / tb;
+    let wa = heading_diff_deg(r2.follower_heading_deg, r1.follower_heading_deg) / ta;
+    let wb = heading_diff_deg(r1.follower_heading_deg, r0.follower_heading_deg) / tb;
+    // Values at mid-tick; extrapolate by half a tick along the trend.
+    let f = 0.5 * ta / (0.5 * (ta + tb));
+    RoverState {
+        x: r2.follower_x,
+        z: r2.follower_z,
+        heading_deg: r2.follower_heading_deg.rem_euclid(360.0),
+        speed: va + (va - vb) * f,
+        yaw_rate_dps: wa + (wa - wb) * f,
+    }
+}
+
+fn wheels(r: &super::record::Row) -> Wheels {
+    Wheels {
+        left: r.left,
+        right: r.right,
+        brake: 0.0,
+    }
+}
+
+/// Replays every `stride`-th start row of a record and returns one error per start.
+pub fn replay(p: &Prepared, params: &RoverParams, stride: usize) -> Vec<StartError> {
+    let rows = &p.record.rows;
+    let steps = &p.ticks.steps;
+    let n = rows.len();
+    let horizon_steps: Vec<i64> = HORIZONS_S
+        .iter()
+        .map(|h| (h / PHYSICS_STEP_S).round() as i64)
+        .collect();
+    // Commands older than this cannot still be waiting out the dead time.
+    let history_s = params.dead_time_s + 2.0 * PHYSICS_STEP_S;
+    let mut out = Vec::new();
+    let mut k = 2;
+    while k < n {
+        // The row nearest each horizon.
+        let mut targets = [None; 2];
+        for (h, &hs) in horizon_steps.iter().enumerate() {
+            let want = steps[k] + hs;
+            let j = steps.partition_point(|&s| s < want);
+            let best = [j.saturating_sub(1), j]
+                .into_iter()
+                .filter(|&j| j > k && j < n)
+                .min_by_key(|&j| (steps[j] - want).abs());
+            // Only if that row is within half a tick of the horizon (the record may end).
+            if let Some(j) = best {
+                if ((steps[j] - want).abs() as f64) * PHYSICS_STEP_S <= 0.5 * p.ticks.period_s {
+                    targets[h] = Some(j);
+                }
+            }
+        }
+        if steps[k] + horizon_steps[0] > steps[n - 1] {
+            break;
+        }
+        let Some(first) = targets[0] else {
+            // A hiccup in the record (a tick far longer than the rest) left no row near 1 s.
+            k += stride.max(1);
+            continue;
+        };
+        let mut rover = DiffDrive::new(*params, initial_state(p, k));
+        let t0 = p.ticks.time_s(k);
+        let mut i = k;
+        while i > 0 && t0 - p.ticks.time_s(i - 1) <= history_s {
+            i -= 1;
+        }
+        for (j, row) in rows.iter().enumerate().take(k).skip(i) {
+            rover.command(p.ticks.time_s(j), wheels(row));
+        }
+        let last = targets[1].unwrap_or(first);
+        let mut err = StartError {
+            position: [f64::NAN; 2],
+            heading_deg: [f64::NAN; 2],
+        };
+        let mut next_row = k;
+        let mut s = steps[k];
+        loop {
+            while next_row < n && steps[next_row] == s {
+                rover.command(s as f64 * PHYSICS_STEP_S, wheels(&rows[next_row]));
+                next_row += 1;
+            }
+            for (h, target) in targets.iter().enumerate() {
+                if let Some(j) = *target {
+                    if steps[j] == s {
+                        let r = &rows[j];
+                        let st = rover.state;
+                        err.position[h] = (st.x - r.follower_x).hypot(st.z - r.follower_z);
+                        err.heading_deg[h] =
+                            heading_diff_deg(st.heading_deg, r.follower_heading_deg).abs();
+                    }
+                }
+            }
+            if s >= steps[last] {
+                break;
+            }
+            rover.step(s as f64 * PHYSICS_STEP_S, PHYSICS_STEP_S);
+            s += 1;
+        }
+        out.push(err);
+        k += stride.max(1);
+    }
+    out
+}
+
+/// Median and 90th percentile of position and heading errors at both horizons.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ErrorSummary {
+    pub starts: usize,
+    pub position_1s_median: f64,
+    pub position_1s_p90: f64,
+    pub heading_1s_median_deg: f64,
+    pub heading_1s_p90_deg: f64,
+    pub position_5s_median: f64,
+    pub position_5s_p90: f64,
+    pub heading_5s_median_deg: f64,
+    pub heading_5s_p90_deg: f64,
+}
+
+/// The q-quantile (0..1) of finite values, by linear interpolation; NaN if there are none.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+}
+
+impl ErrorSummary {
+    pub fn of(errors: &[StartError]) -> ErrorSummary {
+        let col = |f: &dyn Fn(&StartError) -> f64| -> Vec<f64> { errors.iter().map(f).collect() };
+        let p1 = col(&|e| e.position[0]);
+        let h1 = col(&|e| e.heading_deg[0]);
+        let p5 = col(&|e| e.position[1]);
+        let h5 = col(&|e| e.heading_deg[1]);
+        ErrorSummary {
+            starts: errors.len(),
+            position_1s_median: quantile(&p1, 0.5),
+            position_1s_p90: quantile(&p1, 0.9),
+            heading_1s_median_deg: quantile(&h1, 0.5),
+            heading_1s_p90_deg: quantile(&h1, 0.9),
+            position_5s_median: quantile(&p5, 0.5),
+            position_5s_p90: quantile(&p5, 0.9),
+            heading_5s_median_deg: quantile(&h5, 0.5),
+            heading_5s_p90_deg: quantile(&h5, 0.9),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibrate::record::Row;
+    use std::path::PathBuf;
+
+    #[test]
+    fn quantiles_interpolate_and_skip_nan() {
+        let v = [3.0, 1.0, f64::NAN, 2.0, 4.0];
+        assert_eq!(quantile(&v, 0.5), 2.5);
+        assert_eq!(quantile(&v, 0.0), 1.0);
+        assert_eq!(quantile(&v, 1.0), 4.0);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+
+    #[test]
+    fn heading_difference_wraps() {
+        assert!((heading_diff_deg(359.0, 1.0) + 2.0).abs() < 1e-12);
+        assert!((heading_diff_deg(1.0, 359.0) - 2.0).abs() < 1e-12);
+    }
+
+    /// A record made by the model itself replays with no error at all.
+    #[test]
+    fn a_record_of_the_model_replays_exactly() {
+        let params = RoverParams::UNITY;
+        let mut rover = DiffDrive::new(params, RoverState::default());
+        let mut rows = Vec::new();
+        let mut s = 0i64;
+        let mut steps = Vec::new();
+        for k in 0..120 {
+            let st = rover.state;
+            let (l, r) = if k % 40 < 20 {
+                (80.0, 60.0)
+            } else {
+                (40.0, 70.0)
+            };
+            rows.push(Row {
+                nominal_time: k as f64 * 0.1,
+                follower_x: st.x,
+                follower_z: st.z,
+                follower_heading_deg: st.heading_deg,
+                leader_x: 1.0,
+                leader_z: 15.0 + (s as f64 * 0.02 * 4.0).floor(),
+                left: l,
+                right: r,
+            });
+            steps.push(s);
+            rover.command(
+                s as f64 * PHYSICS_STEP_S,
+                Wheels {
+                    left: l,
+                    right: r,
+                    brake: 0.0,
+                },
+            );
+            let n = if k % 3 == 0 { 6 } else { 7 };
+            for _ in 0..n {
+                rover.step(s as f64 * PHYSICS_STEP_S, PHYSICS_STEP_S);
+                s += 1;
+            }
+        }
+        let record = Record {
+            path: PathBuf::from("m.csv"),
+            name: "m.csv".into(),
+            delta_time: 0.1,
+            rows,
+            skipped_rows: 0,
+        };
+        let mut p = Prepared::new(record);
+        p.ticks.steps = steps;
+        let errs = replay(&p, &params, 1);
+        let sum = ErrorSummary::of(&errs);
+        assert!(sum.starts > 50);
+        // The initial speed is estimated from the past poses, so not exactly zero.
+        assert!(sum.position_1s_median < 0.02, "{sum:?}");
+        assert!(sum.position_5s_median < 0.2, "{sum:?}");
+    }
+}

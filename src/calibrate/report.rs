@@ -1,0 +1,374 @@
+//! What `convoy calibrate` prints: per-file and pooled replay errors against the targets, and
+//! the Leader's statistics from the records beside our Leader's.
+use std::fmt::Write;
+
+use super::leader_stats::{self, LeaderStats};
+use super::replay::{self, quantile, ErrorSummary, Prepared, StartError};
+use super::timing::PeriodSource;
+use super::Skipped;
+use crate::config::LeaderConfig;
+use crate::sim::rover::RoverParams;
+
+/// Records with a control sleep up to this (s) are the ones the targets are about.
+pub const FAST_DELTA_TIME: f64 = 0.1;
+/// Our Leader's statistics must be within this share of the records'.
+pub const LEADER_TOLERANCE: f64 = 0.10;
+/// Seeded runs of our Leader behind its statistics, and their length (s).
+pub const LEADER_RUNS: u64 = 200;
+pub const LEADER_RUN_S: f64 = 60.0;
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FileReport {
+    pub file: String,
+    pub delta_time: f64,
+    pub rows: usize,
+    /// The real mean tick period and how it was found.
+    pub period_s: f64,
+    pub period_source: PeriodSource,
+    /// The mean period of the reconstructed physics-step ticks (checks the reconstruction).
+    pub stepped_period_s: f64,
+    pub errors: ErrorSummary,
+    pub leader: Option<LeaderStats>,
+}
+
+/// One target of the issue: a median error and its limit.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Target {
+    pub name: &'static str,
+    pub value: f64,
+    pub limit: f64,
+    pub met: bool,
+}
+
+/// One Leader statistic, records against ours.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LeaderRow {
+    pub stat: &'static str,
+    pub records: f64,
+    pub ours: f64,
+    /// (ours - records) / records.
+    pub relative_difference: f64,
+    pub within_tolerance: bool,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Report {
+    pub model: RoverParams,
+    pub files: Vec<FileReport>,
+    pub skipped: Vec<Skipped>,
+    /// Every start of every usable record.
+    pub overall: ErrorSummary,
+    /// Records with delta_time <= 0.1, which the targets are about.
+    pub fast: ErrorSummary,
+    pub targets: Vec<Target>,
+    pub targets_met: bool,
+    /// Mean of (tick period - delta_time) over the records whose period the GPS told, s.
+    pub tick_overhead_s: f64,
+    pub leader_records: Option<LeaderStats>,
+    pub leader_ours: Option<LeaderStats>,
+    pub leader: Vec<LeaderRow>,
+    pub leader_within_tolerance: bool,
+}
+
+/// Runs `f` over the items on all cores, keeping their order.
+pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .min(items.len().max(1));
+    let chunk = items.len().div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .map(|c| s.spawn(|| c.iter().map(&f).collect::<Vec<R>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    })
+}
+
+/// The Leader's statistics pooled over the fast records, and the records' median period.
+pub fn record_leader_stats(prepared: &[Prepared]) -> (Option<LeaderStats>, f64) {
+    let fast: Vec<&Prepared> = prepared
+        .iter()
+        .filter(|p| p.record.delta_time <= FAST_DELTA_TIME + 1e-9)
+        .collect();
+    let tracks: Vec<_> = fast.iter().filter_map(|p| leader_track(p)).collect();
+    let periods: Vec<f64> = fast.iter().map(|p| p.ticks.period_s).collect();
+    (leader_stats::pool(&tracks), quantile(&periods, 0.5))
+}
+
+fn leader_track(p: &Prepared) -> Option<leader_stats::SeriesHandle> {
+    let times: Vec<f64> = (0..p.record.rows.len())
+        .map(|k| p.ticks.time_s(k))
+        .collect();
+    let xz: Vec<(f64, f64)> = p
+        .record
+        .rows
+        .iter()
+        .map(|r| (r.leader_x, r.leader_z))
+        .collect();
+    leader_stats::series_of(&times, &xz)
+}
+
+/// Records against ours, statistic by statistic.
+pub fn compare_leaders(rec: &LeaderStats, ours: &LeaderStats) -> Vec<LeaderRow> {
+    let pairs: [(&'static str, f64, f64); 8] = [
+        ("speed_median", rec.speed_median, ours.speed_median),
+        ("speed_p5", rec.speed_p5, ours.speed_p5),
+        ("speed_p95", rec.speed_p95, ours.speed_p95),
+        (
+            "turn_rate_median_dps",
+            rec.turn_rate_median_dps,
+            ours.turn_rate_median_dps,
+        ),
+        (
+            "turn_rate_p95_dps",
+            rec.turn_rate_p95_dps,
+            ours.turn_rate_p95_dps,
+        ),
+        ("straight_share", rec.straight_share, ours.straight_share),
+        ("segment_mean_s", rec.segment_mean_s, ours.segment_mean_s),
+        (
+            "trend_flips_per_min",
+            rec.trend_flips_per_min,
+            ours.trend_flips_per_min,
+        ),
+    ];
+    pairs
+        .into_iter()
+        .map(|(stat, records, ours)| {
+            let rel = (ours - records) / records;
+            LeaderRow {
+                stat,
+                records,
+                ours,
+                relative_difference: rel,
+                within_tolerance: rel.abs() <= LEADER_TOLERANCE,
+            }
+        })
+        .collect()
+}
+
+fn pooled(errs: &[&[StartError]]) -> ErrorSummary {
+    let all: Vec<StartError> = errs.iter().flat_map(|e| e.iter().copied()).collect();
+    ErrorSummary::of(&all)
+}
+
+impl Report {
+    /// Replays every record with `params` and measures both Leaders.
+    pub fn build(
+        prepared: &[Prepared],
+        skipped: Vec<Skipped>,
+        params: &RoverParams,
+        leader_cfg: &LeaderConfig,
+    ) -> Report {
+        let errors: Vec<Vec<StartError>> = par_map(prepared, |p| replay::replay(p, params, 1));
+        let files: Vec<FileReport> = prepared
+            .iter()
+            .zip(&errors)
+            .map(|(p, e)| FileReport {
+                file: p.record.name.clone(),
+                delta_time: p.record.delta_time,
+                rows: p.record.rows.len(),
+                period_s: p.ticks.period_s,
+                period_source: p.ticks.source,
+                stepped_period_s: p.ticks.time_s(p.record.rows.len() - 1)
+                    / (p.record.rows.len() - 1) as f64,
+                errors: ErrorSummary::of(e),
+                leader: leader_track(p).and_then(|t| leader_stats::pool(&[t])),
+            })
+            .collect();
+        let all: Vec<&[StartError]> = errors.iter().map(|e| e.as_slice()).collect();
+        let fast: Vec<&[StartError]> = prepared
+            .iter()
+            .zip(&errors)
+            .filter(|(p, _)| p.record.delta_time <= FAST_DELTA_TIME + 1e-9)
+            .map(|(_, e)| e.as_slice())
+            .collect();
+        let overall = pooled(&all);
+        let fast = pooled(&fast);
+        let targets = vec![
+            target("position_1s_median", fast.position_1s_median, 0.15),
+            target("heading_1s_median_deg", fast.heading_1s_median_deg, 2.0),
+            target("position_5s_median", fast.position_5s_median, 1.0),
+        ];
+        let overheads: Vec<f64> = prepared
+            .iter()
+            .filter(|p| p.ticks.source == PeriodSource::LeaderGps)
+            .map(|p| p.ticks.period_s - p.record.delta_time)
+            .collect();
+        let tick_overhead_s = if overheads.is_empty() {
+            f64::NAN
+        } else {
+            overheads.iter().sum::<f64>() / overheads.len() as f64
+        };
+        let (leader_records, period) = record_leader_stats(prepared);
+        let leader_ours = if period.is_finite() {
+            leader_stats::simulated(leader_cfg, LEADER_RUNS, LEADER_RUN_S, period)
+        } else {
+            None
+        };
+        let leader = match (&leader_records, &leader_ours) {
+            (Some(r), Some(o)) => compare_leaders(r, o),
+            _ => Vec::new(),
+        };
+        Report {
+            model: *params,
+            files,
+            skipped,
+            overall,
+            fast,
+            targets_met: targets.iter().all(|t| t.met),
+            targets,
+            tick_overhead_s,
+            leader_records,
+            leader_ours,
+            leader_within_tolerance: !leader.is_empty()
+                && leader.iter().all(|r| r.within_tolerance),
+            leader,
+        }
+    }
+
+    /// The report as a person reads it.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let _ =
+            writeln!(
+            s,
+            "{:<32} {:>5} {:>5} {:>12} {:>6} | {:>6} {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} {:>6}",
+            "file", "dt", "rows", "period", "starts", "p1 med", "p1 p90", "h1 med", "h1 p90",
+            "p5 med", "p5 p90", "h5 med", "h5 p90"
+        );
+        let line = |s: &mut String,
+                    name: &str,
+                    dt: String,
+                    rows: String,
+                    per: String,
+                    e: &ErrorSummary| {
+            let _ = writeln!(
+                s,
+                "{:<32} {:>5} {:>5} {:>12} {:>6} | {:>6.3} {:>6.3} {:>6.2} {:>6.2} | {:>6.3} {:>6.3} {:>6.2} {:>6.2}",
+                name,
+                dt,
+                rows,
+                per,
+                e.starts,
+                e.position_1s_median,
+                e.position_1s_p90,
+                e.heading_1s_median_deg,
+                e.heading_1s_p90_deg,
+                e.position_5s_median,
+                e.position_5s_p90,
+                e.heading_5s_median_deg,
+                e.heading_5s_p90_deg
+            );
+        };
+        for f in &self.files {
+            line(
+                &mut s,
+                &f.file,
+                format!("{}", f.delta_time),
+                f.rows.to_string(),
+                format!(
+                    "{:.3}{}/{:.3}",
+                    f.period_s,
+                    if f.period_source == PeriodSource::Nominal {
+                        "*"
+                    } else {
+                        ""
+                    },
+                    f.stepped_period_s
+                ),
+                &f.errors,
+            );
+        }
+        line(
+            &mut s,
+            "ALL",
+            "".into(),
+            "".into(),
+            "".into(),
+            &self.overall,
+        );
+        line(
+            &mut s,
+            "delta_time <= 0.1",
+            "".into(),
+            "".into(),
+            "".into(),
+            &self.fast,
+        );
+        let _ = writeln!(
+            s,
+            "(p = position error, units; h = heading error, degrees; 1/5 = seconds ahead; period = mean tick, s (* delta_time + {:.3} s, else from the Leader's GPS) / mean of the physics-step ticks; mean GPS-timed overhead {:.4} s)",
+            super::timing::TICK_OVERHEAD_S,
+            self.tick_overhead_s
+        );
+        for sk in &self.skipped {
+            let _ = writeln!(s, "skipped: {}", sk.reason);
+        }
+        let _ = writeln!(
+            s,
+            "\ntargets (records with delta_time <= {FAST_DELTA_TIME}):"
+        );
+        for t in &self.targets {
+            let _ = writeln!(
+                s,
+                "  {:<24} {:>7.3} <= {:<5} {}",
+                t.name,
+                t.value,
+                t.limit,
+                if t.met { "met" } else { "NOT MET" }
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nleader behaviour (records with delta_time <= {FAST_DELTA_TIME}; ours: {LEADER_RUNS} seeded runs of {LEADER_RUN_S} s, same sampling):"
+        );
+        if let (Some(r), Some(o)) = (&self.leader_records, &self.leader_ours) {
+            let _ = writeln!(
+                s,
+                "  {:<22} {:>9} {:>9} {:>8}",
+                "statistic", "records", "ours", "diff"
+            );
+            for row in &self.leader {
+                let _ = writeln!(
+                    s,
+                    "  {:<22} {:>9.3} {:>9.3} {:>+7.1}% {}",
+                    row.stat,
+                    row.records,
+                    row.ours,
+                    100.0 * row.relative_difference,
+                    if row.within_tolerance {
+                        ""
+                    } else {
+                        "OUTSIDE 10 %"
+                    }
+                );
+            }
+            let _ = writeln!(
+                s,
+                "  ({:.1} min of records, {:.1} min of ours)",
+                r.minutes, o.minutes
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "  (no record with delta_time <= {FAST_DELTA_TIME} to measure)"
+            );
+        }
+        s
+    }
+}
+
+fn target(name: &'static str, value: f64, limit: f64) -> Target {
+    Target {
+        name,
+        value,
+        limit,
+        met: value <= limit,
+    }
+}
