@@ -9,10 +9,15 @@ use super::report::{par_map, FAST_DELTA_TIME};
 use crate::sim::rover::RoverParams;
 use crate::sim::PHYSICS_STEP_S;
 
-/// Every start row of the training records is used when fitting; the loss is cheap enough.
-pub const FIT_STRIDE: usize = 1;
-/// Evaluations of the loss per Nelder-Mead run.
-pub const MAX_EVALS: usize = 1200;
+/// Start rows used while searching (every n-th) and in the final polish.
+pub const SEARCH_STRIDE: usize = 4;
+pub const POLISH_STRIDE: usize = 2;
+/// Evaluations of the loss: the first fit, each dead time tried, the final polish.
+pub const FIRST_EVALS: usize = 800;
+pub const DEAD_TIME_EVALS: usize = 150;
+pub const POLISH_EVALS: usize = 800;
+/// Dead times tried, in physics steps.
+pub const DEAD_TIME_STEPS: std::ops::RangeInclusive<u32> = 0..=10;
 
 /// Error scales of the loss: the targets, so each horizon weighs the same.
 const SCALE_POSITION_1S: f64 = 0.15;
@@ -46,12 +51,17 @@ macro_rules! knob {
 pub fn knobs() -> Vec<Knob> {
     vec![
         knob!(top_speed, 1.0, 8.0, 0.5),
-        knob!(tau_up_s, 0.3, 20.0, 1.0),
+        knob!(speed_exponent, 0.1, 1.5, 0.1),
+        knob!(power_deadband, 0.0, 40.0, 3.0),
+        knob!(tau_up_s, 0.3, 30.0, 1.0),
         knob!(tau_down_s, 0.3, 30.0, 1.0),
+        knob!(max_accel, 0.05, 5.0, 0.2),
+        knob!(max_decel, 0.05, 5.0, 0.1),
         knob!(yaw_gain_dps, 0.005, 0.5, 0.02),
-        knob!(yaw_half_speed, 0.2, 50.0, 1.0),
+        knob!(yaw_gain_per_speed, -0.3, 2.0, 0.1),
         knob!(max_yaw_dps, 0.5, 40.0, 1.0),
         knob!(spin_yaw_dps, 0.5, 40.0, 1.0),
+        knob!(yaw_tau_s, 0.02, 3.0, 0.1),
     ]
 }
 
@@ -61,9 +71,9 @@ fn robust(x: f64) -> f64 {
 }
 
 /// Mean robust loss of the predictions over every start of the records.
-pub fn loss(records: &[Prepared], params: &RoverParams) -> f64 {
+pub fn loss(records: &[Prepared], params: &RoverParams, stride: usize) -> f64 {
     let parts: Vec<(f64, usize)> = par_map(records, |p| {
-        let errs = replay::replay(p, params, FIT_STRIDE);
+        let errs = replay::replay(p, params, stride);
         let mut sum = 0.0;
         for e in &errs {
             sum += robust(e.position[0] / SCALE_POSITION_1S);
@@ -173,6 +183,7 @@ fn apply(base: &RoverParams, knobs: &[Knob], x: &[f64]) -> RoverParams {
 pub fn fit_continuous(
     train: &[Prepared],
     start: &RoverParams,
+    stride: usize,
     max_evals: usize,
 ) -> (RoverParams, f64) {
     let knobs = knobs();
@@ -186,7 +197,7 @@ pub fn fit_continuous(
             .zip(x)
             .map(|(k, v)| ((k.lo - v).max(0.0) + (v - k.hi).max(0.0)) / k.step)
             .sum();
-        loss(train, &p) + out
+        loss(train, &p, stride) + out
     };
     let (x, fx) = nelder_mead(&mut f, &x0, &steps, max_evals);
     (apply(start, &knobs, &x), fx)
@@ -230,24 +241,32 @@ fn summary(records: &[Prepared], p: &RoverParams) -> ErrorSummary {
     ErrorSummary::of(&errs)
 }
 
-/// Fits from `start`: for each dead time of 0 to 10 physics steps, Nelder-Mead on the rest.
+/// Fits from `start`: Nelder-Mead at the starting dead time, then a short one at each dead
+/// time of `DEAD_TIME_STEPS`, then a long polish at the best.
 pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
     let (train, test) = split(prepared);
-    let mut best: Option<(RoverParams, f64)> = None;
+    let (first, l) = fit_continuous(&train, start, SEARCH_STRIDE, FIRST_EVALS);
+    tracing::info!(
+        "first fit at dead time {:.2} s: loss {l:.5}",
+        start.dead_time_s
+    );
+    let mut best = (first, f64::INFINITY);
     let mut search = Vec::new();
-    let mut seed = *start;
-    for steps in 0..=10 {
-        let mut p = seed;
+    for steps in DEAD_TIME_STEPS {
+        let mut p = first;
         p.dead_time_s = steps as f64 * PHYSICS_STEP_S;
-        let (fitted, l) = fit_continuous(&train, &p, MAX_EVALS);
+        let (fitted, l) = fit_continuous(&train, &p, SEARCH_STRIDE, DEAD_TIME_EVALS);
         tracing::info!("dead time {:.2} s: loss {l:.5}", p.dead_time_s);
         search.push((p.dead_time_s, l));
-        if best.as_ref().is_none_or(|b| l < b.1) {
-            best = Some((fitted, l));
-            seed = fitted;
+        if l < best.1 {
+            best = (fitted, l);
         }
     }
-    let fitted = best.map(|b| b.0).unwrap_or(*start);
+    let (fitted, l) = fit_continuous(&train, &best.0, POLISH_STRIDE, POLISH_EVALS);
+    tracing::info!(
+        "polished at dead time {:.2} s: loss {l:.5}",
+        fitted.dead_time_s
+    );
     FitOutcome {
         start: *start,
         fitted,

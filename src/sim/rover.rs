@@ -2,22 +2,42 @@
 use std::collections::VecDeque;
 
 /// Every constant of the rover model, in one place so calibration can replace them.
+///
+/// Speed: the mean wheel power p sets a steady speed `top_speed * (|p| / 100)^speed_exponent`
+/// (zero inside the dead band); the speed follows it with a first-order lag, time constant
+/// `tau_up_s` while speeding up and `tau_down_s` while slowing down, its rate of change
+/// capped at `max_accel` and `max_decel`. Yaw: the power difference d = left - right sets a
+/// target yaw rate `limit * tanh(gain * d / limit)`, where the gain varies linearly with speed
+/// and the limit goes from `spin_yaw_dps` at rest to `max_yaw_dps` at `yaw_blend_speed`; the
+/// yaw rate follows the target with lag `yaw_tau_s`. Every command waits `dead_time_s`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct RoverParams {
-    /// Steady speed at full power, units/s: v_ss(p) = top_speed * sqrt(|p| / 100).
+    /// Steady speed at full power, units/s.
     pub top_speed: f64,
-    /// First-order lag time constant while speeding up, s.
+    /// Exponent of the steady-speed curve in power.
+    pub speed_exponent: f64,
+    /// Mean power (of 100) below which the wheels do not drive.
+    pub power_deadband: f64,
+    /// Lag time constant while speeding up, s.
     pub tau_up_s: f64,
-    /// First-order lag time constant while slowing down, s.
+    /// Lag time constant while slowing down, s.
     pub tau_down_s: f64,
+    /// Largest rate of speeding up, units/s^2.
+    pub max_accel: f64,
+    /// Largest rate of slowing down (without `break`), units/s^2.
+    pub max_decel: f64,
     /// Yaw rate per unit of (left - right) power at rest, deg/s.
     pub yaw_gain_dps: f64,
-    /// Speed at which the yaw gain has fallen to half, units/s.
-    pub yaw_half_speed: f64,
+    /// Relative change of that gain per unit/s of speed, s/unit.
+    pub yaw_gain_per_speed: f64,
     /// Largest yaw rate while moving, deg/s.
     pub max_yaw_dps: f64,
-    /// Yaw rate when spinning in place at full opposite powers, deg/s.
+    /// Largest yaw rate when spinning in place, deg/s.
     pub spin_yaw_dps: f64,
+    /// Speed from which the moving yaw limit applies in full, units/s.
+    pub yaw_blend_speed: f64,
+    /// Lag time constant of the yaw rate, s.
+    pub yaw_tau_s: f64,
     /// Time between a command arriving and the wheels responding, s.
     pub dead_time_s: f64,
     /// Deceleration of `break(100)`, units/s^2 (scaled by the argument).
@@ -25,40 +45,67 @@ pub struct RoverParams {
 }
 
 impl RoverParams {
-    /// First constants from `../shared/unity-records/README.md`; the calibration issue fits them.
+    /// Fitted to `../shared/unity-records/master` by `convoy calibrate --fit`; the figures
+    /// they achieve are in `docs/calibration.md`.
     pub const UNITY: RoverParams = RoverParams {
-        top_speed: 4.4,
-        tau_up_s: 4.5,
-        tau_down_s: 7.0,
-        yaw_gain_dps: 0.12,
-        yaw_half_speed: 3.5,
-        max_yaw_dps: 12.0,
-        spin_yaw_dps: 7.0,
-        dead_time_s: 0.1,
+        top_speed: 4.1789,
+        speed_exponent: 0.3677,
+        power_deadband: 7.8746,
+        tau_up_s: 4.2022,
+        tau_down_s: 5.4967,
+        max_accel: 1.3172,
+        max_decel: 0.4309,
+        yaw_gain_dps: 0.1150,
+        yaw_gain_per_speed: -0.0860,
+        max_yaw_dps: 39.9994,
+        spin_yaw_dps: 4.0049,
+        yaw_blend_speed: 1.0,
+        yaw_tau_s: 0.2148,
+        dead_time_s: 0.14,
         brake_decel: 2.0,
     };
-}
 
-impl RoverParams {
     /// Every constant by name, in declaration order (for reports and `calibrate --fit`).
     pub fn fields(&self) -> Vec<(&'static str, f64)> {
         vec![
             ("top_speed", self.top_speed),
+            ("speed_exponent", self.speed_exponent),
+            ("power_deadband", self.power_deadband),
             ("tau_up_s", self.tau_up_s),
             ("tau_down_s", self.tau_down_s),
+            ("max_accel", self.max_accel),
+            ("max_decel", self.max_decel),
             ("yaw_gain_dps", self.yaw_gain_dps),
-            ("yaw_half_speed", self.yaw_half_speed),
+            ("yaw_gain_per_speed", self.yaw_gain_per_speed),
             ("max_yaw_dps", self.max_yaw_dps),
             ("spin_yaw_dps", self.spin_yaw_dps),
+            ("yaw_blend_speed", self.yaw_blend_speed),
+            ("yaw_tau_s", self.yaw_tau_s),
             ("dead_time_s", self.dead_time_s),
             ("brake_decel", self.brake_decel),
         ]
     }
-}
 
-impl Default for RoverParams {
-    fn default() -> Self {
-        Self::UNITY
+    /// Steady speed at mean wheel power p (signed), units/s.
+    pub fn steady_speed(&self, power: f64) -> f64 {
+        let a = power.abs();
+        if a <= self.power_deadband {
+            return 0.0;
+        }
+        let frac = ((a - self.power_deadband) / (100.0 - self.power_deadband)).min(1.0);
+        power.signum() * self.top_speed * frac.powf(self.speed_exponent)
+    }
+
+    /// Target yaw rate for a power difference at a speed, deg/s.
+    pub fn target_yaw_dps(&self, diff: f64, speed: f64) -> f64 {
+        let v = speed.abs();
+        let moving = (v / self.yaw_blend_speed).min(1.0);
+        let limit = self.spin_yaw_dps + (self.max_yaw_dps - self.spin_yaw_dps) * moving;
+        let gain = self.yaw_gain_dps * (1.0 + self.yaw_gain_per_speed * v).max(0.0);
+        if limit <= 0.0 {
+            return 0.0;
+        }
+        limit * (gain * diff / limit).tanh()
     }
 }
 
@@ -91,6 +138,10 @@ pub struct DiffDrive {
     pub wheels: Wheels,
     /// Commands in arrival order with the simulated time they take effect.
     pending: VecDeque<(f64, Wheels)>,
+    /// Steady speed of `wheels`, cached because the power curve costs a `powf`.
+    target_speed: f64,
+    /// The wheels `target_speed` was computed for.
+    target_for: Wheels,
 }
 
 impl DiffDrive {
@@ -100,6 +151,8 @@ impl DiffDrive {
             state,
             wheels: Wheels::default(),
             pending: VecDeque::new(),
+            target_speed: 0.0,
+            target_for: Wheels::default(),
         }
     }
 
@@ -120,7 +173,7 @@ impl DiffDrive {
 
     /// Steady speed at equal power p.
     pub fn steady_speed(&self, power: f64) -> f64 {
-        power.signum() * self.params.top_speed * (power.abs() / 100.0).sqrt()
+        self.params.steady_speed(power)
     }
 
     /// Advances the rover from `now_s` by `dt` seconds.
@@ -132,17 +185,24 @@ impl DiffDrive {
             self.wheels = w;
             self.pending.pop_front();
         }
+        if self.wheels != self.target_for {
+            self.target_for = self.wheels;
+            self.target_speed = self
+                .params
+                .steady_speed((self.wheels.left + self.wheels.right) / 2.0);
+        }
         let p = &self.params;
         let s = &mut self.state;
-        let power = (self.wheels.left + self.wheels.right) / 2.0;
-        let target = power.signum() * p.top_speed * (power.abs() / 100.0).sqrt();
+        let target = self.target_speed;
         let speeding_up = target.abs() > s.speed.abs() && target * s.speed >= 0.0;
-        let tau = if speeding_up {
-            p.tau_up_s
+        let (tau, cap) = if speeding_up {
+            (p.tau_up_s, p.max_accel)
         } else {
-            p.tau_down_s
+            (p.tau_down_s, p.max_decel)
         };
-        s.speed += (target - s.speed) * (1.0 - (-dt / tau).exp());
+        let dv = (target - s.speed) * (1.0 - (-dt / tau).exp());
+        let cap = cap * dt;
+        s.speed += dv.clamp(-cap, cap);
         if self.wheels.brake > 0.0 {
             let dv = p.brake_decel * self.wheels.brake / 100.0 * dt;
             s.speed = if s.speed.abs() <= dv {
@@ -151,16 +211,12 @@ impl DiffDrive {
                 s.speed - dv * s.speed.signum()
             };
         }
-        let diff = self.wheels.left - self.wheels.right;
-        let gain = p.yaw_gain_dps / (1.0 + s.speed.abs() / p.yaw_half_speed);
-        // Spinning in place is weaker than turning while moving (skid steering).
-        let moving = (s.speed.abs() / 1.0).min(1.0);
-        let limit = p.spin_yaw_dps + (p.max_yaw_dps - p.spin_yaw_dps) * moving;
-        s.yaw_rate_dps = limit * (gain * diff / limit).tanh();
+        let yaw_target = p.target_yaw_dps(self.wheels.left - self.wheels.right, s.speed);
+        s.yaw_rate_dps += (yaw_target - s.yaw_rate_dps) * (1.0 - (-dt / p.yaw_tau_s).exp());
         s.heading_deg = (s.heading_deg + s.yaw_rate_dps * dt).rem_euclid(360.0);
-        let h = s.heading_deg.to_radians();
-        s.x += s.speed * h.sin() * dt;
-        s.z += s.speed * h.cos() * dt;
+        let (sin, cos) = s.heading_deg.to_radians().sin_cos();
+        s.x += s.speed * sin * dt;
+        s.z += s.speed * cos * dt;
     }
 }
 
@@ -186,75 +242,87 @@ mod tests {
         t
     }
 
-    #[test]
-    fn steady_speed_follows_sqrt_power() {
-        let mut r = DiffDrive::new(RoverParams::UNITY, RoverState::default());
+    fn command(r: &mut DiffDrive, t: f64, left: f64, right: f64) {
         r.command(
-            0.0,
+            t,
             Wheels {
-                left: 50.0,
-                right: 50.0,
+                left,
+                right,
                 brake: 0.0,
             },
         );
-        run(&mut r, 0.0, 60.0);
-        assert!(
-            (r.state.speed - 4.4 * 0.5f64.sqrt()).abs() < 0.01,
-            "{:?}",
-            r.state
-        );
-        assert!(r.state.heading_deg.abs() < 1e-9);
-        assert!(r.state.z > 100.0);
     }
 
     #[test]
-    fn heavy_momentum_from_rest() {
-        let mut r = DiffDrive::new(RoverParams::UNITY, RoverState::default());
-        r.command(
-            0.0,
-            Wheels {
-                left: 100.0,
-                right: 100.0,
-                brake: 0.0,
-            },
-        );
+    fn steady_speed_follows_the_power_curve() {
+        let p = RoverParams::UNITY;
+        let mut r = DiffDrive::new(p, RoverState::default());
+        command(&mut r, 0.0, 50.0, 50.0);
+        run(&mut r, 0.0, 60.0);
+        let expect = p.top_speed
+            * ((50.0 - p.power_deadband) / (100.0 - p.power_deadband)).powf(p.speed_exponent);
+        assert!((r.state.speed - expect).abs() < 0.01, "{:?}", r.state);
+        assert!(r.state.heading_deg.abs() < 1e-9);
+        assert!(r.state.z > 100.0);
+        // The curve is monotonic, full power gives top speed, the dead band gives nothing.
+        assert!((p.steady_speed(100.0) - p.top_speed).abs() < 1e-12);
+        assert_eq!(p.steady_speed(p.power_deadband * 0.9), 0.0);
+        assert!(p.steady_speed(30.0) < p.steady_speed(60.0));
+        assert!((p.steady_speed(-60.0) + p.steady_speed(60.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn heavy_momentum_from_rest_is_a_first_order_lag_after_the_dead_time() {
+        let p = RoverParams::UNITY;
+        let mut r = DiffDrive::new(p, RoverState::default());
+        command(&mut r, 0.0, 100.0, 100.0);
         run(&mut r, 0.0, 1.0);
-        // The README: full power from rest gains only about 0.5 u/s in 1 s.
+        // v(t) = v_top (1 - exp(-(t - dead) / tau_up)), unless the acceleration cap bites.
+        let lag = p.top_speed * (1.0 - (-(1.0 - p.dead_time_s) / p.tau_up_s).exp());
+        let capped = p.max_accel * (1.0 - p.dead_time_s);
+        let expect = lag.min(capped);
         assert!(
-            r.state.speed > 0.3 && r.state.speed < 0.9,
-            "{}",
+            (r.state.speed - expect).abs() < 0.03 * expect,
+            "{} vs {expect}",
             r.state.speed
         );
+        // The records: heavy momentum, well under half the top speed after a second.
+        assert!(r.state.speed < 0.3 * p.top_speed, "{}", r.state.speed);
+    }
+
+    #[test]
+    fn cutting_power_loses_little_speed_in_a_second() {
+        let p = RoverParams::UNITY;
+        let mut r = DiffDrive::new(
+            p,
+            RoverState {
+                speed: 3.2,
+                ..RoverState::default()
+            },
+        );
+        command(&mut r, 0.0, 0.0, 0.0);
+        run(&mut r, 0.0, 1.0);
+        let lost = 3.2 - r.state.speed;
+        // The wheels were already idle, so the cap holds from the start.
+        assert!(lost > 0.0 && lost <= p.max_decel + 1e-9, "{lost}");
     }
 
     #[test]
     fn dead_time_delays_the_response() {
-        let mut r = DiffDrive::new(RoverParams::UNITY, RoverState::default());
-        r.command(
-            0.0,
-            Wheels {
-                left: 100.0,
-                right: 100.0,
-                brake: 0.0,
-            },
-        );
-        run(&mut r, 0.0, 0.08);
+        let p = RoverParams::UNITY;
+        let mut r = DiffDrive::new(p, RoverState::default());
+        command(&mut r, 0.0, 100.0, 100.0);
+        let before = p.dead_time_s - 0.02;
+        let t = run(&mut r, 0.0, before);
         assert_eq!(r.state.speed, 0.0);
-        run(&mut r, 0.08, 0.1);
+        run(&mut r, t, 0.06);
         assert!(r.state.speed > 0.0);
     }
 
     #[test]
     fn left_above_right_turns_clockwise() {
         let mut r = DiffDrive::new(RoverParams::UNITY, RoverState::default());
-        r.command(
-            0.0,
-            Wheels {
-                left: 80.0,
-                right: 40.0,
-                brake: 0.0,
-            },
-        );
+        command(&mut r, 0.0, 80.0, 40.0);
         run(&mut r, 0.0, 5.0);
         assert!(
             r.state.heading_deg > 1.0 && r.state.heading_deg < 90.0,
@@ -262,21 +330,34 @@ mod tests {
             r.state
         );
         assert!(r.state.x > 0.0);
+        let mut l = DiffDrive::new(RoverParams::UNITY, RoverState::default());
+        command(&mut l, 0.0, 40.0, 80.0);
+        run(&mut l, 0.0, 5.0);
+        assert!((l.state.heading_deg - (360.0 - r.state.heading_deg)).abs() < 1e-6);
     }
 
     #[test]
-    fn spin_in_place_is_slow() {
-        let mut r = DiffDrive::new(RoverParams::UNITY, RoverState::default());
-        r.command(
-            0.0,
-            Wheels {
-                left: 100.0,
-                right: -100.0,
-                brake: 0.0,
-            },
-        );
+    fn spin_in_place_settles_at_the_spin_rate() {
+        let p = RoverParams::UNITY;
+        let mut r = DiffDrive::new(p, RoverState::default());
+        command(&mut r, 0.0, 100.0, -100.0);
         run(&mut r, 0.0, 2.0);
-        assert!((r.state.yaw_rate_dps - 7.0).abs() < 0.5, "{:?}", r.state);
+        // Equal and opposite powers: no speed, and tanh is saturated at d = 200.
+        assert_eq!(r.state.speed, 0.0);
+        assert!(
+            (r.state.yaw_rate_dps - p.spin_yaw_dps).abs() < 0.05,
+            "{:?}",
+            r.state
+        );
+    }
+
+    #[test]
+    fn yaw_is_linear_in_small_differences() {
+        let p = RoverParams::UNITY;
+        let small = p.target_yaw_dps(2.0, 2.0);
+        let gain = p.yaw_gain_dps * (1.0 + p.yaw_gain_per_speed * 2.0);
+        assert!((small - 2.0 * gain).abs() < 1e-3 * small.abs(), "{small}");
+        assert!((p.target_yaw_dps(-2.0, 2.0) + small).abs() < 1e-12);
     }
 
     #[test]
