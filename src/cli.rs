@@ -79,6 +79,9 @@ pub struct CalibrateArgs {
     /// Fit the rover constants on the odd-numbered runs, report on the even ones.
     #[arg(long)]
     pub fit: bool,
+    /// Fit the [leader] settings to the records' Leader statistics.
+    #[arg(long)]
+    pub fit_leader: bool,
     /// Take the Leader's [leader] settings from this config instead of the defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -257,6 +260,24 @@ fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
                 .collect::<Vec<_>>()
                 .join(", ")
         )));
+    }
+    if args.fit_leader {
+        let (records, period) = calibrate::report::record_leader_stats(&prepared);
+        let Some(records) = records else {
+            return Err(Failure::BadInput(anyhow::anyhow!(
+                "no record with delta_time <= 0.1 to measure the Leader on"
+            )));
+        };
+        let out = calibrate::leader_fit::run(&records, &leader, period);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
+            );
+        } else {
+            print!("{}", out.text());
+        }
+        return Ok(());
     }
     if args.fit {
         let out = calibrate::fit::run(&prepared, &RoverParams::UNITY);

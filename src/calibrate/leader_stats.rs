@@ -21,8 +21,10 @@ pub const TURN_WINDOW_S: f64 = 2.0;
 pub const RAMP_UP_S: f64 = 10.0;
 /// Below this |turn rate| (deg/s) the Leader counts as going straight.
 pub const STRAIGHT_DPS: f64 = 1.0;
+/// The speed trend is the change of speed over this window (s), centred.
+pub const TREND_WINDOW_S: f64 = 2.0;
 /// A speed change slower than this (units/s^2) is no trend.
-pub const TREND_DEADBAND: f64 = 0.03;
+pub const TREND_DEADBAND: f64 = 0.05;
 
 /// One Leader's behaviour, pooled over one or more runs.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -110,6 +112,7 @@ pub fn series_of(times_s: &[f64], xz: &[(f64, f64)]) -> Option<SeriesHandle> {
         half(COURSE_WINDOW_S),
         half(TURN_WINDOW_S),
     );
+    let ha = half(TREND_WINDOW_S);
     let n = grid.len();
     let speed = |m: usize| {
         let (a, b) = (grid[m - hs], grid[m + hs]);
@@ -119,12 +122,11 @@ pub fn series_of(times_s: &[f64], xz: &[(f64, f64)]) -> Option<SeriesHandle> {
         let (a, b) = (grid[m - hc], grid[m + hc]);
         (b.1 - a.1).atan2(b.2 - a.2).to_degrees()
     };
-    let margin = hs.max(hc + ht) + 1;
+    let margin = (hs + ha).max(hc + ht) + 1;
     let mut s = Series::default();
     if n < 2 * margin + 4 {
         return None;
     }
-    let mut prev_speed = None;
     let mut trend = 0i8;
     let mut class: Option<(i8, usize)> = None;
     let mut first_run = true;
@@ -138,24 +140,22 @@ pub fn series_of(times_s: &[f64], xz: &[(f64, f64)]) -> Option<SeriesHandle> {
         s.speeds.push(v);
         s.turns.push(turn);
         s.seconds += GRID_S;
-        // Trend: sign of the speed change over one grid step, ignoring the dead band.
-        if let Some(pv) = prev_speed {
-            let a = (v - pv) / GRID_S;
-            let now = if a > TREND_DEADBAND {
-                1
-            } else if a < -TREND_DEADBAND {
-                -1
-            } else {
-                0
-            };
-            if now != 0 {
-                if trend != 0 && now != trend {
-                    s.flips += 1;
-                }
-                trend = now;
+        // Trend: sign of the speed change across the trend window, ignoring the dead band;
+        // a flip is a change of sign (a pause inside the dead band is not one).
+        let a = (speed(m + ha) - speed(m - ha)) / (grid[m + ha].0 - grid[m - ha].0);
+        let now = if a > TREND_DEADBAND {
+            1
+        } else if a < -TREND_DEADBAND {
+            -1
+        } else {
+            0
+        };
+        if now != 0 {
+            if trend != 0 && now != trend {
+                s.flips += 1;
             }
+            trend = now;
         }
-        prev_speed = Some(v);
         let c = if turn.abs() < STRAIGHT_DPS {
             0
         } else if turn > 0.0 {

@@ -6,8 +6,10 @@
 //! - [`replay`]: predicted against recorded follower poses 1 s and 5 s ahead.
 //! - [`leader_stats`]: the Leader's speed, turning and trend statistics.
 //! - [`fit`]: Nelder-Mead over the rover constants, trained on odd runs, checked on even ones.
+//! - [`leader_fit`]: the `[leader]` settings that match the records' Leader statistics.
 //! - [`report`]: per-file and overall figures, as text or JSON.
 pub mod fit;
+pub mod leader_fit;
 pub mod leader_stats;
 pub mod record;
 pub mod replay;

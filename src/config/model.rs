@@ -53,23 +53,27 @@ pub struct LeaderConfig {
     pub segment_max_s: f64,
     pub trend_flips_per_min: f64,
     pub gps_hz: f64,
+    /// Acceleration of the ramp-up from rest to `min_speed` at the start, units/s^2.
+    pub ramp_accel: f64,
 }
 
 impl Default for LeaderConfig {
-    /// Figures measured from the Unity records (`../shared/unity-records/README.md`).
+    /// Fitted by `convoy calibrate --fit-leader` so that our Leader's statistics match the
+    /// Unity records' (`docs/calibration.md`); `gps_hz` and `ramp_accel` are not fitted.
     fn default() -> Self {
         Self {
-            min_speed: 1.76,
-            max_speed: 3.22,
-            min_accel: 0.05,
-            max_accel: 0.3,
-            min_turn_rate_dps: 1.0,
-            max_turn_rate_dps: 10.0,
-            straight_share: 0.37,
-            segment_min_s: 3.0,
-            segment_max_s: 5.0,
-            trend_flips_per_min: 7.0,
+            min_speed: 1.695,
+            max_speed: 3.454,
+            min_accel: 0.074,
+            max_accel: 0.188,
+            min_turn_rate_dps: 1.959,
+            max_turn_rate_dps: 10.259,
+            straight_share: 0.321,
+            segment_min_s: 2.319,
+            segment_max_s: 4.842,
+            trend_flips_per_min: 9.398,
             gps_hz: 4.0,
+            ramp_accel: 0.3,
         }
     }
 }
@@ -373,6 +377,7 @@ impl Config {
                 d.trend_flips_per_min,
             )?,
             gps_hz: positive("leader.gps_hz", l.gps_hz, d.gps_hz)?,
+            ramp_accel: positive("leader.ramp_accel", l.ramp_accel, d.ramp_accel)?,
         };
         if leader.min_speed >= leader.max_speed {
             return Err(Invalid::new(

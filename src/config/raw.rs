@@ -41,6 +41,7 @@ pub struct RawLeader {
     pub segment_max_s: Option<f64>,
     pub trend_flips_per_min: Option<f64>,
     pub gps_hz: Option<f64>,
+    pub ramp_accel: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

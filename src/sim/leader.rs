@@ -67,7 +67,7 @@ impl LeaderDrive {
     pub fn step(&mut self, dt: f64) -> LeaderMotion {
         let c = self.cfg.clone();
         if self.ramping {
-            self.motion.speed += c.max_accel * dt;
+            self.motion.speed += c.ramp_accel * dt;
             if self.motion.speed >= c.min_speed {
                 self.ramping = false;
                 self.new_trend(true);
@@ -103,7 +103,7 @@ mod tests {
 
     fn drive(seed: u64) -> Vec<LeaderMotion> {
         let mut d = LeaderDrive::new(LeaderConfig::default(), ChaCha8Rng::seed_from_u64(seed));
-        (0..3000).map(|_| d.step(0.02)).collect()
+        (0..9000).map(|_| d.step(0.02)).collect()
     }
 
     #[test]
