@@ -75,19 +75,18 @@ pub fn series_of(times_s: &[f64], xz: &[(f64, f64)]) -> Option<SeriesHandle> {
     }
     // The GPS refreshes at exactly GPS_HZ, so fixes are 1/GPS_HZ apart; a tick sees a fix up
     // to one tick late, which would add noise. With ticks shorter than a GPS period no fix
-    // is missed; with longer ones the gap says how many were.
+    // is missed, so the fixes can be timed on the GPS clock.
     let mut gaps: Vec<f64> = times_s.windows(2).map(|w| w[1] - w[0]).collect();
     gaps.sort_by(f64::total_cmp);
     let tick = gaps.get(gaps.len() / 2).copied().unwrap_or(0.0);
-    let mut fix_t = vec![seen_t[0]];
-    for i in 1..seen_t.len() {
-        let periods = if tick < 1.0 / GPS_HZ {
-            1.0
-        } else {
-            ((seen_t[i] - seen_t[i - 1]) * GPS_HZ).round().max(1.0)
-        };
-        fix_t.push(fix_t[i - 1] + periods / GPS_HZ);
-    }
+    let fix_t = if tick < 1.0 / GPS_HZ {
+        (0..seen_t.len())
+            .map(|i| seen_t[0] + i as f64 / GPS_HZ)
+            .collect()
+    } else {
+        // Fixes may be missed and the count between two is unknown: keep the tick times.
+        seen_t
+    };
     let t_end = *fix_t.last()?;
     let mut grid = Vec::new();
     let mut j = 0;

@@ -16,9 +16,31 @@ pub struct Prepared {
 }
 
 impl Prepared {
+    /// Reconstructs the tick times. When the GPS cannot tell the period and two are
+    /// plausible (nominal, or a full run over the rows), the one under which `UNITY`
+    /// predicts the follower better 1 s ahead is taken: a discrete choice between two
+    /// clocks, not a fit.
     pub fn new(record: Record) -> Prepared {
         let ticks = timing::reconstruct(&record);
-        Prepared { record, ticks }
+        let mut best = Prepared { record, ticks };
+        if best.ticks.source != timing::PeriodSource::Nominal {
+            return best;
+        }
+        let Some(p) = timing::run_length_period(&best.record) else {
+            return best;
+        };
+        let other = Prepared {
+            ticks: timing::reconstruct_with(&best.record, p, timing::PeriodSource::RunLength),
+            record: best.record.clone(),
+        };
+        let score = |x: &Prepared| {
+            let e = replay(x, &RoverParams::UNITY, 2);
+            ErrorSummary::of(&e).position_1s_median
+        };
+        if score(&other) < score(&best) {
+            best = other;
+        }
+        best
     }
 }
 

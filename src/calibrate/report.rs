@@ -275,10 +275,10 @@ impl Report {
                 format!(
                     "{:.3}{}/{:.3}",
                     f.period_s,
-                    if f.period_source == PeriodSource::Nominal {
-                        "*"
-                    } else {
-                        ""
+                    match f.period_source {
+                        PeriodSource::Nominal => "*",
+                        PeriodSource::RunLength => "#",
+                        PeriodSource::LeaderGps => "",
                     },
                     f.stepped_period_s
                 ),
@@ -303,7 +303,7 @@ impl Report {
         );
         let _ = writeln!(
             s,
-            "(p = position error, units; h = heading error, degrees; 1/5 = seconds ahead; period = mean tick, s (* delta_time + {:.3} s, else from the Leader's GPS) / mean of the physics-step ticks; mean GPS-timed overhead {:.4} s)",
+            "(p = position error, units; h = heading error, degrees; 1/5 = seconds ahead; period = mean tick, s (* delta_time + {:.3} s, # 60 s / rows, else from the Leader's GPS) / mean of the physics-step ticks; mean GPS-timed overhead {:.4} s)",
             super::timing::TICK_OVERHEAD_S,
             self.tick_overhead_s
         );

@@ -21,6 +21,8 @@ pub enum PeriodSource {
     LeaderGps,
     /// `delta_time + TICK_OVERHEAD_S`.
     Nominal,
+    /// A full run's 60 s over the rows, which predicted the follower better than nominal.
+    RunLength,
 }
 
 /// When each row of a record was sampled, in whole physics steps from row 0.
@@ -74,6 +76,23 @@ pub fn estimate_period(rec: &Record) -> (f64, PeriodSource) {
 /// mean period decides.
 pub fn reconstruct(rec: &Record) -> TickTimes {
     let (period_s, source) = estimate_period(rec);
+    reconstruct_with(rec, period_s, source)
+}
+
+/// The length of a full run, s: every run of the original lasted a minute.
+pub const RUN_S: f64 = 60.0;
+
+/// The other period a record may have when its GPS cannot tell: a full run's length over
+/// its rows (the convoy version's iterations are far longer than `delta_time` + 38 ms),
+/// if that differs from the nominal one by more than 5 %.
+pub fn run_length_period(rec: &Record) -> Option<f64> {
+    let p = RUN_S / rec.rows.len().max(1) as f64;
+    let nominal = rec.delta_time + TICK_OVERHEAD_S;
+    (p >= rec.delta_time && (p / nominal - 1.0).abs() > 0.05).then_some(p)
+}
+
+/// Snaps the ticks for a given mean period.
+pub fn reconstruct_with(rec: &Record, period_s: f64, source: PeriodSource) -> TickTimes {
     let n = rec.rows.len();
     let nominal = period_s / PHYSICS_STEP_S;
     // ticks[k]: steps between row k-1 and row k (ticks[0] unused).
