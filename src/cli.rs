@@ -280,7 +280,7 @@ fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
         return Ok(());
     }
     if args.fit {
-        let out = calibrate::fit::run(&prepared, &RoverParams::UNITY);
+        let out = calibrate::fit::run(&prepared, &RoverParams::FIRST_GUESS);
         if args.json {
             println!(
                 "{}",

@@ -12,10 +12,13 @@ use crate::sim::PHYSICS_STEP_S;
 /// Start rows used while searching (every n-th) and in the final polish.
 pub const SEARCH_STRIDE: usize = 4;
 pub const POLISH_STRIDE: usize = 2;
-/// Evaluations of the loss: the first fit, each dead time tried, the final polish.
-pub const FIRST_EVALS: usize = 800;
+/// Evaluations of the loss per Nelder-Mead run: the first fit, each dead time tried, the
+/// final polish; the first fit and the polish restart the simplex `RESTARTS` times from
+/// the best point (a simplex in 12 dimensions collapses long before the optimum).
+pub const FIRST_EVALS: usize = 600;
 pub const DEAD_TIME_EVALS: usize = 150;
-pub const POLISH_EVALS: usize = 800;
+pub const POLISH_EVALS: usize = 600;
+pub const RESTARTS: usize = 3;
 /// Dead times tried, in physics steps.
 pub const DEAD_TIME_STEPS: std::ops::RangeInclusive<u32> = 0..=10;
 
@@ -59,7 +62,7 @@ pub fn knobs() -> Vec<Knob> {
         knob!(max_decel, 0.05, 5.0, 0.1),
         knob!(yaw_gain_dps, 0.005, 0.5, 0.02),
         knob!(yaw_gain_per_speed, -0.3, 2.0, 0.1),
-        knob!(max_yaw_dps, 0.5, 40.0, 1.0),
+        knob!(max_yaw_dps, 0.5, 80.0, 1.0),
         knob!(spin_yaw_dps, 0.5, 40.0, 1.0),
         knob!(yaw_tau_s, 0.02, 3.0, 0.1),
     ]
@@ -245,7 +248,10 @@ fn summary(records: &[Prepared], p: &RoverParams) -> ErrorSummary {
 /// time of `DEAD_TIME_STEPS`, then a long polish at the best.
 pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
     let (train, test) = split(prepared);
-    let (first, l) = fit_continuous(&train, start, SEARCH_STRIDE, FIRST_EVALS);
+    let (mut first, mut l) = (*start, f64::INFINITY);
+    for _ in 0..RESTARTS {
+        (first, l) = fit_continuous(&train, &first, SEARCH_STRIDE, FIRST_EVALS);
+    }
     tracing::info!(
         "first fit at dead time {:.2} s: loss {l:.5}",
         start.dead_time_s
@@ -262,7 +268,10 @@ pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
             best = (fitted, l);
         }
     }
-    let (fitted, l) = fit_continuous(&train, &best.0, POLISH_STRIDE, POLISH_EVALS);
+    let (mut fitted, mut l) = best;
+    for _ in 0..RESTARTS {
+        (fitted, l) = fit_continuous(&train, &fitted, POLISH_STRIDE, POLISH_EVALS);
+    }
     tracing::info!(
         "polished at dead time {:.2} s: loss {l:.5}",
         fitted.dead_time_s

@@ -48,20 +48,41 @@ impl RoverParams {
     /// Fitted to `../shared/unity-records/master` by `convoy calibrate --fit`; the figures
     /// they achieve are in `docs/calibration.md`.
     pub const UNITY: RoverParams = RoverParams {
-        top_speed: 4.1789,
-        speed_exponent: 0.3677,
-        power_deadband: 7.8746,
-        tau_up_s: 4.2022,
-        tau_down_s: 5.4967,
-        max_accel: 1.3172,
-        max_decel: 0.4309,
-        yaw_gain_dps: 0.1150,
-        yaw_gain_per_speed: -0.0860,
-        max_yaw_dps: 39.9994,
-        spin_yaw_dps: 4.0049,
+        top_speed: 4.1756,
+        speed_exponent: 0.3653,
+        power_deadband: 7.8937,
+        tau_up_s: 4.2031,
+        tau_down_s: 5.4914,
+        max_accel: 1.5990,
+        max_decel: 0.4308,
+        yaw_gain_dps: 0.1126,
+        yaw_gain_per_speed: -0.0812,
+        max_yaw_dps: 62.8333,
+        spin_yaw_dps: 4.7570,
         yaw_blend_speed: 1.0,
-        yaw_tau_s: 0.2148,
+        yaw_tau_s: 0.2154,
         dead_time_s: 0.14,
+        brake_decel: 2.0,
+    };
+
+    /// Where `convoy calibrate --fit` starts: the first estimates of
+    /// `../shared/unity-records/README.md` (and the foundation's model), so that rerunning
+    /// the fit reproduces `UNITY`.
+    pub const FIRST_GUESS: RoverParams = RoverParams {
+        top_speed: 4.4,
+        speed_exponent: 0.5,
+        power_deadband: 0.0,
+        tau_up_s: 4.5,
+        tau_down_s: 7.0,
+        max_accel: 1.0,
+        max_decel: 1.0,
+        yaw_gain_dps: 0.12,
+        yaw_gain_per_speed: -0.15,
+        max_yaw_dps: 12.0,
+        spin_yaw_dps: 7.0,
+        yaw_blend_speed: 1.0,
+        yaw_tau_s: 0.1,
+        dead_time_s: 0.1,
         brake_decel: 2.0,
     };
 
