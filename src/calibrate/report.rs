@@ -14,7 +14,7 @@ pub const FAST_DELTA_TIME: f64 = 0.1;
 /// Our Leader's statistics must be within this share of the records'.
 pub const LEADER_TOLERANCE: f64 = 0.10;
 /// Seeded runs of our Leader behind its statistics, and their length (s).
-pub const LEADER_RUNS: u64 = 200;
+pub const LEADER_RUNS: u64 = 1000;
 pub const LEADER_RUN_S: f64 = 60.0;
 
 #[derive(Debug, Clone, serde::Serialize)]

@@ -62,16 +62,16 @@ impl Default for LeaderConfig {
     /// Unity records' (`docs/calibration.md`); `gps_hz` and `ramp_accel` are not fitted.
     fn default() -> Self {
         Self {
-            min_speed: 1.695,
-            max_speed: 3.454,
-            min_accel: 0.074,
-            max_accel: 0.188,
-            min_turn_rate_dps: 1.959,
-            max_turn_rate_dps: 10.259,
-            straight_share: 0.321,
-            segment_min_s: 2.319,
-            segment_max_s: 4.842,
-            trend_flips_per_min: 9.398,
+            min_speed: 1.685,
+            max_speed: 3.335,
+            min_accel: 0.028,
+            max_accel: 0.304,
+            min_turn_rate_dps: 2.024,
+            max_turn_rate_dps: 10.271,
+            straight_share: 0.330,
+            segment_min_s: 1.968,
+            segment_max_s: 4.651,
+            trend_flips_per_min: 8.292,
             gps_hz: 4.0,
             ramp_accel: 0.3,
         }
