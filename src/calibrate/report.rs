@@ -307,6 +307,32 @@ impl Report {
             super::timing::TICK_OVERHEAD_S,
             self.tick_overhead_s
         );
+        let _ = writeln!(
+            s,
+            "\nleader per file (after the ramp-up): {:<13} {:>5} {:>5} {:>5} {:>6} {:>6} {:>8} {:>6} {:>6}",
+            "", "v med", "v p5", "v p95", "w med", "w p95", "straight", "seg s", "flips"
+        );
+        for f in &self.files {
+            if let Some(l) = &f.leader {
+                let _ = writeln!(
+                    s,
+                    "{:<49} {:>5.2} {:>5.2} {:>5.2} {:>6.2} {:>6.2} {:>8.2} {:>6.2} {:>6.1}",
+                    f.file,
+                    l.speed_median,
+                    l.speed_p5,
+                    l.speed_p95,
+                    l.turn_rate_median_dps,
+                    l.turn_rate_p95_dps,
+                    l.straight_share,
+                    l.segment_mean_s,
+                    l.trend_flips_per_min
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
+            "(v = speed, units/s; w = |turn rate|, deg/s; straight = share of time; seg = mean segment, s; flips = speed-trend flips per minute)"
+        );
         for sk in &self.skipped {
             let _ = writeln!(s, "skipped: {}", sk.reason);
         }
