@@ -6,11 +6,9 @@ use tracing::warn;
 /// Why a record cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
-    #[error("{path}: cannot read the file: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    /// The I/O error is in the message, not a `source`, so `{:#}` does not print it twice.
+    #[error("{path}: cannot read: {io}")]
+    Read { path: PathBuf, io: std::io::Error },
     #[error("{path}: not a CSV record: {message}")]
     Csv { path: PathBuf, message: String },
     #[error("{path}: no column {column:?}")]
@@ -80,9 +78,9 @@ pub fn sent_power(recorded: f64) -> f64 {
 impl Record {
     /// Reads a record file, skipping unparsable rows with a warning.
     pub fn load(path: &Path) -> Result<Record, RecordError> {
-        let text = std::fs::read_to_string(path).map_err(|source| RecordError::Read {
+        let text = std::fs::read_to_string(path).map_err(|io| RecordError::Read {
             path: path.to_path_buf(),
-            source,
+            io,
         })?;
         Self::parse(&text, path)
     }
@@ -215,14 +213,14 @@ fn nominal_step(rows: &[Row]) -> Option<f64> {
 pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RecordError> {
     let mut out = Vec::new();
     for p in paths {
-        let meta = std::fs::metadata(p).map_err(|source| RecordError::Read {
+        let meta = std::fs::metadata(p).map_err(|io| RecordError::Read {
             path: p.clone(),
-            source,
+            io,
         })?;
         if meta.is_dir() {
-            let rd = std::fs::read_dir(p).map_err(|source| RecordError::Read {
+            let rd = std::fs::read_dir(p).map_err(|io| RecordError::Read {
                 path: p.clone(),
-                source,
+                io,
             })?;
             let mut files: Vec<PathBuf> = rd
                 .filter_map(|e| e.ok().map(|e| e.path()))
