@@ -8,9 +8,11 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use crate::analysis::{self, AnalysisError};
+use crate::calibrate;
 use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
 use crate::record;
+use crate::sim::rover::RoverParams;
 use crate::sim::{self, SimOptions};
 use crate::tune;
 
@@ -168,6 +170,8 @@ pub enum Command {
         #[arg(long)]
         samples: Option<PathBuf>,
     },
+    /// Replay Unity records through the rover model and compare; measure the Leader.
+    Calibrate(CalibrateArgs),
     /// Benchmarks that print figures.
     Bench {
         #[command(subcommand)]
@@ -256,6 +260,25 @@ fn chain_of(cfg: &mut Config, n: usize) -> Result<(), Failure> {
     )?;
     cfg.topology = t.topology;
     Ok(())
+}
+
+/// `convoy calibrate [FILES or DIR...] [--json] [--fit]`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Record files or directories of them [default: ../shared/unity-records/master].
+    pub paths: Vec<PathBuf>,
+    /// Print one JSON object instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Fit the rover constants on the odd-numbered runs, report on the even ones.
+    #[arg(long)]
+    pub fit: bool,
+    /// Fit the [leader] settings to the records' Leader statistics.
+    #[arg(long)]
+    pub fit_leader: bool,
+    /// Take the Leader's [leader] settings from this config instead of the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// Bad input (exit 2) versus a failure at run time (exit 1).
@@ -371,6 +394,7 @@ fn load(path: &Path) -> Result<Config, Failure> {
 
 fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
+        Command::Calibrate(args) => calibrate(args),
         Command::Check { config } => {
             let cfg = load(&config)?;
             print!("{}", describe(&cfg));
@@ -737,6 +761,71 @@ fn bench_chain(
         emit(&format!("{text}\n"));
     } else {
         emit(&chain::tail(&report));
+    }
+    Ok(())
+}
+
+fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
+    let leader = match &args.config {
+        Some(p) => load(p)?.leader,
+        None => config::LeaderConfig::default(),
+    };
+    let paths = if args.paths.is_empty() {
+        vec![PathBuf::from(calibrate::DEFAULT_RECORDS)]
+    } else {
+        args.paths
+    };
+    let (prepared, skipped) = calibrate::load_all(&paths)
+        .context("cannot read the records")
+        .map_err(Failure::BadInput)?;
+    if prepared.is_empty() {
+        return Err(Failure::BadInput(anyhow::anyhow!(
+            "no usable record under {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    if args.fit_leader {
+        let (records, period) = calibrate::report::record_leader_stats(&prepared);
+        let Some(records) = records else {
+            return Err(Failure::BadInput(anyhow::anyhow!(
+                "no record with delta_time <= 0.1 to measure the Leader on"
+            )));
+        };
+        let out = calibrate::leader_fit::run(&records, &leader, period);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
+            );
+        } else {
+            print!("{}", out.text());
+        }
+        return Ok(());
+    }
+    if args.fit {
+        let out = calibrate::fit::run(&prepared, &RoverParams::FIRST_GUESS);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
+            );
+        } else {
+            print!("{}", out.text());
+        }
+        return Ok(());
+    }
+    let report = calibrate::Report::build(&prepared, skipped, &RoverParams::UNITY, &leader);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?
+        );
+    } else {
+        print!("{}", report.text());
     }
     Ok(())
 }

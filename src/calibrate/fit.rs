@@ -1,0 +1,351 @@
+//! Fits the rover model's constants to the records: Nelder-Mead over the continuous
+//! constants inside a search over the dead time (whole physics steps, because commands take
+//! effect on step boundaries), trained on odd-numbered runs and checked on even ones.
+use std::fmt::Write;
+
+use super::record::run_number;
+use super::replay::{self, ErrorSummary, Prepared, StartError};
+use super::report::{par_map, FAST_DELTA_TIME};
+use crate::sim::rover::RoverParams;
+use crate::sim::PHYSICS_STEP_S;
+
+/// Start rows used while searching (every n-th) and in the final polish.
+pub const SEARCH_STRIDE: usize = 4;
+pub const POLISH_STRIDE: usize = 2;
+/// Evaluations of the loss per Nelder-Mead run: the first fit, each dead time tried, the
+/// final polish; the first fit and the polish restart the simplex `RESTARTS` times from
+/// the best point (a simplex in 12 dimensions collapses long before the optimum).
+pub const FIRST_EVALS: usize = 600;
+pub const DEAD_TIME_EVALS: usize = 150;
+pub const POLISH_EVALS: usize = 600;
+pub const RESTARTS: usize = 3;
+/// Dead times tried, in physics steps.
+pub const DEAD_TIME_STEPS: std::ops::RangeInclusive<u32> = 0..=10;
+
+/// Error scales of the loss: the targets, so each horizon weighs the same.
+const SCALE_POSITION_1S: f64 = 0.15;
+const SCALE_HEADING_1S_DEG: f64 = 2.0;
+const SCALE_POSITION_5S: f64 = 1.0;
+
+/// A constant the fit moves, with the range it may take and its first search step.
+pub struct Knob {
+    pub name: &'static str,
+    pub get: fn(&RoverParams) -> f64,
+    pub set: fn(&mut RoverParams, f64),
+    pub lo: f64,
+    pub hi: f64,
+    pub step: f64,
+}
+
+macro_rules! knob {
+    ($field:ident, $lo:expr, $hi:expr, $step:expr) => {
+        Knob {
+            name: stringify!($field),
+            get: |p| p.$field,
+            set: |p, v| p.$field = v,
+            lo: $lo,
+            hi: $hi,
+            step: $step,
+        }
+    };
+}
+
+/// The constants fitted (the dead time is searched separately).
+pub fn knobs() -> Vec<Knob> {
+    vec![
+        knob!(top_speed, 1.0, 8.0, 0.5),
+        knob!(speed_exponent, 0.1, 1.5, 0.1),
+        knob!(power_deadband, 0.0, 40.0, 3.0),
+        knob!(tau_up_s, 0.3, 30.0, 1.0),
+        knob!(tau_down_s, 0.3, 30.0, 1.0),
+        knob!(max_accel, 0.05, 5.0, 0.2),
+        knob!(max_decel, 0.05, 5.0, 0.1),
+        knob!(yaw_gain_dps, 0.005, 0.5, 0.02),
+        knob!(yaw_gain_per_speed, -0.3, 2.0, 0.1),
+        knob!(max_yaw_dps, 0.5, 80.0, 1.0),
+        knob!(spin_yaw_dps, 0.5, 40.0, 1.0),
+        knob!(yaw_tau_s, 0.02, 3.0, 0.1),
+    ]
+}
+
+fn robust(x: f64) -> f64 {
+    // Cauchy: outliers (a record's glitch, a collision) cannot dominate the fit.
+    (1.0 + x * x).ln()
+}
+
+/// Mean robust loss of the predictions over every start of the records.
+pub fn loss(records: &[Prepared], params: &RoverParams, stride: usize) -> f64 {
+    let parts: Vec<(f64, usize)> = par_map(records, |p| {
+        let errs = replay::replay(p, params, stride);
+        let mut sum = 0.0;
+        for e in &errs {
+            sum += robust(e.position[0] / SCALE_POSITION_1S);
+            sum += robust(e.heading_deg[0] / SCALE_HEADING_1S_DEG);
+            if e.position[1].is_finite() {
+                sum += robust(e.position[1] / SCALE_POSITION_5S);
+            }
+        }
+        (sum, errs.len())
+    });
+    let (s, n) = parts
+        .iter()
+        .fold((0.0, 0usize), |(s, n), (a, b)| (s + a, n + b));
+    if n == 0 || !s.is_finite() {
+        f64::INFINITY
+    } else {
+        s / n as f64
+    }
+}
+
+/// Minimises `f` from `x0` with the Nelder-Mead simplex; returns the best point and value.
+pub fn nelder_mead(
+    f: &mut dyn FnMut(&[f64]) -> f64,
+    x0: &[f64],
+    steps: &[f64],
+    max_evals: usize,
+) -> (Vec<f64>, f64) {
+    let n = x0.len();
+    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
+    simplex.push((x0.to_vec(), f(x0)));
+    for i in 0..n {
+        let mut x = x0.to_vec();
+        x[i] += steps[i];
+        let fx = f(&x);
+        simplex.push((x, fx));
+    }
+    let mut evals = n + 1;
+    while evals < max_evals {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let (best, worst) = (simplex[0].1, simplex[n].1);
+        if (worst - best).abs() <= 1e-7 * (best.abs() + 1e-12) {
+            break;
+        }
+        let centroid: Vec<f64> = (0..n)
+            .map(|j| simplex[..n].iter().map(|(x, _)| x[j]).sum::<f64>() / n as f64)
+            .collect();
+        let towards = |t: f64, x: &[f64]| -> Vec<f64> {
+            centroid
+                .iter()
+                .zip(x)
+                .map(|(c, xi)| c + t * (xi - c))
+                .collect()
+        };
+        let xr = towards(-1.0, &simplex[n].0);
+        let fr = f(&xr);
+        evals += 1;
+        if fr < simplex[0].1 {
+            let xe = towards(-2.0, &simplex[n].0);
+            let fe = f(&xe);
+            evals += 1;
+            simplex[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (xr, fr);
+        } else {
+            let (xc, fc) = if fr < simplex[n].1 {
+                let xc = towards(-0.5, &simplex[n].0);
+                let fc = f(&xc);
+                (xc, fc)
+            } else {
+                let xc = towards(0.5, &simplex[n].0);
+                let fc = f(&xc);
+                (xc, fc)
+            };
+            evals += 1;
+            if fc < simplex[n].1.min(fr) {
+                simplex[n] = (xc, fc);
+            } else {
+                let x0 = simplex[0].0.clone();
+                for s in simplex.iter_mut().skip(1) {
+                    let x: Vec<f64> = x0
+                        .iter()
+                        .zip(&s.0)
+                        .map(|(a, b)| a + 0.5 * (b - a))
+                        .collect();
+                    s.1 = f(&x);
+                    s.0 = x;
+                    evals += 1;
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let (x, fx) = simplex.swap_remove(0);
+    (x, fx)
+}
+
+/// Applies a point of the search space to `base`, clamping every knob into its range.
+fn apply(base: &RoverParams, knobs: &[Knob], x: &[f64]) -> RoverParams {
+    let mut p = *base;
+    for (k, v) in knobs.iter().zip(x) {
+        (k.set)(&mut p, v.clamp(k.lo, k.hi));
+    }
+    p
+}
+
+/// Fits the continuous constants for a fixed dead time.
+pub fn fit_continuous(
+    train: &[Prepared],
+    start: &RoverParams,
+    stride: usize,
+    max_evals: usize,
+) -> (RoverParams, f64) {
+    let knobs = knobs();
+    let x0: Vec<f64> = knobs.iter().map(|k| (k.get)(start)).collect();
+    let steps: Vec<f64> = knobs.iter().map(|k| k.step).collect();
+    let mut f = |x: &[f64]| {
+        let p = apply(start, &knobs, x);
+        // Outside the ranges the clamp holds the model still; a penalty keeps the simplex in.
+        let out: f64 = knobs
+            .iter()
+            .zip(x)
+            .map(|(k, v)| ((k.lo - v).max(0.0) + (v - k.hi).max(0.0)) / k.step)
+            .sum();
+        loss(train, &p, stride) + out
+    };
+    let (x, fx) = nelder_mead(&mut f, &x0, &steps, max_evals);
+    (apply(start, &knobs, &x), fx)
+}
+
+/// The records a fit trains on (odd run numbers) and is checked on (even), fast ones only.
+pub fn split(prepared: &[Prepared]) -> (Vec<Prepared>, Vec<Prepared>) {
+    let fast = prepared
+        .iter()
+        .filter(|p| p.record.delta_time <= FAST_DELTA_TIME + 1e-9);
+    let (mut train, mut test) = (Vec::new(), Vec::new());
+    for p in fast {
+        match run_number(&p.record.name) {
+            Some(n) if n % 2 == 1 => train.push(p.clone()),
+            _ => test.push(p.clone()),
+        }
+    }
+    (train, test)
+}
+
+/// What `convoy calibrate --fit` reports.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FitOutcome {
+    pub start: RoverParams,
+    pub fitted: RoverParams,
+    pub train_files: usize,
+    pub test_files: usize,
+    pub train_before: ErrorSummary,
+    pub train_after: ErrorSummary,
+    pub test_before: ErrorSummary,
+    pub test_after: ErrorSummary,
+    /// Loss at each dead time tried (s, loss).
+    pub dead_time_search: Vec<(f64, f64)>,
+}
+
+fn summary(records: &[Prepared], p: &RoverParams) -> ErrorSummary {
+    let errs: Vec<StartError> = par_map(records, |r| replay::replay(r, p, 1))
+        .into_iter()
+        .flatten()
+        .collect();
+    ErrorSummary::of(&errs)
+}
+
+/// Fits from `start`: Nelder-Mead at the starting dead time, then a short one at each dead
+/// time of `DEAD_TIME_STEPS`, then a long polish at the best.
+pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
+    let (train, test) = split(prepared);
+    let (mut first, mut l) = (*start, f64::INFINITY);
+    for _ in 0..RESTARTS {
+        (first, l) = fit_continuous(&train, &first, SEARCH_STRIDE, FIRST_EVALS);
+    }
+    tracing::info!(
+        "first fit at dead time {:.2} s: loss {l:.5}",
+        start.dead_time_s
+    );
+    let mut best = (first, f64::INFINITY);
+    let mut search = Vec::new();
+    for steps in DEAD_TIME_STEPS {
+        let mut p = first;
+        p.dead_time_s = steps as f64 * PHYSICS_STEP_S;
+        let (fitted, l) = fit_continuous(&train, &p, SEARCH_STRIDE, DEAD_TIME_EVALS);
+        tracing::info!("dead time {:.2} s: loss {l:.5}", p.dead_time_s);
+        search.push((p.dead_time_s, l));
+        if l < best.1 {
+            best = (fitted, l);
+        }
+    }
+    let (mut fitted, mut l) = best;
+    for _ in 0..RESTARTS {
+        (fitted, l) = fit_continuous(&train, &fitted, POLISH_STRIDE, POLISH_EVALS);
+    }
+    tracing::info!(
+        "polished at dead time {:.2} s: loss {l:.5}",
+        fitted.dead_time_s
+    );
+    FitOutcome {
+        start: *start,
+        fitted,
+        train_files: train.len(),
+        test_files: test.len(),
+        train_before: summary(&train, start),
+        train_after: summary(&train, &fitted),
+        test_before: summary(&test, start),
+        test_after: summary(&test, &fitted),
+        dead_time_search: search,
+    }
+}
+
+impl FitOutcome {
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let row = |s: &mut String, name: &str, e: &ErrorSummary| {
+            let _ = writeln!(
+                s,
+                "  {name:<14} starts {:>6}  p1 med {:.3} p90 {:.3}  h1 med {:.2} p90 {:.2}  p5 med {:.3} p90 {:.3}",
+                e.starts,
+                e.position_1s_median,
+                e.position_1s_p90,
+                e.heading_1s_median_deg,
+                e.heading_1s_p90_deg,
+                e.position_5s_median,
+                e.position_5s_p90
+            );
+        };
+        let _ = writeln!(
+            s,
+            "fit on {} odd-numbered records, checked on {} even-numbered (delta_time <= {FAST_DELTA_TIME}):",
+            self.train_files, self.test_files
+        );
+        row(&mut s, "train before", &self.train_before);
+        row(&mut s, "train after", &self.train_after);
+        row(&mut s, "test before", &self.test_before);
+        row(&mut s, "test after", &self.test_after);
+        let _ = writeln!(s, "dead time search (s, loss):");
+        for (d, l) in &self.dead_time_search {
+            let _ = writeln!(s, "  {d:.2} {l:.5}");
+        }
+        let _ = writeln!(s, "\nfitted constants, ready for src/sim/rover.rs:\n");
+        s.push_str(&rust_literal(&self.fitted));
+        s
+    }
+}
+
+/// `RoverParams` as Rust source.
+pub fn rust_literal(p: &RoverParams) -> String {
+    let mut s = String::from("pub const UNITY: RoverParams = RoverParams {\n");
+    for (name, v) in p.fields() {
+        let _ = writeln!(s, "    {name}: {v:.4},");
+    }
+    s.push_str("};\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nelder_mead_finds_a_quadratic_minimum() {
+        let mut f = |x: &[f64]| (x[0] - 3.0).powi(2) + 10.0 * (x[1] + 1.0).powi(2);
+        let (x, fx) = nelder_mead(&mut f, &[0.0, 0.0], &[1.0, 1.0], 500);
+        assert!(
+            (x[0] - 3.0).abs() < 1e-3 && (x[1] + 1.0).abs() < 1e-3,
+            "{x:?}"
+        );
+        assert!(fx < 1e-6);
+    }
+}
