@@ -596,28 +596,6 @@ impl Config {
                     )?,
                     k_a: non_negative("control.predictive.k_a", g.k_a, d.k_a)?,
                     a_filter: fraction("control.predictive.a_filter", g.a_filter, d.a_filter)?,
-                    top_speed: positive("control.predictive.top_speed", g.top_speed, d.top_speed)?,
-                    tau_up_s: positive("control.predictive.tau_up_s", g.tau_up_s, d.tau_up_s)?,
-                    tau_down_s: positive(
-                        "control.predictive.tau_down_s",
-                        g.tau_down_s,
-                        d.tau_down_s,
-                    )?,
-                    yaw_gain_dps: positive(
-                        "control.predictive.yaw_gain_dps",
-                        g.yaw_gain_dps,
-                        d.yaw_gain_dps,
-                    )?,
-                    yaw_half_speed: positive(
-                        "control.predictive.yaw_half_speed",
-                        g.yaw_half_speed,
-                        d.yaw_half_speed,
-                    )?,
-                    dead_time_s: non_negative(
-                        "control.predictive.dead_time_s",
-                        g.dead_time_s,
-                        d.dead_time_s,
-                    )?,
                 })
             }
             Some(other) => {

@@ -107,12 +107,6 @@ pub struct RawPredictiveGains {
     pub lookahead_s: Option<f64>,
     pub k_a: Option<f64>,
     pub a_filter: Option<f64>,
-    pub top_speed: Option<f64>,
-    pub tau_up_s: Option<f64>,
-    pub tau_down_s: Option<f64>,
-    pub yaw_gain_dps: Option<f64>,
-    pub yaw_half_speed: Option<f64>,
-    pub dead_time_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

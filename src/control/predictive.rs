@@ -3,6 +3,11 @@
 //!
 //! See docs/control.md for the equations.
 use super::{frame, Command, Diagnostics, Observation, Output};
+use crate::sim::rover::RoverParams;
+
+/// The plant the law believes in: the rover model calibrated against Unity's records
+/// (`convoy calibrate`). The robustness check runs the law on plants that differ from it.
+const PLANT: RoverParams = RoverParams::UNITY;
 
 /// Gains of the predictive law and the nominal plant it inverts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,13 +44,6 @@ pub struct PredictiveGains {
     /// (board speeds) and for the head Leader (its tracker, fed by 4 Hz fixes).
     pub a_filter: f64,
     pub a_filter_head: f64,
-    // The nominal plant, as the law believes it to be.
-    pub top_speed: f64,
-    pub tau_up_s: f64,
-    pub tau_down_s: f64,
-    pub yaw_gain_dps: f64,
-    pub yaw_half_speed: f64,
-    pub dead_time_s: f64,
 }
 
 impl Default for PredictiveGains {
@@ -68,12 +66,6 @@ impl Default for PredictiveGains {
             w_intent: 1.0,
             a_filter: 1.0,
             a_filter_head: 0.3,
-            top_speed: 4.4,
-            tau_up_s: 4.5,
-            tau_down_s: 7.0,
-            yaw_gain_dps: 0.12,
-            yaw_half_speed: 3.5,
-            dead_time_s: 0.1,
         }
     }
 }
@@ -177,19 +169,19 @@ impl PredictiveLaw {
         &self.g
     }
 
-    fn steady_speed(&self, power: f64) -> f64 {
-        power.signum() * self.g.top_speed * (power.abs() / 100.0).sqrt()
-    }
-
-    /// The power whose steady speed is `v` (inverse of `steady_speed`), clamped.
-    fn power_for(&self, v: f64) -> f64 {
-        let r = (v / self.g.top_speed).clamp(-1.0, 1.0);
-        100.0 * r * r.abs()
+    /// The power whose steady speed is `v` (the inverse of `RoverParams::steady_speed`).
+    fn power_for(v: f64) -> f64 {
+        let frac = (v.abs() / PLANT.top_speed).min(1.0);
+        if frac <= 0.0 {
+            return 0.0;
+        }
+        let db = PLANT.power_deadband;
+        v.signum() * (db + (100.0 - db) * frac.powf(1.0 / PLANT.speed_exponent))
     }
 
     /// The power in effect now: the one sent a dead time ago.
     fn applied_power(&self) -> f64 {
-        let ticks = (self.g.dead_time_s / self.dt).round() as usize;
+        let ticks = (PLANT.dead_time_s / self.dt).round() as usize;
         let n = self.power_history.len();
         self.power_history[n - 1 - ticks.min(n - 1)]
     }
@@ -202,11 +194,12 @@ impl PredictiveLaw {
         // Own speed: the rover model run on the powers in effect carries the estimate from
         // tick to tick; an alpha-beta filter on the GPS fixes corrects it.
         let p_now = self.applied_power();
-        let target = self.steady_speed(p_now);
-        let tau = if target.abs() > self.speed.abs() && target * self.speed >= 0.0 {
-            g.tau_up_s
+        let target = PLANT.steady_speed(p_now);
+        let speeding_up = target.abs() > self.speed.abs() && target * self.speed >= 0.0;
+        let (tau, cap) = if speeding_up {
+            (PLANT.tau_up_s, PLANT.max_accel)
         } else {
-            g.tau_down_s
+            (PLANT.tau_down_s, PLANT.max_decel)
         };
         let h = obs.follower_heading_deg.to_radians();
         let (hs, hc) = h.sin_cos();
@@ -219,7 +212,7 @@ impl PredictiveLaw {
                 self.speed += g.beta_own / dt * (rx * hs + rz * hc);
             }
         }
-        self.speed += (target - self.speed) * (dt / tau);
+        self.speed += ((target - self.speed) * (dt / tau)).clamp(-cap * dt, cap * dt);
 
         // The leader: tracked from its fixes, pursued slightly ahead of the last one.
         self.leader
@@ -263,13 +256,13 @@ impl PredictiveLaw {
         self.last_v_lead = Some(v_lead_los);
         let e_rate = v_lead_los - v_own_los;
         // Where the spacing will be when this command takes effect.
-        let e_pred = e + e_rate * g.dead_time_s;
+        let e_pred = e + e_rate * PLANT.dead_time_s;
 
         // Speed wanted along the heading; the integral stops growing while it saturates.
         let cos_b = (hs * ux + hc * uz).max(0.2);
         let i_next = (self.i_e + e_pred * dt).clamp(-g.i_max, g.i_max);
         let v_des_los = v_lead_los + g.k_e * e_pred + g.k_v * e_rate + g.k_i * i_next;
-        let v_des = (v_des_los / cos_b).clamp(-g.top_speed, g.top_speed);
+        let v_des = (v_des_los / cos_b).clamp(-PLANT.top_speed, PLANT.top_speed);
         // Accelerate toward it within t_v, inverting the first-order lag.
         let a_ff = if obs.leader_is_follower {
             (1.0 - g.w_intent) * self.a_lead + g.w_intent * obs.leader_intent_accel
@@ -279,12 +272,12 @@ impl PredictiveLaw {
         let a_des = (v_des - self.speed) / g.t_v + g.k_a * a_ff;
         self.intent = a_des;
         let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
-            g.tau_up_s
+            PLANT.tau_up_s
         } else {
-            g.tau_down_s
+            PLANT.tau_down_s
         };
         let v_ss = self.speed + tau_a * a_des;
-        let power = self.power_for(v_ss);
+        let power = Self::power_for(v_ss);
         if power.abs() < 100.0 {
             self.i_e = i_next;
         }
@@ -301,7 +294,8 @@ impl PredictiveLaw {
         let i_theta_next =
             (self.i_theta + g.k_i_theta * theta_deg * dt).clamp(-g.i_theta_max, g.i_theta_max);
         let omega_dps = g.k_theta * theta_deg + i_theta_next;
-        let yaw_gain = g.yaw_gain_dps / (1.0 + self.speed.abs() / g.yaw_half_speed);
+        let yaw_gain = (PLANT.yaw_gain_dps * (1.0 + PLANT.yaw_gain_per_speed * self.speed.abs()))
+            .max(0.2 * PLANT.yaw_gain_dps);
         let diff = (omega_dps / yaw_gain).clamp(-200.0, 200.0);
         if diff.abs() < 200.0 {
             self.i_theta = i_theta_next;

@@ -485,12 +485,6 @@ pub fn snippet(law: &LawConfig, header: &str) -> String {
                 ("a_filter_head", g.a_filter_head),
                 ("w_intent", g.w_intent),
                 ("lookahead_s", g.lookahead_s),
-                ("top_speed", g.top_speed),
-                ("tau_up_s", g.tau_up_s),
-                ("tau_down_s", g.tau_down_s),
-                ("yaw_gain_dps", g.yaw_gain_dps),
-                ("yaw_half_speed", g.yaw_half_speed),
-                ("dead_time_s", g.dead_time_s),
             ] {
                 s.push_str(&format!("{k} = {v}\n"));
             }
