@@ -4,6 +4,7 @@
 
 use std::collections::VecDeque;
 use std::io::{self, Read};
+use std::time::Instant;
 
 use super::message::{snippet, WireError, MAX_LINE_BYTES};
 
@@ -71,6 +72,11 @@ impl LineBuffer {
     /// unfinished line. Bytes of a discarded over-long line are not held, so not counted.
     pub fn pending_bytes(&self) -> usize {
         self.ready_bytes + self.partial.len()
+    }
+
+    /// Whether an unfinished line is held or being discarded: the peer stopped mid-line.
+    pub fn is_mid_line(&self) -> bool {
+        self.discarding || !self.partial.is_empty()
     }
 
     /// Ends the current line with `tail`, the bytes before its '\n'.
@@ -179,12 +185,31 @@ impl<R: Read> LineReader<R> {
         self.buffer.pending_bytes()
     }
 
+    /// Whether the peer stopped in the middle of a line (see [`LineBuffer::is_mid_line`]).
+    pub fn is_mid_line(&self) -> bool {
+        self.buffer.is_mid_line()
+    }
+
     /// Reads until one line (or one bad-line error) is available. Lines already buffered
     /// are returned without touching the inner reader.
+    ///
+    /// A peer that streams bytes without ever ending a line keeps this call reading; use
+    /// [`LineReader::read_line_until`] where a thread must get control back.
     pub fn read_line(&mut self) -> Result<String, ReadError> {
+        self.read_line_until(None)
+    }
+
+    /// As [`LineReader::read_line`], but once `deadline` has passed it stops asking the
+    /// inner reader for more and returns a timeout (`TimedOut`), even while bytes keep
+    /// arriving. Each single read still waits up to the inner reader's own timeout, so the
+    /// caller bounds that too.
+    pub fn read_line_until(&mut self, deadline: Option<Instant>) -> Result<String, ReadError> {
         loop {
             if let Some(item) = self.buffer.next_line() {
                 return item.map_err(ReadError::Wire);
+            }
+            if deadline.is_some_and(|d| Instant::now() >= d) {
+                return Err(ReadError::Io(io::ErrorKind::TimedOut.into()));
             }
             match self.inner.read(&mut self.chunk) {
                 Ok(0) => return Err(ReadError::Closed),
@@ -491,5 +516,169 @@ mod tests {
         }
         assert!(closed);
         Ok(())
+    }
+
+    #[test]
+    fn read_line_until_returns_while_bytes_keep_coming() {
+        /// Never ends a line and never runs dry: a hostile peer.
+        struct Firehose;
+        impl Read for Firehose {
+            fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
+                out.fill(b'z');
+                Ok(out.len())
+            }
+        }
+        let mut r = LineReader::new(Firehose);
+        let deadline = Instant::now() + std::time::Duration::from_millis(20);
+        match r.read_line_until(Some(deadline)) {
+            Err(ReadError::Wire(WireError::TooLong { .. })) => {}
+            other => panic!("expected the over-long line first, got {other:?}"),
+        }
+        let err = r.read_line_until(Some(deadline)).unwrap_err();
+        assert!(err.is_timeout(), "{err:?}");
+        assert!(Instant::now() >= deadline);
+        assert!(r.is_mid_line());
+        assert!(r.pending_bytes() <= MAX_LINE_BYTES + 1);
+    }
+}
+
+/// Property tests: any bytes, cut into any chunks, frame the same way, and the way an
+/// independent model of the framing rules says.
+#[cfg(test)]
+mod props {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A framed item with the length of an over-long line left out: that length is the
+    /// count seen when the limit was crossed, which depends on how the bytes were cut.
+    #[derive(Debug, Clone, PartialEq)]
+    enum Item {
+        Line(String),
+        TooLong,
+        Other(WireError),
+    }
+
+    fn norm(item: Result<String, WireError>) -> Item {
+        match item {
+            Ok(line) => Item::Line(line),
+            Err(WireError::TooLong { .. }) => Item::TooLong,
+            Err(e) => Item::Other(e),
+        }
+    }
+
+    /// The framing rules written out plainly, from the whole input at once.
+    fn model(bytes: &[u8]) -> Vec<Item> {
+        let mut pieces: Vec<&[u8]> = bytes.split(|&b| b == b'\n').collect();
+        let unfinished = pieces.pop().unwrap_or_default();
+        let mut out = Vec::new();
+        for piece in pieces {
+            let line = piece.strip_suffix(b"\r").unwrap_or(piece);
+            out.push(if line.len() > MAX_LINE_BYTES {
+                Item::TooLong
+            } else {
+                match std::str::from_utf8(line) {
+                    Ok(s) => Item::Line(s.to_string()),
+                    Err(_) => Item::Other(WireError::InvalidUtf8(snippet(
+                        &String::from_utf8_lossy(line),
+                    ))),
+                }
+            });
+        }
+        if unfinished.len() > MAX_LINE_BYTES + 1 {
+            out.push(Item::TooLong);
+        }
+        out
+    }
+
+    /// Bytes that hit the interesting places: line ends, lone `\r`, lines near the limit,
+    /// split multi-byte characters, real messages, and plain noise.
+    fn stream() -> impl Strategy<Value = Vec<u8>> {
+        prop::collection::vec(
+            prop_oneof![
+                6 => any::<u8>().prop_map(|b| vec![b]),
+                3 => Just(b"\n".to_vec()),
+                1 => Just(b"\r\n".to_vec()),
+                1 => Just(b"\r".to_vec()),
+                1 => (MAX_LINE_BYTES - 3..MAX_LINE_BYTES + 4).prop_map(|n| vec![b'x'; n]),
+                1 => Just(b"Rover,12.5,40.25;\n".to_vec()),
+                1 => Just("\u{e9}\u{1F697}".as_bytes().to_vec()),
+            ],
+            0..48,
+        )
+        .prop_map(|v| v.concat())
+    }
+
+    /// Cuts `bytes` into chunks of the given sizes, cycling through them.
+    fn chunked<'a>(bytes: &'a [u8], sizes: &[usize]) -> Vec<&'a [u8]> {
+        let mut out = Vec::new();
+        let mut rest = bytes;
+        let mut i = 0;
+        while !rest.is_empty() {
+            let n = sizes[i % sizes.len()].min(rest.len());
+            out.push(&rest[..n]);
+            rest = &rest[n..];
+            i += 1;
+        }
+        out
+    }
+
+    /// A reader that hands out one chunk per read (split further if the read buffer is smaller).
+    struct Chunks(VecDeque<Vec<u8>>);
+
+    impl Read for Chunks {
+        fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
+            let Some(mut chunk) = self.0.pop_front() else {
+                return Ok(0);
+            };
+            let n = chunk.len().min(out.len());
+            out[..n].copy_from_slice(&chunk[..n]);
+            if n < chunk.len() {
+                self.0.push_front(chunk.split_off(n));
+            }
+            Ok(n)
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        #[test]
+        fn framing_ignores_chunking_and_matches_the_model(
+            bytes in stream(),
+            sizes in prop::collection::vec(1usize..6000, 1..8),
+        ) {
+            let mut whole = LineBuffer::new();
+            whole.push(&bytes);
+            let at_once: Vec<Item> = std::iter::from_fn(|| whole.next_line()).map(norm).collect();
+            prop_assert_eq!(&at_once, &model(&bytes));
+
+            let mut pieces = LineBuffer::new();
+            let mut in_pieces = Vec::new();
+            for chunk in chunked(&bytes, &sizes) {
+                pieces.push(chunk);
+                prop_assert!(pieces.partial.len() <= MAX_LINE_BYTES + 1);
+                in_pieces.extend(std::iter::from_fn(|| pieces.next_line()).map(norm));
+            }
+            prop_assert_eq!(&in_pieces, &at_once);
+        }
+
+        #[test]
+        fn reader_over_any_chunking_yields_the_model(
+            bytes in stream(),
+            sizes in prop::collection::vec(1usize..9000, 1..8),
+        ) {
+            let chunks = chunked(&bytes, &sizes).into_iter().map(<[u8]>::to_vec).collect();
+            let mut r = LineReader::new(Chunks(chunks));
+            let mut got = Vec::new();
+            loop {
+                match r.read_line() {
+                    Ok(line) => got.push(Item::Line(line)),
+                    Err(ReadError::Wire(e)) => got.push(norm(Err(e))),
+                    Err(ReadError::Closed) => break,
+                    Err(e) => panic!("unexpected {e:?}"),
+                }
+            }
+            prop_assert_eq!(got, model(&bytes));
+        }
     }
 }

@@ -801,3 +801,73 @@ mod tests {
         );
     }
 }
+
+/// Property tests: no text makes a parser panic, and what parses prints back to text that
+/// parses to the same message.
+#[cfg(test)]
+mod props {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Text made mostly of the protocol's own characters, so that it often nearly parses.
+    fn near_miss() -> impl Strategy<Value = String> {
+        "[A-Za-z0-9_,;(). eE+\\-]{0,48}|(Rover|World|Leader),[A-Za-z]{0,12}\\([0-9eE.,+\\- naNiIfF]{0,24}\\)|(Rover|Leader),[0-9eE.,+\\- naNiIfF]{0,24};"
+    }
+
+    fn finite() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -100.0f64..100.0,
+            any::<f64>().prop_filter("finite", |v| v.is_finite()),
+            Just(0.0),
+            Just(-0.0),
+        ]
+    }
+
+    fn action() -> impl Strategy<Value = Action> {
+        prop_oneof![
+            Just(Action::Gps),
+            Just(Action::GetCompass),
+            Just(Action::Distance),
+            Just(Action::Time),
+            (finite(), finite()).prop_map(|(left, right)| Action::SetLrPower { left, right }),
+            finite().prop_map(Action::SetForwardPower),
+            finite().prop_map(Action::IncrementPower),
+            finite().prop_map(Action::Break),
+            (1u32..=u32::MAX).prop_map(Action::Step),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        #[test]
+        fn parsers_never_panic_and_reparse_what_they_print(
+            text in prop_oneof![any::<String>(), near_miss()],
+        ) {
+            if let Ok(r) = Request::parse(&text) {
+                prop_assert_eq!(Request::parse(&r.to_string()), Ok(r));
+            }
+            if let Ok(r) = Reply::parse(&text) {
+                prop_assert!(r.values.iter().all(|v| v.is_finite()));
+                prop_assert_eq!(Reply::parse(&r.to_string()), Ok(r));
+            }
+        }
+
+        #[test]
+        fn every_request_round_trips(instance in "[A-Za-z0-9_-]{1,16}", action in action()) {
+            let r = Request::call(instance, action);
+            let line = r.to_line();
+            prop_assert!(line.ends_with('\n') && !line[..line.len() - 1].contains('\n'));
+            prop_assert_eq!(Request::parse(line.trim_end_matches('\n')), Ok(r));
+        }
+
+        #[test]
+        fn every_reply_round_trips(
+            instance in "[A-Za-z0-9_-]{1,16}",
+            values in prop::collection::vec(finite(), 1..4),
+        ) {
+            let r = Reply::new(instance, values);
+            prop_assert_eq!(Reply::parse(&r.to_string()), Ok(r));
+        }
+    }
+}
