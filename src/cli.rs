@@ -143,11 +143,9 @@ fn apply(cfg: &mut Config, o: &Overrides, config_path: &Path) -> Result<(), Fail
         cfg.scenario = Some(config::load_scenario(name, Some(config_path))?);
     }
     if let Some(ts) = o.time_scale {
-        if !(ts > 0.0 && ts.is_finite()) {
-            return Err(Failure::BadInput(anyhow::anyhow!(
-                "--time-scale {ts}: must be a finite number greater than 0"
-            )));
-        }
+        config::time_scale("--time-scale", Some(ts)).map_err(|invalid| {
+            Failure::BadInput(anyhow::anyhow!("--time-scale {ts}: {}", invalid.reason))
+        })?;
         cfg.simulator.time_scale = ts;
     }
     if let Some(seed) = o.seed {

@@ -50,10 +50,7 @@ pub enum ConfigError {
 
 /// Parses and validates TOML text; `path` is only used in messages.
 pub fn parse(text: &str, path: &str) -> Result<Config, ConfigError> {
-    let raw: raw::RawConfig = toml::from_str(text).map_err(|e| ConfigError::Syntax {
-        path: path.to_string(),
-        message: one_line(&e),
-    })?;
+    let raw: raw::RawConfig = from_toml(text, path)?;
     Config::from_raw(raw).map_err(|invalid| ConfigError::Invalid {
         path: path.to_string(),
         invalid,
@@ -95,10 +92,7 @@ pub fn load_scenario(name: &str, config_path: Option<&Path>) -> Result<Scenario,
         path: shown.clone(),
         source,
     })?;
-    let raw: raw::RawScenarioFile = toml::from_str(&text).map_err(|e| ConfigError::Syntax {
-        path: shown.clone(),
-        message: one_line(&e),
-    })?;
+    let raw: raw::RawScenarioFile = from_toml(&text, &shown)?;
     let section = raw.scenario.ok_or_else(|| ConfigError::Invalid {
         path: shown.clone(),
         invalid: Invalid::new(
@@ -123,9 +117,54 @@ pub fn default_config() -> Config {
     parse("", "(defaults)").unwrap_or_else(|e| panic!("built-in defaults are invalid: {e}"))
 }
 
+/// Deserializes TOML, naming the key of a value of the wrong type (toml's own message
+/// only gives the line and column).
+fn from_toml<T: serde::de::DeserializeOwned>(text: &str, path: &str) -> Result<T, ConfigError> {
+    serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let key = e.path().to_string();
+        let inner = e.into_inner();
+        let mut message = one_line(&inner);
+        // The path is the key of a value of the wrong type, or the table that holds an
+        // unknown key; toml's message alone only gives the line and column.
+        let m = inner.message();
+        if key != "." && (m.starts_with("invalid type") || m.starts_with("unknown field")) {
+            let at = message.len() - one_line_message(m).len();
+            message.insert_str(at, &format!("{key}: "));
+            // The path already names the unknown key.
+            if let Some(rest) = m.strip_prefix("unknown field `") {
+                if let Some((_, expected)) = rest.split_once("`, ") {
+                    message.truncate(at + key.len() + 2);
+                    message.push_str(&format!("unknown key, {}", one_line_message(expected)));
+                }
+            }
+        }
+        ConfigError::Syntax {
+            path: path.to_string(),
+            message: plain_types(&message),
+        }
+    })
+}
+
+/// serde names Rust types; a user wants to know what to write.
+fn plain_types(message: &str) -> String {
+    message
+        .replace("expected f64", "expected a number")
+        .replace("expected i64", "expected a whole number")
+        .replace("expected a sequence", "expected an array")
+}
+
+/// Some messages carry a second line ("expected `.`, `]`"): keep one line per error.
+fn one_line_message(m: &str) -> String {
+    m.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(": ")
+}
+
 /// toml's messages span several lines with a caret diagram; keep the line/column and the gist.
 fn one_line(e: &toml::de::Error) -> String {
-    let msg = e.message().trim().to_string();
+    let msg = one_line_message(e.message());
     match e.span() {
         Some(_) => {
             let full = e.to_string();
@@ -261,7 +300,10 @@ mod tests {
     #[test]
     fn unknown_key() {
         let e = err("[band]\ntoo_near = 3\n");
-        assert!(e.starts_with("test.toml: line 2, column 1: unknown field `too_near`, expected `too_close` or `too_far`"), "{e}");
+        assert_eq!(
+            e,
+            "test.toml: line 2, column 1: band.too_near: unknown key, expected `too_close` or `too_far`"
+        );
     }
 
     #[test]
@@ -269,7 +311,7 @@ mod tests {
         let e = err("[run]\nduration_s = \"long\"\n");
         assert!(
             e.starts_with(
-                "test.toml: line 2, column 14: invalid type: string \"long\", expected f64"
+                "test.toml: line 2, column 14: run.duration_s: invalid type: string \"long\", expected a number"
             ),
             "{e}"
         );
@@ -505,5 +547,52 @@ mod tests {
             err("[convoy]\nfollowers = 2\n[[rover]]\nname = \"L\"\n"),
             "test.toml: convoy = [convoy] and [[rover]]: give either the [convoy] shorthand or a list of [[rover]], not both"
         );
+    }
+
+    #[test]
+    fn watchdog_and_reconnect_defaults() {
+        let c = default_config();
+        assert!((c.daemon.stale_after_s - 0.3).abs() < 1e-12);
+        assert_eq!(
+            c.daemon.reconnect_min,
+            std::time::Duration::from_millis(100)
+        );
+        assert_eq!(
+            c.daemon.reconnect_max,
+            std::time::Duration::from_millis(500)
+        );
+        // Three periods of whatever period the config chooses.
+        let c = parse("[control]\nperiod_ms = 40\n", "t").unwrap();
+        assert!((c.daemon.stale_after_s - 0.12).abs() < 1e-12);
+    }
+
+    #[test]
+    fn stale_after_shorter_than_a_period() {
+        assert_eq!(
+            err("[daemon]\nstale_after_ms = 50\n"),
+            "test.toml: daemon.stale_after_ms = 50: must be at least control.period_ms (100): a pose is up to one period old between two ticks"
+        );
+    }
+
+    #[test]
+    fn reconnect_backoff_inverted() {
+        assert_eq!(
+            err("[daemon]\nreconnect_min_ms = 800\nreconnect_max_ms = 200\n"),
+            "test.toml: daemon.reconnect_max_ms = 200: must be at least daemon.reconnect_min_ms (800)"
+        );
+    }
+
+    /// Regression: a huge timeout used to panic when it became a `Duration`.
+    #[test]
+    fn huge_durations_are_errors_not_panics() {
+        assert_eq!(
+            err("[daemon]\nio_timeout_ms = 1e300\n"),
+            "test.toml: daemon.io_timeout_ms = 1e300: must be at most 60000 (ms)"
+        );
+        assert_eq!(
+            err("[simulator]\ntime_scale = 1e-300\n").split(": ").last(),
+            Some("must be at least 0.001")
+        );
+        assert!(err("[control]\nperiod_ms = 1e300\n").ends_with("must be at most 10000 (ms)"));
     }
 }

@@ -174,6 +174,13 @@ pub struct DaemonConfig {
     pub threading: Threading,
     /// Read and write timeout of every socket, wall clock.
     pub io_timeout: Duration,
+    /// The watchdog stops a follower whose leader's pose is older than this, in simulated
+    /// seconds (like the control period); 3 control periods unless the config says otherwise.
+    pub stale_after_s: f64,
+    /// First wait before reconnecting a lost connection, wall clock; it doubles after
+    /// every failed attempt up to `reconnect_max`.
+    pub reconnect_min: Duration,
+    pub reconnect_max: Duration,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -322,6 +329,9 @@ pub struct Config {
     pub scenario: Option<Scenario>,
 }
 
+/// Range of `simulator.time_scale` (also for `--time-scale`).
+pub const MIN_TIME_SCALE: f64 = 0.001;
+pub const MAX_TIME_SCALE: f64 = 1000.0;
 /// First port of the default layout: rover i listens on `DEFAULT_BASE_PORT + i`.
 pub const DEFAULT_BASE_PORT: u16 = 47800;
 /// Default spacing between starting positions, as between Leader and Rover in Unity.
@@ -370,6 +380,40 @@ fn fraction(key: &str, value: Option<f64>, default: f64) -> Result<f64, Invalid>
     }
 }
 
+/// Upper bounds keep every duration representable: past them a value is a typo, and
+/// turning it into a `Duration` would overflow.
+fn at_most(key: &str, v: f64, max: f64, unit: &str) -> Result<f64, Invalid> {
+    if v <= max {
+        Ok(v)
+    } else {
+        // A huge number is shown as the user probably wrote it, not as 300 digits.
+        let shown = if v.abs() >= 1e16 {
+            format!("{v:e}")
+        } else {
+            v.to_string()
+        };
+        Err(Invalid::new(
+            key,
+            shown,
+            format!("must be at most {max}{unit}"),
+        ))
+    }
+}
+
+/// `simulator.time_scale` (and `--time-scale`): positive, and within a range where the
+/// wall-clock period stays a representable duration.
+pub fn time_scale(key: &str, value: Option<f64>) -> Result<f64, Invalid> {
+    let v = positive(key, value, 1.0)?;
+    if v < MIN_TIME_SCALE {
+        return Err(Invalid::new(
+            key,
+            v,
+            format!("must be at least {MIN_TIME_SCALE}"),
+        ));
+    }
+    at_most(key, v, MAX_TIME_SCALE, "")
+}
+
 fn port(key: &str, value: i64) -> Result<u16, Invalid> {
     u16::try_from(value).map_err(|_| Invalid::new(key, value, "must be a port from 0 to 65535"))
 }
@@ -415,9 +459,14 @@ impl Config {
             mode,
             host,
             shared_port,
-            time_scale: positive("simulator.time_scale", s.time_scale, 1.0)?,
+            time_scale: time_scale("simulator.time_scale", s.time_scale)?,
             min_message_gap: Duration::from_secs_f64(
-                non_negative("simulator.min_message_gap_ms", s.min_message_gap_ms, 0.0)? / 1000.0,
+                at_most(
+                    "simulator.min_message_gap_ms",
+                    non_negative("simulator.min_message_gap_ms", s.min_message_gap_ms, 0.0)?,
+                    1000.0,
+                    " (ms)",
+                )? / 1000.0,
             ),
             lockstep: s.lockstep.unwrap_or(false),
         };
@@ -498,7 +547,12 @@ impl Config {
         }
 
         let c = raw.control.unwrap_or_default();
-        let period_ms = positive("control.period_ms", c.period_ms, 100.0)?;
+        let period_ms = at_most(
+            "control.period_ms",
+            positive("control.period_ms", c.period_ms, 100.0)?,
+            10_000.0,
+            " (ms)",
+        )?;
         let law = match c.law.as_deref() {
             None | Some("seed") => {
                 let g = c.seed.unwrap_or_default();
@@ -556,11 +610,36 @@ impl Config {
                 ))
             }
         };
+        let ms = |key: &str, v: Option<f64>, default: f64| {
+            at_most(key, positive(key, v, default)?, 60_000.0, " (ms)")
+        };
+        let stale_after_ms = ms("daemon.stale_after_ms", dm.stale_after_ms, 3.0 * period_ms)?;
+        if stale_after_ms < period_ms {
+            return Err(Invalid::new(
+                "daemon.stale_after_ms",
+                stale_after_ms,
+                format!(
+                    "must be at least control.period_ms ({period_ms}): a pose is up to one period old between two ticks"
+                ),
+            ));
+        }
+        let reconnect_min_ms = ms("daemon.reconnect_min_ms", dm.reconnect_min_ms, 100.0)?;
+        let reconnect_max_ms = ms("daemon.reconnect_max_ms", dm.reconnect_max_ms, 500.0)?;
+        if reconnect_max_ms < reconnect_min_ms {
+            return Err(Invalid::new(
+                "daemon.reconnect_max_ms",
+                reconnect_max_ms,
+                format!("must be at least daemon.reconnect_min_ms ({reconnect_min_ms})"),
+            ));
+        }
         let daemon = DaemonConfig {
             threading,
             io_timeout: Duration::from_secs_f64(
-                positive("daemon.io_timeout_ms", dm.io_timeout_ms, 500.0)? / 1000.0,
+                ms("daemon.io_timeout_ms", dm.io_timeout_ms, 500.0)? / 1000.0,
             ),
+            stale_after_s: stale_after_ms / 1000.0,
+            reconnect_min: Duration::from_secs_f64(reconnect_min_ms / 1000.0),
+            reconnect_max: Duration::from_secs_f64(reconnect_max_ms / 1000.0),
         };
 
         let r = raw.run.unwrap_or_default();

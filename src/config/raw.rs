@@ -104,6 +104,9 @@ pub struct RawSeedGains {
 pub struct RawDaemon {
     pub threading: Option<String>,
     pub io_timeout_ms: Option<f64>,
+    pub stale_after_ms: Option<f64>,
+    pub reconnect_min_ms: Option<f64>,
+    pub reconnect_max_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
