@@ -204,6 +204,9 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 report.out_dir.join("records").display()
             );
             print!("{}", record::summary_table(&report.rows));
+            if let Some(health) = record::health_table(&report.rows) {
+                print!("watchdog and connections:\n{health}");
+            }
             Ok(())
         }
         Command::Sim {

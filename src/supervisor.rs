@@ -1,15 +1,19 @@
 //! One Leader/Follower pair: each tick reads its follower, reads its leader from the board,
 //! steps the controller and commands the wheels. Also the Leader's observer, which feeds the board.
+//!
+//! The watchdog lives here: a tick without a fresh pose of the leader, or without the
+//! follower's own pose, commands `setLRPower(0,0)` instead of the controller's output, and
+//! the first tick with fresh data again starts from a reset controller.
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 
 use crate::board::{Board, Pose, SlotWriter};
 use crate::config::{Band, Config, RoverId};
 use crate::control::{Command, Controller, Observation};
 use crate::daemon::link::{Link, LinkError};
-use crate::record::{GainColumns, RecordError, Recorder, SummaryRow, Tally, TickRow};
+use crate::record::{GainColumns, Health, RecordError, Recorder, SummaryRow, Tally, TickRow};
 use crate::wire::{Action, Request};
 
 /// One instant of a run, as every thread of the run counts it.
@@ -133,6 +137,42 @@ impl MotionEstimate {
     }
 }
 
+/// Why the watchdog stopped a follower on a tick instead of letting the controller drive it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopCause {
+    /// No connection to the follower's channel.
+    Disconnected,
+    /// The follower's own GPS or compass could not be read this tick.
+    FollowerUnread,
+    /// The leader has no pose on the board yet.
+    NoLeaderPose,
+    /// The leader's pose is older than `[daemon] stale_after_ms`.
+    LeaderStale,
+}
+
+impl StopCause {
+    /// As written in the records' `watchdog` column.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StopCause::Disconnected => "disconnected",
+            StopCause::FollowerUnread => "follower_unread",
+            StopCause::NoLeaderPose => "no_leader_pose",
+            StopCause::LeaderStale => "leader_stale",
+        }
+    }
+}
+
+/// A run of consecutive stopped ticks.
+#[derive(Debug, Clone, Copy)]
+struct Episode {
+    cause: StopCause,
+    since_s: f64,
+    ticks: u64,
+}
+
+/// Records are flushed at least this often, so a crash or a kill loses little.
+const FLUSH_EVERY_ROWS: u32 = 10;
+
 /// Polls the Leader's GPS and publishes its pose, heading and speed derived from motion.
 pub struct LeaderObserver {
     name: String,
@@ -140,6 +180,7 @@ pub struct LeaderObserver {
     motion: MotionEstimate,
     start_heading_deg: f64,
     gps: Request,
+    health: Health,
 }
 
 impl LeaderObserver {
@@ -151,7 +192,23 @@ impl LeaderObserver {
             motion: MotionEstimate::default(),
             start_heading_deg: leader.start.heading_deg,
             gps: Request::call(leader.name.clone(), Action::Gps),
+            health: Health::default(),
         }
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Bad replies, timeouts and reconnects of the Leader's channel.
+    pub fn health(&self) -> Health {
+        self.health
+    }
+
+    /// A new connection: the simulator may have restarted, so motion starts afresh.
+    pub fn reconnected(&mut self) {
+        self.health.reconnects += 1;
+        self.motion = MotionEstimate::default();
     }
 
     /// Sends `ready` (the Leader starts driving) and waits briefly for its confirmation.
@@ -165,6 +222,12 @@ impl LeaderObserver {
     }
 
     pub fn tick(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        let result = self.poll(link, clock);
+        count(&mut self.health, link, &result);
+        result
+    }
+
+    fn poll(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         let reply = link.request(&self.gps)?;
         let now = clock.now();
         let [x, z] = values::<2>(&reply.values, "GPS()")?;
@@ -203,6 +266,15 @@ pub struct Supervisor {
     motion: MotionEstimate,
     /// The follower's pose from this tick's sample phase, for the act phase.
     sampled: Option<(Pose, f64)>,
+    /// Why this tick has no sample, when it has none.
+    unread: Option<StopCause>,
+    /// A leader pose older than this many stamp units (ns of the clock that stamps poses)
+    /// stops the follower.
+    stale_after_ns: u64,
+    /// Set while the watchdog holds the follower stopped.
+    episode: Option<Episode>,
+    health: Health,
+    rows_since_flush: u32,
     gps: Request,
     compass: Request,
 }
@@ -226,6 +298,11 @@ impl Supervisor {
             min_distance: f64::INFINITY,
             motion: MotionEstimate::default(),
             sampled: None,
+            unread: None,
+            stale_after_ns: stale_after_ns(cfg),
+            episode: None,
+            health: Health::default(),
+            rows_since_flush: 0,
             gps: Request::call(spec.name.clone(), Action::Gps),
             compass: Request::call(spec.name.clone(), Action::GetCompass),
         }
@@ -235,16 +312,54 @@ impl Supervisor {
         &self.name
     }
 
-    /// One control tick in real time: sample, then act at once.
-    pub fn tick(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
-        self.sample(link, clock)?;
-        self.act(link, clock)
+    /// The reliability counters so far.
+    pub fn health(&self) -> Health {
+        self.health
+    }
+
+    /// Whether the watchdog holds the follower stopped, and why.
+    pub fn stopped(&self) -> Option<StopCause> {
+        self.episode.map(|e| e.cause)
+    }
+
+    /// One control tick in real time: sample, then act at once. Without a link (or when
+    /// sampling fails) the tick still acts: the watchdog records the stop and, if there
+    /// is a link, sends it.
+    pub fn tick(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
+        let mut link = link;
+        let sampled = match link.as_deref_mut() {
+            Some(l) => self.sample(l, clock),
+            None => {
+                self.mark_disconnected();
+                Ok(())
+            }
+        };
+        let acted = self.act(link, clock);
+        sampled.and(acted)
+    }
+
+    /// This tick has no connection to sample over.
+    pub fn mark_disconnected(&mut self) {
+        self.sampled = None;
+        self.unread = Some(StopCause::Disconnected);
+    }
+
+    /// A new connection was made for this Supervisor.
+    pub fn reconnected(&mut self) {
+        self.health.reconnects += 1;
     }
 
     /// Phase 1: read the follower's GPS and compass and publish its pose, so the next
     /// Supervisor sees it as early as possible.
     pub fn sample(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         self.sampled = None;
+        let result = self.read_own_pose(link, clock);
+        count(&mut self.health, link, &result);
+        self.unread = result.is_err().then_some(StopCause::FollowerUnread);
+        result
+    }
+
+    fn read_own_pose(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
         let gps = link.request(&self.gps)?;
         let now = clock.now();
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
@@ -269,23 +384,63 @@ impl Supervisor {
         pose
     }
 
-    /// Phase 2: read the leader from the board, decide, command the wheels, record.
-    pub fn act(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+    /// Phase 2: read the leader from the board, decide, command the wheels (if there is a
+    /// link), record. The command goes out before the row is written.
+    pub fn act(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
         let leader = self.board.read(self.leader);
         let (command, row) = self.decide(leader, clock.now());
-        link.send(&set_power(&self.name, command))?;
+        let sent = match link {
+            Some(l) => l
+                .send(&set_power(&self.name, command))
+                .map_err(TickError::from),
+            None => Ok(()),
+        };
         if let Some(row) = row {
             self.recorder.write(&row)?;
+            self.rows_since_flush += 1;
+            // The first row of a stop is flushed at once: whatever happens next, the
+            // records up to the trouble are on disk.
+            let stop_began = self.episode.is_some_and(|e| e.ticks == 1);
+            if self.rows_since_flush >= FLUSH_EVERY_ROWS || stop_began {
+                self.recorder.flush()?;
+                self.rows_since_flush = 0;
+            }
         }
-        Ok(())
+        sent
     }
 
-    /// The pure part of phase 2: the command for this tick and the row to record, if the
-    /// tick had both a sample of the follower and a pose of its leader.
+    /// The pure part of phase 2: the command for this tick and the row to record.
+    ///
+    /// The watchdog: without this tick's sample of the follower, or with a leader pose that
+    /// is missing or older than `stale_after_ms`, the command is (0, 0) and the row says
+    /// why. The first tick with fresh data again resets the controller, so no integral
+    /// wound up before the stop, and no derivative of the jump across it, reaches the wheels.
     pub fn decide(&mut self, leader: Option<Pose>, now: Stamp) -> (Command, Option<TickRow>) {
-        let (Some((own, t)), Some(leader)) = (self.sampled.take(), leader) else {
-            return (Command::STOP, None);
+        let sampled = self.sampled.take();
+        let unread = self.unread.take();
+        let age_ns = leader.map(|l| now.ns.saturating_sub(l.sampled_ns));
+        let cause = match (sampled, age_ns) {
+            (None, _) => Some(unread.unwrap_or(StopCause::FollowerUnread)),
+            (Some(_), None) => Some(StopCause::NoLeaderPose),
+            (Some(_), Some(age)) if age > self.stale_after_ns => Some(StopCause::LeaderStale),
+            _ => None,
         };
+        let (Some((own, t)), Some(leader), None) = (sampled, leader, cause) else {
+            let cause = cause.unwrap_or(StopCause::FollowerUnread);
+            self.stop_tick(cause, now, age_ns);
+            let row = self.stopped_row(sampled, leader, now, age_ns, cause);
+            return (Command::STOP, Some(row));
+        };
+        if let Some(ep) = self.episode.take() {
+            info!(
+                rover = %self.name,
+                leader = %self.leader_name,
+                stopped_ticks = ep.ticks,
+                stopped_s = now.sim_s - ep.since_s,
+                "watchdog: fresh data again; controller reset, resuming"
+            );
+            self.controller.reset();
+        }
         let out = self.controller.step(&Observation {
             follower_x: own.x,
             follower_z: own.z,
@@ -335,8 +490,100 @@ impl Supervisor {
             leader_compass_heading: leader.heading_deg,
             leader_speed: leader.speed,
             leader_pose_age_ms: leader_age_ms,
+            watchdog: "",
         };
         (out.command, Some(row))
+    }
+
+    /// Counts a stopped tick; the first of an episode is logged with its cause.
+    fn stop_tick(&mut self, cause: StopCause, now: Stamp, age_ns: Option<u64>) {
+        self.health.stale_ticks += 1;
+        if matches!(cause, StopCause::Disconnected | StopCause::FollowerUnread) {
+            // The next speed estimate must not span the gap (or a restarted world).
+            self.motion = MotionEstimate::default();
+        }
+        match &mut self.episode {
+            Some(ep) => {
+                ep.ticks += 1;
+                if ep.cause != cause {
+                    debug!(rover = %self.name, from = ep.cause.as_str(), to = cause.as_str(), "watchdog: still stopped, for another reason");
+                    ep.cause = cause;
+                }
+            }
+            None => {
+                self.health.watchdog_stops += 1;
+                warn!(
+                    rover = %self.name,
+                    leader = %self.leader_name,
+                    cause = cause.as_str(),
+                    leader_pose_age_ms = age_ns.map(|a| a as f64 / 1e6),
+                    "watchdog: follower stopped (setLRPower(0,0)) until fresh data returns"
+                );
+                self.episode = Some(Episode {
+                    cause,
+                    since_s: now.sim_s,
+                    ticks: 1,
+                });
+            }
+        }
+    }
+
+    /// The row of a stopped tick: what is known, NaN for what is not, command (0, 0).
+    fn stopped_row(
+        &self,
+        own: Option<(Pose, f64)>,
+        leader: Option<Pose>,
+        now: Stamp,
+        age_ns: Option<u64>,
+        cause: StopCause,
+    ) -> TickRow {
+        let nan = f64::NAN;
+        let g = &self.gains;
+        let (own_pose, t) = match own {
+            Some((p, t)) => (Some(p), t),
+            None => (None, now.sim_s),
+        };
+        let own_field = |f: fn(&Pose) -> f64| own_pose.as_ref().map_or(nan, f);
+        let leader_field = |f: fn(&Pose) -> f64| leader.as_ref().map_or(nan, f);
+        TickRow {
+            time: t,
+            delta_time: self.period_s,
+            follower_world_cs_x: own_field(|p| p.x),
+            follower_world_cs_z: own_field(|p| p.z),
+            follower_compass_heading: own_field(|p| p.heading_deg),
+            leader_world_cs_x: leader_field(|p| p.x),
+            leader_world_cs_z: leader_field(|p| p.z),
+            leader_follower_cs_x: nan,
+            leader_follower_cs_z: nan,
+            compass_relative_error_heading: nan,
+            linear_distance_error: nan,
+            omega: nan,
+            v: nan,
+            v_without_angle_error: nan,
+            v_max: g.v_max,
+            left_wheel_velocity: 0,
+            right_wheel_velocity: 0,
+            follower_wheel_radius: g.follower_wheel_radius,
+            follower_axle_length: g.follower_axle_length,
+            proportional_gain: g.proportional_gain,
+            integral_gain: g.integral_gain,
+            derivative_gain: g.derivative_gain,
+            logistic_function_mid: g.logistic_function_mid,
+            logistic_function_growth_rate: g.logistic_function_growth_rate,
+            lin_val_err_deriv_coeff: g.lin_val_err_deriv_coeff,
+            max_follower_distance: self.band.too_far,
+            min_follower_distance: self.band.too_close,
+            optimal_follower_distance: self.band.optimal(),
+            rover: self.name.clone(),
+            leader: self.leader_name.clone(),
+            distance: nan,
+            band_state: "",
+            follower_speed: own_field(|p| p.speed),
+            leader_compass_heading: leader_field(|p| p.heading_deg),
+            leader_speed: leader_field(|p| p.speed),
+            leader_pose_age_ms: age_ns.map_or(nan, |a| a as f64 / 1e6),
+            watchdog: cause.as_str(),
+        }
     }
 
     /// Stops the follower: `setLRPower(0,0)`.
@@ -353,9 +600,31 @@ impl Supervisor {
             0.0
         };
         (
-            SummaryRow::new(&self.name, &self.leader_name, &self.tally, min, self.gains),
+            SummaryRow::new(&self.name, &self.leader_name, &self.tally, min, self.gains)
+                .with_health(self.health),
             flushed,
         )
+    }
+}
+
+/// The watchdog's threshold in the units poses are stamped in: wall-clock ns in real time
+/// (so simulated ms are divided by the time scale), simulated ns in lockstep.
+fn stale_after_ns(cfg: &Config) -> u64 {
+    let stamp_ns_per_sim_s = if cfg.simulator.lockstep {
+        1e9
+    } else {
+        1e9 / cfg.simulator.time_scale
+    };
+    (cfg.daemon.stale_after_s * stamp_ns_per_sim_s).round() as u64
+}
+
+/// Adds what one tick's exchange went through to a channel's counters.
+fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
+    health.bad_replies += link.take_skipped();
+    match result {
+        Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,
+        Err(TickError::Shape { .. }) => health.bad_replies += 1,
+        _ => {}
     }
 }
 
@@ -367,4 +636,148 @@ pub fn set_power(name: &str, c: Command) -> Request {
             right: f64::from(c.right),
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config;
+
+    /// A Supervisor for Rover (following Leader) and the board slot of its leader.
+    fn pair(toml: &str) -> (tempfile::TempDir, Supervisor, SlotWriter, Config) {
+        let cfg = config::parse(toml, "t.toml").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (_board, mut writers) = Board::new(2);
+        let own = writers.pop().unwrap();
+        let leader = writers.pop().unwrap();
+        let rec = Recorder::create(dir.path(), "Rover").unwrap();
+        let s = Supervisor::new(&cfg, RoverId(1), own, rec);
+        (dir, s, leader, cfg)
+    }
+
+    fn at(ms: u64) -> Stamp {
+        Stamp {
+            sim_s: ms as f64 / 1000.0,
+            ns: ms * 1_000_000,
+        }
+    }
+
+    fn leader_at(ms: u64, z: f64) -> Pose {
+        Pose {
+            x: 1.0,
+            z,
+            heading_deg: 0.0,
+            speed: 2.0,
+            sampled_ns: ms * 1_000_000,
+        }
+    }
+
+    /// Follower sample and decision at `ms`, with the leader's pose as given.
+    fn tick(s: &mut Supervisor, ms: u64, leader: Option<Pose>) -> (Command, TickRow) {
+        s.observe(1.0, 0.9, 3.0, at(ms));
+        let (c, row) = s.decide(leader, at(ms));
+        (c, row.unwrap())
+    }
+
+    #[test]
+    fn a_stale_leader_stops_the_follower_and_is_marked() {
+        let (_d, mut s, _w, _) = pair("");
+        // 300 ms (3 periods) is the default threshold: exactly that old still drives.
+        let (c, row) = tick(&mut s, 1300, Some(leader_at(1000, 16.0)));
+        assert_ne!(c, Command::STOP);
+        assert_eq!(row.watchdog, "");
+        assert_eq!(s.stopped(), None);
+        let (c, row) = tick(&mut s, 1301, Some(leader_at(1000, 16.0)));
+        assert_eq!(c, Command::STOP);
+        assert_eq!(row.watchdog, "leader_stale");
+        assert_eq!((row.left_wheel_velocity, row.right_wheel_velocity), (0, 0));
+        assert!(row.distance.is_nan() && row.band_state.is_empty());
+        assert!((row.leader_pose_age_ms - 301.0).abs() < 1e-9);
+        assert_eq!(s.stopped(), Some(StopCause::LeaderStale));
+        // A second stale tick is the same episode.
+        tick(&mut s, 1400, Some(leader_at(1000, 16.0)));
+        let h = s.health();
+        assert_eq!((h.watchdog_stops, h.stale_ticks), (1, 2));
+        // The band tally only counts the tick that was controlled.
+        assert_eq!(s.tally.ticks(), 1);
+    }
+
+    #[test]
+    fn no_sample_and_no_leader_are_stops_too() {
+        let (_d, mut s, _w, _) = pair("");
+        s.mark_disconnected();
+        let (c, row) = s.decide(Some(leader_at(0, 16.0)), at(10));
+        assert_eq!((c, row.unwrap().watchdog), (Command::STOP, "disconnected"));
+        // Without a sample and without a reason given, the follower was not read.
+        let (_, row) = s.decide(Some(leader_at(0, 16.0)), at(20));
+        let row = row.unwrap();
+        assert_eq!(row.watchdog, "follower_unread");
+        assert!(row.follower_world_cs_x.is_nan());
+        assert_eq!(row.leader_world_cs_z, 16.0);
+        let (c, row) = tick(&mut s, 30, None);
+        assert_eq!((c, row.watchdog), (Command::STOP, "no_leader_pose"));
+        assert!(row.leader_world_cs_x.is_nan() && row.leader_pose_age_ms.is_nan());
+        assert_eq!(s.health().watchdog_stops, 1, "one episode, three causes");
+    }
+
+    /// The pure reset: after a stop, the first command is what a fresh controller computes
+    /// from the same observation, not what one carrying the old integral would.
+    #[test]
+    fn resuming_starts_from_a_reset_controller() {
+        let (_d, mut s, _w, cfg) = pair("");
+        // Drive a while with the leader off to the right: the bearing integral grows.
+        let right = |ms: u64| Pose {
+            x: 8.0,
+            ..leader_at(ms, 10.0)
+        };
+        for k in 0..30u64 {
+            let (c, _) = tick(&mut s, 100 * k, Some(right(100 * k)));
+            assert_ne!(c, Command::STOP);
+        }
+        let (c, _) = tick(&mut s, 3500, Some(leader_at(3000, 17.0)));
+        assert_eq!(c, Command::STOP);
+        // Straight ahead at the optimal distance: nothing saturates.
+        let obs_leader = Pose {
+            x: 1.7,
+            ..leader_at(3600, 14.4)
+        };
+        let (resumed, row) = tick(&mut s, 3600, Some(obs_leader));
+        assert_eq!(row.watchdog, "");
+        let obs = Observation {
+            follower_x: 1.0,
+            follower_z: 0.9,
+            follower_heading_deg: 3.0,
+            leader_x: 1.7,
+            leader_z: 14.4,
+        };
+        let mut fresh = Controller::new(&cfg.control.law, cfg.band.optimal(), cfg.control.period_s);
+        assert_eq!(resumed, fresh.step(&obs).command);
+        // Without the reset the integral of 30 ticks would still be there.
+        let (_d2, mut carried, _w2, _) = pair("");
+        for k in 0..30u64 {
+            tick(&mut carried, 100 * k, Some(right(100 * k)));
+        }
+        let (without_reset, _) = tick(&mut carried, 3600, Some(obs_leader));
+        assert_ne!(
+            without_reset, resumed,
+            "the test would not see a missing reset"
+        );
+        assert_eq!(s.stopped(), None);
+    }
+
+    #[test]
+    fn staleness_counts_simulated_time() {
+        // At time scale 10, 300 simulated ms are 30 ms of the wall clock stamping poses.
+        let (_d, mut s, _w, _) = pair("[simulator]\ntime_scale = 10\n");
+        let (c, _) = tick(&mut s, 130, Some(leader_at(100, 16.0)));
+        assert_ne!(c, Command::STOP);
+        let (c, _) = tick(&mut s, 131, Some(leader_at(100, 16.0)));
+        assert_eq!(c, Command::STOP);
+        // In lockstep the stamps are simulated already.
+        let (_d, mut s, _w, _) = pair("[simulator]\nlockstep = true\ntime_scale = 10\n");
+        let (c, _) = tick(&mut s, 400, Some(leader_at(100, 16.0)));
+        assert_ne!(c, Command::STOP);
+        let (c, _) = tick(&mut s, 401, Some(leader_at(100, 16.0)));
+        assert_eq!(c, Command::STOP);
+    }
 }

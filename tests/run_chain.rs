@@ -43,15 +43,21 @@ fn chain_of_three_for_sixty_seconds() {
             (n - expected_rows).abs() <= 0.05 * expected_rows,
             "{name}: {n} rows, expected {expected_rows} within 5 %"
         );
-        // Every numeric column parses as a finite number.
+        // Every numeric column parses as a finite number, except what a tick stopped by
+        // the watchdog could not know (NaN); such a tick commands (0, 0).
         let t = col(&h, "time");
         let d = col(&h, "distance");
         let l = col(&h, "left_wheel_velocity");
+        let w = col(&h, "watchdog");
         for r in &rows {
             assert!(r[t].parse::<f64>().unwrap().is_finite());
-            assert!(r[d].parse::<f64>().unwrap().is_finite());
             let left: i32 = r[l].parse().unwrap();
             assert!((-100..=100).contains(&left));
+            if r[w].is_empty() {
+                assert!(r[d].parse::<f64>().unwrap().is_finite());
+            } else {
+                assert_eq!(left, 0, "{r:?}");
+            }
         }
         assert!(
             stdout.contains(name),

@@ -1,11 +1,15 @@
 //! One client socket to a simulator channel: request/reply with timeouts and a minimum gap between messages.
-use std::io::{self, Write};
+//!
+//! Every read and write has a timeout, and a request never waits past the link's deadline
+//! (the end of the current tick), so a thread that owns a link always gets control back.
+//! Lines that are not the reply asked for are logged (within a budget), counted and skipped.
+use std::io::{self, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
-use tracing::warn;
+use tracing::{debug, warn};
 
-use crate::wire::{LineReader, ReadError, Reply, Request};
+use crate::wire::{LineReader, LogBudget, ReadError, Reply, Request, WireError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -25,6 +29,9 @@ pub enum LinkError {
     Read { addr: SocketAddr, source: io::Error },
 }
 
+/// Shortest socket read timeout; `set_read_timeout` refuses zero.
+const MIN_READ_WAIT: Duration = Duration::from_millis(1);
+
 pub struct Link {
     addr: SocketAddr,
     writer: TcpStream,
@@ -34,6 +41,15 @@ pub struct Link {
     last_write: Option<Instant>,
     /// Longest wait for one reply.
     timeout: Duration,
+    /// No request waits past this instant (the end of the tick), whatever its own timeout.
+    deadline: Option<Instant>,
+    /// Set when a request gave up waiting: its reply may still come, and must not be taken
+    /// for the reply to the next request, so what has arrived is dropped before that one.
+    desync: bool,
+    /// Lines skipped since the last `take_skipped`, for the owner's counters.
+    skipped: u64,
+    /// Bad lines get a log line each only up to a budget.
+    log_budget: LogBudget,
 }
 
 impl Link {
@@ -45,24 +61,42 @@ impl Link {
         connect_for: Duration,
     ) -> Result<Link, LinkError> {
         let deadline = Instant::now() + connect_for;
-        let stream = loop {
-            match TcpStream::connect_timeout(&addr, timeout) {
-                Ok(s) => break s,
-                Err(source) if Instant::now() >= deadline => {
-                    return Err(LinkError::Connect { addr, source })
-                }
+        loop {
+            match Link::connect_once(addr, timeout, min_gap, timeout) {
+                Ok(link) => return Ok(link),
+                Err(e) if Instant::now() >= deadline => return Err(e),
                 Err(_) => std::thread::sleep(Duration::from_millis(50)),
             }
-        };
+        }
+    }
+
+    /// One connection attempt that waits at most `connect_timeout`.
+    pub fn connect_once(
+        addr: SocketAddr,
+        timeout: Duration,
+        min_gap: Duration,
+        connect_timeout: Duration,
+    ) -> Result<Link, LinkError> {
+        let err = |source| LinkError::Connect { addr, source };
+        let stream =
+            TcpStream::connect_timeout(&addr, connect_timeout.max(MIN_READ_WAIT)).map_err(err)?;
+        // Connecting to a local port nobody listens on can, rarely, connect the socket to
+        // itself (TCP simultaneous open) when the kernel picks that port as the source. The
+        // "simulator" would then echo our own requests, and the port would be taken from the
+        // simulator when it comes back.
+        if stream.local_addr().ok() == Some(addr) {
+            return Err(err(io::Error::new(
+                io::ErrorKind::AddrInUse,
+                "connected to itself: nothing listens there",
+            )));
+        }
         let setup = |s: &TcpStream| -> io::Result<()> {
             s.set_nodelay(true)?;
-            s.set_read_timeout(Some(timeout))?;
-            s.set_write_timeout(Some(timeout))
+            s.set_read_timeout(Some(timeout.max(MIN_READ_WAIT)))?;
+            s.set_write_timeout(Some(timeout.max(MIN_READ_WAIT)))
         };
-        setup(&stream).map_err(|source| LinkError::Connect { addr, source })?;
-        let reader = stream
-            .try_clone()
-            .map_err(|source| LinkError::Connect { addr, source })?;
+        setup(&stream).map_err(err)?;
+        let reader = stream.try_clone().map_err(err)?;
         Ok(Link {
             addr,
             writer: stream,
@@ -70,6 +104,10 @@ impl Link {
             min_gap,
             last_write: None,
             timeout,
+            deadline: None,
+            desync: false,
+            skipped: 0,
+            log_budget: LogBudget::default(),
         })
     }
 
@@ -77,8 +115,21 @@ impl Link {
         self.addr
     }
 
+    /// No request waits past `deadline` (`None`: only each request's own timeout counts).
+    pub fn set_deadline(&mut self, deadline: Option<Instant>) {
+        self.deadline = deadline;
+    }
+
+    /// Lines skipped (not the reply asked for) since the last call.
+    pub fn take_skipped(&mut self) -> u64 {
+        std::mem::take(&mut self.skipped)
+    }
+
     /// Sends one message (an action with no reply).
     pub fn send(&mut self, request: &Request) -> Result<(), LinkError> {
+        if self.desync {
+            self.drop_late_replies()?;
+        }
         if let Some(last) = self.last_write {
             let since = last.elapsed();
             if since < self.min_gap {
@@ -96,48 +147,54 @@ impl Link {
         Ok(())
     }
 
-    /// Sends a request and waits for the reply of the same instance; other lines are logged and skipped.
+    /// Sends a request and waits for the reply of the same instance; other lines are logged,
+    /// counted and skipped. Waits at most the link's timeout, and never past its deadline.
     pub fn request(&mut self, request: &Request) -> Result<Reply, LinkError> {
+        let own = Instant::now() + self.timeout;
+        let deadline = self.deadline.map_or(own, |d| d.min(own));
+        // Out of time already: asking would only leave a reply behind for the next request.
+        if Instant::now() >= deadline {
+            return Err(self.timed_out(request));
+        }
         self.send(request)?;
         let instance = match request {
             Request::Call { instance, .. } => instance.as_str(),
             Request::Ready => "",
         };
-        let deadline = Instant::now() + self.timeout;
-        loop {
-            match self.reader.read_line() {
-                Ok(line) => match Reply::parse(&line) {
-                    Ok(reply) if reply.instance == instance => return Ok(reply),
-                    Ok(reply) => {
-                        warn!(addr = %self.addr, expected = instance, got = %reply.instance, "reply for another instance; skipped")
-                    }
-                    Err(e) => warn!(addr = %self.addr, error = %e, "malformed reply; skipped"),
-                },
-                Err(ReadError::Wire(e)) => {
-                    warn!(addr = %self.addr, error = %e, "bad line from the simulator; skipped")
-                }
-                Err(e) if e.is_timeout() => {}
-                Err(ReadError::Closed) => return Err(LinkError::Closed { addr: self.addr }),
-                Err(ReadError::Io(source)) => {
-                    return Err(LinkError::Read {
-                        addr: self.addr,
-                        source,
-                    })
-                }
+        let addr = self.addr;
+        let mut skipped = 0;
+        let budget = &mut self.log_budget;
+        let result = await_reply(&mut self.reader, instance, deadline, |line, why| {
+            skipped += 1;
+            if let Some(left_out) = budget.admit(Instant::now()) {
+                warn!(rover = instance, %addr, line = %line, %why, left_out, "bad reply from the simulator; skipped");
             }
-            if Instant::now() >= deadline {
-                return Err(LinkError::Timeout {
-                    addr: self.addr,
-                    request: request.to_string(),
-                    timeout: self.timeout,
-                });
+        });
+        self.skipped += skipped;
+        match result {
+            Ok(reply) => Ok(reply),
+            Err(AwaitError::Closed) => Err(LinkError::Closed { addr }),
+            Err(AwaitError::Timeout) => {
+                self.desync = true;
+                Err(self.timed_out(request))
             }
+            Err(AwaitError::Io(source)) => Err(LinkError::Read { addr, source }),
         }
     }
 
-    /// Reads one raw line (the confirmation after `ready`), or `None` on timeout.
+    fn timed_out(&self, request: &Request) -> LinkError {
+        LinkError::Timeout {
+            addr: self.addr,
+            request: request.to_string(),
+            timeout: self.timeout,
+        }
+    }
+
+    /// Reads one raw line (the confirmation after `ready`), or `None` if none came in time.
     pub fn read_raw_line(&mut self) -> Result<Option<String>, LinkError> {
-        match self.reader.read_line() {
+        let deadline = Instant::now() + self.timeout;
+        set_wait(self.reader.get_ref(), deadline);
+        match self.reader.read_line_until(Some(deadline)) {
             Ok(line) => Ok(Some(line)),
             Err(e) if e.is_timeout() => Ok(None),
             Err(ReadError::Wire(_)) => Ok(None),
@@ -146,6 +203,251 @@ impl Link {
                 addr: self.addr,
                 source,
             }),
+        }
+    }
+
+    /// Drops whatever has already arrived (late replies to requests that timed out).
+    fn drop_late_replies(&mut self) -> Result<(), LinkError> {
+        let addr = self.addr;
+        let stream = self.reader.get_ref();
+        stream
+            .set_nonblocking(true)
+            .map_err(|source| LinkError::Read { addr, source })?;
+        let mut dropped = 0u32;
+        // Bounded: a peer that streams faster than we drain must not keep us here.
+        let until = Instant::now() + Duration::from_millis(5);
+        let outcome = loop {
+            match self.reader.read_line_until(Some(until)) {
+                Ok(_) | Err(ReadError::Wire(_)) => dropped += 1,
+                Err(e) if e.is_timeout() => break Ok(()),
+                Err(ReadError::Closed) => break Err(LinkError::Closed { addr }),
+                Err(ReadError::Io(source)) => break Err(LinkError::Read { addr, source }),
+            }
+        };
+        let restored = self.reader.get_ref().set_nonblocking(false);
+        outcome?;
+        restored.map_err(|source| LinkError::Read { addr, source })?;
+        if dropped > 0 {
+            debug!(%addr, dropped, "dropped late replies");
+        }
+        self.desync = false;
+        Ok(())
+    }
+}
+
+/// Sets a socket's read timeout to what is left until `deadline`, so one blocking read
+/// cannot outlast it.
+fn set_wait(stream: &TcpStream, deadline: Instant) {
+    let left = deadline
+        .saturating_duration_since(Instant::now())
+        .max(MIN_READ_WAIT);
+    // Failing to shorten the timeout only means waiting up to the socket's own timeout.
+    let _ = stream.set_read_timeout(Some(left));
+}
+
+/// A reader that can bound its next blocking read; a plain `Read` (as in tests) cannot.
+pub trait Wait {
+    fn wait_until(&self, deadline: Instant);
+}
+
+impl Wait for TcpStream {
+    fn wait_until(&self, deadline: Instant) {
+        set_wait(self, deadline);
+    }
+}
+
+/// Why [`await_reply`] returned without a reply.
+#[derive(Debug)]
+pub enum AwaitError {
+    /// The deadline passed.
+    Timeout,
+    /// The peer closed the stream.
+    Closed,
+    Io(io::Error),
+}
+
+/// The daemon's reader: reads lines until one is a well-formed reply for `instance`, or the
+/// deadline passes (a timeout error), or the stream ends or fails. Every other line is
+/// handed to `skipped` with the reason; none of them ends the wait.
+pub fn await_reply<R: Read + Wait>(
+    reader: &mut LineReader<R>,
+    instance: &str,
+    deadline: Instant,
+    mut skipped: impl FnMut(&str, &WireError),
+) -> Result<Reply, AwaitError> {
+    loop {
+        reader.get_ref().wait_until(deadline);
+        match reader.read_line_until(Some(deadline)) {
+            Ok(line) => match Reply::parse(&line) {
+                Ok(reply) if reply.instance == instance => return Ok(reply),
+                Ok(reply) => skipped(
+                    &line,
+                    &WireError::BadInstance(format!(
+                        "{} (a reply for another instance; expected {instance})",
+                        reply.instance
+                    )),
+                ),
+                Err(e) => skipped(&crate::wire::message::snippet(&line), &e),
+            },
+            Err(ReadError::Wire(e)) => skipped("", &e),
+            Err(e) if e.is_timeout() => {
+                if Instant::now() >= deadline {
+                    return Err(AwaitError::Timeout);
+                }
+            }
+            Err(ReadError::Closed) => return Err(AwaitError::Closed),
+            Err(ReadError::Io(e)) => return Err(AwaitError::Io(e)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::net::TcpListener;
+
+    #[test]
+    fn a_late_reply_is_not_taken_for_the_next_one() -> io::Result<()> {
+        let listener = TcpListener::bind("127.0.0.1:0")?;
+        let addr = listener.local_addr()?;
+        let mut link = Link::connect_once(
+            addr,
+            Duration::from_millis(50),
+            Duration::ZERO,
+            Duration::from_secs(1),
+        )
+        .unwrap();
+        let (mut server, _) = listener.accept()?;
+        let gps = Request::call("Rover", crate::wire::Action::Gps);
+        // No reply in time.
+        assert!(matches!(link.request(&gps), Err(LinkError::Timeout { .. })));
+        // The reply to the first request arrives late, then the reply to the second.
+        server.write_all(b"Rover,1,1;\n")?;
+        std::thread::sleep(Duration::from_millis(20));
+        let mut asked = [0u8; 64];
+        let t = Instant::now();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(10));
+            let _ = server.read(&mut asked);
+            let _ = server.write_all(b"Rover,2,2;\n");
+            std::thread::sleep(Duration::from_millis(200));
+        });
+        let reply = link.request(&gps).unwrap();
+        assert_eq!(reply.values, vec![2.0, 2.0], "took the late reply");
+        assert!(t.elapsed() < Duration::from_millis(50));
+        Ok(())
+    }
+
+    #[test]
+    fn a_request_past_the_deadline_is_not_sent() -> io::Result<()> {
+        let listener = TcpListener::bind("127.0.0.1:0")?;
+        let mut link = Link::connect_once(
+            listener.local_addr()?,
+            Duration::from_millis(500),
+            Duration::ZERO,
+            Duration::from_secs(1),
+        )
+        .unwrap();
+        let (server, _) = listener.accept()?;
+        link.set_deadline(Some(Instant::now()));
+        let t = Instant::now();
+        let r = link.request(&Request::call("Rover", crate::wire::Action::Gps));
+        assert!(matches!(r, Err(LinkError::Timeout { .. })), "{r:?}");
+        assert!(t.elapsed() < Duration::from_millis(20));
+        server.set_nonblocking(true)?;
+        let mut buf = [0u8; 16];
+        let read = (&server).read(&mut buf);
+        assert!(
+            matches!(&read, Err(e) if e.kind() == io::ErrorKind::WouldBlock),
+            "{read:?}"
+        );
+        Ok(())
+    }
+}
+
+/// Property tests of the daemon's reader: any bytes, in any chunking, before a good reply.
+#[cfg(test)]
+mod props {
+    use super::*;
+    use proptest::prelude::*;
+    use std::collections::VecDeque;
+
+    /// Hands out one chunk per read.
+    struct Chunks(VecDeque<Vec<u8>>);
+
+    impl Read for Chunks {
+        fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
+            let Some(mut chunk) = self.0.pop_front() else {
+                return Ok(0);
+            };
+            let n = chunk.len().min(out.len());
+            out[..n].copy_from_slice(&chunk[..n]);
+            if n < chunk.len() {
+                self.0.push_front(chunk.split_off(n));
+            }
+            Ok(n)
+        }
+    }
+
+    impl Wait for Chunks {
+        fn wait_until(&self, _: Instant) {}
+    }
+
+    fn junk() -> impl Strategy<Value = Vec<u8>> {
+        prop::collection::vec(
+            prop_oneof![
+                4 => any::<u8>().prop_map(|b| vec![b]),
+                2 => Just(b"\n".to_vec()),
+                1 => Just(b"Rover,NaN,1;\n".to_vec()),
+                1 => Just(b"Rover,1,2\n".to_vec()),
+                1 => Just(b"Follower2,1,2;\n".to_vec()),
+                1 => Just(b"Rover,inf;\n".to_vec()),
+                1 => Just(vec![b'x'; 5000]),
+            ],
+            0..32,
+        )
+        .prop_map(|v| v.concat())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        /// The reader returns the first well-formed reply for the instance that framing
+        /// yields, whatever came before it and however it was cut; bad lines are reported,
+        /// never fatal.
+        #[test]
+        fn finds_the_reply_behind_any_junk(
+            junk in junk(),
+            sizes in prop::collection::vec(1usize..6000, 1..6),
+        ) {
+            let mut bytes = junk.clone();
+            bytes.extend_from_slice(b"\nRover,12.5,40.25;\n");
+            // What framing yields, all at once, is the oracle.
+            let mut whole = crate::wire::LineBuffer::new();
+            whole.push(&bytes);
+            let expected = std::iter::from_fn(|| whole.next_line())
+                .filter_map(|l| l.ok())
+                .filter_map(|l| Reply::parse(&l).ok())
+                .find(|r| r.instance == "Rover");
+            let mut chunks = VecDeque::new();
+            let mut rest = &bytes[..];
+            let mut i = 0;
+            while !rest.is_empty() {
+                let n = sizes[i % sizes.len()].min(rest.len());
+                chunks.push_back(rest[..n].to_vec());
+                rest = &rest[n..];
+                i += 1;
+            }
+            let mut reader = LineReader::new(Chunks(chunks));
+            let mut bad = 0;
+            let got = await_reply(
+                &mut reader,
+                "Rover",
+                Instant::now() + Duration::from_secs(5),
+                |_, _| bad += 1,
+            );
+            prop_assert_eq!(got.ok(), expected);
+            prop_assert!(reader.pending_bytes() <= 2 * crate::wire::MAX_LINE_BYTES + 2);
         }
     }
 }

@@ -13,14 +13,14 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
-use tracing::{error, info, warn};
+use tracing::{debug, error, info, warn};
 
 use crate::board::Board;
 use crate::config::{Config, RoverId, SimMode, Threading};
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions, PHYSICS_STEP_S};
 use crate::supervisor::{Clock, LeaderObserver, RunClock, StepClock, Supervisor, TickError};
-use crate::wire::{Action, Request, WORLD_INSTANCE};
+use crate::wire::{Action, LogBudget, Request, WORLD_INSTANCE};
 use link::{Link, LinkError};
 
 #[derive(Debug, thiserror::Error)]
@@ -62,63 +62,236 @@ enum Unit {
     Supervisor(Supervisor),
 }
 
-/// What one thread owns: its units (one, or all of them in sequential mode) and its socket.
-struct Worker {
-    units: Vec<Unit>,
-    link: Option<Link>,
+/// How a worker reaches its channel, and when it may try again after losing it.
+#[derive(Debug, Clone)]
+struct Connector {
     addr: SocketAddr,
+    io_timeout: Duration,
+    min_gap: Duration,
+    backoff_min: Duration,
+    backoff_max: Duration,
+    /// Wait before the next attempt; doubles after each failure up to `backoff_max`.
+    backoff: Duration,
+    next_attempt: Instant,
+    /// Failed attempts since the link was lost: only the first is a warning.
+    failures: u32,
 }
 
-impl Worker {
-    fn sample(&mut self, clock: &dyn Clock) {
-        for u in self.units.iter_mut() {
-            with_link(&mut self.link, self.addr, &mut |l| match u {
-                Unit::Observer(o) => o.tick(l, clock),
-                Unit::Supervisor(s) => s.sample(l, clock),
-            });
+impl Connector {
+    fn new(cfg: &Config, addr: SocketAddr) -> Self {
+        Self {
+            addr,
+            io_timeout: cfg.daemon.io_timeout,
+            min_gap: cfg.simulator.min_message_gap,
+            backoff_min: cfg.daemon.reconnect_min,
+            backoff_max: cfg.daemon.reconnect_max,
+            backoff: cfg.daemon.reconnect_min,
+            next_attempt: Instant::now(),
+            failures: 0,
         }
     }
 
-    fn act(&mut self, clock: &dyn Clock) {
+    /// The link was lost now: the first attempt comes after the shortest wait.
+    fn lost(&mut self) {
+        self.backoff = self.backoff_min;
+        self.next_attempt = Instant::now() + self.backoff;
+        self.failures = 0;
+    }
+
+    fn failed(&mut self) {
+        self.failures += 1;
+        self.backoff = (self.backoff * 2).min(self.backoff_max);
+        self.next_attempt = Instant::now() + self.backoff;
+    }
+}
+
+/// One unit's part of a phase, given the worker's link if it has one.
+type UnitStep<'a> = dyn FnMut(&mut Unit, Option<&mut Link>) -> Result<(), TickError> + 'a;
+
+/// What one thread owns: its units (one, or all of them in sequential mode) and its socket.
+struct Worker {
+    name: String,
+    units: Vec<Unit>,
+    /// `None` while the connection is lost; every tick still runs (and records) without it.
+    link: Option<Link>,
+    connector: Connector,
+    /// Warnings about skipped ticks get a budget, or a dead reply path logs every period.
+    log_budget: LogBudget,
+}
+
+impl Worker {
+    fn new(name: String, units: Vec<Unit>, link: Link, connector: Connector) -> Self {
+        Self {
+            name,
+            units,
+            link: Some(link),
+            connector,
+            log_budget: LogBudget::default(),
+        }
+    }
+
+    /// The instant by which this tick's exchanges must be over.
+    fn tick_deadline(&self) -> Instant {
+        Instant::now() + self.connector.io_timeout
+    }
+
+    /// Reconnects when the backoff allows; a new link to the Leader's channel says `ready`
+    /// again, since a restarted simulator waits for it.
+    fn reconnect_if_due(&mut self, deadline: Instant) {
+        let now = Instant::now();
+        if self.link.is_some() || now < self.connector.next_attempt {
+            return;
+        }
+        let c = &self.connector;
+        let wait = deadline.saturating_duration_since(now).min(c.io_timeout);
+        let mut link = match Link::connect_once(c.addr, c.io_timeout, c.min_gap, wait) {
+            Ok(l) => l,
+            Err(e) => {
+                self.connector.failed();
+                let c = &self.connector;
+                if c.failures == 1 {
+                    warn!(worker = %self.name, error = %e, retry_in = ?c.backoff, "cannot reconnect yet; retrying with backoff");
+                } else {
+                    debug!(worker = %self.name, error = %e, failures = c.failures, retry_in = ?c.backoff, "still cannot reconnect");
+                }
+                return;
+            }
+        };
+        info!(worker = %self.name, addr = %self.connector.addr, failed_attempts = self.connector.failures, "reconnected");
+        link.set_deadline(Some(deadline));
         for u in self.units.iter_mut() {
-            if let Unit::Supervisor(s) = u {
-                with_link(&mut self.link, self.addr, &mut |l| s.act(l, clock));
+            match u {
+                Unit::Observer(o) => {
+                    o.reconnected();
+                    if let Err(e) = o.start(&mut link) {
+                        warn!(worker = %self.name, error = %e, "`ready` failed on the new connection");
+                        self.connector.lost();
+                        return;
+                    }
+                }
+                Unit::Supervisor(s) => s.reconnected(),
             }
         }
+        self.connector.failures = 0;
+        self.link = Some(link);
+    }
+
+    /// What a unit's exchange left behind: a timeout or a bad reply skips the tick; any
+    /// other link failure drops the link until a reconnect.
+    fn settle(&mut self, unit: &str, result: Result<(), TickError>) {
+        let e = match result {
+            Ok(()) => return,
+            Err(e) => e,
+        };
+        match e {
+            TickError::Link(LinkError::Timeout { .. }) | TickError::Shape { .. } => {
+                if let Some(left_out) = self.log_budget.admit(Instant::now()) {
+                    warn!(rover = unit, error = %e, left_out, "tick skipped");
+                }
+            }
+            TickError::Link(e) => {
+                if self.link.take().is_some() {
+                    warn!(worker = %self.name, rover = unit, error = %e, "connection lost; reconnecting with backoff");
+                    self.connector.lost();
+                }
+            }
+            TickError::Record(e) => error!(rover = unit, error = %e, "cannot write the records"),
+        }
+    }
+
+    /// Runs `body` on every unit in turn with the link (if any) and settles the result.
+    fn each(&mut self, deadline: Instant, body: &mut UnitStep<'_>) {
+        for i in 0..self.units.len() {
+            self.reconnect_if_due(deadline);
+            if let Some(l) = self.link.as_mut() {
+                l.set_deadline(Some(deadline));
+            }
+            let result = body(&mut self.units[i], self.link.as_mut());
+            let name = match &self.units[i] {
+                Unit::Observer(o) => o.name().to_string(),
+                Unit::Supervisor(s) => s.name().to_string(),
+            };
+            self.settle(&name, result);
+        }
+    }
+
+    /// Lockstep phase 1 (and the start of real time): every unit samples.
+    fn sample(&mut self, clock: &dyn Clock) {
+        let deadline = self.tick_deadline();
+        self.each(deadline, &mut |u, link| match (u, link) {
+            (Unit::Observer(o), Some(l)) => o.tick(l, clock),
+            (Unit::Observer(_), None) => Ok(()),
+            (Unit::Supervisor(s), Some(l)) => s.sample(l, clock),
+            (Unit::Supervisor(s), None) => {
+                s.mark_disconnected();
+                Ok(())
+            }
+        });
+    }
+
+    /// Lockstep phase 2: every Supervisor decides, commands and records.
+    fn act(&mut self, clock: &dyn Clock) {
+        let deadline = self.tick_deadline();
+        self.each(deadline, &mut |u, link| match u {
+            Unit::Observer(_) => Ok(()),
+            Unit::Supervisor(s) => s.act(link, clock),
+        });
     }
 
     /// Real time: each unit samples and acts in turn, as the original did.
     fn tick(&mut self, clock: &dyn Clock) {
-        for u in self.units.iter_mut() {
-            with_link(&mut self.link, self.addr, &mut |l| match u {
-                Unit::Observer(o) => o.tick(l, clock),
-                Unit::Supervisor(s) => s.tick(l, clock),
-            });
-        }
+        let deadline = self.tick_deadline();
+        self.each(deadline, &mut |u, link| match (u, link) {
+            (Unit::Observer(o), Some(l)) => o.tick(l, clock),
+            (Unit::Observer(_), None) => Ok(()),
+            (Unit::Supervisor(s), link) => s.tick(link, clock),
+        });
     }
 
     /// Returns once the simulator has applied every line this worker sent.
     fn fence(&mut self) {
         let time = Request::call(WORLD_INSTANCE, Action::Time);
-        with_link(&mut self.link, self.addr, &mut |l| {
-            l.request(&time).map(|_| ()).map_err(TickError::from)
-        });
+        if let Some(l) = self.link.as_mut() {
+            l.set_deadline(None);
+            let result = l.request(&time).map(|_| ()).map_err(TickError::from);
+            let name = self.name.clone();
+            self.settle(&name, result);
+        }
     }
 
-    /// Sends `setLRPower(0,0)` to every follower and hands the Supervisors back.
+    /// Sends `setLRPower(0,0)` to every follower and hands the Supervisors back. A lost
+    /// link gets one more attempt, so a simulator that has just come back hears the stop.
     fn finish(mut self) -> Vec<Supervisor> {
+        if self.link.is_none() {
+            let c = &self.connector;
+            self.link = Link::connect_once(c.addr, c.io_timeout, c.min_gap, c.io_timeout).ok();
+        }
         let mut out = Vec::new();
         for u in self.units.drain(..) {
-            if let Unit::Supervisor(mut s) = u {
-                match self.link.as_mut() {
-                    Some(l) => {
-                        if let Err(e) = s.stop(l) {
-                            error!(rover = s.name(), error = %e, "could not stop the rover");
+            match u {
+                Unit::Supervisor(mut s) => {
+                    match self.link.as_mut() {
+                        Some(l) => {
+                            if let Err(e) = s.stop(l) {
+                                error!(rover = s.name(), error = %e, "could not stop the rover");
+                            }
                         }
+                        None => error!(rover = s.name(), "no connection: could not stop the rover"),
                     }
-                    None => error!(rover = s.name(), "no connection: could not stop the rover"),
+                    out.push(s);
                 }
-                out.push(s);
+                Unit::Observer(o) => {
+                    let h = o.health();
+                    if !h.is_clean() {
+                        info!(
+                            leader = o.name(),
+                            bad_replies = h.bad_replies,
+                            timeouts = h.timeouts,
+                            reconnects = h.reconnects,
+                            "the Leader's channel had trouble"
+                        );
+                    }
+                }
             }
         }
         out
@@ -170,41 +343,38 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     let mut leader_link = connect(leader_addr)?;
     observer.start(&mut leader_link)?;
 
-    let mut workers: Vec<(String, Worker)> = Vec::new();
+    let mut workers: Vec<Worker> = Vec::new();
     match cfg.daemon.threading {
         Threading::Threaded => {
-            workers.push((
+            workers.push(Worker::new(
                 "leader-observer".into(),
-                Worker {
-                    units: vec![Unit::Observer(observer)],
-                    link: Some(leader_link),
-                    addr: leader_addr,
-                },
+                vec![Unit::Observer(observer)],
+                leader_link,
+                Connector::new(cfg, leader_addr),
             ));
             for (id, sup) in supervisors {
                 let addr = addr_of(id);
-                workers.push((
+                workers.push(Worker::new(
                     format!("supervisor-{}", sup.name()),
-                    Worker {
-                        units: vec![Unit::Supervisor(sup)],
-                        link: Some(connect(addr)?),
-                        addr,
-                    },
+                    vec![Unit::Supervisor(sup)],
+                    connect(addr)?,
+                    Connector::new(cfg, addr),
                 ));
             }
         }
         Threading::Sequential => {
             let mut units = vec![Unit::Observer(observer)];
             units.extend(supervisors.into_iter().map(|(_, s)| Unit::Supervisor(s)));
-            workers.push((
+            workers.push(Worker::new(
                 "sequential".into(),
-                Worker {
-                    units,
-                    link: Some(leader_link),
-                    addr: leader_addr,
-                },
+                units,
+                leader_link,
+                Connector::new(cfg, leader_addr),
             ));
         }
+    }
+    if !cfg.simulator.host.is_loopback() {
+        warn!(host = %cfg.simulator.host, "the simulator is reached over the network, not loopback: nothing on this link is authenticated");
     }
     info!(
         followers = cfg.topology.rovers.len() - 1,
@@ -217,12 +387,13 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     let outcome = if cfg.simulator.lockstep {
         run_lockstep(cfg, workers, &shutdown, connect(leader_addr)?)
     } else {
-        run_real_time(cfg, workers, &shutdown)
+        run_real_time(cfg, workers, &shutdown).map(|(f, t)| (f, t, None))
     };
     if let Some(h) = embedded {
         h.stop();
     }
-    let (finished, sim_seconds) = outcome?;
+    // A lockstep run that lost its simulator still writes what it recorded, then fails.
+    let (finished, sim_seconds, failure) = outcome?;
 
     let mut rows = Vec::new();
     let mut flush_error = None;
@@ -240,6 +411,9 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     };
     rows.sort_by_key(order);
     record::write_summary(&out_dir.join("summary.csv"), &rows)?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
     if let Some(e) = flush_error {
         return Err(e.into());
     }
@@ -281,7 +455,7 @@ fn join_all(
 /// Every thread ticks on one wall-clock schedule until the duration or a signal.
 fn run_real_time(
     cfg: &Config,
-    workers: Vec<(String, Worker)>,
+    mut workers: Vec<Worker>,
     shutdown: &AtomicBool,
 ) -> Result<(Vec<Supervisor>, f64), DaemonError> {
     let clock = RunClock {
@@ -289,11 +463,16 @@ fn run_real_time(
         time_scale: cfg.simulator.time_scale,
         period_s: cfg.control.period_s,
     };
+    // One sample of everything first, so that no Supervisor's first tick finds its
+    // leader's slot empty only because the threads started in some order.
+    for w in workers.iter_mut() {
+        w.sample(&clock);
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let mut threads = Vec::new();
-    for (name, mut worker) in workers {
+    for mut worker in workers {
         let s = Arc::clone(&stop);
-        threads.push(spawn(name, move || {
+        threads.push(spawn(worker.name.clone(), move || {
             tick_loop(&clock, &s, |_| worker.tick(&clock));
             worker.finish()
         })?);
@@ -318,19 +497,19 @@ fn run_real_time(
 /// The coordinator: sample, act, then `World,step(n)`, one control period at a time.
 fn run_lockstep(
     cfg: &Config,
-    workers: Vec<(String, Worker)>,
+    workers: Vec<Worker>,
     shutdown: &AtomicBool,
     mut world: Link,
-) -> Result<(Vec<Supervisor>, f64), DaemonError> {
+) -> Result<(Vec<Supervisor>, f64, Option<DaemonError>), DaemonError> {
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
     let (done_tx, done_rx) = crossbeam_channel::unbounded::<()>();
     let mut phase_txs: Vec<Sender<Phase>> = Vec::new();
     let mut threads = Vec::new();
-    for (name, mut worker) in workers {
+    for mut worker in workers {
         let (tx, rx): (Sender<Phase>, Receiver<Phase>) = crossbeam_channel::bounded(1);
         phase_txs.push(tx);
         let done = done_tx.clone();
-        threads.push(spawn(name, move || {
+        threads.push(spawn(worker.name.clone(), move || {
             // Ends when the coordinator drops its sender.
             while let Ok(phase) = rx.recv() {
                 match phase {
@@ -357,11 +536,17 @@ fn run_lockstep(
             }
         };
     let step = Request::call(WORLD_INSTANCE, Action::Step(steps));
-    let mut t = time_of(
+    let mut t = match time_of(
         &mut world,
         &Request::call(WORLD_INSTANCE, Action::Time),
         "time()",
-    )?;
+    ) {
+        Ok(t) => t,
+        Err(e) => {
+            drop(phase_txs);
+            return Ok((join_all(threads)?, 0.0, Some(e)));
+        }
+    };
     let t0 = t;
     let wait = cfg.daemon.io_timeout * 8;
     let result = loop {
@@ -384,46 +569,19 @@ fn run_lockstep(
                 }
             }
         }
+        // A lockstep run is a function of its world: one that restarted (or went away)
+        // cannot be continued, so the run ends here, keeping what it recorded.
         match time_of(&mut world, &step, "step()") {
             Ok(next) => t = next,
-            Err(e) => break Err(e),
+            Err(e) => {
+                error!(error = %e, "lockstep: lost the simulator; ending the run");
+                break Err(e);
+            }
         }
     };
     drop(phase_txs);
     let finished = join_all(threads)?;
-    result.map(|()| (finished, t - t0))
-}
-
-/// Runs `body` on the link, reconnecting first if an earlier failure dropped it.
-fn with_link(
-    link: &mut Option<Link>,
-    addr: SocketAddr,
-    body: &mut dyn FnMut(&mut Link) -> Result<(), TickError>,
-) {
-    if link.is_none() {
-        match Link::connect(
-            addr,
-            Duration::from_millis(100),
-            Duration::ZERO,
-            Duration::ZERO,
-        ) {
-            Ok(l) => {
-                info!(%addr, "reconnected");
-                *link = Some(l);
-            }
-            Err(_) => return,
-        }
-    }
-    let Some(l) = link.as_mut() else { return };
-    match body(l) {
-        Ok(()) => {}
-        Err(TickError::Link(e @ LinkError::Timeout { .. })) => warn!(error = %e, "tick skipped"),
-        Err(TickError::Link(e)) => {
-            warn!(error = %e, "connection lost; will reconnect");
-            *link = None;
-        }
-        Err(e) => warn!(error = %e, "tick skipped"),
-    }
+    Ok((finished, t - t0, result.err()))
 }
 
 /// Calls `tick` at every control period until `stop`; a tick that overruns skips the ticks it missed.

@@ -51,6 +51,10 @@ pub struct TickRow {
     pub leader_speed: f64,
     /// Age of the leader's pose on the board when the command was computed, ms (wall clock).
     pub leader_pose_age_ms: f64,
+    /// Why the watchdog stopped the follower this tick (`disconnected`, `follower_unread`,
+    /// `no_leader_pose`, `leader_stale`); empty when the controller drove it. A stopped
+    /// tick commands (0, 0) and leaves what it could not know as NaN.
+    pub watchdog: &'static str,
 }
 
 /// The gains of a law, flattened to the recorder's columns.
@@ -191,9 +195,47 @@ pub struct SummaryRow {
     pub logistic_function_growth_rate: f64,
     pub lin_val_err_deriv_coeff: f64,
     pub v_max: f64,
+    // Reliability counters (see `Health`), after every column other tools already read.
+    pub watchdog_stops: u64,
+    pub stale_ticks: u64,
+    pub bad_replies: u64,
+    pub timeouts: u64,
+    pub reconnects: u64,
+}
+
+/// What went wrong during one follower's run, and how often.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Health {
+    /// Watchdog episodes: runs of consecutive ticks on which the follower was stopped.
+    pub watchdog_stops: u64,
+    /// Ticks on which the watchdog stopped the follower (not counted in the band tally).
+    pub stale_ticks: u64,
+    /// Lines from the simulator that were not the reply asked for (malformed, non-finite,
+    /// too long, for another instance, wrong number of values).
+    pub bad_replies: u64,
+    /// Replies that did not come in time.
+    pub timeouts: u64,
+    /// Connections made again after one was lost.
+    pub reconnects: u64,
+}
+
+impl Health {
+    pub fn is_clean(&self) -> bool {
+        *self == Health::default()
+    }
 }
 
 impl SummaryRow {
+    /// Adds the reliability counters.
+    pub fn with_health(mut self, h: Health) -> Self {
+        self.watchdog_stops = h.watchdog_stops;
+        self.stale_ticks = h.stale_ticks;
+        self.bad_replies = h.bad_replies;
+        self.timeouts = h.timeouts;
+        self.reconnects = h.reconnects;
+        self
+    }
+
     pub fn new(
         rover: &str,
         leader: &str,
@@ -216,6 +258,11 @@ impl SummaryRow {
             logistic_function_growth_rate: gains.logistic_function_growth_rate,
             lin_val_err_deriv_coeff: gains.lin_val_err_deriv_coeff,
             v_max: gains.v_max,
+            watchdog_stops: 0,
+            stale_ticks: 0,
+            bad_replies: 0,
+            timeouts: 0,
+            reconnects: 0,
         }
     }
 }
@@ -255,6 +302,30 @@ pub fn summary_table(rows: &[SummaryRow]) -> String {
         ));
     }
     s
+}
+
+/// The reliability counters of the followers that had trouble, or `None` when none had.
+pub fn health_table(rows: &[SummaryRow]) -> Option<String> {
+    let troubled: Vec<&SummaryRow> = rows
+        .iter()
+        .filter(|r| {
+            r.watchdog_stops + r.stale_ticks + r.bad_replies + r.timeouts + r.reconnects > 0
+        })
+        .collect();
+    if troubled.is_empty() {
+        return None;
+    }
+    let mut s = format!(
+        "{:<12} {:>9} {:>11} {:>11} {:>8} {:>10}\n",
+        "follower", "stopped", "stale ticks", "bad replies", "timeouts", "reconnects"
+    );
+    for r in troubled {
+        s.push_str(&format!(
+            "{:<12} {:>9} {:>11} {:>11} {:>8} {:>10}\n",
+            r.rover, r.watchdog_stops, r.stale_ticks, r.bad_replies, r.timeouts, r.reconnects
+        ));
+    }
+    Some(s)
 }
 
 #[cfg(test)]

@@ -5,9 +5,11 @@
 //! only wraps a caller-supplied `Read`.
 
 pub mod line;
+pub mod log_budget;
 pub mod message;
 
 pub use line::{LineBuffer, LineReader, ReadError};
+pub use log_budget::LogBudget;
 pub use message::{
     is_valid_instance, Action, Reply, Request, WireError, MAX_LINE_BYTES, WORLD_INSTANCE,
 };
