@@ -559,7 +559,7 @@ mod tests {
         );
         assert_eq!(
             c.daemon.reconnect_max,
-            std::time::Duration::from_millis(500)
+            std::time::Duration::from_millis(250)
         );
         // Three periods of whatever period the config chooses.
         let c = parse("[control]\nperiod_ms = 40\n", "t").unwrap();

@@ -177,8 +177,9 @@ pub struct DaemonConfig {
     /// The watchdog stops a follower whose leader's pose is older than this, in simulated
     /// seconds (like the control period); 3 control periods unless the config says otherwise.
     pub stale_after_s: f64,
-    /// First wait before reconnecting a lost connection, wall clock; it doubles after
-    /// every failed attempt up to `reconnect_max`.
+    /// First wait before reconnecting a lost connection, wall clock (100 ms); it doubles after
+    /// every failed attempt up to `reconnect_max` (250 ms, so control resumes well within
+    /// a second of a simulator coming back).
     pub reconnect_min: Duration,
     pub reconnect_max: Duration,
 }
@@ -624,7 +625,7 @@ impl Config {
             ));
         }
         let reconnect_min_ms = ms("daemon.reconnect_min_ms", dm.reconnect_min_ms, 100.0)?;
-        let reconnect_max_ms = ms("daemon.reconnect_max_ms", dm.reconnect_max_ms, 500.0)?;
+        let reconnect_max_ms = ms("daemon.reconnect_max_ms", dm.reconnect_max_ms, 250.0)?;
         if reconnect_max_ms < reconnect_min_ms {
             return Err(Invalid::new(
                 "daemon.reconnect_max_ms",

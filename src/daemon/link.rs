@@ -282,10 +282,10 @@ pub fn await_reply<R: Read + Wait>(
                 Ok(reply) if reply.instance == instance => return Ok(reply),
                 Ok(reply) => skipped(
                     &line,
-                    &WireError::BadInstance(format!(
-                        "{} (a reply for another instance; expected {instance})",
-                        reply.instance
-                    )),
+                    &WireError::WrongInstance {
+                        expected: instance.to_string(),
+                        got: reply.instance,
+                    },
                 ),
                 Err(e) => skipped(&crate::wire::message::snippet(&line), &e),
             },

@@ -48,6 +48,9 @@ pub enum WireError {
     TooLong { len: usize },
     #[error("line is not valid UTF-8: {0:?}")]
     InvalidUtf8(String),
+    /// A well-formed reply, but for another instance than the one asked.
+    #[error("a reply for another instance: expected {expected}, got {got}")]
+    WrongInstance { expected: String, got: String },
 }
 
 /// One thing a client asks of an instance.

@@ -1,5 +1,7 @@
 //! Helpers shared by the process-level tests: temp configs, the `convoy` binary, a standalone simulator.
 #![allow(dead_code)]
+pub mod proxy;
+
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -27,12 +29,17 @@ pub struct SimProcess {
 impl SimProcess {
     /// Starts `convoy sim CONFIG` with ephemeral ports and waits for its `listening` lines.
     pub fn start(config: &Path, extra: &[&str]) -> SimProcess {
+        Self::start_with_stderr(config, extra, Stdio::inherit())
+    }
+
+    /// As `start`, with the simulator's stderr (its log) going to `stderr`.
+    pub fn start_with_stderr(config: &Path, extra: &[&str], stderr: Stdio) -> SimProcess {
         let mut child = convoy()
             .arg("sim")
             .arg(config)
             .args(extra)
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .unwrap();
         let stdout = child.stdout.take().unwrap();
@@ -111,4 +118,91 @@ pub fn col(headers: &[String], name: &str) -> usize {
         .iter()
         .position(|h| h == name)
         .unwrap_or_else(|| panic!("no column {name} in {headers:?}"))
+}
+
+/// SIGTERM to a child we spawned.
+pub fn sigterm(pid: u32) {
+    // SAFETY: kill(2) with a pid we spawned and a valid signal number has no memory effects.
+    let rc = unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) };
+    assert_eq!(rc, 0, "kill failed");
+}
+
+/// Waits for a child to exit, at most `within`; panics (after killing it) if it does not.
+pub fn wait_exit(child: &mut Child, within: Duration) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if start.elapsed() > within {
+            let _ = child.kill();
+            panic!("still running {within:?} after being asked to stop");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// `n` loopback ports that are free now and outside the kernel's ephemeral range, so that
+/// no client's own source port can take one while the test needs it again.
+pub fn free_ports(n: usize) -> Vec<u16> {
+    let mut ports = Vec::new();
+    let mut p: u16 = 20000 + (std::process::id() % 8000) as u16;
+    while ports.len() < n {
+        p = if p >= 31000 { 20000 } else { p + 7 };
+        if std::net::TcpListener::bind(("127.0.0.1", p)).is_ok() && !ports.contains(&p) {
+            ports.push(p);
+        }
+    }
+    ports
+}
+
+/// One line of the simulator's `--command-log`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cmd {
+    pub time_s: f64,
+    pub rover: String,
+    pub left: f64,
+    pub right: f64,
+}
+
+impl Cmd {
+    pub fn is_stop(&self) -> bool {
+        self.left == 0.0 && self.right == 0.0
+    }
+}
+
+/// The command log so far (a last line still being written is left out).
+pub fn commands(path: &Path) -> Vec<Cmd> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            match f[..] {
+                [t, r, a, b] => Some(Cmd {
+                    time_s: t.parse().ok()?,
+                    rover: r.to_string(),
+                    left: a.parse().ok()?,
+                    right: b.parse().ok()?,
+                }),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+/// Waits until `ok` holds for the command log, at most `within`.
+pub fn wait_for_commands(path: &Path, within: Duration, ok: impl Fn(&[Cmd]) -> bool) {
+    let start = Instant::now();
+    loop {
+        if ok(&commands(path)) {
+            return;
+        }
+        assert!(
+            start.elapsed() < within,
+            "waited {within:?} for commands; log:\n{}",
+            std::fs::read_to_string(path).unwrap_or_default()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
