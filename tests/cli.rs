@@ -61,12 +61,9 @@ fn missing_file_and_bad_flags_exit_two() {
 #[test]
 fn unreachable_simulator_is_a_runtime_failure() {
     let dir = tempfile::tempdir().unwrap();
-    // A port nothing listens on: bind, note the port, drop the listener.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    // A port nothing listens on, outside the ephemeral range so that no other test's
+    // simulator (bound to port 0) can be listening there by the time we connect.
+    let port = free_ports(1)[0];
     let p = write(
         dir.path(),
         "ext.toml",

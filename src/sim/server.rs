@@ -1,7 +1,15 @@
 //! The simulator's TCP side: one listener per channel port, one thread per client, a paced physics thread.
 //!
 //! The world sits behind one mutex: physics steps and client requests are short, and a
-//! single lock keeps every reply consistent with one instant of simulated time.
+//! single lock keeps every reply consistent with one instant of simulated time; no lock is
+//! held while a socket is read or written.
+//!
+//! A client cannot hurt the others: lines are at most 4 KiB and an unfinished line holds at
+//! most 4 KiB + 1 byte; each channel serves at most [`MAX_CLIENTS_PER_CHANNEL`] clients at a
+//! time (more are closed at once); a client that stops in the middle of a line is dropped
+//! after [`MID_LINE_TIMEOUT`]; one that does not read its replies is dropped when a write
+//! times out; bad lines get a few log lines per second, not one each. No message touches
+//! the file system or runs anything: the command log is opened by the command line only.
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, LineWriter, Write};
@@ -17,7 +25,21 @@ use tracing::{debug, info, warn};
 
 use super::world::{World, PHYSICS_STEP_S};
 use crate::config::{Config, RoverId};
-use crate::wire::{Action, LineReader, ReadError, Reply, Request, WORLD_INSTANCE};
+use crate::wire::{
+    Action, LineReader, LogBudget, ReadError, Reply, Request, WireError, WORLD_INSTANCE,
+};
+
+/// Clients one channel serves at once; a connection beyond this is closed on accept.
+pub const MAX_CLIENTS_PER_CHANNEL: usize = 64;
+/// A client that has sent part of a line and nothing more for this long is dropped.
+pub const MID_LINE_TIMEOUT: Duration = Duration::from_secs(10);
+/// `World,step(n)` holds the world's lock while it steps; this many steps (10 s simulated,
+/// the longest control period) is the most one request may ask for.
+pub const MAX_STEPS_PER_REQUEST: u32 = 500;
+/// Longest a client thread waits on its socket before checking the stop flag again.
+const CLIENT_READ_WAIT: Duration = Duration::from_millis(50);
+/// A client that does not read its replies is dropped once a write has waited this long.
+const CLIENT_WRITE_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// How the simulator runs, beyond what the config says.
 #[derive(Debug, Clone, Default)]
@@ -223,10 +245,19 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
 }
 
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
-    let mut clients = Vec::new();
+    let mut clients: Vec<JoinHandle<()>> = Vec::new();
+    let mut refusals = LogBudget::default();
     while !shared.stop.load(Ordering::Relaxed) {
         match listener.accept() {
             Ok((stream, peer)) => {
+                clients.retain(|h| !h.is_finished());
+                if clients.len() >= MAX_CLIENTS_PER_CHANNEL {
+                    if let Some(left_out) = refusals.admit(Instant::now()) {
+                        warn!(%peer, max = MAX_CLIENTS_PER_CHANNEL, left_out, "too many clients on this channel; connection closed");
+                    }
+                    drop(stream);
+                    continue;
+                }
                 let shared = Arc::clone(&shared);
                 match std::thread::Builder::new()
                     .name(format!("sim-client-{}", peer.port()))
@@ -237,7 +268,6 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
                         warn!(%peer, error = %e, "cannot start a client thread; dropping client")
                     }
                 }
-                clients.retain(|h: &JoinHandle<()>| !h.is_finished());
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
                 std::thread::sleep(Duration::from_millis(10));
@@ -253,13 +283,45 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     }
 }
 
+/// One client connection's protocol: framed lines in, reply lines out. The socket stays
+/// outside, so the same code is what the property tests feed.
+struct Session {
+    peer: SocketAddr,
+    /// Bad lines get a log line each only up to a budget.
+    log_budget: LogBudget,
+}
+
+impl Session {
+    fn new(peer: SocketAddr) -> Self {
+        Self {
+            peer,
+            log_budget: LogBudget::default(),
+        }
+    }
+
+    /// Handles one framed line (or a framing error) and returns the reply, if any.
+    fn on_line(&mut self, shared: &Shared, item: Result<String, WireError>) -> Option<String> {
+        let outcome = item
+            .and_then(|line| Request::parse(&line))
+            .map_err(|e| format!("bad line from client: {e}"))
+            .and_then(|request| handle(shared, &request, &self.peer));
+        match outcome {
+            Ok(reply) => reply,
+            Err(why) => {
+                if let Some(left_out) = self.log_budget.admit(Instant::now()) {
+                    warn!(peer = %self.peer, %why, left_out, "request ignored; no reply");
+                }
+                None
+            }
+        }
+    }
+}
+
 fn serve_client(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     debug!(%peer, "client connected");
     let _ = stream.set_nodelay(true);
     if stream.set_nonblocking(false).is_err()
-        || stream
-            .set_read_timeout(Some(Duration::from_millis(50)))
-            .is_err()
+        || stream.set_read_timeout(Some(CLIENT_READ_WAIT)).is_err()
     {
         return;
     }
@@ -267,32 +329,40 @@ fn serve_client(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
         Ok(w) => w,
         Err(_) => return,
     };
-    let _ = writer.set_write_timeout(Some(Duration::from_millis(500)));
+    if writer
+        .set_write_timeout(Some(CLIENT_WRITE_TIMEOUT))
+        .is_err()
+    {
+        return;
+    }
     let mut reader = LineReader::new(stream);
+    let mut session = Session::new(peer);
+    // Last time the client was between lines or finished one.
+    let mut progress = Instant::now();
     while !shared.stop.load(Ordering::Relaxed) {
-        let line = match reader.read_line() {
-            Ok(line) => line,
-            Err(e) if e.is_timeout() => continue,
-            Err(ReadError::Closed) => break,
-            Err(ReadError::Wire(e)) => {
-                warn!(%peer, error = %e, "bad line from client; ignored");
+        // Bounded even while a client streams bytes without a newline.
+        let item = match reader.read_line_until(Some(Instant::now() + CLIENT_READ_WAIT)) {
+            Ok(line) => Ok(line),
+            Err(ReadError::Wire(e)) => Err(e),
+            Err(e) if e.is_timeout() => {
+                if !reader.is_mid_line() {
+                    progress = Instant::now();
+                } else if progress.elapsed() > MID_LINE_TIMEOUT {
+                    info!(%peer, after = ?MID_LINE_TIMEOUT, "client stopped in the middle of a line; dropped");
+                    break;
+                }
                 continue;
             }
+            Err(ReadError::Closed) => break,
             Err(ReadError::Io(e)) => {
                 debug!(%peer, error = %e, "client read failed");
                 break;
             }
         };
-        let request = match Request::parse(&line) {
-            Ok(r) => r,
-            Err(e) => {
-                warn!(%peer, error = %e, "malformed request; no reply");
-                continue;
-            }
-        };
-        if let Some(reply) = handle(&shared, &request, &peer) {
+        progress = Instant::now();
+        if let Some(reply) = session.on_line(&shared, item) {
             if let Err(e) = writer.write_all(reply.as_bytes()) {
-                debug!(%peer, error = %e, "client write failed");
+                debug!(%peer, error = %e, "client write failed (not reading its replies?); dropped");
                 break;
             }
         }
@@ -300,23 +370,26 @@ fn serve_client(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     debug!(%peer, "client gone");
 }
 
-/// Applies one request to the world and returns the reply line, if the action has one.
-fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Option<String> {
+/// Applies one request to the world: `Ok(Some(reply))`, `Ok(None)` for an action without a
+/// reply, or why the request was refused (it gets no reply either).
+fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Result<Option<String>, String> {
     let (instance, action) = match request {
         Request::Ready => {
-            shared.world.lock().start_leader();
-            info!(%peer, "ready: the Leader starts");
-            return Some("ready\n".to_string());
+            let mut w = shared.world.lock();
+            if !w.leader_started() {
+                info!(%peer, "ready: the Leader starts");
+            }
+            w.start_leader();
+            return Ok(Some("ready\n".to_string()));
         }
         Request::Call { instance, action } => (instance, action),
     };
     if instance == WORLD_INSTANCE {
-        return handle_world(shared, action, peer);
+        return handle_world(shared, action).map(Some);
     }
     let mut w = shared.world.lock();
     let Some(id) = w.id_of(instance) else {
-        warn!(%peer, instance = %instance, "request for an unknown instance; no reply");
-        return None;
+        return Err(format!("unknown instance {instance:?}"));
     };
     let values = match action {
         Action::Gps => {
@@ -325,50 +398,52 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Option<Strin
         }
         Action::GetCompass => {
             if id.0 == 0 {
-                // SimGen's Leader has no compass.
-                warn!(%peer, instance = %instance, "the Leader has no compass; no reply");
-                return None;
+                return Err(format!("{instance} is the Leader, which has no compass"));
             }
             vec![w.compass(id)]
         }
         Action::Distance => match w.distance(id) {
             Some(d) => vec![d],
-            None => {
-                warn!(%peer, instance = %instance, "no rover to measure a distance to; no reply");
-                return None;
-            }
+            None => return Err(format!("{instance} has no rover to measure a distance to")),
         },
         Action::SetLrPower { left, right } => {
             w.set_power(id, *left, *right);
             log_command(shared, w.time_s(), instance, *left, *right);
-            return None;
+            return Ok(None);
         }
         Action::SetForwardPower(p) => {
             w.set_forward_power(id, *p);
             log_command(shared, w.time_s(), instance, *p, *p);
-            return None;
+            return Ok(None);
         }
         Action::IncrementPower(p) => {
             w.increment_power(id, *p);
-            return None;
+            return Ok(None);
         }
         Action::Break(x) => {
             w.brake(id, *x);
             log_command(shared, w.time_s(), instance, 0.0, 0.0);
-            return None;
+            return Ok(None);
         }
         Action::Step(_) | Action::Time => {
-            warn!(%peer, instance = %instance, action = action.name(), "only the World instance has this action; no reply");
-            return None;
+            return Err(format!(
+                "{}() is an action of the World instance only",
+                action.name()
+            ));
         }
     };
-    Some(Reply::new(instance.clone(), values).to_line())
+    Ok(Some(Reply::new(instance.clone(), values).to_line()))
 }
 
 /// The lockstep extension: `World,step(n)` and `World,time()`, both answered `World,t;`.
-fn handle_world(shared: &Shared, action: &Action, peer: &SocketAddr) -> Option<String> {
+fn handle_world(shared: &Shared, action: &Action) -> Result<String, String> {
     let t = match action {
         Action::Time => shared.world.lock().time_s(),
+        Action::Step(n) if *n > MAX_STEPS_PER_REQUEST => {
+            return Err(format!(
+                "World,step({n}): at most {MAX_STEPS_PER_REQUEST} steps per request"
+            ))
+        }
         Action::Step(n) if shared.lockstep => {
             let mut w = shared.world.lock();
             for _ in 0..*n {
@@ -377,21 +452,133 @@ fn handle_world(shared: &Shared, action: &Action, peer: &SocketAddr) -> Option<S
             w.time_s()
         }
         Action::Step(_) => {
-            warn!(%peer, "World,step() needs lockstep mode, which this simulator is not in; no reply");
-            return None;
+            return Err(
+                "World,step() needs lockstep mode, which this simulator is not in".to_string(),
+            )
         }
         other => {
-            warn!(%peer, action = other.name(), "the World instance only has step() and time(); no reply");
-            return None;
+            return Err(format!(
+                "the World instance only has step() and time(), not {}()",
+                other.name()
+            ))
         }
     };
-    Some(Reply::new(WORLD_INSTANCE, vec![t]).to_line())
+    Ok(Reply::new(WORLD_INSTANCE, vec![t]).to_line())
 }
 
 fn log_command(shared: &Shared, t: f64, rover: &str, left: f64, right: f64) {
     if let Some(log) = &shared.command_log {
         if let Err(e) = writeln!(log.lock(), "{t:.3},{rover},{left},{right}") {
             warn!(error = %e, "cannot write the command log");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::LineBuffer;
+    use proptest::prelude::*;
+
+    fn shared() -> Shared {
+        let cfg = crate::config::default_config();
+        Shared {
+            world: Arc::new(Mutex::new(World::new(&cfg))),
+            command_log: None,
+            stop: Arc::new(AtomicBool::new(false)),
+            lockstep: true,
+        }
+    }
+
+    fn peer() -> SocketAddr {
+        SocketAddr::from(([127, 0, 0, 1], 1))
+    }
+
+    fn feed(
+        session: &mut Session,
+        shared: &Shared,
+        buf: &mut LineBuffer,
+        bytes: &[u8],
+    ) -> Vec<String> {
+        buf.push(bytes);
+        std::iter::from_fn(|| buf.next_line())
+            .filter_map(|item| session.on_line(shared, item))
+            .collect()
+    }
+
+    #[test]
+    fn a_huge_step_is_refused_not_run() {
+        let s = shared();
+        let mut session = Session::new(peer());
+        let mut buf = LineBuffer::new();
+        let t = std::time::Instant::now();
+        let replies = feed(
+            &mut session,
+            &s,
+            &mut buf,
+            b"World,step(4294967295)\nWorld,step(2)\n",
+        );
+        assert!(t.elapsed() < Duration::from_secs(1));
+        assert_eq!(replies, vec!["World,0.04;\n".to_string()]);
+    }
+
+    #[test]
+    fn refusals_get_no_reply() {
+        let s = shared();
+        let mut session = Session::new(peer());
+        let mut buf = LineBuffer::new();
+        let replies = feed(
+            &mut session,
+            &s,
+            &mut buf,
+            b"Ghost,GPS()\nLeader,getCompass()\nRover,time()\n\xff\nRover,GPS\nready\n",
+        );
+        assert_eq!(replies, vec!["ready\n".to_string()]);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// The simulator's reader: any bytes in any chunks, and the next good request after
+        /// them is answered; every reply it ever gives is well formed.
+        #[test]
+        fn any_bytes_then_a_good_request_is_answered(
+            bytes in prop::collection::vec(
+                prop_oneof![
+                    4 => any::<u8>().prop_map(|b| vec![b]),
+                    2 => Just(b"\n".to_vec()),
+                    1 => Just(b"Rover,GPS()\n".to_vec()),
+                    1 => Just(b"Rover,setLRPower(NaN,1)\n".to_vec()),
+                    1 => Just(b"World,step(3)\n".to_vec()),
+                    1 => Just(b"Leader,Distance()\r\n".to_vec()),
+                    1 => Just(vec![b'(' ; 5000]),
+                ],
+                0..40,
+            ).prop_map(|v| v.concat()),
+            sizes in prop::collection::vec(1usize..6000, 1..6),
+        ) {
+            let s = shared();
+            let mut session = Session::new(peer());
+            let mut buf = LineBuffer::new();
+            let mut replies = Vec::new();
+            let mut rest = &bytes[..];
+            let mut i = 0;
+            while !rest.is_empty() {
+                let n = sizes[i % sizes.len()].min(rest.len());
+                replies.extend(feed(&mut session, &s, &mut buf, &rest[..n]));
+                rest = &rest[n..];
+                i += 1;
+            }
+            let last = feed(&mut session, &s, &mut buf, b"\nRover,GPS()\n");
+            for r in replies.iter().chain(&last) {
+                prop_assert!(r.ends_with('\n'));
+                let line = r.trim_end();
+                prop_assert!(line == "ready" || Reply::parse(line).is_ok(), "{:?}", r);
+            }
+            let reply = Reply::parse(last.last().map(String::as_str).unwrap_or("").trim_end());
+            let reply = reply.map_err(|e| TestCaseError::fail(format!("{e}")))?;
+            prop_assert_eq!(reply.instance.as_str(), "Rover");
+            prop_assert_eq!(reply.values.len(), 2);
         }
     }
 }
