@@ -190,9 +190,11 @@ impl Link {
         }
     }
 
-    /// Reads one raw line (the confirmation after `ready`), or `None` if none came in time.
+    /// Reads one raw line (the confirmation after `ready`), or `None` if none came in time
+    /// (within the link's timeout, and before its deadline).
     pub fn read_raw_line(&mut self) -> Result<Option<String>, LinkError> {
-        let deadline = Instant::now() + self.timeout;
+        let own = Instant::now() + self.timeout;
+        let deadline = self.deadline.map_or(own, |d| d.min(own));
         set_wait(self.reader.get_ref(), deadline);
         match self.reader.read_line_until(Some(deadline)) {
             Ok(line) => Ok(Some(line)),
@@ -257,12 +259,13 @@ impl Wait for TcpStream {
 }
 
 /// Why [`await_reply`] returned without a reply.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum AwaitError {
-    /// The deadline passed.
+    #[error("no reply before the deadline")]
     Timeout,
-    /// The peer closed the stream.
+    #[error("the peer closed the connection")]
     Closed,
+    #[error("read failed: {0}")]
     Io(io::Error),
 }
 
@@ -278,6 +281,8 @@ pub fn await_reply<R: Read + Wait>(
     loop {
         reader.get_ref().wait_until(deadline);
         match reader.read_line_until(Some(deadline)) {
+            // A confirmation of `ready` that came after its wait gave up: not a bad reply.
+            Ok(line) if line == "ready" => {}
             Ok(line) => match Reply::parse(&line) {
                 Ok(reply) if reply.instance == instance => return Ok(reply),
                 Ok(reply) => skipped(
