@@ -27,9 +27,9 @@ use link::{Link, LinkError};
 pub enum DaemonError {
     #[error("embedded simulator: {0}")]
     Sim(#[from] sim::server::SimError),
-    #[error("{0}")]
+    #[error(transparent)]
     Link(#[from] LinkError),
-    #[error("{0}")]
+    #[error(transparent)]
     Record(#[from] RecordError),
     #[error("cannot start thread {name}: {source}")]
     Thread {
@@ -254,8 +254,7 @@ impl Worker {
         if let Some(l) = self.link.as_mut() {
             l.set_deadline(None);
             let result = l.request(&time).map(|_| ()).map_err(TickError::from);
-            let name = self.name.clone();
-            self.settle(&name, result);
+            self.settle(WORLD_INSTANCE, result);
         }
     }
 
@@ -601,5 +600,30 @@ fn tick_loop(clock: &RunClock, stop: &AtomicBool, mut tick: impl FnMut(u64)) {
         let elapsed = Instant::now().saturating_duration_since(clock.start);
         let latest_due = (elapsed.as_secs_f64() / period.as_secs_f64()) as u64;
         k = (k + 1).max(latest_due);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reconnect_backoff_doubles_up_to_its_cap_and_restarts_when_lost() {
+        let cfg = crate::config::default_config();
+        let mut c = Connector::new(&cfg, "127.0.0.1:1".parse().unwrap());
+        c.lost();
+        let ms = |c: &Connector| c.backoff.as_millis();
+        assert_eq!(ms(&c), 100);
+        let mut waits = Vec::new();
+        for _ in 0..5 {
+            c.failed();
+            waits.push(ms(&c));
+        }
+        assert_eq!(waits, vec![200, 250, 250, 250, 250]);
+        assert_eq!(c.failures, 5);
+        let before = Instant::now();
+        c.lost();
+        assert_eq!((ms(&c), c.failures), (100, 0));
+        assert!(c.next_attempt >= before + Duration::from_millis(100));
     }
 }
