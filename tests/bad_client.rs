@@ -45,6 +45,22 @@ impl Good {
     }
 }
 
+/// A connection for a client that writes as fast as it can: writes give up after a while,
+/// so its thread notices the end of the test even when the simulator reads slowly.
+fn flooder(addr: &str) -> TcpStream {
+    let s = TcpStream::connect(addr).unwrap();
+    s.set_write_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    s
+}
+
+fn is_timeout(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+    )
+}
+
 fn percentile(samples: &mut [Duration], p: f64) -> Duration {
     samples.sort();
     let i = ((samples.len() as f64 - 1.0) * p).round() as usize;
@@ -96,14 +112,17 @@ fn misbehaving_clients_do_not_slow_down_a_good_one() {
     {
         let (stop, sent, addr) = (Arc::clone(&stop), Arc::clone(&junk_bytes), addr.clone());
         bad.push(std::thread::spawn(move || {
-            let mut s = TcpStream::connect(&addr).unwrap();
+            let mut s = flooder(&addr);
             let mut state = 0x9e37_79b9_7f4a_7c15u64;
             while !stop.load(Ordering::SeqCst) {
                 let chunk = junk(&mut state, 16 * 1024);
-                if s.write_all(&chunk).is_err() {
-                    break;
+                match s.write(&chunk) {
+                    Ok(n) => {
+                        sent.fetch_add(n, Ordering::SeqCst);
+                    }
+                    Err(e) if is_timeout(&e) => {}
+                    Err(_) => break,
                 }
-                sent.fetch_add(chunk.len(), Ordering::SeqCst);
             }
         }));
     }
@@ -111,12 +130,15 @@ fn misbehaving_clients_do_not_slow_down_a_good_one() {
     {
         let (stop, addr) = (Arc::clone(&stop), addr.clone());
         bad.push(std::thread::spawn(move || {
-            let mut s = TcpStream::connect(&addr).unwrap();
+            let mut s = flooder(&addr);
             let mut line = vec![b'A'; 100 * 1024];
             line.push(b'\n');
+            let mut at = 0;
             while !stop.load(Ordering::SeqCst) {
-                if s.write_all(&line).is_err() {
-                    break;
+                match s.write(&line[at..]) {
+                    Ok(n) => at = (at + n) % line.len(),
+                    Err(e) if is_timeout(&e) => {}
+                    Err(_) => break,
                 }
             }
         }));
@@ -154,6 +176,7 @@ fn misbehaving_clients_do_not_slow_down_a_good_one() {
     for h in bad {
         h.join().unwrap();
     }
+
     let n = abused.len();
     let p99 = percentile(&mut abused, 0.99);
     let max = *abused.last().unwrap();

@@ -151,14 +151,16 @@ fn bad_replies_are_logged_counted_and_survived() {
     let w = col(&h, "watchdog");
     let unread = rows.iter().filter(|r| r[w] == "follower_unread").count();
     assert!(unread >= 2, "{unread} follower_unread rows");
-    let cmds = commands(&log);
-    assert!(cmds.iter().any(|c| c.rover == "Rover" && c.is_stop()));
-    // And control went on: Rover was driven after the last mischief.
-    let last = cmds.iter().rev().find(|c| c.rover == "Rover").unwrap();
+    let last = &last_commands(&log, &["Rover"])[0];
     assert!(last.is_stop(), "SIGTERM's stop: {last:?}");
-    assert!(cmds
+    // The ticks that lost their reply were stopped at the simulator too, and control went
+    // on after them: Rover was driven after the last mischief.
+    let cmds = commands(&log);
+    let rover: Vec<&Cmd> = cmds.iter().filter(|c| c.rover == "Rover").collect();
+    let stops_before_the_end = rover[..rover.len() - 1]
         .iter()
-        .rev()
-        .skip(1)
-        .any(|c| c.rover == "Rover" && !c.is_stop()));
+        .filter(|c| c.is_stop())
+        .count();
+    assert!(stops_before_the_end >= 2, "{stops_before_the_end} stops");
+    assert!(!rover[rover.len() - 2].is_stop() || !rover[rover.len() - 3].is_stop());
 }

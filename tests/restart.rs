@@ -99,14 +99,23 @@ fn the_daemon_resumes_within_a_second_of_the_simulator_coming_back() {
     assert_eq!(status.code(), Some(0), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(stderr.contains("reconnected"), "{stderr}");
-    // The restarted Leader was told `ready` again, or it would never have moved.
-    let leader_moves = sim_b.addrs.contains_key("Leader");
-    assert!(leader_moves);
+    // The restarted Leader was told `ready` again, or it would still stand at its start.
+    let gps = |addr: &str| {
+        use std::io::{BufRead, Write};
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        s.write_all(b"Leader,GPS()\n").unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(s).read_line(&mut line).unwrap();
+        line
+    };
+    let p1 = gps(&sim_b.addrs["Leader"]);
+    std::thread::sleep(Duration::from_millis(600));
+    let p2 = gps(&sim_b.addrs["Leader"]);
+    assert_ne!(p1, p2, "the restarted Leader does not move");
     // The stop on SIGTERM reached the new simulator.
-    let cmds_b = commands(&log_b);
-    for n in ["Rover", "Follower2"] {
-        let last = cmds_b.iter().rev().find(|c| c.rover == n).unwrap();
-        assert!(last.is_stop(), "last command of {n}: {last:?}");
+    for last in last_commands(&log_b, &["Rover", "Follower2"]) {
+        assert!(last.is_stop(), "last command of {}: {last:?}", last.rover);
     }
 
     // Every tick of the run is in the records, the gap included, in order.

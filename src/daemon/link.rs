@@ -208,6 +208,23 @@ impl Link {
         }
     }
 
+    /// Closes the connection gracefully: no more writes (the peer sees end of file after
+    /// everything sent, the final stop included), then reads until the peer closes too,
+    /// at most `within`. Closing with unread data would send a reset instead, which may
+    /// make the peer drop lines it has not handled yet.
+    pub fn close(mut self, within: Duration) {
+        let _ = self.writer.shutdown(std::net::Shutdown::Write);
+        let deadline = Instant::now() + within;
+        loop {
+            set_wait(self.reader.get_ref(), deadline);
+            match self.reader.read_line_until(Some(deadline)) {
+                Ok(_) | Err(ReadError::Wire(_)) => {}
+                Err(e) if e.is_timeout() && Instant::now() < deadline => {}
+                Err(_) => break,
+            }
+        }
+    }
+
     /// Drops whatever has already arrived (late replies to requests that timed out).
     fn drop_late_replies(&mut self) -> Result<(), LinkError> {
         let addr = self.addr;

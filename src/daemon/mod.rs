@@ -293,6 +293,11 @@ impl Worker {
                 }
             }
         }
+        // The simulator has handled every line once it closes its side: the stops are
+        // applied before the daemon exits.
+        if let Some(l) = self.link.take() {
+            l.close(Duration::from_millis(200));
+        }
         out
     }
 }

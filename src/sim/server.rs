@@ -8,7 +8,8 @@
 //! most 4 KiB + 1 byte; each channel serves at most [`MAX_CLIENTS_PER_CHANNEL`] clients at a
 //! time (more are closed at once); a client that stops in the middle of a line is dropped
 //! after [`MID_LINE_TIMEOUT`]; one that does not read its replies is dropped when a write
-//! times out; bad lines get a few log lines per second, not one each. No message touches
+//! times out; one that floods bad input is read slowly; bad lines get a few log lines per
+//! second, not one each. No message touches
 //! the file system or runs anything: the command log is opened by the command line only.
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -33,6 +34,12 @@ use crate::wire::{
 pub const MAX_CLIENTS_PER_CHANNEL: usize = 64;
 /// A client that has sent part of a line and nothing more for this long is dropped.
 pub const MID_LINE_TIMEOUT: Duration = Duration::from_secs(10);
+/// A client that sends more than this many bytes in a second without one request that
+/// could be handled is flooding: its reads are slowed down (by [`FLOOD_READ_PAUSE`]) until
+/// a second goes by in which it makes a request that can be handled. A daemon sends about
+/// 1 KB a second.
+pub const FLOOD_BYTES_PER_S: u64 = 256 * 1024;
+const FLOOD_READ_PAUSE: Duration = Duration::from_millis(20);
 /// `World,step(n)` holds the world's lock while it steps; this many steps (10 s simulated,
 /// the longest control period) is the most one request may ask for.
 pub const MAX_STEPS_PER_REQUEST: u32 = 500;
@@ -289,6 +296,8 @@ struct Session {
     peer: SocketAddr,
     /// Bad lines get a log line each only up to a budget.
     log_budget: LogBudget,
+    /// Requests handled (not refused), so the socket loop can tell a client from a flood.
+    handled: u64,
 }
 
 impl Session {
@@ -296,6 +305,7 @@ impl Session {
         Self {
             peer,
             log_budget: LogBudget::default(),
+            handled: 0,
         }
     }
 
@@ -306,7 +316,10 @@ impl Session {
             .map_err(|e| format!("bad line from client: {e}"))
             .and_then(|request| handle(shared, &request, &self.peer));
         match outcome {
-            Ok(reply) => reply,
+            Ok(reply) => {
+                self.handled += 1;
+                reply
+            }
             Err(why) => {
                 if let Some(left_out) = self.log_budget.admit(Instant::now()) {
                     warn!(peer = %self.peer, %why, left_out, "request ignored; no reply");
@@ -314,6 +327,26 @@ impl Session {
                 None
             }
         }
+    }
+}
+
+/// A client's socket as its thread reads it: counts the bytes, and while `slow` is set
+/// pauses before every read, so a client that floods junk costs the simulator (and the
+/// other clients) almost nothing: at most 4 KiB per pause.
+struct ClientReader {
+    stream: TcpStream,
+    bytes: u64,
+    slow: bool,
+}
+
+impl io::Read for ClientReader {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.slow {
+            std::thread::sleep(FLOOD_READ_PAUSE);
+        }
+        let n = self.stream.read(buf)?;
+        self.bytes += n as u64;
+        Ok(n)
     }
 }
 
@@ -335,13 +368,36 @@ fn serve_client(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     {
         return;
     }
-    let mut reader = LineReader::new(stream);
+    let mut reader = LineReader::new(ClientReader {
+        stream,
+        bytes: 0,
+        slow: false,
+    });
     let mut session = Session::new(peer);
     // Last time the client was between lines or finished one.
     let mut progress = Instant::now();
+    // What the client sent in the current second, to tell a flood of junk from a client.
+    let mut window = (Instant::now(), 0u64, 0u64);
     while !shared.stop.load(Ordering::Relaxed) {
         // Bounded even while a client streams bytes without a newline.
-        let item = match reader.read_line_until(Some(Instant::now() + CLIENT_READ_WAIT)) {
+        let read = reader.read_line_until(Some(Instant::now() + CLIENT_READ_WAIT));
+        let now = Instant::now();
+        if now.saturating_duration_since(window.0) >= Duration::from_secs(1) {
+            // Slowed down once it floods; back to full speed once it makes a request.
+            let behaved = session.handled > window.2;
+            let flooded = reader.get_ref().bytes - window.1 > FLOOD_BYTES_PER_S;
+            let junk = !behaved && (flooded || reader.get_ref().slow);
+            match (junk, reader.get_ref().slow) {
+                (true, false) => {
+                    warn!(%peer, "client floods bad input: its reads are slowed down")
+                }
+                (false, true) => info!(%peer, "client behaves again: reads at full speed"),
+                _ => {}
+            }
+            reader.get_mut().slow = junk;
+            window = (now, reader.get_ref().bytes, session.handled);
+        }
+        let item = match read {
             Ok(line) => Ok(line),
             Err(ReadError::Wire(e)) => Err(e),
             Err(e) if e.is_timeout() => {

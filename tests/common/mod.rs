@@ -206,3 +206,27 @@ pub fn wait_for_commands(path: &Path, within: Duration, ok: impl Fn(&[Cmd]) -> b
         std::thread::sleep(Duration::from_millis(10));
     }
 }
+
+/// The last command of each rover in the command log, once every one of them is a stop or
+/// 1 s has passed. The simulator handles the daemon's last lines a moment after the daemon
+/// may already have exited, so reading the log at once can miss the final stop.
+pub fn last_commands(path: &Path, rovers: &[&str]) -> Vec<Cmd> {
+    let start = Instant::now();
+    loop {
+        let cmds = commands(path);
+        let last: Vec<Cmd> = rovers
+            .iter()
+            .map(|n| {
+                cmds.iter()
+                    .rev()
+                    .find(|c| c.rover == *n)
+                    .cloned()
+                    .unwrap_or_else(|| panic!("no command for {n}"))
+            })
+            .collect();
+        if last.iter().all(Cmd::is_stop) || start.elapsed() > Duration::from_secs(1) {
+            return last;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
