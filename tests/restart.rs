@@ -10,6 +10,17 @@ use common::*;
 
 #[test]
 fn the_daemon_resumes_within_a_second_of_the_simulator_coming_back() {
+    kill_and_restart("threaded");
+}
+
+/// Sequential mode: one socket for the observer and every Supervisor; `ready` goes out on
+/// it again after the reconnect, before the Supervisors use it.
+#[test]
+fn the_sequential_daemon_resumes_too() {
+    kill_and_restart("sequential");
+}
+
+fn kill_and_restart(threading: &str) {
     let dir = tempfile::tempdir().unwrap();
     let ports = free_ports(3);
     let port_of = |n: &str| match n {
@@ -26,7 +37,7 @@ fn the_daemon_resumes_within_a_second_of_the_simulator_coming_back() {
         dir.path(),
         "run.toml",
         &format!(
-            "[simulator]\nmode = \"external\"\n[run]\nduration_s = 0\n{}",
+            "[simulator]\nmode = \"external\"\n[daemon]\nthreading = \"{threading}\"\n[run]\nduration_s = 0\n{}",
             chain_rovers(2, Some(&port_of))
         ),
     );
@@ -82,7 +93,7 @@ fn the_daemon_resumes_within_a_second_of_the_simulator_coming_back() {
     };
     let (rover_s, f2_s) = (first_drive("Rover"), first_drive("Follower2"));
     eprintln!(
-        "outage {outage:?}; control resumed {resume_wall:?} after the simulator was back (world time of the first commands: Rover {rover_s} s, Follower2 {f2_s} s)"
+        "{threading}: outage {outage:?}; control resumed {resume_wall:?} after the simulator was back (world time of the first commands: Rover {rover_s} s, Follower2 {f2_s} s)"
     );
     assert!(
         resume_wall < Duration::from_secs(1),

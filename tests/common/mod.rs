@@ -145,11 +145,15 @@ pub fn wait_exit(child: &mut Child, within: Duration) -> std::process::ExitStatu
 /// `n` loopback ports that are free now and outside the kernel's ephemeral range, so that
 /// no client's own source port can take one while the test needs it again.
 pub fn free_ports(n: usize) -> Vec<u16> {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    // Tests of one binary run in parallel: never hand out the same port twice.
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let base = 20000 + (std::process::id() % 1000) * 11;
     let mut ports = Vec::new();
-    let mut p: u16 = 20000 + (std::process::id() % 8000) as u16;
     while ports.len() < n {
-        p = if p >= 31000 { 20000 } else { p + 7 };
-        if std::net::TcpListener::bind(("127.0.0.1", p)).is_ok() && !ports.contains(&p) {
+        let p = (base + NEXT.fetch_add(1, Ordering::SeqCst) * 7) % 11000 + 20000;
+        let p = p as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", p)).is_ok() {
             ports.push(p);
         }
     }
