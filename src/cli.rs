@@ -259,6 +259,13 @@ pub fn describe(cfg: &Config) -> String {
         cfg.daemon.threading
     ));
     s.push_str(&format!(
+        "watchdog: stop a follower when its leader's pose is older than {} ms; replies wait at most {} ms; reconnect after {}..{} ms\n",
+        cfg.daemon.stale_after_s * 1000.0,
+        cfg.daemon.io_timeout.as_millis(),
+        cfg.daemon.reconnect_min.as_millis(),
+        cfg.daemon.reconnect_max.as_millis()
+    ));
+    s.push_str(&format!(
         "run: {}; seed {}; out {}\n",
         match cfg.run.duration_s {
             Some(d) => format!("{d} s"),
