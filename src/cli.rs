@@ -365,11 +365,9 @@ fn apply(cfg: &mut Config, o: &Overrides, config_path: &Path) -> Result<(), Fail
         cfg.scenario = Some(config::load_scenario(name, Some(config_path))?);
     }
     if let Some(ts) = o.time_scale {
-        if !(ts > 0.0 && ts.is_finite()) {
-            return Err(Failure::BadInput(anyhow::anyhow!(
-                "--time-scale {ts}: must be a finite number greater than 0"
-            )));
-        }
+        config::time_scale("--time-scale", Some(ts)).map_err(|invalid| {
+            Failure::BadInput(anyhow::anyhow!("--time-scale {ts}: {}", invalid.reason))
+        })?;
         cfg.simulator.time_scale = ts;
     }
     if let Some(seed) = o.seed {
@@ -438,6 +436,9 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             );
             print!("{}", record::summary_table(&report.rows));
             print!("{}", record::timing_table(&report.rows));
+            if let Some(health) = record::health_table(&report.rows) {
+                print!("watchdog and connections:\n{health}");
+            }
             if !no_replay {
                 let written = analysis::command::write_views_after_run(&report.out_dir)
                     .context("cannot write the replay and plots")
@@ -856,6 +857,13 @@ pub fn describe(cfg: &Config) -> String {
         cfg.band.optimal(),
         cfg.control.period_s * 1000.0,
         cfg.daemon.threading
+    ));
+    s.push_str(&format!(
+        "watchdog: stop a follower when its leader's pose is older than {} ms; replies wait at most {} ms; reconnect after {}..{} ms\n",
+        cfg.daemon.stale_after_s * 1000.0,
+        cfg.daemon.io_timeout.as_millis(),
+        cfg.daemon.reconnect_min.as_millis(),
+        cfg.daemon.reconnect_max.as_millis()
     ));
     s.push_str(&format!(
         "run: {}; seed {}; out {}\n",

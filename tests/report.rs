@@ -36,8 +36,11 @@ fn mean(v: &[f64]) -> f64 {
 fn rms(dir: &Path, rover: &str) -> f64 {
     let (h, rows) = read_csv(&dir.join("records").join(format!("{rover}.csv")));
     let (d, o) = (col(&h, "distance"), col(&h, "optimal_follower_distance"));
+    let w = col(&h, "watchdog");
+    // Ticks the watchdog stopped have no distance; the report leaves them out.
     let sq: Vec<f64> = rows
         .iter()
+        .filter(|r| r[w].is_empty())
         .map(|r| (r[d].parse::<f64>().unwrap() - r[o].parse::<f64>().unwrap()).powi(2))
         .collect();
     mean(&sq).sqrt()

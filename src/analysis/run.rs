@@ -126,8 +126,14 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
     let too_close = t.column("min_follower_distance")?;
     let state = t.optional_column("band_state");
     let optimal = t.optional_column("optimal_follower_distance");
+    let watchdog = t.optional_column("watchdog");
     let mut out = Vec::with_capacity(t.len());
     for r in 0..t.len() {
+        // A tick the watchdog stopped was not controlled and has no distance to show: the
+        // replay and plots leave it out, as the band tally does.
+        if watchdog.is_some_and(|c| !t.text(r, c).is_empty()) {
+            continue;
+        }
         let band = Band {
             too_close: t.number(r, too_close)?,
             too_far: t.number(r, too_far)?,

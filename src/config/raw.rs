@@ -130,6 +130,9 @@ pub struct RawDaemon {
     pub io_timeout_ms: Option<f64>,
     /// Serve `/metrics` and `/status` here (off when absent).
     pub metrics_addr: Option<String>,
+    pub stale_after_ms: Option<f64>,
+    pub reconnect_min_ms: Option<f64>,
+    pub reconnect_max_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

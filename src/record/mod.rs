@@ -52,6 +52,10 @@ pub struct TickRow {
     pub leader_speed: f64,
     /// Age of the leader's pose on the board when the command was computed, ms (wall clock).
     pub leader_pose_age_ms: f64,
+    /// Why the watchdog stopped the follower this tick (`disconnected`, `follower_unread`,
+    /// `no_leader_pose`, `leader_stale`); empty when the controller drove it. A stopped
+    /// tick commands (0, 0) and leaves what it could not know as NaN.
+    pub watchdog: &'static str,
 }
 
 /// The gains of a law, flattened to the recorder's columns.
@@ -226,9 +230,47 @@ pub struct SummaryRow {
     pub tick_latency_p50_ms: f64,
     pub tick_latency_p99_ms: f64,
     pub tick_latency_max_ms: f64,
+    // Reliability counters (see `Health`), after every column other tools already read.
+    pub watchdog_stops: u64,
+    pub stale_ticks: u64,
+    pub bad_replies: u64,
+    pub timeouts: u64,
+    pub reconnects: u64,
+}
+
+/// What went wrong during one follower's run, and how often.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Health {
+    /// Watchdog episodes: runs of consecutive ticks on which the follower was stopped.
+    pub watchdog_stops: u64,
+    /// Ticks on which the watchdog stopped the follower (not counted in the band tally).
+    pub stale_ticks: u64,
+    /// Lines from the simulator that were not the reply asked for (malformed, non-finite,
+    /// too long, for another instance, wrong number of values).
+    pub bad_replies: u64,
+    /// Replies that did not come in time.
+    pub timeouts: u64,
+    /// Connections made again after one was lost.
+    pub reconnects: u64,
+}
+
+impl Health {
+    pub fn is_clean(&self) -> bool {
+        *self == Health::default()
+    }
 }
 
 impl SummaryRow {
+    /// Adds the reliability counters.
+    pub fn with_health(mut self, h: Health) -> Self {
+        self.watchdog_stops = h.watchdog_stops;
+        self.stale_ticks = h.stale_ticks;
+        self.bad_replies = h.bad_replies;
+        self.timeouts = h.timeouts;
+        self.reconnects = h.reconnects;
+        self
+    }
+
     pub fn new(
         rover: &str,
         leader: &str,
@@ -265,6 +307,11 @@ impl SummaryRow {
             tick_latency_p50_ms: 0.0,
             tick_latency_p99_ms: 0.0,
             tick_latency_max_ms: 0.0,
+            watchdog_stops: 0,
+            stale_ticks: 0,
+            bad_replies: 0,
+            timeouts: 0,
+            reconnects: 0,
         }
     }
 
@@ -375,6 +422,30 @@ pub fn timing_table(rows: &[SummaryRow]) -> String {
     s
 }
 
+/// The reliability counters of the followers that had trouble, or `None` when none had.
+pub fn health_table(rows: &[SummaryRow]) -> Option<String> {
+    let troubled: Vec<&SummaryRow> = rows
+        .iter()
+        .filter(|r| {
+            r.watchdog_stops + r.stale_ticks + r.bad_replies + r.timeouts + r.reconnects > 0
+        })
+        .collect();
+    if troubled.is_empty() {
+        return None;
+    }
+    let mut s = format!(
+        "{:<12} {:>9} {:>11} {:>11} {:>8} {:>10}\n",
+        "follower", "stopped", "stale ticks", "bad replies", "timeouts", "reconnects"
+    );
+    for r in troubled {
+        s.push_str(&format!(
+            "{:<12} {:>9} {:>11} {:>11} {:>8} {:>10}\n",
+            r.rover, r.watchdog_stops, r.stale_ticks, r.bad_replies, r.timeouts, r.reconnects
+        ));
+    }
+    Some(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -417,7 +488,7 @@ mod tests {
         assert!(summary_table(&rows).contains("Rover"));
         assert_eq!(read_summary(&path).unwrap(), rows);
         assert!(text.lines().next().unwrap().ends_with(
-            "v_max,commands,deadline_misses,stale_stops,command_interval_p50_ms,command_interval_p99_ms,command_interval_max_ms,leader_pose_age_p50_ms,leader_pose_age_p99_ms,leader_pose_age_max_ms,tick_latency_p50_ms,tick_latency_p99_ms,tick_latency_max_ms"
+            "v_max,commands,deadline_misses,stale_stops,command_interval_p50_ms,command_interval_p99_ms,command_interval_max_ms,leader_pose_age_p50_ms,leader_pose_age_p99_ms,leader_pose_age_max_ms,tick_latency_p50_ms,tick_latency_p99_ms,tick_latency_max_ms,watchdog_stops,stale_ticks,bad_replies,timeouts,reconnects"
         ));
         assert!(timing_table(&rows).contains("Rover"));
     }

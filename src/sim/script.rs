@@ -122,7 +122,11 @@ mod tests {
         let a = LeaderConfig::default().max_accel;
         // 9.5 s in: still the first segment, still ramping (3.0 at about 0.3 u/s^2 takes ~10 s).
         assert_eq!(m[474].turn_rate_dps, 5.0);
-        assert!((m[474].speed - (a * 9.5).min(3.0)).abs() < 0.05, "{:?}", m[474]);
+        assert!(
+            (m[474].speed - (a * 9.5).min(3.0)).abs() < 0.05,
+            "{:?}",
+            m[474]
+        );
         assert_eq!(m[600].turn_rate_dps, -5.0);
         // Third segment is the first again.
         assert_eq!(m[1100].turn_rate_dps, 5.0);
