@@ -22,6 +22,7 @@ fn pose(k: u64) -> Pose {
         heading_deg: 3.0,
         speed: 4.0,
         sampled_ns: k,
+        intent_accel: 0.5,
     }
 }
 

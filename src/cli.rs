@@ -7,9 +7,12 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+use crate::analysis::{self, AnalysisError};
+use crate::calibrate;
 use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
 use crate::record;
+use crate::sim::rover::RoverParams;
 use crate::sim::{self, SimOptions};
 use crate::tune;
 
@@ -63,6 +66,9 @@ pub enum Command {
         /// Serve /metrics and /status on this loopback address (overrides `[daemon] metrics_addr`).
         #[arg(long)]
         metrics_addr: Option<String>,
+        /// Do not write replay.html, paths.svg and deviation.svg at the end.
+        #[arg(long)]
+        no_replay: bool,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -101,6 +107,71 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Search the control law's gains on in-process episodes (random, grid or CMA-ES).
+    Tune {
+        config: PathBuf,
+        /// Evaluations of the workload (each: every seed, random Leader and every scenario).
+        #[arg(long, default_value_t = 200)]
+        budget: usize,
+        /// Seeds to tune on, inclusive.
+        #[arg(long, default_value = "1..20", value_parser = parse_seeds)]
+        seeds: (u64, u64),
+        /// Seeds to report on afterwards, never tuned on.
+        #[arg(long, default_value = "10001..10200", value_parser = parse_seeds)]
+        holdout: (u64, u64),
+        /// Scripted scenarios besides the random Leader, comma-separated ("none" for none).
+        #[arg(
+            long,
+            default_value = "straight,sharp-turns,brake-and-go,zigzag,slalom-slow"
+        )]
+        scenarios: String,
+        #[arg(long, value_enum, default_value = "cmaes")]
+        method: MethodArg,
+        /// Seed of the search itself.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Replace the topology with a chain of N followers.
+        #[arg(long)]
+        followers: Option<usize>,
+        /// Also tune on a perturbed plant with noisy GPS (one episode per seed).
+        #[arg(long)]
+        perturb: bool,
+        /// Write the best gains as a config snippet that `convoy run` accepts.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Write replay.html, paths.svg and deviation.svg into a run directory.
+    Replay {
+        /// A directory written by `convoy run --out DIR`.
+        dir: PathBuf,
+    },
+    /// Statistics across runs, per position in the chain.
+    Report {
+        /// Run directories or summary.csv files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Watch a running simulator from outside and judge the run.
+    Referee {
+        config: PathBuf,
+        /// Verdict JSON file [default: <[run] out>/referee.json].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Polls per simulated second.
+        #[arg(long, default_value_t = 10.0)]
+        rate: f64,
+        /// Also write every sample (time, every rover's GPS) to this CSV file.
+        #[arg(long)]
+        samples: Option<PathBuf>,
+    },
+    /// Replay Unity records through the rover model and compare; measure the Leader.
+    Calibrate(CalibrateArgs),
     /// Benchmarks that print figures.
     Bench {
         #[command(subcommand)]
@@ -160,6 +231,13 @@ pub enum BenchCommand {
     },
 }
 
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum MethodArg {
+    Random,
+    Grid,
+    Cmaes,
+}
+
 /// `A..B` (inclusive) or `N`.
 fn parse_seeds(s: &str) -> Result<(u64, u64), String> {
     let bad = || format!("{s:?}: expected a seed range A..B (inclusive) or one seed N");
@@ -185,10 +263,39 @@ fn chain_of(cfg: &mut Config, n: usize) -> Result<(), Failure> {
     Ok(())
 }
 
+/// `convoy calibrate [FILES or DIR...] [--json] [--fit]`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Record files or directories of them [default: ../shared/unity-records/master].
+    pub paths: Vec<PathBuf>,
+    /// Print one JSON object instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Fit the rover constants on the odd-numbered runs, report on the even ones.
+    #[arg(long)]
+    pub fit: bool,
+    /// Fit the [leader] settings to the records' Leader statistics.
+    #[arg(long)]
+    pub fit_leader: bool,
+    /// Take the Leader's [leader] settings from this config instead of the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
 /// Bad input (exit 2) versus a failure at run time (exit 1).
 enum Failure {
     BadInput(anyhow::Error),
     Runtime(anyhow::Error),
+}
+
+impl From<AnalysisError> for Failure {
+    fn from(e: AnalysisError) -> Self {
+        if e.is_bad_input() {
+            Failure::BadInput(e.into())
+        } else {
+            Failure::Runtime(e.into())
+        }
+    }
 }
 
 impl From<ConfigError> for Failure {
@@ -259,11 +366,9 @@ fn apply(cfg: &mut Config, o: &Overrides, config_path: &Path) -> Result<(), Fail
         cfg.scenario = Some(config::load_scenario(name, Some(config_path))?);
     }
     if let Some(ts) = o.time_scale {
-        if !(ts > 0.0 && ts.is_finite()) {
-            return Err(Failure::BadInput(anyhow::anyhow!(
-                "--time-scale {ts}: must be a finite number greater than 0"
-            )));
-        }
+        config::time_scale("--time-scale", Some(ts)).map_err(|invalid| {
+            Failure::BadInput(anyhow::anyhow!("--time-scale {ts}: {}", invalid.reason))
+        })?;
         cfg.simulator.time_scale = ts;
     }
     if let Some(seed) = o.seed {
@@ -288,6 +393,7 @@ fn load(path: &Path) -> Result<Config, Failure> {
 
 fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
+        Command::Calibrate(args) => calibrate(args),
         Command::Check { config } => {
             let cfg = load(&config)?;
             print!("{}", describe(&cfg));
@@ -298,6 +404,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             duration,
             out,
             metrics_addr,
+            no_replay,
             overrides,
         } => {
             let mut cfg = load(&config)?;
@@ -330,6 +437,17 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             );
             print!("{}", record::summary_table(&report.rows));
             print!("{}", record::timing_table(&report.rows));
+            if let Some(health) = record::health_table(&report.rows) {
+                print!("watchdog and connections:\n{health}");
+            }
+            if !no_replay {
+                let written = analysis::command::write_views_after_run(&report.out_dir)
+                    .context("cannot write the replay and plots")
+                    .map_err(Failure::Runtime)?;
+                for p in written {
+                    println!("wrote {}", p.display());
+                }
+            }
             Ok(())
         }
         Command::Eval {
@@ -372,6 +490,91 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 );
             } else {
                 print!("{}", tune::eval::table(&e));
+            }
+            Ok(())
+        }
+        Command::Tune {
+            config,
+            budget,
+            seeds,
+            holdout,
+            scenarios,
+            method,
+            seed,
+            followers,
+            perturb,
+            out,
+            quiet,
+        } => {
+            let mut cfg = load(&config)?;
+            if let Some(n) = followers {
+                chain_of(&mut cfg, n)?;
+            }
+            if cfg.run.duration_s.is_none() {
+                cfg.run.duration_s = Some(60.0);
+            }
+            let mut drives = vec![None];
+            for name in scenarios
+                .split(',')
+                .map(str::trim)
+                .filter(|n| !n.is_empty() && *n != "none")
+            {
+                drives.push(Some(config::load_scenario(name, Some(&config))?));
+            }
+            let method = match method {
+                MethodArg::Random => tune::search::Method::Random,
+                MethodArg::Grid => tune::search::Method::Grid,
+                MethodArg::Cmaes => tune::search::Method::Cmaes,
+            };
+            let workload = tune::search::Workload {
+                seeds,
+                drives: drives.clone(),
+                perturb,
+            };
+            let r = tune::search::tune(&cfg, method, budget.max(1), seed, &workload, !quiet);
+            let held = tune::search::Workload {
+                seeds: holdout,
+                drives,
+                perturb,
+            };
+            let before =
+                tune::search::score(&tune::search::episodes(&cfg, &cfg.control.law, &held));
+            let after = tune::search::score(&tune::search::episodes(&cfg, &r.law, &held));
+            let line = |name: &str, s: &tune::search::Score| {
+                format!(
+                    "{name:<24} objective {:.4}  in band {:.2} % (worst group {:.2} %)  too close {:.3} %  min distance {:.2}  worst RMS ratio {:.3}",
+                    s.objective,
+                    100.0 * s.in_band,
+                    100.0 * s.worst_group_in_band,
+                    100.0 * s.too_close,
+                    s.min_distance,
+                    s.worst_rms_ratio
+                )
+            };
+            let report = format!(
+                "{} evaluations ({:?}), tuned on seeds {}..{} with {} drive(s)\n{}\n{}\nheld-out seeds {}..{}:\n{}\n{}\n",
+                r.trials,
+                r.method,
+                seeds.0,
+                seeds.1,
+                workload.drives.len(),
+                line("start (tuning seeds)", &r.start),
+                line("best (tuning seeds)", &r.best.score),
+                holdout.0,
+                holdout.1,
+                line("start (held-out seeds)", &before),
+                line("best (held-out seeds)", &after),
+            );
+            print!("{report}");
+            let text = tune::search::snippet(
+                &r.law,
+                &format!("convoy tune {} --method {:?} --budget {budget} --seeds {}..{} --seed {seed}\n{report}", config.display(), r.method, seeds.0, seeds.1),
+            );
+            match out {
+                Some(path) => std::fs::write(&path, &text)
+                    .with_context(|| format!("cannot write {}", path.display()))
+                    .map_err(Failure::Runtime)?,
+                None => print!("{text}"),
             }
             Ok(())
         }
@@ -446,6 +649,19 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 Ok(())
             }
         },
+        Command::Replay { dir } => Ok(analysis::command::replay(&dir)?),
+        Command::Report { inputs, json } => Ok(analysis::command::report(&inputs, json)?),
+        Command::Referee {
+            config,
+            out,
+            rate,
+            samples,
+        } => {
+            let shutdown = install_signals()?;
+            Ok(analysis::command::referee(
+                &config, out, rate, samples, &shutdown,
+            )?)
+        }
         Command::Sim {
             config,
             command_log,
@@ -551,6 +767,71 @@ fn bench_chain(
     Ok(())
 }
 
+fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
+    let leader = match &args.config {
+        Some(p) => load(p)?.leader,
+        None => config::LeaderConfig::default(),
+    };
+    let paths = if args.paths.is_empty() {
+        vec![PathBuf::from(calibrate::DEFAULT_RECORDS)]
+    } else {
+        args.paths
+    };
+    let (prepared, skipped) = calibrate::load_all(&paths)
+        .context("cannot read the records")
+        .map_err(Failure::BadInput)?;
+    if prepared.is_empty() {
+        return Err(Failure::BadInput(anyhow::anyhow!(
+            "no usable record under {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    if args.fit_leader {
+        let (records, period) = calibrate::report::record_leader_stats(&prepared);
+        let Some(records) = records else {
+            return Err(Failure::BadInput(anyhow::anyhow!(
+                "no record with delta_time <= 0.1 to measure the Leader on"
+            )));
+        };
+        let out = calibrate::leader_fit::run(&records, &leader, period);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
+            );
+        } else {
+            print!("{}", out.text());
+        }
+        return Ok(());
+    }
+    if args.fit {
+        let out = calibrate::fit::run(&prepared, &RoverParams::FIRST_GUESS);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
+            );
+        } else {
+            print!("{}", out.text());
+        }
+        return Ok(());
+    }
+    let report = calibrate::Report::build(&prepared, skipped, &RoverParams::UNITY, &leader);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?
+        );
+    } else {
+        print!("{}", report.text());
+    }
+    Ok(())
+}
+
 /// Writes to stdout and flushes; a closed stdout (`| head`) is not worth a panic.
 fn emit(text: &str) {
     use std::io::Write;
@@ -577,6 +858,13 @@ pub fn describe(cfg: &Config) -> String {
         cfg.band.optimal(),
         cfg.control.period_s * 1000.0,
         cfg.daemon.threading
+    ));
+    s.push_str(&format!(
+        "watchdog: stop a follower when its leader's pose is older than {} ms; replies wait at most {} ms; reconnect after {}..{} ms\n",
+        cfg.daemon.stale_after_s * 1000.0,
+        cfg.daemon.io_timeout.as_millis(),
+        cfg.daemon.reconnect_min.as_millis(),
+        cfg.daemon.reconnect_max.as_millis()
     ));
     s.push_str(&format!(
         "run: {}; seed {}; out {}\n",

@@ -12,9 +12,13 @@
 //! - [`metrics`]: what the daemon measures about itself (histograms, Prometheus, JSON).
 //! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
 //! - [`bench`]: the chain benchmark (threaded against sequential) and the simulator's throughput.
+//! - [`analysis`]: after a run: browser replay, SVG plots, cross-run report, the referee.
+//! - [`calibrate`]: replay Unity's records through the rover model, fit its constants.
 //! - [`cli`]: the `convoy` command line.
+pub mod analysis;
 pub mod bench;
 pub mod board;
+pub mod calibrate;
 pub mod cli;
 pub mod config;
 pub mod control;

@@ -56,23 +56,27 @@ pub struct LeaderConfig {
     pub segment_max_s: f64,
     pub trend_flips_per_min: f64,
     pub gps_hz: f64,
+    /// Acceleration of the ramp-up from rest to `min_speed` at the start, units/s^2.
+    pub ramp_accel: f64,
 }
 
 impl Default for LeaderConfig {
-    /// Figures measured from the Unity records (`../shared/unity-records/README.md`).
+    /// Fitted by `convoy calibrate --fit-leader` so that our Leader's statistics match the
+    /// Unity records' (`docs/calibration.md`); `gps_hz` and `ramp_accel` are not fitted.
     fn default() -> Self {
         Self {
-            min_speed: 1.76,
-            max_speed: 3.22,
-            min_accel: 0.05,
-            max_accel: 0.3,
-            min_turn_rate_dps: 1.0,
-            max_turn_rate_dps: 10.0,
-            straight_share: 0.37,
-            segment_min_s: 3.0,
-            segment_max_s: 5.0,
-            trend_flips_per_min: 7.0,
+            min_speed: 1.685,
+            max_speed: 3.335,
+            min_accel: 0.028,
+            max_accel: 0.304,
+            min_turn_rate_dps: 2.024,
+            max_turn_rate_dps: 10.271,
+            straight_share: 0.330,
+            segment_min_s: 1.968,
+            segment_max_s: 4.651,
+            trend_flips_per_min: 8.292,
             gps_hz: 4.0,
+            ramp_accel: 0.3,
         }
     }
 }
@@ -187,6 +191,14 @@ pub struct DaemonConfig {
     pub io_timeout: Duration,
     /// Where to serve `/metrics` and `/status`; `None`: no endpoint. Always loopback.
     pub metrics_addr: Option<SocketAddr>,
+    /// The watchdog stops a follower whose leader's pose is older than this, in simulated
+    /// seconds (like the control period); 3 control periods unless the config says otherwise.
+    pub stale_after_s: f64,
+    /// First wait before reconnecting a lost connection, wall clock (100 ms); it doubles after
+    /// every failed attempt up to `reconnect_max` (250 ms, so control resumes well within
+    /// a second of a simulator coming back).
+    pub reconnect_min: Duration,
+    pub reconnect_max: Duration,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -335,6 +347,9 @@ pub struct Config {
     pub scenario: Option<Scenario>,
 }
 
+/// Range of `simulator.time_scale` (also for `--time-scale`).
+pub const MIN_TIME_SCALE: f64 = 0.001;
+pub const MAX_TIME_SCALE: f64 = 1000.0;
 /// First port of the default layout: rover i listens on `DEFAULT_BASE_PORT + i`.
 pub const DEFAULT_BASE_PORT: u16 = 47800;
 /// Default spacing between starting positions, as between Leader and Rover in Unity.
@@ -401,6 +416,40 @@ pub fn metrics_addr(key: &str, text: &str) -> Result<SocketAddr, Invalid> {
     }
 }
 
+/// Upper bounds keep every duration representable: past them a value is a typo, and
+/// turning it into a `Duration` would overflow.
+fn at_most(key: &str, v: f64, max: f64, unit: &str) -> Result<f64, Invalid> {
+    if v <= max {
+        Ok(v)
+    } else {
+        // A huge number is shown as the user probably wrote it, not as 300 digits.
+        let shown = if v.abs() >= 1e16 {
+            format!("{v:e}")
+        } else {
+            v.to_string()
+        };
+        Err(Invalid::new(
+            key,
+            shown,
+            format!("must be at most {max}{unit}"),
+        ))
+    }
+}
+
+/// `simulator.time_scale` (and `--time-scale`): positive, and within a range where the
+/// wall-clock period stays a representable duration.
+pub fn time_scale(key: &str, value: Option<f64>) -> Result<f64, Invalid> {
+    let v = positive(key, value, 1.0)?;
+    if v < MIN_TIME_SCALE {
+        return Err(Invalid::new(
+            key,
+            v,
+            format!("must be at least {MIN_TIME_SCALE}"),
+        ));
+    }
+    at_most(key, v, MAX_TIME_SCALE, "")
+}
+
 fn port(key: &str, value: i64) -> Result<u16, Invalid> {
     u16::try_from(value).map_err(|_| Invalid::new(key, value, "must be a port from 0 to 65535"))
 }
@@ -446,9 +495,14 @@ impl Config {
             mode,
             host,
             shared_port,
-            time_scale: positive("simulator.time_scale", s.time_scale, 1.0)?,
+            time_scale: time_scale("simulator.time_scale", s.time_scale)?,
             min_message_gap: Duration::from_secs_f64(
-                non_negative("simulator.min_message_gap_ms", s.min_message_gap_ms, 0.0)? / 1000.0,
+                at_most(
+                    "simulator.min_message_gap_ms",
+                    non_negative("simulator.min_message_gap_ms", s.min_message_gap_ms, 0.0)?,
+                    1000.0,
+                    " (ms)",
+                )? / 1000.0,
             ),
             lockstep: s.lockstep.unwrap_or(false),
         };
@@ -479,6 +533,7 @@ impl Config {
                 d.trend_flips_per_min,
             )?,
             gps_hz: positive("leader.gps_hz", l.gps_hz, d.gps_hz)?,
+            ramp_accel: positive("leader.ramp_accel", l.ramp_accel, d.ramp_accel)?,
         };
         if leader.min_speed >= leader.max_speed {
             return Err(Invalid::new(
@@ -529,7 +584,12 @@ impl Config {
         }
 
         let c = raw.control.unwrap_or_default();
-        let period_ms = positive("control.period_ms", c.period_ms, 100.0)?;
+        let period_ms = at_most(
+            "control.period_ms",
+            positive("control.period_ms", c.period_ms, 100.0)?,
+            10_000.0,
+            " (ms)",
+        )?;
         let law = match c.law.as_deref() {
             None | Some("seed") => {
                 let g = c.seed.unwrap_or_default();
@@ -576,34 +636,21 @@ impl Config {
                     )?,
                     alpha: fraction("control.predictive.alpha", g.alpha, d.alpha)?,
                     beta: fraction("control.predictive.beta", g.beta, d.beta)?,
-                    kappa: fraction("control.predictive.kappa", g.kappa, d.kappa)?,
+                    alpha_own: fraction("control.predictive.alpha_own", g.alpha_own, d.alpha_own)?,
+                    beta_own: fraction("control.predictive.beta_own", g.beta_own, d.beta_own)?,
+                    w_intent: fraction("control.predictive.w_intent", g.w_intent, d.w_intent)?,
+                    a_filter_head: fraction(
+                        "control.predictive.a_filter_head",
+                        g.a_filter_head,
+                        d.a_filter_head,
+                    )?,
                     lookahead_s: non_negative(
                         "control.predictive.lookahead_s",
                         g.lookahead_s,
                         d.lookahead_s,
                     )?,
-                    top_speed: positive("control.predictive.top_speed", g.top_speed, d.top_speed)?,
-                    tau_up_s: positive("control.predictive.tau_up_s", g.tau_up_s, d.tau_up_s)?,
-                    tau_down_s: positive(
-                        "control.predictive.tau_down_s",
-                        g.tau_down_s,
-                        d.tau_down_s,
-                    )?,
-                    yaw_gain_dps: positive(
-                        "control.predictive.yaw_gain_dps",
-                        g.yaw_gain_dps,
-                        d.yaw_gain_dps,
-                    )?,
-                    yaw_half_speed: positive(
-                        "control.predictive.yaw_half_speed",
-                        g.yaw_half_speed,
-                        d.yaw_half_speed,
-                    )?,
-                    dead_time_s: non_negative(
-                        "control.predictive.dead_time_s",
-                        g.dead_time_s,
-                        d.dead_time_s,
-                    )?,
+                    k_a: non_negative("control.predictive.k_a", g.k_a, d.k_a)?,
+                    a_filter: fraction("control.predictive.a_filter", g.a_filter, d.a_filter)?,
                 })
             }
             Some(other) => {
@@ -639,16 +686,41 @@ impl Config {
                 ))
             }
         };
+        let ms = |key: &str, v: Option<f64>, default: f64| {
+            at_most(key, positive(key, v, default)?, 60_000.0, " (ms)")
+        };
+        let stale_after_ms = ms("daemon.stale_after_ms", dm.stale_after_ms, 3.0 * period_ms)?;
+        if stale_after_ms < period_ms {
+            return Err(Invalid::new(
+                "daemon.stale_after_ms",
+                stale_after_ms,
+                format!(
+                    "must be at least control.period_ms ({period_ms}): a pose is up to one period old between two ticks"
+                ),
+            ));
+        }
+        let reconnect_min_ms = ms("daemon.reconnect_min_ms", dm.reconnect_min_ms, 100.0)?;
+        let reconnect_max_ms = ms("daemon.reconnect_max_ms", dm.reconnect_max_ms, 250.0)?;
+        if reconnect_max_ms < reconnect_min_ms {
+            return Err(Invalid::new(
+                "daemon.reconnect_max_ms",
+                reconnect_max_ms,
+                format!("must be at least daemon.reconnect_min_ms ({reconnect_min_ms})"),
+            ));
+        }
         let daemon = DaemonConfig {
             threading,
             io_timeout: Duration::from_secs_f64(
-                positive("daemon.io_timeout_ms", dm.io_timeout_ms, 500.0)? / 1000.0,
+                ms("daemon.io_timeout_ms", dm.io_timeout_ms, 500.0)? / 1000.0,
             ),
             metrics_addr: dm
                 .metrics_addr
                 .as_deref()
                 .map(|a| metrics_addr("daemon.metrics_addr", a))
                 .transpose()?,
+            stale_after_s: stale_after_ms / 1000.0,
+            reconnect_min: Duration::from_secs_f64(reconnect_min_ms / 1000.0),
+            reconnect_max: Duration::from_secs_f64(reconnect_max_ms / 1000.0),
         };
 
         let r = raw.run.unwrap_or_default();

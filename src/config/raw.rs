@@ -68,6 +68,7 @@ pub struct RawLeader {
     pub segment_max_s: Option<f64>,
     pub trend_flips_per_min: Option<f64>,
     pub gps_hz: Option<f64>,
+    pub ramp_accel: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -99,14 +100,13 @@ pub struct RawPredictiveGains {
     pub i_theta_max: Option<f64>,
     pub alpha: Option<f64>,
     pub beta: Option<f64>,
-    pub kappa: Option<f64>,
+    pub alpha_own: Option<f64>,
+    pub beta_own: Option<f64>,
+    pub a_filter_head: Option<f64>,
+    pub w_intent: Option<f64>,
     pub lookahead_s: Option<f64>,
-    pub top_speed: Option<f64>,
-    pub tau_up_s: Option<f64>,
-    pub tau_down_s: Option<f64>,
-    pub yaw_gain_dps: Option<f64>,
-    pub yaw_half_speed: Option<f64>,
-    pub dead_time_s: Option<f64>,
+    pub k_a: Option<f64>,
+    pub a_filter: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -130,6 +130,9 @@ pub struct RawDaemon {
     pub io_timeout_ms: Option<f64>,
     /// Serve `/metrics` and `/status` here (off when absent).
     pub metrics_addr: Option<String>,
+    pub stale_after_ms: Option<f64>,
+    pub reconnect_min_ms: Option<f64>,
+    pub reconnect_max_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

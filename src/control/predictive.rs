@@ -3,6 +3,11 @@
 //!
 //! See docs/control.md for the equations.
 use super::{frame, Command, Diagnostics, Observation, Output};
+use crate::sim::rover::RoverParams;
+
+/// The plant the law believes in: the rover model calibrated against Unity's records
+/// (`convoy calibrate`). The robustness check runs the law on plants that differ from it.
+const PLANT: RoverParams = RoverParams::UNITY;
 
 /// Gains of the predictive law and the nominal plant it inverts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,40 +29,43 @@ pub struct PredictiveGains {
     /// Alpha-beta filter of the leader's position fixes.
     pub alpha: f64,
     pub beta: f64,
-    /// Weight of the GPS in the follower's own speed estimate, per tick.
-    pub kappa: f64,
+    /// Alpha-beta gains of the follower's own position and speed estimate, whose speed is
+    /// carried between fixes by the rover model.
+    pub alpha_own: f64,
+    pub beta_own: f64,
     /// How far ahead of its last fix the leader is pursued, s.
     pub lookahead_s: f64,
-    // The nominal plant, as the law believes it to be.
-    pub top_speed: f64,
-    pub tau_up_s: f64,
-    pub tau_down_s: f64,
-    pub yaw_gain_dps: f64,
-    pub yaw_half_speed: f64,
-    pub dead_time_s: f64,
+    /// Feed-forward of the leader's acceleration along the line of sight, dimensionless.
+    pub k_a: f64,
+    /// Share of the leader's published intended acceleration (rather than the one inferred
+    /// from its speeds) in that feed-forward, for a leader that is a follower.
+    pub w_intent: f64,
+    /// Low-pass weight of that acceleration estimate, per tick, for a follower's leader
+    /// (board speeds) and for the head Leader (its tracker, fed by 4 Hz fixes).
+    pub a_filter: f64,
+    pub a_filter_head: f64,
 }
 
 impl Default for PredictiveGains {
     fn default() -> Self {
         Self {
             k_e: 0.5,
-            k_v: 0.6,
+            k_v: 0.9,
             k_i: 0.05,
             i_max: 2.0,
-            t_v: 1.0,
+            t_v: 0.7,
             k_theta: 1.5,
             k_i_theta: 0.2,
             i_theta_max: 3.0,
             alpha: 0.5,
             beta: 0.2,
-            kappa: 0.2,
+            alpha_own: 0.3,
+            beta_own: 0.05,
             lookahead_s: 0.2,
-            top_speed: 4.4,
-            tau_up_s: 4.5,
-            tau_down_s: 7.0,
-            yaw_gain_dps: 0.12,
-            yaw_half_speed: 3.5,
-            dead_time_s: 0.1,
+            k_a: 1.0,
+            w_intent: 1.0,
+            a_filter: 1.0,
+            a_filter_head: 0.3,
         }
     }
 }
@@ -120,11 +128,15 @@ pub struct PredictiveLaw {
     leader: Track,
     /// The follower's speed estimate, units/s.
     speed: f64,
-    last_own: Option<(f64, f64)>,
+    /// The follower's position estimate, `None` before the first fix.
+    own: Option<(f64, f64)>,
     /// Average wheel power sent in recent ticks, newest last, for the dead-time model.
     power_history: [f64; 8],
     i_e: f64,
     i_theta: f64,
+    last_v_lead: Option<f64>,
+    a_lead: f64,
+    intent: f64,
 }
 
 impl PredictiveLaw {
@@ -135,10 +147,13 @@ impl PredictiveLaw {
             dt,
             leader: Track::default(),
             speed: 0.0,
-            last_own: None,
+            own: None,
             power_history: [0.0; 8],
             i_e: 0.0,
             i_theta: 0.0,
+            last_v_lead: None,
+            a_lead: 0.0,
+            intent: 0.0,
         }
     }
 
@@ -146,23 +161,27 @@ impl PredictiveLaw {
         *self = Self::new(self.g, self.optimal, self.dt);
     }
 
+    pub fn intent_accel(&self) -> f64 {
+        self.intent
+    }
+
     pub fn gains(&self) -> &PredictiveGains {
         &self.g
     }
 
-    fn steady_speed(&self, power: f64) -> f64 {
-        power.signum() * self.g.top_speed * (power.abs() / 100.0).sqrt()
-    }
-
-    /// The power whose steady speed is `v` (inverse of `steady_speed`), clamped.
-    fn power_for(&self, v: f64) -> f64 {
-        let r = (v / self.g.top_speed).clamp(-1.0, 1.0);
-        100.0 * r * r.abs()
+    /// The power whose steady speed is `v` (the inverse of `RoverParams::steady_speed`).
+    fn power_for(v: f64) -> f64 {
+        let frac = (v.abs() / PLANT.top_speed).min(1.0);
+        if frac <= 0.0 {
+            return 0.0;
+        }
+        let db = PLANT.power_deadband;
+        v.signum() * (db + (100.0 - db) * frac.powf(1.0 / PLANT.speed_exponent))
     }
 
     /// The power in effect now: the one sent a dead time ago.
     fn applied_power(&self) -> f64 {
-        let ticks = (self.g.dead_time_s / self.dt).round() as usize;
+        let ticks = (PLANT.dead_time_s / self.dt).round() as usize;
         let n = self.power_history.len();
         self.power_history[n - 1 - ticks.min(n - 1)]
     }
@@ -172,22 +191,28 @@ impl PredictiveLaw {
         let dt = self.dt;
         let t = obs.now_s;
 
-        // Own speed: the rover model run on the powers in effect, corrected by GPS.
+        // Own speed: the rover model run on the powers in effect carries the estimate from
+        // tick to tick; an alpha-beta filter on the GPS fixes corrects it.
         let p_now = self.applied_power();
-        let target = self.steady_speed(p_now);
-        let tau = if target.abs() > self.speed.abs() && target * self.speed >= 0.0 {
-            g.tau_up_s
+        let target = PLANT.steady_speed(p_now);
+        let speeding_up = target.abs() > self.speed.abs() && target * self.speed >= 0.0;
+        let (tau, cap) = if speeding_up {
+            (PLANT.tau_up_s, PLANT.max_accel)
         } else {
-            g.tau_down_s
+            (PLANT.tau_down_s, PLANT.max_decel)
         };
-        self.speed += (target - self.speed) * (dt / tau);
         let h = obs.follower_heading_deg.to_radians();
         let (hs, hc) = h.sin_cos();
-        if let Some((px, pz)) = self.last_own {
-            let along = ((obs.follower_x - px) * hs + (obs.follower_z - pz) * hc) / dt;
-            self.speed += g.kappa * (along - self.speed);
+        match self.own {
+            None => self.own = Some((obs.follower_x, obs.follower_z)),
+            Some((px, pz)) => {
+                let (px, pz) = (px + self.speed * hs * dt, pz + self.speed * hc * dt);
+                let (rx, rz) = (obs.follower_x - px, obs.follower_z - pz);
+                self.own = Some((px + g.alpha_own * rx, pz + g.alpha_own * rz));
+                self.speed += g.beta_own / dt * (rx * hs + rz * hc);
+            }
         }
-        self.last_own = Some((obs.follower_x, obs.follower_z));
+        self.speed += ((target - self.speed) * (dt / tau)).clamp(-cap * dt, cap * dt);
 
         // The leader: tracked from its fixes, pursued slightly ahead of the last one.
         self.leader
@@ -211,26 +236,48 @@ impl PredictiveLaw {
         } else {
             (hs, hc)
         };
-        let v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
+        let mut v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
+        if obs.leader_is_follower {
+            // A follower's pose on the board carries its compass heading and its speed over
+            // the last tick: fresher than what the tracker can infer from positions.
+            let (ls, lc) = obs.leader_heading_deg.to_radians().sin_cos();
+            v_lead_los = obs.leader_speed * (ls * ux + lc * uz);
+        }
         let v_own_los = self.speed * (hs * ux + hc * uz);
+        if let Some(prev) = self.last_v_lead {
+            let a = (v_lead_los - prev) / dt;
+            let w = if obs.leader_is_follower {
+                g.a_filter
+            } else {
+                g.a_filter_head
+            };
+            self.a_lead += w * (a - self.a_lead);
+        }
+        self.last_v_lead = Some(v_lead_los);
         let e_rate = v_lead_los - v_own_los;
         // Where the spacing will be when this command takes effect.
-        let e_pred = e + e_rate * g.dead_time_s;
+        let e_pred = e + e_rate * PLANT.dead_time_s;
 
         // Speed wanted along the heading; the integral stops growing while it saturates.
         let cos_b = (hs * ux + hc * uz).max(0.2);
         let i_next = (self.i_e + e_pred * dt).clamp(-g.i_max, g.i_max);
         let v_des_los = v_lead_los + g.k_e * e_pred + g.k_v * e_rate + g.k_i * i_next;
-        let v_des = (v_des_los / cos_b).clamp(-g.top_speed, g.top_speed);
+        let v_des = (v_des_los / cos_b).clamp(-PLANT.top_speed, PLANT.top_speed);
         // Accelerate toward it within t_v, inverting the first-order lag.
-        let a_des = (v_des - self.speed) / g.t_v;
-        let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
-            g.tau_up_s
+        let a_ff = if obs.leader_is_follower {
+            (1.0 - g.w_intent) * self.a_lead + g.w_intent * obs.leader_intent_accel
         } else {
-            g.tau_down_s
+            self.a_lead
+        };
+        let a_des = (v_des - self.speed) / g.t_v + g.k_a * a_ff;
+        self.intent = a_des;
+        let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
+            PLANT.tau_up_s
+        } else {
+            PLANT.tau_down_s
         };
         let v_ss = self.speed + tau_a * a_des;
-        let power = self.power_for(v_ss);
+        let power = Self::power_for(v_ss);
         if power.abs() < 100.0 {
             self.i_e = i_next;
         }
@@ -247,7 +294,8 @@ impl PredictiveLaw {
         let i_theta_next =
             (self.i_theta + g.k_i_theta * theta_deg * dt).clamp(-g.i_theta_max, g.i_theta_max);
         let omega_dps = g.k_theta * theta_deg + i_theta_next;
-        let yaw_gain = g.yaw_gain_dps / (1.0 + self.speed.abs() / g.yaw_half_speed);
+        let yaw_gain = (PLANT.yaw_gain_dps * (1.0 + PLANT.yaw_gain_per_speed * self.speed.abs()))
+            .max(0.2 * PLANT.yaw_gain_dps);
         let diff = (omega_dps / yaw_gain).clamp(-200.0, 200.0);
         if diff.abs() < 200.0 {
             self.i_theta = i_theta_next;
@@ -304,9 +352,10 @@ mod tests {
         let c = far.step(&obs(0.0, 16.0, 0.0)).command;
         assert!(c.left > 0 && c.left == c.right, "{c:?}");
         let mut near = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
-        // Moving at 3 u/s toward a leader at 11 units: brake with reverse power.
+        // Both at 3 u/s, the leader only 11 units ahead: once the law has learnt the
+        // leader's speed, it brakes with reverse power.
         let mut c = Command::default();
-        for k in 0..5 {
+        for k in 0..30 {
             let t = k as f64 * 0.1;
             c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).command;
         }

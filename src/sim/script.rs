@@ -119,15 +119,20 @@ mod tests {
     #[test]
     fn follows_segments_and_repeats() {
         let m = run(scenario(0.0, true), 45.0, 1);
-        // 9.5 s in: still the first segment, still ramping (3.0 at 0.3 u/s^2 takes 10 s).
+        let a = LeaderConfig::default().max_accel;
+        // 9.5 s in: still the first segment, still ramping (3.0 at about 0.3 u/s^2 takes ~10 s).
         assert_eq!(m[474].turn_rate_dps, 5.0);
-        assert!((m[474].speed - 0.3 * 9.5).abs() < 0.05, "{:?}", m[474]);
+        assert!(
+            (m[474].speed - (a * 9.5).min(3.0)).abs() < 0.05,
+            "{:?}",
+            m[474]
+        );
         assert_eq!(m[600].turn_rate_dps, -5.0);
         // Third segment is the first again.
         assert_eq!(m[1100].turn_rate_dps, 5.0);
         // Speed changes at most max_accel per second.
         for w in m.windows(2) {
-            assert!((w[1].speed - w[0].speed).abs() <= 0.3 * 0.02 + 1e-12);
+            assert!((w[1].speed - w[0].speed).abs() <= a * 0.02 + 1e-12);
         }
     }
 
