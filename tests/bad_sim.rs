@@ -12,7 +12,9 @@ use std::time::Duration;
 use common::proxy::{Proxy, Tamper};
 use common::*;
 
-/// What the proxy does to every fourth GPS reply of Rover, in turn.
+/// What the proxy does to every eighth GPS reply of Rover, in turn. Spaced so that no more
+/// than three land in any second: the link logs a burst of five per second, and this test
+/// wants every kind in the log.
 const MISCHIEF: [&str; 7] = [
     "garbage",
     "wrong instance",
@@ -33,7 +35,7 @@ fn tamper(done: Arc<AtomicUsize>) -> Tamper {
             return line.to_vec();
         }
         gps_replies += 1;
-        if !gps_replies.is_multiple_of(4) {
+        if !gps_replies.is_multiple_of(8) {
             return line.to_vec();
         }
         let k = done.fetch_add(1, Ordering::SeqCst);
