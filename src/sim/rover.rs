@@ -114,7 +114,7 @@ impl RoverParams {
             return 0.0;
         }
         let frac = ((a - self.power_deadband) / (100.0 - self.power_deadband)).min(1.0);
-        power.signum() * self.top_speed * frac.powf(self.speed_exponent)
+        power.signum() * self.top_speed * pow(frac, self.speed_exponent)
     }
 
     /// Target yaw rate for a power difference at a speed, deg/s.
@@ -123,10 +123,47 @@ impl RoverParams {
         let moving = (v / self.yaw_blend_speed).min(1.0);
         let limit = self.spin_yaw_dps + (self.max_yaw_dps - self.spin_yaw_dps) * moving;
         let gain = self.yaw_gain_dps * (1.0 + self.yaw_gain_per_speed * v).max(0.0);
-        if limit <= 0.0 {
+        if limit <= 0.0 || diff == 0.0 {
             return 0.0;
         }
-        limit * (gain * diff / limit).tanh()
+        limit * tanh(gain * diff / limit)
+    }
+
+    /// [`RoverParams::target_yaw_dps`] for a fixed power difference, with what does not
+    /// depend on the speed worked out once: a step then costs no division.
+    fn yaw_response(&self, diff: f64) -> YawResponse {
+        YawResponse {
+            diff,
+            params: *self,
+            per_limit: if self.max_yaw_dps > 0.0 {
+                self.yaw_gain_dps * diff / self.max_yaw_dps
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+/// The yaw target of one power difference (see [`RoverParams::yaw_response`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct YawResponse {
+    diff: f64,
+    /// The constants it was worked out for.
+    params: RoverParams,
+    /// `yaw_gain * diff / max_yaw`: the tanh argument at full speed, before the speed term.
+    per_limit: f64,
+}
+
+impl YawResponse {
+    fn target_dps(&self, speed: f64) -> f64 {
+        let p = &self.params;
+        let v = speed.abs();
+        if v < p.yaw_blend_speed || self.diff == 0.0 || p.max_yaw_dps <= 0.0 {
+            // Blending toward the spin limit: the general formula.
+            return p.target_yaw_dps(self.diff, speed);
+        }
+        let slope = (1.0 + p.yaw_gain_per_speed * v).max(0.0);
+        p.max_yaw_dps * tanh(self.per_limit * slope)
     }
 }
 
@@ -151,10 +188,100 @@ pub struct Wheels {
     pub brake: f64,
 }
 
+/// Steps between exact `sin_cos` evaluations of a heading carried by small rotations.
+const HEADING_RESYNC_STEPS: u32 = 50;
+
+/// Largest turn in one step, radians, that a small rotation carries (beyond it: `sin_cos`).
+const SMALL_TURN_RAD: f64 = 0.05;
+
+/// The sine and cosine of a heading, carried from step to step by the rotation of that
+/// step (a few multiplications) instead of a `sin_cos` per step, which was the costliest
+/// part of a physics step. Evaluated exactly every [`HEADING_RESYNC_STEPS`] steps, after a
+/// large turn, and whenever the heading was set from outside, so the carried values never
+/// drift more than about 1e-15 from the exact ones.
+#[derive(Debug, Clone, Copy)]
+pub struct HeadingTrig {
+    /// The heading, degrees, that `sin` and `cos` belong to (NaN: none yet).
+    for_deg: f64,
+    sin: f64,
+    cos: f64,
+    carried: u32,
+}
+
+impl Default for HeadingTrig {
+    fn default() -> Self {
+        Self {
+            for_deg: f64::NAN,
+            sin: 0.0,
+            cos: 1.0,
+            carried: 0,
+        }
+    }
+}
+
+impl HeadingTrig {
+    /// Turns `heading_deg` by `delta_deg`, wrapped into [0, 360), and returns the sine and
+    /// cosine of the new heading.
+    pub fn turn(&mut self, heading_deg: &mut f64, delta_deg: f64) -> (f64, f64) {
+        let known = self.for_deg == *heading_deg;
+        let mut h = *heading_deg + delta_deg;
+        if !(0.0..360.0).contains(&h) {
+            h = h.rem_euclid(360.0);
+        }
+        *heading_deg = h;
+        let d = delta_deg.to_radians();
+        if known && self.carried < HEADING_RESYNC_STEPS && d.abs() <= SMALL_TURN_RAD {
+            // Taylor series to d^7 (sin) and d^8 (cos): exact to double precision here.
+            // Multiplications by reciprocals, not divisions: a division costs ten of them.
+            const S3: f64 = 1.0 / 6.0;
+            const S5: f64 = 1.0 / 120.0;
+            const S7: f64 = 1.0 / 5040.0;
+            const C4: f64 = 1.0 / 24.0;
+            const C6: f64 = 1.0 / 720.0;
+            const C8: f64 = 1.0 / 40320.0;
+            let d2 = d * d;
+            let sd = d * (1.0 - d2 * (S3 - d2 * (S5 - d2 * S7)));
+            let cd = 1.0 - d2 * (0.5 - d2 * (C4 - d2 * (C6 - d2 * C8)));
+            let (s, c) = (self.sin, self.cos);
+            self.sin = s * cd + c * sd;
+            self.cos = c * cd - s * sd;
+            self.carried += 1;
+        } else {
+            (self.sin, self.cos) = h.to_radians().sin_cos();
+            self.carried = 0;
+        }
+        self.for_deg = h;
+        (self.sin, self.cos)
+    }
+}
+
+/// The lag factors `1 - exp(-dt / tau)` of one step, cached: two `exp` per step were the
+/// next costliest part of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LagFactors {
+    dt: f64,
+    up: f64,
+    down: f64,
+    yaw: f64,
+}
+
+impl LagFactors {
+    fn new(p: &RoverParams, dt: f64) -> Self {
+        let f = |tau: f64| 1.0 - (-dt / tau).exp();
+        Self {
+            dt,
+            up: f(p.tau_up_s),
+            down: f(p.tau_down_s),
+            yaw: f(p.yaw_tau_s),
+        }
+    }
+}
+
 /// A differential-drive rover: commands wait out the dead time, then drive the dynamics.
 #[derive(Debug, Clone)]
 pub struct DiffDrive {
-    pub params: RoverParams,
+    /// Private so that the caches below stay true to it.
+    params: RoverParams,
     pub state: RoverState,
     pub wheels: Wheels,
     /// Commands in arrival order with the simulated time they take effect.
@@ -163,6 +290,9 @@ pub struct DiffDrive {
     target_speed: f64,
     /// The wheels `target_speed` was computed for.
     target_for: Wheels,
+    lag: Option<LagFactors>,
+    yaw: Option<YawResponse>,
+    trig: HeadingTrig,
 }
 
 impl DiffDrive {
@@ -174,7 +304,21 @@ impl DiffDrive {
             pending: VecDeque::new(),
             target_speed: 0.0,
             target_for: Wheels::default(),
+            lag: None,
+            yaw: None,
+            trig: HeadingTrig::default(),
         }
+    }
+
+    /// Moves the rover as the Leader's drive asks: `speed` along the heading, turning at
+    /// `turn_rate_dps`, for `dt` seconds (no dynamics, no wheels).
+    pub fn drive_kinematic(&mut self, speed: f64, turn_rate_dps: f64, dt: f64) {
+        let s = &mut self.state;
+        s.speed = speed;
+        s.yaw_rate_dps = turn_rate_dps;
+        let (sin, cos) = self.trig.turn(&mut s.heading_deg, turn_rate_dps * dt);
+        s.x += speed * sin * dt;
+        s.z += speed * cos * dt;
     }
 
     /// Queues wheel powers (clamped to [-100, 100]) that arrived at simulated time `now_s`.
@@ -185,6 +329,10 @@ impl DiffDrive {
             brake: wheels.brake.clamp(0.0, 100.0),
         };
         self.pending.push_back((now_s + self.params.dead_time_s, w));
+    }
+
+    pub fn params(&self) -> &RoverParams {
+        &self.params
     }
 
     /// The powers last commanded, including any not yet in effect.
@@ -213,15 +361,19 @@ impl DiffDrive {
                 .steady_speed((self.wheels.left + self.wheels.right) / 2.0);
         }
         let p = &self.params;
+        let lag = match self.lag {
+            Some(l) if l.dt == dt => l,
+            _ => *self.lag.insert(LagFactors::new(p, dt)),
+        };
         let s = &mut self.state;
         let target = self.target_speed;
         let speeding_up = target.abs() > s.speed.abs() && target * s.speed >= 0.0;
-        let (tau, cap) = if speeding_up {
-            (p.tau_up_s, p.max_accel)
+        let (k, cap) = if speeding_up {
+            (lag.up, p.max_accel)
         } else {
-            (p.tau_down_s, p.max_decel)
+            (lag.down, p.max_decel)
         };
-        let dv = (target - s.speed) * (1.0 - (-dt / tau).exp());
+        let dv = (target - s.speed) * k;
         let cap = cap * dt;
         s.speed += dv.clamp(-cap, cap);
         if self.wheels.brake > 0.0 {
@@ -232,13 +384,33 @@ impl DiffDrive {
                 s.speed - dv * s.speed.signum()
             };
         }
-        let yaw_target = p.target_yaw_dps(self.wheels.left - self.wheels.right, s.speed);
-        s.yaw_rate_dps += (yaw_target - s.yaw_rate_dps) * (1.0 - (-dt / p.yaw_tau_s).exp());
-        s.heading_deg = (s.heading_deg + s.yaw_rate_dps * dt).rem_euclid(360.0);
-        let (sin, cos) = s.heading_deg.to_radians().sin_cos();
+        let diff = self.wheels.left - self.wheels.right;
+        let yaw = match self.yaw {
+            Some(y) if y.diff == diff => y,
+            _ => *self.yaw.insert(p.yaw_response(diff)),
+        };
+        let yaw_target = yaw.target_dps(s.speed);
+        s.yaw_rate_dps += (yaw_target - s.yaw_rate_dps) * lag.yaw;
+        let (sin, cos) = self.trig.turn(&mut s.heading_deg, s.yaw_rate_dps * dt);
         s.x += s.speed * sin * dt;
         s.z += s.speed * cos * dt;
     }
+}
+
+/// `x^e` for x in (0, 1] through `ln` and `exp`: a third of the library's `powf`, and
+/// within a few 1e-16 of it here.
+pub fn pow(x: f64, e: f64) -> f64 {
+    (e * x.ln()).exp()
+}
+
+/// tanh through one `exp`: the library's `tanh` (through `expm1`) was a sixth of a step.
+/// Agrees with it to about 1e-15 absolute, which is all the model asks.
+fn tanh(x: f64) -> f64 {
+    if x.abs() > 19.0 {
+        return x.signum();
+    }
+    let e = (2.0 * x).exp();
+    1.0 - 2.0 / (e + 1.0)
 }
 
 fn clamp_power(p: f64) -> f64 {
@@ -379,6 +551,65 @@ mod tests {
         let gain = p.yaw_gain_dps * (1.0 + p.yaw_gain_per_speed * 2.0);
         assert!((small - 2.0 * gain).abs() < 1e-3 * small.abs(), "{small}");
         assert!((p.target_yaw_dps(-2.0, 2.0) + small).abs() < 1e-12);
+    }
+
+    #[test]
+    fn carried_heading_trig_stays_exact() {
+        let mut trig = HeadingTrig::default();
+        let mut h = 359.0;
+        let mut rng = 12345u64;
+        for k in 0..20_000 {
+            // A cheap deterministic spread of turns, small and large, both ways.
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            let delta = if k % 997 == 0 { 700.0 * u } else { 3.0 * u };
+            let (s, c) = trig.turn(&mut h, delta);
+            assert!((0.0..360.0).contains(&h), "{h}");
+            let (es, ec) = h.to_radians().sin_cos();
+            assert!(
+                (s - es).abs() < 1e-13 && (c - ec).abs() < 1e-13,
+                "{k}: {s} {es}"
+            );
+        }
+        // A heading set from outside is picked up at once.
+        let mut other = 90.0;
+        let (s, _) = trig.turn(&mut other, 0.0);
+        assert!((s - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn tanh_through_exp_agrees_with_the_library() {
+        for k in -4000..=4000 {
+            let x = f64::from(k) / 100.0;
+            assert!((tanh(x) - x.tanh()).abs() < 1e-15, "{x}");
+        }
+        assert_eq!(tanh(f64::INFINITY), 1.0);
+        assert_eq!(tanh(-1e300), -1.0);
+    }
+
+    #[test]
+    fn cached_yaw_response_is_the_formula() {
+        let p = RoverParams::UNITY;
+        for diff in [-200.0, -37.0, -1.0, 0.0, 0.5, 12.0, 200.0] {
+            let y = p.yaw_response(diff);
+            for k in 0..60 {
+                let v = f64::from(k) * 0.1 - 1.0;
+                let (a, b) = (y.target_dps(v), p.target_yaw_dps(diff, v));
+                assert!((a - b).abs() < 1e-12, "{diff} {v}: {a} {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn fast_pow_agrees_with_powf() {
+        for k in 1..=1000 {
+            let x = f64::from(k) / 1000.0;
+            for e in [0.3653, 0.5, 1.0 / 0.3653, 2.0] {
+                assert!((pow(x, e) - x.powf(e)).abs() < 1e-14 * x.powf(e).max(1e-300));
+            }
+        }
     }
 
     #[test]

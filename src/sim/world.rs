@@ -239,13 +239,7 @@ impl World {
     pub fn step(&mut self, dt: f64) {
         if self.leader_started {
             let m = self.leader.step(dt);
-            let s = &mut self.rovers[0].state;
-            s.speed = m.speed;
-            s.yaw_rate_dps = m.turn_rate_dps;
-            s.heading_deg = (s.heading_deg + m.turn_rate_dps * dt).rem_euclid(360.0);
-            let h = s.heading_deg.to_radians();
-            s.x += m.speed * h.sin() * dt;
-            s.z += m.speed * h.cos() * dt;
+            self.rovers[0].drive_kinematic(m.speed, m.turn_rate_dps, dt);
         }
         let t = self.time_s;
         for r in self.rovers.iter_mut().skip(1) {
