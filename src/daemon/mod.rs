@@ -553,16 +553,19 @@ fn run_real_time(
     mut workers: Vec<Worker>,
     shutdown: &AtomicBool,
 ) -> Result<(Vec<Supervisor>, f64), DaemonError> {
+    // One sample of everything first, so that no Supervisor's first tick finds its
+    // leader's slot empty only because the threads started in some order. It runs on
+    // this thread, one worker after the other (with a message gap: 10 ms per worker), so
+    // it is stamped as the run's instant 0 and the run's clock starts after it: started
+    // before, the ticks it took would be skipped (26 of them for 256 followers at 10 ms).
+    for w in workers.iter_mut() {
+        w.sample(&StepClock { sim_s: 0.0 });
+    }
     let clock = RunClock {
         start: Instant::now(),
         time_scale: cfg.simulator.time_scale,
         period_s: cfg.control.period_s,
     };
-    // One sample of everything first, so that no Supervisor's first tick finds its
-    // leader's slot empty only because the threads started in some order.
-    for w in workers.iter_mut() {
-        w.sample(&clock);
-    }
     let stop = Arc::new(AtomicBool::new(false));
     // Threaded Supervisors sample in step; the sequential baseline ticks as the original did.
     let in_step = cfg.daemon.threading == Threading::Threaded;
