@@ -73,9 +73,15 @@ pub struct ChainCase {
     pub command_interval_p50_ms: f64,
     pub command_interval_p99_ms: f64,
     pub command_interval_max_ms: f64,
+    /// NaN (null in JSON) when the last follower was never driven by its controller: then
+    /// no command used a leader pose (see `last_controlled_pct`).
     pub leader_pose_age_p50_ms: f64,
     pub leader_pose_age_p99_ms: f64,
     pub leader_pose_age_max_ms: f64,
+    /// Share of the last follower's commands its controller computed; the rest were
+    /// stops (the watchdog's, or for lack of a pose). The sequential baseline cuts a tick
+    /// at `io_timeout_ms`, so the tail of a long chain with a gap is stopped every tick.
+    pub last_controlled_pct: f64,
     pub tick_latency_p50_ms: f64,
     pub tick_latency_p99_ms: f64,
     pub tick_latency_max_ms: f64,
@@ -250,6 +256,8 @@ fn summarize(
     peak_rss_bytes: u64,
 ) -> Option<ChainCase> {
     let last = rows.last()?;
+    // No controlled tick, no age: a 0 would read as no lag at all.
+    let age = |v: f64| if last.ticks > 0 { v } else { f64::NAN };
     let commands: u64 = rows.iter().map(|r| r.commands).sum();
     let deadline_misses: u64 = rows.iter().map(|r| r.deadline_misses).sum();
     let commands_min = rows.iter().map(|r| r.commands).min().unwrap_or(0);
@@ -263,9 +271,14 @@ fn summarize(
         command_interval_p50_ms: last.command_interval_p50_ms,
         command_interval_p99_ms: last.command_interval_p99_ms,
         command_interval_max_ms: last.command_interval_max_ms,
-        leader_pose_age_p50_ms: last.leader_pose_age_p50_ms,
-        leader_pose_age_p99_ms: last.leader_pose_age_p99_ms,
-        leader_pose_age_max_ms: last.leader_pose_age_max_ms,
+        leader_pose_age_p50_ms: age(last.leader_pose_age_p50_ms),
+        leader_pose_age_p99_ms: age(last.leader_pose_age_p99_ms),
+        leader_pose_age_max_ms: age(last.leader_pose_age_max_ms),
+        last_controlled_pct: if last.commands > 0 {
+            100.0 * last.ticks as f64 / last.commands as f64
+        } else {
+            0.0
+        },
         tick_latency_p50_ms: last.tick_latency_p50_ms,
         tick_latency_p99_ms: last.tick_latency_p99_ms,
         tick_latency_max_ms: last.tick_latency_max_ms,
@@ -476,15 +489,15 @@ pub fn targets(cases: &[ChainCase], period_ms: f64) -> Vec<Target> {
 /// The header of the cases table.
 pub fn case_header() -> String {
     format!(
-        "{:>4} {:>4} {:<10} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>6} {:>6} {:>5}\n",
+        "{:>4} {:>4} {:<10} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>6} {:>6} {:>5} {:>6}\n",
         "N", "gap", "mode", "wall s", "cmd p50", "cmd p99", "age p50", "age p99", "lat p50", "lat p99",
-        "misses", "miss %", "every", "cpu s", "rss MB", "load"
+        "misses", "miss %", "every", "cpu s", "rss MB", "load", "ctl %"
     )
 }
 
 pub fn case_line(c: &ChainCase) -> String {
     format!(
-        "{:>4} {:>4} {:<10} {:>6.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>7.2} {:>6} {:>6.2} {:>6.1} {:>5}\n",
+        "{:>4} {:>4} {:<10} {:>6.1} {:>8.1} {:>8.1} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>7.2} {:>6} {:>6.2} {:>6.1} {:>5} {:>6.1}\n",
         c.followers,
         c.gap_ms,
         c.mode,
@@ -500,7 +513,8 @@ pub fn case_line(c: &ChainCase) -> String {
         if c.every_tick { "yes" } else { "no" },
         c.cpu_s,
         c.peak_rss_mb,
-        c.load_1m.map_or("-".to_string(), |l| format!("{l:.1}"))
+        c.load_1m.map_or("-".to_string(), |l| format!("{l:.1}")),
+        c.last_controlled_pct
     )
 }
 
@@ -545,7 +559,8 @@ pub fn tail(r: &ChainReport) -> String {
         "\n{} cores; load average before {}, after {}. Times in ms; cmd = command interval, age = leader-pose age\n\
          (command sent minus leader pose sampled), lat = tick latency (own pose request to command); misses and\n\
          miss % over every follower; cpu and rss of the whole process, embedded simulator included;\n\
-         load: the machine's 1-minute load average as the case started.\n",
+         load: the machine's 1-minute load average as the case started; ctl %: share of the last\n\
+         follower's commands its controller computed (the rest were stops; its ages are NaN without any).\n",
         r.cores,
         load(r.load_before),
         load(r.load_after)
@@ -605,6 +620,7 @@ mod tests {
             leader_pose_age_p50_ms: age_p99,
             leader_pose_age_p99_ms: age_p99,
             leader_pose_age_max_ms: age_p99,
+            last_controlled_pct: 100.0,
             tick_latency_p50_ms: 1.0,
             tick_latency_p99_ms: 2.0,
             tick_latency_max_ms: 2.0,
@@ -619,6 +635,36 @@ mod tests {
             peak_rss_mb: 10.0,
             load_1m: Some(1.0),
         }
+    }
+
+    #[test]
+    fn a_last_follower_that_was_only_stopped_has_no_age() {
+        use crate::record::{GainColumns, Tally};
+        let mut row = SummaryRow::new(
+            "Follower64",
+            "Follower63",
+            &Tally::default(),
+            0.0,
+            0.0,
+            GainColumns::default(),
+        );
+        row.commands = 10;
+        let c = summarize(
+            64,
+            10.0,
+            Threading::Sequential,
+            100.0,
+            10.0,
+            &[row],
+            1.0,
+            1 << 20,
+        )
+        .unwrap();
+        assert!(c.leader_pose_age_p99_ms.is_nan());
+        assert_eq!(c.last_controlled_pct, 0.0);
+        // And JSON says so with a null, not a 0 that would read as no lag.
+        let v = serde_json::to_value(&c).unwrap();
+        assert!(v["leader_pose_age_p99_ms"].is_null(), "{v}");
     }
 
     #[test]
