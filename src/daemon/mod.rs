@@ -218,13 +218,25 @@ impl Worker {
     }
 
     /// Runs `body` on every unit in turn with the link (if any) and settles the result.
+    ///
+    /// Each unit gets the link's timeout from its own start, as the original convoy's
+    /// Supervisors did one after another: a long sequential chain is slow, never cut short.
+    /// Once one unit has timed out (a stalled simulator), the rest of the pass only has
+    /// what is left of `deadline`, so a stall costs one timeout per pass, not one per unit.
     fn each(&mut self, deadline: Instant, body: &mut UnitStep<'_>) {
+        let mut stalled = false;
         for i in 0..self.units.len() {
+            let deadline = if stalled {
+                deadline
+            } else {
+                deadline.max(self.tick_deadline())
+            };
             self.reconnect_if_due(deadline);
             if let Some(l) = self.link.as_mut() {
                 l.set_deadline(Some(deadline));
             }
             let result = body(&mut self.units[i], self.link.as_mut());
+            stalled |= matches!(result, Err(TickError::Link(LinkError::Timeout { .. })));
             let name = match &self.units[i] {
                 Unit::Observer(o) => o.name().to_string(),
                 Unit::Supervisor(s) => s.name().to_string(),
