@@ -11,7 +11,7 @@ use common::*;
 fn priming_sample_does_not_eat_the_first_ticks() {
     let dir = tempfile::tempdir().unwrap();
     // 20 followers at a 10 ms gap: priming takes about 200 ms, two periods.
-    let cfg = write(
+    let (out, _) = run_to_end(
         dir.path(),
         "gap.toml",
         &format!(
@@ -19,15 +19,6 @@ fn priming_sample_does_not_eat_the_first_ticks() {
             chain_rovers(20, None)
         ),
     );
-    let out = dir.path().join("out");
-    let o = convoy()
-        .arg("run")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for name in ["Rover", "Follower10", "Follower20"] {
         let (h, rows) = read_csv(&out.join("records").join(format!("{name}.csv")));
         let first: f64 = rows[0][col(&h, "time")].parse().unwrap();

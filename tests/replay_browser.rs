@@ -97,26 +97,13 @@ fn recorded_at(dir: &Path, rover: &str, t: f64) -> (f64, f64) {
 
 fn run_dir() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = write(
+    let (out, _) = run_to_end(
         dir.path(),
         "chain.toml",
         &format!(
             "[simulator]\nbase_port = 0\ntime_scale = 20\n[run]\nduration_s = 30\nseed = 3\n{}",
             chain_rovers(4, None)
         ),
-    );
-    let out = dir.path().join("run");
-    let o = convoy()
-        .arg("run")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "convoy run: {}",
-        String::from_utf8_lossy(&o.stderr)
     );
     (dir, out)
 }

@@ -168,7 +168,7 @@ fn report_and_replay_refuse_bad_input_with_exit_two() {
 #[test]
 fn a_run_too_short_to_record_still_exits_zero() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = write(
+    let (out, o) = run_to_end(
         dir.path(),
         "short.toml",
         &format!(
@@ -176,15 +176,6 @@ fn a_run_too_short_to_record_still_exits_zero() {
             chain_rovers(2, None)
         ),
     );
-    let out = dir.path().join("out");
-    let o = convoy()
-        .arg("run")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.join("summary.csv").is_file());
     // With any tick recorded the views are there; with none, the warning says why.
     let views = out.join("replay.html").is_file();

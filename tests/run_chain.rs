@@ -5,7 +5,7 @@ use common::*;
 
 fn run_chain(threading: &str, seconds: u32) -> (tempfile::TempDir, String) {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = write(
+    let (_, output) = run_to_end(
         dir.path(),
         "chain.toml",
         &format!(
@@ -13,21 +13,7 @@ fn run_chain(threading: &str, seconds: u32) -> (tempfile::TempDir, String) {
             chain_rovers(3, None)
         ),
     );
-    let out = dir.path().join("out");
-    let output = convoy()
-        .arg("run")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout).to_string();
-    assert!(
-        output.status.success(),
-        "exit {:?}\nstdout:\n{stdout}\nstderr:\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stderr)
-    );
     (dir, stdout)
 }
 

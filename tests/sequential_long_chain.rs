@@ -10,7 +10,7 @@ fn the_tail_of_a_long_sequential_chain_is_driven() {
     let dir = tempfile::tempdir().unwrap();
     // 3 messages of 10 ms per follower: a pass over 24 followers takes about 0.75 s, three
     // times the 250 ms link timeout set here.
-    let cfg = write(
+    let (out, _) = run_to_end(
         dir.path(),
         "seq.toml",
         &format!(
@@ -18,15 +18,6 @@ fn the_tail_of_a_long_sequential_chain_is_driven() {
             chain_rovers(24, None)
         ),
     );
-    let out = dir.path().join("out");
-    let o = convoy()
-        .arg("run")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for name in ["Rover", "Follower12", "Follower24"] {
         let (h, rows) = read_csv(&out.join("records").join(format!("{name}.csv")));
         let w = col(&h, "watchdog");

@@ -20,6 +20,29 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// Writes `config` as `dir/name`, runs `convoy run` on it with `--out dir/out` to the end,
+/// and returns that directory and the process's output; panics with stdout and stderr if
+/// the run did not exit 0.
+pub fn run_to_end(dir: &Path, name: &str, config: &str) -> (PathBuf, std::process::Output) {
+    let cfg = write(dir, name, config);
+    let out = dir.join("out");
+    let o = convoy()
+        .arg("run")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "convoy run exited {:?}\nstdout:\n{stdout}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (out, o)
+}
+
 /// A `convoy sim` child process and the address of every rover's channel.
 pub struct SimProcess {
     pub child: Child,
