@@ -183,7 +183,8 @@ pub enum Command {
 pub enum BenchCommand {
     /// Episodes per second and the real-time factor of a 60 s pair episode, on one core and on all.
     Episodes {
-        /// Config (default: the built-in pair).
+        /// Config (default: the built-in pair, once with the predictive law, once with the
+        /// seed law).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Seconds of wall time per measurement.
@@ -626,17 +627,28 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 seconds,
                 json,
             } => {
-                let cfg = match config {
-                    Some(p) => load(&p)?,
-                    None => config::default_config(),
+                // Without a config: the built-in pair with the shipped law, then the seed law.
+                let cfgs = match config {
+                    Some(p) => vec![load(&p)?],
+                    None => {
+                        let seed = config::default_config();
+                        let mut predictive = seed.clone();
+                        predictive.control.law = config::LawConfig::Predictive(
+                            crate::control::PredictiveGains::default(),
+                        );
+                        vec![predictive, seed]
+                    }
                 };
                 if !(seconds > 0.0 && seconds.is_finite()) {
                     return Err(Failure::BadInput(anyhow::anyhow!(
                         "--seconds {seconds}: must be a finite number greater than 0"
                     )));
                 }
-                let rows =
-                    tune::bench::bench_episodes(&cfg, std::time::Duration::from_secs_f64(seconds));
+                let wall = std::time::Duration::from_secs_f64(seconds);
+                let rows: Vec<_> = cfgs
+                    .iter()
+                    .flat_map(|c| tune::bench::bench_episodes(c, wall))
+                    .collect();
                 if json {
                     println!(
                         "{}",

@@ -107,12 +107,13 @@ fn values<const N: usize>(v: &[f64], request: &'static str) -> Result<[f64; N], 
     })
 }
 
-/// Speed from two successive position samples.
+/// Speed (and heading) from two successive position samples.
 #[derive(Debug, Clone, Copy, Default)]
 struct MotionEstimate {
     last: Option<(f64, f64, f64)>,
     speed: f64,
-    heading_deg: Option<f64>,
+    /// The last displacement, whose direction is the heading of motion.
+    moved: Option<(f64, f64)>,
 }
 
 impl MotionEstimate {
@@ -132,7 +133,7 @@ impl MotionEstimate {
                 if dt > 0.0 {
                     self.speed = (x - lx).hypot(z - lz) / dt;
                 }
-                self.heading_deg = Some((x - lx).atan2(z - lz).to_degrees().rem_euclid(360.0));
+                self.moved = Some((x - lx, z - lz));
                 self.last = Some((x, z, t));
                 true
             }
@@ -141,6 +142,13 @@ impl MotionEstimate {
                 false
             }
         }
+    }
+
+    /// Compass heading of the last motion, degrees; worked out only when asked for (the
+    /// Leader's), since followers have a compass.
+    fn heading_deg(&self) -> Option<f64> {
+        self.moved
+            .map(|(dx, dz)| dx.atan2(dz).to_degrees().rem_euclid(360.0))
     }
 }
 
@@ -254,7 +262,7 @@ impl LeaderObserver {
         Pose {
             x,
             z,
-            heading_deg: self.motion.heading_deg.unwrap_or(self.start_heading_deg),
+            heading_deg: self.motion.heading_deg().unwrap_or(self.start_heading_deg),
             speed: self.motion.speed,
             sampled_ns: now.ns,
             intent_accel: 0.0,

@@ -9,6 +9,8 @@ use crate::config::Config;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct EpisodeBench {
+    /// The control law the Supervisors ran (`seed` or `predictive`).
+    pub law: &'static str,
     pub followers: usize,
     pub episode_s: f64,
     pub threads: usize,
@@ -39,6 +41,7 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
         let wall_s = wall.as_secs_f64();
         let eps = episodes as f64 / wall_s;
         EpisodeBench {
+            law: cfg.control.law.name(),
             followers,
             episode_s: 60.0,
             threads,
@@ -72,12 +75,20 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
 
 pub fn table(rows: &[EpisodeBench]) -> String {
     let mut s = format!(
-        "{:<8} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12}\n",
-        "threads", "followers", "episodes", "wall s", "episodes/s", "real-time x", "us/episode"
+        "{:<11} {:<8} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12}\n",
+        "law",
+        "threads",
+        "followers",
+        "episodes",
+        "wall s",
+        "episodes/s",
+        "real-time x",
+        "us/episode"
     );
     for r in rows {
         s.push_str(&format!(
-            "{:<8} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1}\n",
+            "{:<11} {:<8} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1}\n",
+            r.law,
             r.threads,
             r.followers,
             r.episodes,

@@ -1,0 +1,33 @@
+//! `convoy bench episodes --json`: both laws of the built-in pair, one core and all cores,
+//! with figures that are consistent with each other (the speed itself is for the bench to
+//! print, not for a test to judge).
+mod common;
+
+use common::*;
+
+#[test]
+fn bench_episodes_reports_both_laws_on_one_and_all_cores() {
+    let o = convoy()
+        .args(["bench", "episodes", "--seconds", "0.3", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    let laws: Vec<&str> = rows.iter().map(|r| r["law"].as_str().unwrap()).collect();
+    assert_eq!(laws, ["predictive", "predictive", "seed", "seed"]);
+    for r in &rows {
+        let f = |k: &str| r[k].as_f64().unwrap();
+        assert!(f("episodes") >= 1.0, "{r}");
+        assert_eq!(f("followers"), 1.0);
+        // 60 s episodes: the real-time factor is 60 episodes a second, the time per
+        // episode its inverse.
+        let eps = f("episodes") / f("wall_s");
+        assert!((f("episodes_per_s") - eps).abs() < 1e-6 * eps, "{r}");
+        assert!(
+            (f("real_time_factor") - 60.0 * eps).abs() < 1e-6 * eps,
+            "{r}"
+        );
+        assert!((f("us_per_episode") * eps - 1e6).abs() < 1e-3, "{r}");
+    }
+    assert_eq!(rows[0]["threads"], 1);
+}
