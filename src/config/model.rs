@@ -651,6 +651,21 @@ impl Config {
                     )?,
                     k_a: non_negative("control.predictive.k_a", g.k_a, d.k_a)?,
                     a_filter: fraction("control.predictive.a_filter", g.a_filter, d.a_filter)?,
+                    headway_s: non_negative(
+                        "control.predictive.headway_s",
+                        g.headway_s,
+                        d.headway_s,
+                    )?,
+                    headway_v_ref: non_negative(
+                        "control.predictive.headway_v_ref",
+                        g.headway_v_ref,
+                        d.headway_v_ref,
+                    )?,
+                    headway_max: non_negative(
+                        "control.predictive.headway_max",
+                        g.headway_max,
+                        d.headway_max,
+                    )?,
                 })
             }
             Some(other) => {

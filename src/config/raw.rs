@@ -107,6 +107,9 @@ pub struct RawPredictiveGains {
     pub lookahead_s: Option<f64>,
     pub k_a: Option<f64>,
     pub a_filter: Option<f64>,
+    pub headway_s: Option<f64>,
+    pub headway_v_ref: Option<f64>,
+    pub headway_max: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -44,6 +44,14 @@ pub struct PredictiveGains {
     /// (board speeds) and for the head Leader (its tracker, fed by 4 Hz fixes).
     pub a_filter: f64,
     pub a_filter_head: f64,
+    /// Time gap of the spacing policy, s: the spacing kept is the optimal one plus
+    /// `headway_s * (own speed - headway_v_ref)`, at most `headway_max` either way. A gap
+    /// makes the chain string-stable (docs/control.md); 0 keeps a constant spacing.
+    pub headway_s: f64,
+    /// The speed at which the spacing kept is the optimal one, units/s.
+    pub headway_v_ref: f64,
+    /// Largest departure of the spacing kept from the optimal one, units.
+    pub headway_max: f64,
 }
 
 impl Default for PredictiveGains {
@@ -66,6 +74,9 @@ impl Default for PredictiveGains {
             w_intent: 1.0,
             a_filter: 1.0,
             a_filter_head: 0.3,
+            headway_s: 0.8,
+            headway_v_ref: 2.45,
+            headway_max: 0.75,
         }
     }
 }
@@ -256,7 +267,10 @@ impl PredictiveLaw {
         self.last_v_lead = Some(v_lead_los);
         let e_rate = v_lead_los - v_own_los;
         // Where the spacing will be when this command takes effect.
-        let e_pred = e + e_rate * PLANT.dead_time_s;
+        // The spacing policy: a little more room at speed, a little less when slow.
+        let gap =
+            (g.headway_s * (self.speed - g.headway_v_ref)).clamp(-g.headway_max, g.headway_max);
+        let e_pred = e - gap + e_rate * PLANT.dead_time_s;
 
         // Speed wanted along the heading; the integral stops growing while it saturates.
         let cos_b = (hs * ux + hc * uz).max(0.2);

@@ -91,6 +91,9 @@ fn predictive_field<'a>(g: &'a mut PredictiveGains, name: &str) -> Option<&'a mu
         "a_filter_head" => &mut g.a_filter_head,
         "w_intent" => &mut g.w_intent,
         "lookahead_s" => &mut g.lookahead_s,
+        "headway_s" => &mut g.headway_s,
+        "headway_v_ref" => &mut g.headway_v_ref,
+        "headway_max" => &mut g.headway_max,
         _ => return None,
     })
 }
@@ -485,6 +488,9 @@ pub fn snippet(law: &LawConfig, header: &str) -> String {
                 ("a_filter_head", g.a_filter_head),
                 ("w_intent", g.w_intent),
                 ("lookahead_s", g.lookahead_s),
+                ("headway_s", g.headway_s),
+                ("headway_v_ref", g.headway_v_ref),
+                ("headway_max", g.headway_max),
             ] {
                 s.push_str(&format!("{k} = {v}\n"));
             }

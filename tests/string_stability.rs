@@ -1,0 +1,53 @@
+//! The shipped law keeps a chain of 8 string-stable: the spacing-error RMS does not grow
+//! from one follower to the next (docs/control.md, "String stability"), and every follower
+//! stays in the band. In-process episodes, the same code `convoy eval` runs.
+use convoy::config::{self, Config, LawConfig};
+use convoy::tune::eval::{evaluate, summarize};
+use convoy::tune::Plant;
+
+fn chain_of_8(headway_s: Option<f64>) -> Config {
+    let text = std::fs::read_to_string("config/convoy.toml")
+        .unwrap()
+        .replace("followers = 4", "followers = 8");
+    let mut cfg = config::parse(&text, "config/convoy.toml").unwrap();
+    if let (Some(h), LawConfig::Predictive(g)) = (headway_s, &mut cfg.control.law) {
+        g.headway_s = h;
+    }
+    cfg
+}
+
+/// Spacing-error RMS per follower (mean over the episodes), head first.
+fn rms_down_the_chain(cfg: &Config, seeds: (u64, u64)) -> (Vec<f64>, Vec<f64>) {
+    let results = evaluate(cfg, seeds, &|_| Plant::default());
+    let e = summarize(cfg, seeds, &results, false);
+    assert_eq!(e.followers.len(), 8);
+    (
+        e.followers.iter().map(|f| f.spacing_rms.mean).collect(),
+        e.followers.iter().map(|f| f.in_band_pct.mean).collect(),
+    )
+}
+
+#[test]
+fn spacing_error_does_not_grow_down_a_chain_of_8() {
+    let (rms, in_band) = rms_down_the_chain(&chain_of_8(None), (1, 40));
+    for (i, w) in rms.windows(2).enumerate() {
+        assert!(
+            w[1] <= w[0],
+            "follower {} RMS {:.4} > follower {} RMS {:.4}: {rms:?}",
+            i + 2,
+            w[1],
+            i + 1,
+            w[0]
+        );
+    }
+    assert!(in_band.iter().all(|&p| p >= 99.0), "{in_band:?}");
+}
+
+/// The check can fail: with a constant spacing (no time gap) the same chain's RMS grows
+/// from the third follower on.
+#[test]
+fn without_the_time_gap_the_chain_is_not_string_stable() {
+    let (rms, _) = rms_down_the_chain(&chain_of_8(Some(0.0)), (1, 40));
+    let growing = rms.windows(2).filter(|w| w[1] > w[0]).count();
+    assert!(growing >= 3, "{rms:?}");
+}
