@@ -16,22 +16,33 @@ pub struct FrameView {
 /// Expresses the leader's position in the frame of a follower at (fx, fz) with compass
 /// heading `heading_deg` (degrees clockwise from +z).
 pub fn leader_in_follower_frame(fx: f64, fz: f64, heading_deg: f64, lx: f64, lz: f64) -> FrameView {
-    let h = heading_deg.to_radians();
-    let (s, c) = h.sin_cos();
-    // Rows are the follower's right and forward axes written in world coordinates.
-    let to_follower = Matrix2::new(c, -s, s, c);
-    let rel = to_follower * Vector2::new(lx - fx, lz - fz);
-    let mut theta = rel.x.atan2(rel.y);
+    leader_in_frame(fx, fz, heading_deg.to_radians().sin_cos(), lx, lz)
+}
+
+/// As [`leader_in_follower_frame`], given the sine and cosine of the follower's heading (a
+/// law that needs them several times a tick works them out once).
+pub fn leader_in_frame(fx: f64, fz: f64, sin_cos: (f64, f64), lx: f64, lz: f64) -> FrameView {
+    let (x, z, distance) = leader_offset(fx, fz, sin_cos, lx, lz);
+    let mut theta = x.atan2(z);
     // atan2 gives [-pi, pi]; the contract is (-pi, pi].
     if theta <= -std::f64::consts::PI {
         theta = std::f64::consts::PI;
     }
     FrameView {
-        x: rel.x,
-        z: rel.y,
+        x,
+        z,
         theta_rad: theta,
-        distance: rel.norm(),
+        distance,
     }
+}
+
+/// The leader's offset in the follower's frame (right, ahead) and its distance, without the
+/// bearing.
+pub fn leader_offset(fx: f64, fz: f64, (s, c): (f64, f64), lx: f64, lz: f64) -> (f64, f64, f64) {
+    // Rows are the follower's right and forward axes written in world coordinates.
+    let to_follower = Matrix2::new(c, -s, s, c);
+    let rel = to_follower * Vector2::new(lx - fx, lz - fz);
+    (rel.x, rel.y, rel.norm())
 }
 
 #[cfg(test)]

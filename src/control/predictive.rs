@@ -187,7 +187,7 @@ impl PredictiveLaw {
             return 0.0;
         }
         let db = PLANT.power_deadband;
-        v.signum() * (db + (100.0 - db) * frac.powf(1.0 / PLANT.speed_exponent))
+        v.signum() * (db + (100.0 - db) * crate::sim::rover::pow(frac, 1.0 / PLANT.speed_exponent))
     }
 
     /// The power in effect now: the one sent a dead time ago.
@@ -231,18 +231,18 @@ impl PredictiveLaw {
         let (lx, lz) = self.leader.at(t + g.lookahead_s);
 
         // Spacing on the fix as the band counts it; closing rate from both velocities.
-        let view = frame::leader_in_follower_frame(
+        let (view_x, view_z, distance) = frame::leader_offset(
             obs.follower_x,
             obs.follower_z,
-            obs.follower_heading_deg,
+            (hs, hc),
             obs.leader_x,
             obs.leader_z,
         );
-        let e = view.distance - self.optimal;
-        let (ux, uz) = if view.distance > 1e-9 {
+        let e = distance - self.optimal;
+        let (ux, uz) = if distance > 1e-9 {
             (
-                (obs.leader_x - obs.follower_x) / view.distance,
-                (obs.leader_z - obs.follower_z) / view.distance,
+                (obs.leader_x - obs.follower_x) / distance,
+                (obs.leader_z - obs.follower_z) / distance,
             )
         } else {
             (hs, hc)
@@ -297,13 +297,7 @@ impl PredictiveLaw {
         }
 
         // Heading: toward the predicted leader, yaw rate inverted through the yaw gain.
-        let pursuit = frame::leader_in_follower_frame(
-            obs.follower_x,
-            obs.follower_z,
-            obs.follower_heading_deg,
-            lx,
-            lz,
-        );
+        let pursuit = frame::leader_in_frame(obs.follower_x, obs.follower_z, (hs, hc), lx, lz);
         let theta_deg = pursuit.theta_rad.to_degrees();
         let i_theta_next =
             (self.i_theta + g.k_i_theta * theta_deg * dt).clamp(-g.i_theta_max, g.i_theta_max);
@@ -327,10 +321,10 @@ impl PredictiveLaw {
         Output {
             command,
             diag: Diagnostics {
-                leader_follower_x: view.x,
-                leader_follower_z: view.z,
+                leader_follower_x: view_x,
+                leader_follower_z: view_z,
                 theta_rad: pursuit.theta_rad,
-                distance: view.distance,
+                distance,
                 linear_error: e,
                 v_without_angle: v_des,
                 v: self.speed,
