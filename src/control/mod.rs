@@ -45,6 +45,15 @@ impl Command {
     pub const STOP: Command = Command { left: 0, right: 0 };
 }
 
+/// A wheel power as `setLRPower` takes it: clamped to [-100, 100], rounded half to even
+/// (Python's `round`, as the original controller did); NaN gives 0.
+fn to_power(x: f64) -> i32 {
+    if x.is_nan() {
+        return 0;
+    }
+    x.clamp(-100.0, 100.0).round_ties_even() as i32
+}
+
 /// The intermediate values of one step, recorded per tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Diagnostics {

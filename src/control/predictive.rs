@@ -2,7 +2,7 @@
 //! heavy momentum and dead time, reverse power to brake, and integrals that cannot wind up.
 //!
 //! See docs/control.md for the equations.
-use super::{frame, Command, Diagnostics, Observation, Output};
+use super::{frame, to_power, Command, Diagnostics, Observation, Output};
 use crate::sim::rover::RoverParams;
 
 /// The plant the law believes in: the rover model calibrated against Unity's records
@@ -332,13 +332,6 @@ impl PredictiveLaw {
             },
         }
     }
-}
-
-fn to_power(x: f64) -> i32 {
-    if x.is_nan() {
-        return 0;
-    }
-    x.clamp(-100.0, 100.0).round_ties_even() as i32
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
 //! The seed law: the original Python controller's logistic/tanh linear law and PID angular law.
-use super::{frame, Command, Diagnostics, Observation, Output};
+use super::{frame, to_power, Command, Diagnostics, Observation, Output};
 use crate::config::SeedGains;
 
 /// The original initialised its previous linear error to 1.0 (every Unity record's first
@@ -95,13 +95,6 @@ pub fn unicycle_to_wheels(v: f64, omega: f64, wheel_radius: f64, axle_length: f6
         left: to_power(2.0 * v + turn),
         right: to_power(2.0 * v - turn),
     }
-}
-
-fn to_power(x: f64) -> i32 {
-    if x.is_nan() {
-        return 0;
-    }
-    x.clamp(-100.0, 100.0).round_ties_even() as i32
 }
 
 #[cfg(test)]
