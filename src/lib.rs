@@ -26,6 +26,7 @@ pub mod daemon;
 pub mod metrics;
 pub mod record;
 pub mod sim;
+pub mod stats;
 pub mod supervisor;
 pub mod tune;
 pub mod wire;

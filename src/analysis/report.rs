@@ -9,54 +9,7 @@ use serde::Serialize;
 
 use super::run::{depths, read_records, read_summary};
 use super::AnalysisError;
-
-/// pandas' `describe()`: quartiles by linear interpolation, std with n - 1.
-///
-/// Hand-written: it is a dozen lines, and the statistics crates differ in their quantile
-/// definitions; this one matches the original report's (pandas) figures.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Describe {
-    pub count: usize,
-    pub mean: f64,
-    /// `None` for a single value, as pandas' NaN.
-    pub std: Option<f64>,
-    pub min: f64,
-    pub q25: f64,
-    pub median: f64,
-    pub q75: f64,
-    pub max: f64,
-}
-
-impl Describe {
-    /// `None` for no values.
-    pub fn of(values: &[f64]) -> Option<Describe> {
-        if values.is_empty() {
-            return None;
-        }
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        let mean = v.iter().sum::<f64>() / n as f64;
-        let std = (n > 1)
-            .then(|| (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt());
-        let q = |p: f64| {
-            let pos = p * (n - 1) as f64;
-            let lo = pos.floor() as usize;
-            let hi = (lo + 1).min(n - 1);
-            v[lo] + (pos - lo as f64) * (v[hi] - v[lo])
-        };
-        Some(Describe {
-            count: n,
-            mean,
-            std,
-            min: v[0],
-            q25: q(0.25),
-            median: q(0.5),
-            q75: q(0.75),
-            max: v[n - 1],
-        })
-    }
-}
+use crate::stats::{cell, Describe};
 
 /// One follower of one run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -258,23 +211,16 @@ pub fn from_inputs(inputs: &[PathBuf]) -> Result<Report, AnalysisError> {
     Ok(build(runs))
 }
 
-fn opt(v: Option<f64>, width: usize, prec: usize) -> String {
-    match v {
-        Some(v) => format!("{v:>width$.prec$}"),
-        None => format!("{:>width$}", "-"),
-    }
-}
-
 fn describe_row(label: &str, d: &Describe) -> String {
     format!(
         "  {label:<16} {:>5} {:>8.2} {} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}\n",
         d.count,
         d.mean,
-        opt(d.std, 8, 2),
+        cell(d.std, 8, 2),
         d.min,
-        d.q25,
-        d.median,
-        d.q75,
+        d.p25,
+        d.p50,
+        d.p75,
         d.max
     )
 }
@@ -333,25 +279,6 @@ pub fn table(r: &Report) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn describe_matches_pandas() {
-        // pandas.Series([1, 2, 3, 4, 10]).describe()
-        let d = Describe::of(&[4.0, 1.0, 10.0, 2.0, 3.0]).unwrap();
-        assert_eq!(d.count, 5);
-        assert!((d.mean - 4.0).abs() < 1e-12);
-        assert!((d.std.unwrap() - 3.5355339059327378).abs() < 1e-12);
-        assert_eq!(
-            (d.min, d.q25, d.median, d.q75, d.max),
-            (1.0, 2.0, 3.0, 4.0, 10.0)
-        );
-        // Interpolated quartiles: pandas.Series([1, 2, 3, 4]).quantile(0.25) == 1.75
-        let d = Describe::of(&[1.0, 2.0, 3.0, 4.0]).unwrap();
-        assert_eq!((d.q25, d.median, d.q75), (1.75, 2.5, 3.25));
-        let one = Describe::of(&[7.0]).unwrap();
-        assert_eq!((one.std, one.q25, one.max), (None, 7.0, 7.0));
-        assert!(Describe::of(&[]).is_none());
-    }
 
     fn f(rover: &str, leader: &str, depth: usize, rms: f64) -> FollowerFigures {
         FollowerFigures {

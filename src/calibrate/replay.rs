@@ -189,18 +189,7 @@ pub struct ErrorSummary {
     pub heading_5s_p90_deg: f64,
 }
 
-/// The q-quantile (0..1) of finite values, by linear interpolation; NaN if there are none.
-pub fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
-}
+pub use crate::stats::quantile_of as quantile;
 
 impl ErrorSummary {
     pub fn of(errors: &[StartError]) -> ErrorSummary {
@@ -228,15 +217,6 @@ mod tests {
     use super::*;
     use crate::calibrate::record::Row;
     use std::path::PathBuf;
-
-    #[test]
-    fn quantiles_interpolate_and_skip_nan() {
-        let v = [3.0, 1.0, f64::NAN, 2.0, 4.0];
-        assert_eq!(quantile(&v, 0.5), 2.5);
-        assert_eq!(quantile(&v, 0.0), 1.0);
-        assert_eq!(quantile(&v, 1.0), 4.0);
-        assert!(quantile(&[], 0.5).is_nan());
-    }
 
     #[test]
     fn heading_difference_wraps() {

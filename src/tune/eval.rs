@@ -3,8 +3,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::episode::{run_episode, EpisodeResult, Plant};
-use super::stats::Describe;
 use crate::config::Config;
+use crate::stats::{cell, Describe};
 
 /// Per follower, over all episodes.
 #[derive(Debug, Clone, Serialize)]
@@ -82,7 +82,7 @@ pub fn summarize(
                     .iter()
                     .filter(|r| r.followers.get(i).is_some_and(|f| f.too_close > 0.0))
                     .count(),
-                in_band_p5: super::stats::quantile(&sorted, 0.05),
+                in_band_p5: crate::stats::quantile(&sorted, 0.05),
             }
         })
         .collect();
@@ -126,12 +126,12 @@ pub fn table(e: &Evaluation) -> String {
         .enumerate()
         {
             s.push_str(&format!(
-                "{:<11} {:<12} {:>6} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}\n",
+                "{:<11} {:<12} {:>6} {:>7.2} {} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2}\n",
                 if i == 0 { f.rover.as_str() } else { "" },
                 name,
                 d.count,
                 d.mean,
-                d.std,
+                cell(d.std, 7, 2),
                 d.min,
                 d.p25,
                 d.p50,

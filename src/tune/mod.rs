@@ -4,6 +4,5 @@ pub mod episode;
 pub mod eval;
 pub mod perturb;
 pub mod search;
-pub mod stats;
 
 pub use episode::{run_episode, EpisodeResult, FollowerResult, Plant};
