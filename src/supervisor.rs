@@ -57,6 +57,7 @@ impl RunClock {
         self.tick_at(k)
             .saturating_duration_since(self.start)
             .as_nanos() as u64
+            + RUN_NS_ORIGIN
     }
 }
 
@@ -65,10 +66,14 @@ impl Clock for RunClock {
         let at = Instant::now();
         Stamp {
             sim_s: self.sim_time(at),
-            ns: at.saturating_duration_since(self.start).as_nanos() as u64,
+            ns: at.saturating_duration_since(self.start).as_nanos() as u64 + RUN_NS_ORIGIN,
         }
     }
 }
+
+/// `Stamp::ns` of the run's start. The priming sample, taken before the run's clock starts,
+/// is stamped 0, so it is always older than anything sampled in tick 0.
+pub const RUN_NS_ORIGIN: u64 = 1;
 
 /// Lockstep: the time is the world's, as the last `World,step` reply gave it.
 #[derive(Debug, Clone, Copy)]
@@ -223,6 +228,12 @@ impl LeaderObserver {
     /// A new connection: the simulator may have restarted, so motion starts afresh.
     pub fn reconnected(&mut self) {
         self.health.reconnects += 1;
+        self.motion = MotionEstimate::default();
+    }
+
+    /// Forgets the samples so far, so the next speed is not taken over a gap of unknown
+    /// length (the priming sample before the run's clock starts).
+    pub fn forget_motion(&mut self) {
         self.motion = MotionEstimate::default();
     }
 
@@ -448,6 +459,11 @@ impl Supervisor {
     /// A new connection was made for this Supervisor.
     pub fn reconnected(&mut self) {
         self.health.reconnects += 1;
+    }
+
+    /// As [`LeaderObserver::forget_motion`].
+    pub fn forget_motion(&mut self) {
+        self.motion = MotionEstimate::default();
     }
 
     /// Phase 1: read the follower's GPS and compass and publish its pose, so the next

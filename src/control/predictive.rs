@@ -215,7 +215,12 @@ impl PredictiveLaw {
         let h = obs.follower_heading_deg.to_radians();
         let (hs, hc) = h.sin_cos();
         match self.own {
-            None => self.own = Some((obs.follower_x, obs.follower_z)),
+            None => {
+                // A fresh start or a resume after the watchdog: the Supervisor's own speed
+                // from its last two fixes (0 at the very start) rather than standing still.
+                self.own = Some((obs.follower_x, obs.follower_z));
+                self.speed = obs.follower_speed;
+            }
             Some((px, pz)) => {
                 let (px, pz) = (px + self.speed * hs * dt, pz + self.speed * hc * dt);
                 let (rx, rz) = (obs.follower_x - px, obs.follower_z - pz);

@@ -130,6 +130,9 @@ struct Worker {
     connector: Connector,
     /// Warnings about skipped ticks get a budget, or a dead reply path logs every period.
     log_budget: LogBudget,
+    /// Set when the run is ending: a sequential pass leaves its remaining turns to the
+    /// final stop instead of taking them.
+    stop: Option<Arc<AtomicBool>>,
 }
 
 impl Worker {
@@ -140,7 +143,12 @@ impl Worker {
             link: Some(link),
             connector,
             log_budget: LogBudget::default(),
+            stop: None,
         }
+    }
+
+    fn stopping(&self) -> bool {
+        self.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst))
     }
 
     /// The instant by which this tick's exchanges must be over.
@@ -226,6 +234,10 @@ impl Worker {
     fn each(&mut self, deadline: Instant, body: &mut UnitStep<'_>) {
         let mut stalled = false;
         for i in 0..self.units.len() {
+            if self.stopping() {
+                // `finish` stops every follower; a long pass must not hold up the end.
+                break;
+            }
             let deadline = if stalled {
                 deadline
             } else {
@@ -242,6 +254,15 @@ impl Worker {
                 Unit::Supervisor(s) => s.name().to_string(),
             };
             self.settle(&name, result);
+        }
+    }
+
+    fn forget_motion(&mut self) {
+        for u in self.units.iter_mut() {
+            match u {
+                Unit::Observer(o) => o.forget_motion(),
+                Unit::Supervisor(s) => s.forget_motion(),
+            }
         }
     }
 
@@ -572,6 +593,8 @@ fn run_real_time(
     // before, the ticks it took would be skipped (26 of them for 256 followers at 10 ms).
     for w in workers.iter_mut() {
         w.sample(&StepClock { sim_s: 0.0 });
+        // The priming took an unknown time: no speed is to be taken across it.
+        w.forget_motion();
     }
     let clock = RunClock {
         start: Instant::now(),
@@ -585,6 +608,7 @@ fn run_real_time(
     let mut threads = Vec::new();
     for mut worker in workers {
         let s = Arc::clone(&stop);
+        worker.stop = Some(Arc::clone(&stop));
         let bells = Arc::clone(&bells);
         threads.push(spawn(worker.name.clone(), move || {
             tick_loop(&clock, &s, |k| {
@@ -668,7 +692,16 @@ fn run_lockstep(
         }
     };
     let t0 = t;
-    let wait = cfg.daemon.io_timeout * 8;
+    // A sequential worker takes its units' turns one after another, each within the link's
+    // timeout, so its phase can last that many timeouts.
+    let units = cfg.topology.rovers.len() as u32;
+    let wait = cfg.daemon.io_timeout
+        * 8
+        * if cfg.daemon.threading == Threading::Sequential {
+            units
+        } else {
+            1
+        };
     let result = loop {
         if shutdown.load(Ordering::SeqCst) {
             info!("signal received: stopping every rover");

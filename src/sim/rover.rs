@@ -198,7 +198,7 @@ const SMALL_TURN_RAD: f64 = 0.05;
 /// step (a few multiplications) instead of a `sin_cos` per step, which was the costliest
 /// part of a physics step. Evaluated exactly every [`HEADING_RESYNC_STEPS`] steps, after a
 /// large turn, and whenever the heading was set from outside, so the carried values never
-/// drift more than about 1e-15 from the exact ones.
+/// drift more than about 1e-14 from the exact ones.
 #[derive(Debug, Clone, Copy)]
 pub struct HeadingTrig {
     /// The heading, degrees, that `sin` and `cos` belong to (NaN: none yet).
@@ -331,6 +331,7 @@ impl DiffDrive {
         self.pending.push_back((now_s + self.params.dead_time_s, w));
     }
 
+    /// The constants this rover runs on.
     pub fn params(&self) -> &RoverParams {
         &self.params
     }
@@ -406,11 +407,13 @@ pub fn pow(x: f64, e: f64) -> f64 {
 /// tanh through one `exp`: the library's `tanh` (through `expm1`) was a sixth of a step.
 /// Agrees with it to about 1e-15 absolute, which is all the model asks.
 fn tanh(x: f64) -> f64 {
-    if x.abs() > 19.0 {
+    let a = x.abs();
+    if a > 19.0 {
         return x.signum();
     }
-    let e = (2.0 * x).exp();
-    1.0 - 2.0 / (e + 1.0)
+    // On |x|, signed after: exactly odd, as the library's.
+    let e = (2.0 * a).exp();
+    (1.0 - 2.0 / (e + 1.0)).copysign(x)
 }
 
 fn clamp_power(p: f64) -> f64 {
