@@ -1,7 +1,9 @@
 //! Where a tuning episode's time goes: the world's physics, the Supervisors' ticks, the set-up.
 //!
 //! `cargo bench --bench episode`. "world 60 s" steps the pair's World 3000 times with a
-//! command every 5 steps, as an episode does, and nothing else; "episode 60 s" is a whole
+//! command every 5 steps, as an episode does, and nothing else ("two worlds" does two of
+//! them interleaved, to see whether one step waits on its own chain of dependencies, which
+//! interleaving would hide); "episode 60 s" is a whole
 //! in-process episode (`convoy::tune::run_episode`) of each law; "episode set-up" one of
 //! 0.1 s, which is almost only the construction of the Supervisors, the board and the World.
 use std::hint::black_box;
@@ -34,6 +36,24 @@ fn benches(c: &mut Criterion) {
                 w.step(PHYSICS_STEP_S);
             }
             black_box(w.state(RoverId(1)))
+        })
+    });
+    c.bench_function("two worlds 60 s, interleaved", |b| {
+        b.iter(|| {
+            let mut w = [World::new(&cfg), World::new(&cfg)];
+            for x in w.iter_mut() {
+                x.start_leader();
+            }
+            for k in 0..3000u32 {
+                for x in w.iter_mut() {
+                    if k % 5 == 0 {
+                        let turn = f64::from(k % 40) - 20.0;
+                        x.set_power(RoverId(1), 60.0 + turn, 60.0 - turn);
+                    }
+                    x.step(PHYSICS_STEP_S);
+                }
+            }
+            black_box((w[0].state(RoverId(1)), w[1].state(RoverId(1))))
         })
     });
     for (name, law) in [
