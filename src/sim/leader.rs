@@ -1,4 +1,5 @@
 //! The Leader's seeded random drive: speeds up, slows down, turns left, right or goes straight.
+use rand::distributions::{Bernoulli, Distribution};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -22,6 +23,8 @@ pub struct LeaderDrive {
     segment_left_s: f64,
     /// Until the Leader first reaches its minimum speed it only ramps up.
     ramping: bool,
+    /// The trend-flip draw of one step, for the step length it was made for.
+    flip: Option<(f64, Bernoulli)>,
 }
 
 impl LeaderDrive {
@@ -33,6 +36,7 @@ impl LeaderDrive {
             accel: 0.0,
             segment_left_s: 0.0,
             ramping: true,
+            flip: None,
         }
     }
 
@@ -65,7 +69,7 @@ impl LeaderDrive {
 
     /// Advances the drive by `dt` seconds and returns the motion to apply.
     pub fn step(&mut self, dt: f64) -> LeaderMotion {
-        let c = self.cfg.clone();
+        let c = &self.cfg;
         if self.ramping {
             self.motion.speed += c.ramp_accel * dt;
             if self.motion.speed >= c.min_speed {
@@ -75,17 +79,28 @@ impl LeaderDrive {
             }
             return self.motion;
         }
-        let flip_p = (c.trend_flips_per_min / 60.0 * dt).min(1.0);
-        if self.rng.gen_bool(flip_p) {
+        // The same draw as `gen_bool`, with its threshold worked out once per step length.
+        let flip = match self.flip {
+            Some((for_dt, b)) if for_dt == dt => b,
+            _ => {
+                let p = c.trend_flips_per_min / 60.0 * dt;
+                let p = if p.is_nan() { 0.0 } else { p.clamp(0.0, 1.0) };
+                let b = Bernoulli::new(p).unwrap_or_else(|_| unreachable!("p is in [0, 1]"));
+                self.flip = Some((dt, b));
+                b
+            }
+        };
+        let (min_speed, max_speed) = (c.min_speed, c.max_speed);
+        if flip.sample(&mut self.rng) {
             let up = self.accel < 0.0;
             self.new_trend(up);
         }
         self.motion.speed += self.accel * dt;
-        if self.motion.speed >= c.max_speed {
-            self.motion.speed = c.max_speed;
+        if self.motion.speed >= max_speed {
+            self.motion.speed = max_speed;
             self.new_trend(false);
-        } else if self.motion.speed <= c.min_speed {
-            self.motion.speed = c.min_speed;
+        } else if self.motion.speed <= min_speed {
+            self.motion.speed = min_speed;
             self.new_trend(true);
         }
         self.segment_left_s -= dt;

@@ -134,7 +134,6 @@ impl RoverParams {
     fn yaw_response(&self, diff: f64) -> YawResponse {
         YawResponse {
             diff,
-            params: *self,
             per_limit: if self.max_yaw_dps > 0.0 {
                 self.yaw_gain_dps * diff / self.max_yaw_dps
             } else {
@@ -148,15 +147,13 @@ impl RoverParams {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct YawResponse {
     diff: f64,
-    /// The constants it was worked out for.
-    params: RoverParams,
     /// `yaw_gain * diff / max_yaw`: the tanh argument at full speed, before the speed term.
     per_limit: f64,
 }
 
 impl YawResponse {
-    fn target_dps(&self, speed: f64) -> f64 {
-        let p = &self.params;
+    /// The target at `speed` for the constants `p` it was worked out from.
+    fn target_dps(&self, p: &RoverParams, speed: f64) -> f64 {
         let v = speed.abs();
         if v < p.yaw_blend_speed || self.diff == 0.0 || p.max_yaw_dps <= 0.0 {
             // Blending toward the spin limit: the general formula.
@@ -390,7 +387,7 @@ impl DiffDrive {
             Some(y) if y.diff == diff => y,
             _ => *self.yaw.insert(p.yaw_response(diff)),
         };
-        let yaw_target = yaw.target_dps(s.speed);
+        let yaw_target = yaw.target_dps(p, s.speed);
         s.yaw_rate_dps += (yaw_target - s.yaw_rate_dps) * lag.yaw;
         let (sin, cos) = self.trig.turn(&mut s.heading_deg, s.yaw_rate_dps * dt);
         s.x += s.speed * sin * dt;
@@ -398,8 +395,8 @@ impl DiffDrive {
     }
 }
 
-/// `x^e` for x in (0, 1] through `ln` and `exp`: a third of the library's `powf`, and
-/// within a few 1e-16 of it here.
+/// `x^e` for x in (0, 1] through `ln` and `exp`: about two thirds of the library's `powf`
+/// (13 against 21 ns here), and within a few 1e-16 of it.
 pub fn pow(x: f64, e: f64) -> f64 {
     (e * x.ln()).exp()
 }
@@ -599,7 +596,7 @@ mod tests {
             let y = p.yaw_response(diff);
             for k in 0..60 {
                 let v = f64::from(k) * 0.1 - 1.0;
-                let (a, b) = (y.target_dps(v), p.target_yaw_dps(diff, v));
+                let (a, b) = (y.target_dps(&p, v), p.target_yaw_dps(diff, v));
                 assert!((a - b).abs() < 1e-12, "{diff} {v}: {a} {b}");
             }
         }
