@@ -872,6 +872,17 @@ pub fn describe(cfg: &Config) -> String {
         cfg.daemon.threading
     ));
     s.push_str(&format!(
+        "law: {}{}\n",
+        cfg.control.law.name(),
+        match &cfg.control.law {
+            config::LawConfig::Predictive(g) => format!(
+                " (time gap {} s around {} u/s, at most {} units)",
+                g.headway_s, g.headway_v_ref, g.headway_max
+            ),
+            config::LawConfig::Seed(_) => " (the original controller)".to_string(),
+        }
+    ));
+    s.push_str(&format!(
         "watchdog: stop a follower when its leader's pose is older than {} ms; replies wait at most {} ms; reconnect after {}..{} ms\n",
         cfg.daemon.stale_after_s * 1000.0,
         cfg.daemon.io_timeout.as_millis(),

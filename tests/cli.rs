@@ -5,7 +5,11 @@ use common::*;
 
 #[test]
 fn shipped_configs_check() {
-    for cfg in ["config/convoy.toml", "config/pair.toml"] {
+    for (cfg, law) in [
+        ("config/convoy.toml", "law: predictive"),
+        ("config/pair.toml", "law: predictive"),
+        ("config/seed-pair.toml", "law: seed"),
+    ] {
         let out = convoy().args(["check", cfg]).output().unwrap();
         assert!(
             out.status.success(),
@@ -14,6 +18,7 @@ fn shipped_configs_check() {
         );
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(text.contains("Rover follows Leader"), "{text}");
+        assert!(text.contains(law), "{cfg}: {text}");
     }
     let out = convoy()
         .args(["check", "config/convoy.toml"])
