@@ -144,19 +144,22 @@ fn referee_agrees_with_the_daemon_within_two_points() {
     }
     // Regression: Supervisors used to read the previous tick's leader pose about half the
     // time (every thread wakes at once), which alone put the daemon up to 5 points above
-    // the referee. A pose of this tick is at most a fraction of a period (5 ms here) old.
+    // the referee. A pose of the previous tick is at least a period (5 ms here) old; one of
+    // this tick is younger, unless the machine stalls the threads (on a machine whose two
+    // cores were both busy with other work, 90 % were still younger than 4.1 ms). So a
+    // quarter of the poses a period old or more can only be the old bug.
     for r in &rows {
         let rover = &r[col(&h, "rover")];
         let (rh, ticks) = read_csv(&out.join("records").join(format!("{rover}.csv")));
-        let mut ages: Vec<f64> = ticks
+        let ages: Vec<f64> = ticks
             .iter()
             .map(|t| t[col(&rh, "leader_pose_age_ms")].parse().unwrap())
             .collect();
-        ages.sort_by(f64::total_cmp);
-        let p90 = ages[ages.len() * 9 / 10];
+        let old = ages.iter().filter(|&&a| a >= 5.0).count() as f64 / ages.len() as f64;
         assert!(
-            p90 < 2.5,
-            "{rover}: 90 % of leader poses younger than {p90} ms"
+            old < 0.25,
+            "{rover}: {:.0} % of leader poses a period old or more",
+            old * 100.0
         );
     }
 }
