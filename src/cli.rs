@@ -254,6 +254,21 @@ fn parse_seeds(s: &str) -> Result<(u64, u64), String> {
     Ok((a, b))
 }
 
+/// Prints `value` as one pretty JSON object, or else the text `table` makes of it.
+fn print_out<T: serde::Serialize>(
+    json: bool,
+    value: &T,
+    table: impl FnOnce() -> String,
+) -> Result<(), Failure> {
+    if json {
+        let text = serde_json::to_string_pretty(value).map_err(|e| Failure::Runtime(e.into()))?;
+        println!("{text}");
+    } else {
+        print!("{}", table());
+    }
+    Ok(())
+}
+
 /// Replaces the topology with a chain of `n` followers with the default names.
 fn chain_of(cfg: &mut Config, n: usize) -> Result<(), Failure> {
     let t = config::parse(
@@ -484,14 +499,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             };
             let results = tune::eval::evaluate(&cfg, seeds, &plant);
             let e = tune::eval::summarize(&cfg, seeds, &results, perturb);
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&e).map_err(|e| Failure::Runtime(e.into()))?
-                );
-            } else {
-                print!("{}", tune::eval::table(&e));
-            }
+            print_out(json, &e, || tune::eval::table(&e))?;
             Ok(())
         }
         Command::Tune {
@@ -649,15 +657,7 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                     .iter()
                     .flat_map(|c| tune::bench::bench_episodes(c, wall))
                     .collect();
-                if json {
-                    println!(
-                        "{}",
-                        serde_json::to_string_pretty(&rows)
-                            .map_err(|e| Failure::Runtime(e.into()))?
-                    );
-                } else {
-                    print!("{}", tune::bench::table(&rows));
-                }
+                print_out(json, &rows, || tune::bench::table(&rows))?;
                 Ok(())
             }
         },
@@ -810,37 +810,16 @@ fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
             )));
         };
         let out = calibrate::leader_fit::run(&records, &leader, period);
-        if args.json {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
-            );
-        } else {
-            print!("{}", out.text());
-        }
+        print_out(args.json, &out, || out.text())?;
         return Ok(());
     }
     if args.fit {
         let out = calibrate::fit::run(&prepared, &RoverParams::FIRST_GUESS);
-        if args.json {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&out).map_err(|e| Failure::Runtime(e.into()))?
-            );
-        } else {
-            print!("{}", out.text());
-        }
+        print_out(args.json, &out, || out.text())?;
         return Ok(());
     }
     let report = calibrate::Report::build(&prepared, skipped, &RoverParams::UNITY, &leader);
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| Failure::Runtime(e.into()))?
-        );
-    } else {
-        print!("{}", report.text());
-    }
+    print_out(args.json, &report, || report.text())?;
     Ok(())
 }
 

@@ -4,7 +4,6 @@
 //! each with the rover's name, skip the tick safely, count it, and never panic.
 mod common;
 
-use std::process::Stdio;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -89,16 +88,7 @@ fn bad_replies_are_logged_counted_and_survived() {
     );
     let out = dir.path().join("out");
     let stderr_path = dir.path().join("daemon.log");
-    let mut run = convoy()
-        .env("RUST_LOG", "info")
-        .arg("run")
-        .arg(&run_cfg)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&stderr_path).unwrap())
-        .spawn()
-        .unwrap();
+    let mut run = spawn_run_logged(&run_cfg, &out, &stderr_path);
     // Every kind of mischief, then a few good ticks.
     let deadline = std::time::Instant::now() + Duration::from_secs(30);
     while done.load(Ordering::SeqCst) < MISCHIEF.len() {

@@ -3,7 +3,6 @@
 //! return, never panic, and leave complete records that show the gap.
 mod common;
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -48,16 +47,7 @@ fn kill_and_restart(threading: &str) {
     let out = dir.path().join("out");
     let stderr_path = dir.path().join("daemon.log");
     let started = Instant::now();
-    let mut run = convoy()
-        .env("RUST_LOG", "info")
-        .arg("run")
-        .arg(&run_cfg)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&stderr_path).unwrap())
-        .spawn()
-        .unwrap();
+    let mut run = spawn_run_logged(&run_cfg, &out, &stderr_path);
     let driven = |c: &[Cmd]| {
         ["Rover", "Follower2"]
             .iter()

@@ -4,7 +4,6 @@
 //! `stale_after_ms`, stay stopped, and resume from a reset controller when data returns.
 mod common;
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use common::proxy::{sim_time, Proxy};
@@ -47,16 +46,7 @@ fn a_stale_leader_stops_its_follower_within_one_period() {
     );
     let out = dir.path().join("out");
     let stderr_path = dir.path().join("daemon.log");
-    let mut run = convoy()
-        .env("RUST_LOG", "info")
-        .arg("run")
-        .arg(&run_cfg)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&stderr_path).unwrap())
-        .spawn()
-        .unwrap();
+    let mut run = spawn_run_logged(&run_cfg, &out, &stderr_path);
     let rover_driven = |n: usize| {
         move |c: &[Cmd]| {
             c.iter()

@@ -27,14 +27,22 @@ const SCALE_POSITION_1S: f64 = 0.15;
 const SCALE_HEADING_1S_DEG: f64 = 2.0;
 const SCALE_POSITION_5S: f64 = 1.0;
 
-/// A constant the fit moves, with the range it may take and its first search step.
-pub struct Knob {
+/// A constant a fit moves (of the rover model, or of the Leader's drive), with the range it
+/// may take and its first search step.
+pub struct Knob<T> {
     pub name: &'static str,
-    pub get: fn(&RoverParams) -> f64,
-    pub set: fn(&mut RoverParams, f64),
+    pub get: fn(&T) -> f64,
+    pub set: fn(&mut T, f64),
     pub lo: f64,
     pub hi: f64,
     pub step: f64,
+}
+
+/// Sets every knob of `target` from a point of the search space, clamped into its range.
+pub fn set_clamped<T>(target: &mut T, knobs: &[Knob<T>], x: &[f64]) {
+    for (k, v) in knobs.iter().zip(x) {
+        (k.set)(target, v.clamp(k.lo, k.hi));
+    }
 }
 
 macro_rules! knob {
@@ -49,9 +57,10 @@ macro_rules! knob {
         }
     };
 }
+pub(crate) use knob;
 
 /// The constants fitted (the dead time is searched separately).
-pub fn knobs() -> Vec<Knob> {
+pub fn knobs() -> Vec<Knob<RoverParams>> {
     vec![
         knob!(top_speed, 1.0, 8.0, 0.5),
         knob!(speed_exponent, 0.1, 1.5, 0.1),
@@ -174,11 +183,9 @@ pub fn nelder_mead(
 }
 
 /// Applies a point of the search space to `base`, clamping every knob into its range.
-fn apply(base: &RoverParams, knobs: &[Knob], x: &[f64]) -> RoverParams {
+fn apply(base: &RoverParams, knobs: &[Knob<RoverParams>], x: &[f64]) -> RoverParams {
     let mut p = *base;
-    for (k, v) in knobs.iter().zip(x) {
-        (k.set)(&mut p, v.clamp(k.lo, k.hi));
-    }
+    set_clamped(&mut p, knobs, x);
     p
 }
 

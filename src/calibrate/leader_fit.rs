@@ -2,7 +2,7 @@
 //! Nelder-Mead on the worst relative difference (plus the mean, to break ties).
 use std::fmt::Write;
 
-use super::fit::nelder_mead;
+use super::fit::{knob, nelder_mead, set_clamped, Knob};
 use super::leader_stats::{self, LeaderStats};
 use super::report::{compare_leaders, LeaderRow, LEADER_RUNS, LEADER_RUN_S};
 use crate::config::LeaderConfig;
@@ -12,29 +12,7 @@ use crate::config::LeaderConfig;
 pub const MAX_EVALS: usize = 600;
 pub const RESTARTS: usize = 3;
 
-struct Knob {
-    name: &'static str,
-    get: fn(&LeaderConfig) -> f64,
-    set: fn(&mut LeaderConfig, f64),
-    lo: f64,
-    hi: f64,
-    step: f64,
-}
-
-macro_rules! knob {
-    ($field:ident, $lo:expr, $hi:expr, $step:expr) => {
-        Knob {
-            name: stringify!($field),
-            get: |c| c.$field,
-            set: |c, v| c.$field = v,
-            lo: $lo,
-            hi: $hi,
-            step: $step,
-        }
-    };
-}
-
-fn knobs() -> Vec<Knob> {
+fn knobs() -> Vec<Knob<LeaderConfig>> {
     vec![
         knob!(min_speed, 0.5, 3.0, 0.2),
         knob!(max_speed, 2.0, 5.0, 0.2),
@@ -50,11 +28,9 @@ fn knobs() -> Vec<Knob> {
 }
 
 /// Keeps a candidate valid: ordered ranges, everything inside the knobs' bounds.
-fn apply(base: &LeaderConfig, knobs: &[Knob], x: &[f64]) -> LeaderConfig {
+fn apply(base: &LeaderConfig, knobs: &[Knob<LeaderConfig>], x: &[f64]) -> LeaderConfig {
     let mut c = base.clone();
-    for (k, v) in knobs.iter().zip(x) {
-        (k.set)(&mut c, v.clamp(k.lo, k.hi));
-    }
+    set_clamped(&mut c, knobs, x);
     if c.max_speed <= c.min_speed + 0.05 {
         c.max_speed = c.min_speed + 0.05;
     }

@@ -441,22 +441,7 @@ mod props {
     use proptest::prelude::*;
     use std::collections::VecDeque;
 
-    /// Hands out one chunk per read.
-    struct Chunks(VecDeque<Vec<u8>>);
-
-    impl Read for Chunks {
-        fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
-            let Some(mut chunk) = self.0.pop_front() else {
-                return Ok(0);
-            };
-            let n = chunk.len().min(out.len());
-            out[..n].copy_from_slice(&chunk[..n]);
-            if n < chunk.len() {
-                self.0.push_front(chunk.split_off(n));
-            }
-            Ok(n)
-        }
-    }
+    use crate::wire::line::chunked::Chunks;
 
     impl Wait for Chunks {
         fn wait_until(&self, _: Instant) {}

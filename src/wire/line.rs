@@ -222,6 +222,30 @@ impl<R: Read> LineReader<R> {
     }
 }
 
+/// For tests of the readers: a reader that hands out one chunk per read (split further if
+/// the read buffer is smaller), then end of file.
+#[cfg(test)]
+pub(crate) mod chunked {
+    use std::collections::VecDeque;
+    use std::io::{self, Read};
+
+    pub struct Chunks(pub VecDeque<Vec<u8>>);
+
+    impl Read for Chunks {
+        fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
+            let Some(mut chunk) = self.0.pop_front() else {
+                return Ok(0);
+            };
+            let n = chunk.len().min(out.len());
+            out[..n].copy_from_slice(&chunk[..n]);
+            if n < chunk.len() {
+                self.0.push_front(chunk.split_off(n));
+            }
+            Ok(n)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -622,22 +646,7 @@ mod props {
         out
     }
 
-    /// A reader that hands out one chunk per read (split further if the read buffer is smaller).
-    struct Chunks(VecDeque<Vec<u8>>);
-
-    impl Read for Chunks {
-        fn read(&mut self, out: &mut [u8]) -> io::Result<usize> {
-            let Some(mut chunk) = self.0.pop_front() else {
-                return Ok(0);
-            };
-            let n = chunk.len().min(out.len());
-            out[..n].copy_from_slice(&chunk[..n]);
-            if n < chunk.len() {
-                self.0.push_front(chunk.split_off(n));
-            }
-            Ok(n)
-        }
-    }
+    use super::chunked::Chunks;
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(512))]

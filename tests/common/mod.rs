@@ -43,6 +43,21 @@ pub fn run_to_end(dir: &Path, name: &str, config: &str) -> (PathBuf, std::proces
     (out, o)
 }
 
+/// Starts `convoy run CONFIG --out OUT` in the background with info-level logs going to
+/// `log` (stdout discarded): for tests that act on the daemon while it runs.
+pub fn spawn_run_logged(config: &Path, out: &Path, log: &Path) -> Child {
+    convoy()
+        .env("RUST_LOG", "info")
+        .arg("run")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap()
+}
+
 /// A `convoy sim` child process and the address of every rover's channel.
 pub struct SimProcess {
     pub child: Child,
