@@ -102,9 +102,18 @@ pub enum TickError {
         expected: usize,
         got: usize,
     },
+    #[error("reply to {request} has a value beyond +-1e9")]
+    OutOfRange { request: &'static str },
 }
 
+/// Largest magnitude a position or heading from the simulator may have: past it the
+/// differences the laws take overflow, so such a reply is a bad one.
+const MAX_REPLY_VALUE: f64 = 1e9;
+
 fn values<const N: usize>(v: &[f64], request: &'static str) -> Result<[f64; N], TickError> {
+    if v.iter().any(|x| x.abs() > MAX_REPLY_VALUE) {
+        return Err(TickError::OutOfRange { request });
+    }
     v.try_into().map_err(|_| TickError::Shape {
         request,
         expected: N,
@@ -531,13 +540,7 @@ impl Supervisor {
             });
         }
         if self.recorder.is_some() {
-            let row = match (&decision.tick, &decision.stopped) {
-                (Some(d), _) => Some(self.row(d)),
-                (None, Some(st)) => {
-                    Some(self.stopped_row(st.own, st.leader, st.now, st.age_ns, st.cause))
-                }
-                (None, None) => None,
-            };
+            let row = self.row_of(&decision);
             if let (Some(row), Some(r)) = (row, self.recorder.as_mut()) {
                 r.write(&row)?;
                 self.rows_since_flush += 1;
@@ -838,7 +841,7 @@ fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
     health.bad_replies += link.take_skipped();
     match result {
         Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,
-        Err(TickError::Shape { .. }) => health.bad_replies += 1,
+        Err(TickError::Shape { .. } | TickError::OutOfRange { .. }) => health.bad_replies += 1,
         _ => {}
     }
 }
@@ -856,6 +859,19 @@ pub fn set_power(name: &str, c: Command) -> Request {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn replies_with_absurd_values_are_bad_replies() {
+        assert!(values::<2>(&[1.0, 2.0], "GPS()").is_ok());
+        assert!(matches!(
+            values::<2>(&[1.7e308, 0.0], "GPS()"),
+            Err(TickError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            values::<1>(&[1.0, 2.0], "getCompass()"),
+            Err(TickError::Shape { .. })
+        ));
+    }
     use crate::config;
 
     /// A Supervisor for Rover (following Leader) and the board slot of its leader.

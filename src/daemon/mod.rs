@@ -43,6 +43,10 @@ pub enum DaemonError {
     Panicked(String),
     #[error("lockstep: the simulator's reply to {0} carries no time")]
     BadTime(&'static str),
+    #[error(
+        "lockstep: the simulator's time did not advance on `World,step` ({from} s, then {to} s)"
+    )]
+    TimeStood { from: f64, to: f64 },
     #[error("{0}")]
     Metrics(#[from] crate::metrics::http::MetricsError),
 }
@@ -210,7 +214,9 @@ impl Worker {
             Err(e) => e,
         };
         match e {
-            TickError::Link(LinkError::Timeout { .. }) | TickError::Shape { .. } => {
+            TickError::Link(LinkError::Timeout { .. })
+            | TickError::Shape { .. }
+            | TickError::OutOfRange { .. } => {
                 if let Some(left_out) = self.log_budget.admit(Instant::now()) {
                     warn!(rover = unit, error = %e, left_out, "tick skipped");
                 }
@@ -725,7 +731,12 @@ fn run_lockstep(
         // A lockstep run is a function of its world: one that restarted (or went away)
         // cannot be continued, so the run ends here, keeping what it recorded.
         match time_of(&mut world, &step, "step()") {
-            Ok(next) => t = next,
+            Ok(next) if next > t => t = next,
+            Ok(next) => {
+                let e = DaemonError::TimeStood { from: t, to: next };
+                error!(error = %e, "lockstep: ending the run");
+                break Err(e);
+            }
             Err(e) => {
                 error!(error = %e, "lockstep: lost the simulator; ending the run");
                 break Err(e);

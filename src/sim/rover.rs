@@ -325,7 +325,13 @@ impl DiffDrive {
             right: clamp_power(wheels.right),
             brake: wheels.brake.clamp(0.0, 100.0),
         };
-        self.pending.push_back((now_s + self.params.dead_time_s, w));
+        let due = now_s + self.params.dead_time_s;
+        // Commands of the same instant take effect together, so only the last counts: a
+        // client that floods commands between two steps queues one entry, not all of them.
+        match self.pending.back_mut() {
+            Some(last) if last.0 == due => last.1 = w,
+            _ => self.pending.push_back((due, w)),
+        }
     }
 
     /// The constants this rover runs on.
@@ -610,6 +616,19 @@ mod tests {
                 assert!((pow(x, e) - x.powf(e)).abs() < 1e-14 * x.powf(e).max(1e-300));
             }
         }
+    }
+
+    #[test]
+    fn commands_of_one_instant_queue_once() {
+        let mut r = DiffDrive::new(RoverParams::UNITY, RoverState::default());
+        for k in 0..10_000 {
+            command(&mut r, 0.0, f64::from(k % 100), 50.0);
+        }
+        command(&mut r, 0.02, 30.0, 30.0);
+        assert_eq!(r.pending.len(), 2);
+        // The last of the instant is the one in effect after the dead time.
+        run(&mut r, 0.0, RoverParams::UNITY.dead_time_s + 0.01);
+        assert_eq!(r.wheels.left, 99.0);
     }
 
     #[test]
