@@ -29,5 +29,10 @@ fn bench_episodes_reports_both_laws_on_one_and_all_cores() {
         );
         assert!((f("us_per_episode") * eps - 1e6).abs() < 1e-3, "{r}");
     }
+    // One core, then all of them, for each law.
     assert_eq!(rows[0]["threads"], 1);
+    assert_eq!(rows[2]["threads"], 1);
+    let all = rows[1]["threads"].as_u64().unwrap();
+    assert!(all >= 1);
+    assert_eq!(rows[3]["threads"].as_u64(), Some(all));
 }

@@ -15,7 +15,6 @@ use convoy::control::{Observation, SeedLaw};
 struct PyClient {
     stream: TcpStream,
     reader: BufReader<TcpStream>,
-    replies: usize,
 }
 
 impl PyClient {
@@ -26,11 +25,7 @@ impl PyClient {
             .unwrap();
         stream.set_nodelay(true).unwrap();
         let reader = BufReader::new(stream.try_clone().unwrap());
-        PyClient {
-            stream,
-            reader,
-            replies: 0,
-        }
+        PyClient { stream, reader }
     }
 
     /// One message per write, then the 10 ms pause the original always made.
@@ -65,18 +60,18 @@ impl PyClient {
             !values.is_empty() && values.iter().all(|v| v.is_finite()),
             "{line:?}"
         );
-        self.replies += 1;
         values
     }
 }
 
-/// Drives the pair for `sim_seconds` of simulated time; returns (requests, replies, Rover's path length).
+/// Drives the pair for `sim_seconds` of simulated time; returns (requests, Rover's path
+/// length). Every request is answered: `ask` waits for its reply and checks its shape.
 fn drive(
     leader: &mut PyClient,
     rover: Option<&mut PyClient>,
     time_scale: f64,
     sim_seconds: f64,
-) -> (usize, usize, f64) {
+) -> (usize, f64) {
     leader.send("ready");
     let mut confirmation = String::new();
     leader.reader.read_line(&mut confirmation).unwrap();
@@ -123,8 +118,7 @@ fn drive(
         ));
         std::thread::sleep(Duration::from_secs_f64(0.1 / time_scale));
     }
-    let replies = leader.replies + rover.map_or(0, |c| c.replies);
-    (requests, replies, path)
+    (requests, path)
 }
 
 fn pair_sim(shared: bool) -> (tempfile::TempDir, SimProcess) {
@@ -147,9 +141,8 @@ fn python_like_client_one_rover_per_port() {
     assert_ne!(sim.addrs["Leader"], sim.addrs["Rover"]);
     let mut leader = PyClient::connect(&sim.addrs["Leader"]);
     let mut rover = PyClient::connect(&sim.addrs["Rover"]);
-    let (requests, replies, path) = drive(&mut leader, Some(&mut rover), 5.0, 10.0);
+    let (requests, path) = drive(&mut leader, Some(&mut rover), 5.0, 10.0);
     assert!(requests >= 60, "only {requests} requests in 10 s simulated");
-    assert_eq!(requests, replies);
     assert!(path > 1.0, "the Rover did not move: {path}");
 }
 
@@ -158,8 +151,7 @@ fn python_like_client_everyone_on_one_port() {
     let (_dir, sim) = pair_sim(true);
     assert_eq!(sim.addrs["Leader"], sim.addrs["Rover"]);
     let mut one = PyClient::connect(&sim.addrs["Leader"]);
-    let (requests, replies, path) = drive(&mut one, None, 5.0, 10.0);
+    let (requests, path) = drive(&mut one, None, 5.0, 10.0);
     assert!(requests >= 60, "only {requests} requests in 10 s simulated");
-    assert_eq!(requests, replies);
     assert!(path > 1.0, "the Rover did not move: {path}");
 }

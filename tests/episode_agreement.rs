@@ -1,4 +1,6 @@
-//! An in-process episode and a lockstep TCP run of the same config and seed agree.
+//! An in-process episode and a lockstep TCP run of the same config and seed agree: the
+//! same ticks, the same band shares (to the 0.1 % summary.csv prints, where one tick of 600
+//! is 0.17 %), the same minimum distance and spacing RMS (to 1e-9).
 mod common;
 
 use common::*;
@@ -29,16 +31,25 @@ fn episode_matches_lockstep_tcp_run() {
         assert_eq!(rows.len(), episode.followers.len());
         for (row, f) in rows.iter().zip(&episode.followers) {
             assert_eq!(row[col(&h, "rover")], f.rover);
-            let tcp: f64 = row[col(&h, "in_band_pct")].parse().unwrap();
-            let far: f64 = row[col(&h, "too_far_pct")].parse().unwrap();
+            let num = |c: &str| -> f64 { row[col(&h, c)].parse().unwrap() };
+            let tcp = num("in_band_pct");
             let ticks: u64 = row[col(&h, "ticks")].parse().unwrap();
             assert!(
-                (tcp - 100.0 * f.in_band).abs() <= 1.0,
+                (tcp - 100.0 * f.in_band).abs() <= 0.051,
                 "seed {seed} {}: TCP {tcp} % vs episode {} %",
                 f.rover,
                 100.0 * f.in_band
             );
-            assert!((far - 100.0 * f.too_far).abs() <= 1.0);
+            assert!((num("too_far_pct") - 100.0 * f.too_far).abs() <= 0.051);
+            assert!((num("too_close_pct") - 100.0 * f.too_close).abs() <= 0.051);
+            assert!(
+                (num("min_distance") - f.min_distance).abs() < 1e-9,
+                "seed {seed} {}: min distance TCP {} vs episode {}",
+                f.rover,
+                num("min_distance"),
+                f.min_distance
+            );
+            assert!((num("spacing_rms") - f.spacing_rms).abs() < 1e-9);
             assert_eq!(ticks, f.ticks);
             eprintln!(
                 "seed {seed} {}: TCP {tcp} % episode {} %",

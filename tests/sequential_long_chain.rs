@@ -27,5 +27,8 @@ fn the_tail_of_a_long_sequential_chain_is_driven() {
             "{name}: {controlled} controlled ticks of {}",
             rows.len()
         );
+        // And it really is sequential: a pass takes several periods, so each follower gets
+        // far fewer than the 40 ticks of 4 s that threads would give it.
+        assert!(rows.len() <= 15, "{name}: {} ticks in 4 s", rows.len());
     }
 }
