@@ -240,6 +240,11 @@ pub enum MethodArg {
 }
 
 /// `A..B` (inclusive) or `N`.
+/// Longest wall time of one benchmark measurement, s (a day).
+const MAX_BENCH_S: f64 = 86_400.0;
+/// Most seeds in one range: an episode each.
+const MAX_SEEDS: u64 = 10_000_000;
+
 fn parse_seeds(s: &str) -> Result<(u64, u64), String> {
     let bad = || format!("{s:?}: expected a seed range A..B (inclusive) or one seed N");
     let (a, b) = match s.split_once("..") {
@@ -250,6 +255,9 @@ fn parse_seeds(s: &str) -> Result<(u64, u64), String> {
     let b: u64 = b.parse().map_err(|_| bad())?;
     if a > b {
         return Err(format!("{s:?}: the range is empty (A > B)"));
+    }
+    if b - a >= MAX_SEEDS {
+        return Err(format!("{s:?}: at most {MAX_SEEDS} seeds in one range"));
     }
     Ok((a, b))
 }
@@ -426,9 +434,10 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
             let mut cfg = load(&config)?;
             apply(&mut cfg, &overrides, &config)?;
             if let Some(d) = duration {
-                if !(d >= 0.0 && d.is_finite()) {
+                if !(0.0..=config::MAX_DURATION_S).contains(&d) {
                     return Err(Failure::BadInput(anyhow::anyhow!(
-                        "--duration {d}: must be a finite number, 0 or more"
+                        "--duration {d}: must be from 0 to {} (s)",
+                        config::MAX_DURATION_S
                     )));
                 }
                 cfg.run.duration_s = (d > 0.0).then_some(d);
@@ -483,9 +492,10 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 chain_of(&mut cfg, n)?;
             }
             if let Some(d) = duration {
-                if !(d > 0.0 && d.is_finite()) {
+                if !(d > 0.0 && d <= config::MAX_DURATION_S) {
                     return Err(Failure::BadInput(anyhow::anyhow!(
-                        "--duration {d}: must be a finite number greater than 0"
+                        "--duration {d}: must be greater than 0 and at most {} (s)",
+                        config::MAX_DURATION_S
                     )));
                 }
                 cfg.run.duration_s = Some(d);
@@ -596,9 +606,9 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 if let Some(c) = clients.iter().find(|c| !(1..=1024).contains(*c)) {
                     return Err(bad(format!("--clients {c}: must be from 1 to 1024")));
                 }
-                if !(seconds > 0.0 && seconds.is_finite()) {
+                if !(seconds > 0.0 && seconds <= MAX_BENCH_S) {
                     return Err(bad(format!(
-                        "--seconds {seconds}: must be a finite number greater than 0"
+                        "--seconds {seconds}: must be greater than 0 and at most {MAX_BENCH_S}"
                     )));
                 }
                 let rows = crate::bench::sim::run(&clients, seconds)
@@ -647,9 +657,9 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                         vec![predictive, seed]
                     }
                 };
-                if !(seconds > 0.0 && seconds.is_finite()) {
+                if !(seconds > 0.0 && seconds <= MAX_BENCH_S) {
                     return Err(Failure::BadInput(anyhow::anyhow!(
-                        "--seconds {seconds}: must be a finite number greater than 0"
+                        "--seconds {seconds}: must be greater than 0 and at most {MAX_BENCH_S}"
                     )));
                 }
                 let wall = std::time::Duration::from_secs_f64(seconds);
@@ -726,14 +736,14 @@ fn bench_chain(
             "--gap-ms {g}: must be a finite number, 0 or more"
         )));
     }
-    for (flag, v) in [
-        ("--duration", duration_s),
-        ("--max-sequential", max_sequential_s),
-        ("--period-ms", period_ms),
+    for (flag, v, max) in [
+        ("--duration", duration_s, MAX_BENCH_S),
+        ("--max-sequential", max_sequential_s, MAX_BENCH_S),
+        ("--period-ms", period_ms, 10_000.0),
     ] {
-        if !(v > 0.0 && v.is_finite()) {
+        if !(v > 0.0 && v <= max) {
             return Err(bad(format!(
-                "{flag} {v}: must be a finite number greater than 0"
+                "{flag} {v}: must be greater than 0 and at most {max}"
             )));
         }
     }

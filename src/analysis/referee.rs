@@ -25,6 +25,8 @@ use crate::wire::{Action, Request};
 pub const COLLISION_DISTANCE: f64 = 3.0;
 /// Highest polling rate accepted, in Hz of simulated time.
 pub const MAX_RATE_HZ: f64 = 1000.0;
+/// Lowest polling rate, Hz: slower than one poll a minute is a typo.
+pub const MIN_RATE_HZ: f64 = 0.01;
 
 #[derive(Debug, Clone)]
 pub struct RefereeOptions {
@@ -409,9 +411,9 @@ pub fn run(
     opts: &RefereeOptions,
     shutdown: &AtomicBool,
 ) -> Result<(Verdict, Scoreboard), AnalysisError> {
-    if !(opts.rate_hz > 0.0 && opts.rate_hz <= MAX_RATE_HZ) {
+    if !(opts.rate_hz >= MIN_RATE_HZ && opts.rate_hz <= MAX_RATE_HZ) {
         return Err(AnalysisError::Usage(format!(
-            "--rate {}: must be a number greater than 0 and at most {MAX_RATE_HZ}",
+            "--rate {}: must be from {MIN_RATE_HZ} to {MAX_RATE_HZ}",
             opts.rate_hz
         )));
     }

@@ -81,11 +81,13 @@ impl Table {
         self.rows[row].get(c.index).unwrap_or("").trim()
     }
 
-    /// A finite number, or an error naming the file, line, column and value.
+    /// A finite number within +-1e9, or an error naming the file, line, column and value.
+    /// Nothing a run records comes near the bound; past it the plots' ranges overflow.
     pub fn number(&self, row: usize, c: Column) -> Result<f64, AnalysisError> {
         let text = self.text(row, c);
         match text.parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(v),
+            Ok(v) if v.is_finite() && v.abs() <= 1e9 => Ok(v),
+            Ok(v) if v.is_finite() => Err(self.bad(row, c, "beyond +-1e9")),
             _ => Err(self.bad(row, c, "not a finite number")),
         }
     }
@@ -109,11 +111,13 @@ mod tests {
     fn columns_by_name_in_any_order_with_extras() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.csv");
-        std::fs::write(&p, "extra,b,a\nx,2.5,1\ny,nan,3\n").unwrap();
+        std::fs::write(&p, "extra,b,a\nx,2.5,1\ny,nan,3\nz,1.7e308,4\n").unwrap();
         let t = Table::read(&p).unwrap();
         let a = t.column("a").unwrap();
         let b = t.column("b").unwrap();
-        assert_eq!(t.len(), 2);
+        assert_eq!(t.len(), 3);
+        let huge = t.number(2, b).unwrap_err().to_string();
+        assert!(huge.contains("beyond"), "{huge}");
         assert_eq!(t.number(0, a).unwrap(), 1.0);
         assert_eq!(t.number(0, b).unwrap(), 2.5);
         let e = t.number(1, b).unwrap_err().to_string();

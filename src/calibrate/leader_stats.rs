@@ -11,6 +11,8 @@ use crate::sim::PHYSICS_STEP_S;
 
 /// The track is resampled on this grid (s) by linear interpolation between GPS fixes.
 pub const GRID_S: f64 = 0.5;
+/// Longest Leader track resampled, s.
+const MAX_TRACK_S: f64 = 86_400.0;
 /// Speed is the chord over this window (s), centred.
 pub const SPEED_WINDOW_S: f64 = 2.0;
 /// Course is the direction of the chord over this window (s), centred.
@@ -88,6 +90,11 @@ pub fn series_of(times_s: &[f64], xz: &[(f64, f64)]) -> Option<SeriesHandle> {
         seen_t
     };
     let t_end = *fix_t.last()?;
+    // A record of more than a day is not one (a corrupt time column): no grid for it.
+    let span = t_end - fix_t[0];
+    if span.is_nan() || span > MAX_TRACK_S {
+        return None;
+    }
     let mut grid = Vec::new();
     let mut j = 0;
     let mut t = fix_t[0];

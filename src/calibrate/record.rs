@@ -3,6 +3,9 @@ use std::path::{Path, PathBuf};
 
 use tracing::warn;
 
+/// Longest believable controller step, s: a record with more is broken.
+const MAX_DELTA_TIME_S: f64 = 10.0;
+
 /// Why a record cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -180,6 +183,12 @@ impl Record {
                 broken("no delta_time column and the time column does not advance".into())
             })?,
         };
+        // The controller slept a tenth of a second or so; seconds per tick are not a run.
+        if delta_time > MAX_DELTA_TIME_S {
+            return Err(broken(format!(
+                "delta_time {delta_time} s is more than {MAX_DELTA_TIME_S} s"
+            )));
+        }
         Ok(Record {
             path: path.to_path_buf(),
             name: path

@@ -352,6 +352,10 @@ pub const MIN_TIME_SCALE: f64 = 0.001;
 pub const MAX_TIME_SCALE: f64 = 1000.0;
 /// First port of the default layout: rover i listens on `DEFAULT_BASE_PORT + i`.
 pub const DEFAULT_BASE_PORT: u16 = 47800;
+/// Longest run or episode, s (a week): past it a value is a typo.
+pub const MAX_DURATION_S: f64 = 604_800.0;
+/// Shortest control period, ms: one physics step.
+pub const MIN_PERIOD_MS: f64 = 20.0;
 /// Default spacing between starting positions, as between Leader and Rover in Unity.
 const START_SPACING: f64 = 14.03;
 /// Lateral spacing between siblings of a tree at the start.
@@ -510,30 +514,85 @@ impl Config {
         let l = raw.leader.unwrap_or_default();
         let d = LeaderConfig::default();
         let leader = LeaderConfig {
-            min_speed: positive("leader.min_speed", l.min_speed, d.min_speed)?,
-            max_speed: positive("leader.max_speed", l.max_speed, d.max_speed)?,
-            min_accel: positive("leader.min_accel", l.min_accel, d.min_accel)?,
-            max_accel: positive("leader.max_accel", l.max_accel, d.max_accel)?,
-            min_turn_rate_dps: non_negative(
-                "leader.min_turn_rate_dps",
-                l.min_turn_rate_dps,
-                d.min_turn_rate_dps,
+            min_speed: at_most(
+                "leader.min_speed",
+                positive("leader.min_speed", l.min_speed, d.min_speed)?,
+                100.0,
+                " (units/s)",
             )?,
-            max_turn_rate_dps: positive(
+            max_speed: at_most(
+                "leader.max_speed",
+                positive("leader.max_speed", l.max_speed, d.max_speed)?,
+                100.0,
+                " (units/s)",
+            )?,
+            min_accel: at_most(
+                "leader.min_accel",
+                positive("leader.min_accel", l.min_accel, d.min_accel)?,
+                100.0,
+                " (units/s^2)",
+            )?,
+            max_accel: at_most(
+                "leader.max_accel",
+                positive("leader.max_accel", l.max_accel, d.max_accel)?,
+                100.0,
+                " (units/s^2)",
+            )?,
+            min_turn_rate_dps: at_most(
+                "leader.min_turn_rate_dps",
+                non_negative(
+                    "leader.min_turn_rate_dps",
+                    l.min_turn_rate_dps,
+                    d.min_turn_rate_dps,
+                )?,
+                3600.0,
+                " (deg/s)",
+            )?,
+            max_turn_rate_dps: at_most(
                 "leader.max_turn_rate_dps",
-                l.max_turn_rate_dps,
-                d.max_turn_rate_dps,
+                positive(
+                    "leader.max_turn_rate_dps",
+                    l.max_turn_rate_dps,
+                    d.max_turn_rate_dps,
+                )?,
+                3600.0,
+                " (deg/s)",
             )?,
             straight_share: fraction("leader.straight_share", l.straight_share, d.straight_share)?,
-            segment_min_s: positive("leader.segment_min_s", l.segment_min_s, d.segment_min_s)?,
-            segment_max_s: positive("leader.segment_max_s", l.segment_max_s, d.segment_max_s)?,
-            trend_flips_per_min: non_negative(
-                "leader.trend_flips_per_min",
-                l.trend_flips_per_min,
-                d.trend_flips_per_min,
+            segment_min_s: at_most(
+                "leader.segment_min_s",
+                positive("leader.segment_min_s", l.segment_min_s, d.segment_min_s)?,
+                3600.0,
+                " (s)",
             )?,
-            gps_hz: positive("leader.gps_hz", l.gps_hz, d.gps_hz)?,
-            ramp_accel: positive("leader.ramp_accel", l.ramp_accel, d.ramp_accel)?,
+            segment_max_s: at_most(
+                "leader.segment_max_s",
+                positive("leader.segment_max_s", l.segment_max_s, d.segment_max_s)?,
+                3600.0,
+                " (s)",
+            )?,
+            trend_flips_per_min: at_most(
+                "leader.trend_flips_per_min",
+                non_negative(
+                    "leader.trend_flips_per_min",
+                    l.trend_flips_per_min,
+                    d.trend_flips_per_min,
+                )?,
+                6000.0,
+                " (a minute)",
+            )?,
+            gps_hz: at_most(
+                "leader.gps_hz",
+                positive("leader.gps_hz", l.gps_hz, d.gps_hz)?,
+                1000.0,
+                " (Hz)",
+            )?,
+            ramp_accel: at_most(
+                "leader.ramp_accel",
+                positive("leader.ramp_accel", l.ramp_accel, d.ramp_accel)?,
+                100.0,
+                " (units/s^2)",
+            )?,
         };
         if leader.min_speed >= leader.max_speed {
             return Err(Invalid::new(
@@ -590,6 +649,13 @@ impl Config {
             10_000.0,
             " (ms)",
         )?;
+        if period_ms < MIN_PERIOD_MS {
+            return Err(Invalid::new(
+                "control.period_ms",
+                period_ms,
+                format!("must be at least {MIN_PERIOD_MS} (ms): one 20 ms physics step"),
+            ));
+        }
         let law = match c.law.as_deref() {
             None | Some("seed") => {
                 let g = c.seed.unwrap_or_default();
@@ -739,7 +805,12 @@ impl Config {
         };
 
         let r = raw.run.unwrap_or_default();
-        let duration = non_negative("run.duration_s", r.duration_s, 60.0)?;
+        let duration = at_most(
+            "run.duration_s",
+            non_negative("run.duration_s", r.duration_s, 60.0)?,
+            MAX_DURATION_S,
+            " (s; 0 runs until a signal)",
+        )?;
         let seed = r.seed.unwrap_or(1);
         let seed = u64::try_from(seed)
             .map_err(|_| Invalid::new("run.seed", seed, "must be a whole number, 0 or more"))?;
