@@ -242,6 +242,8 @@ pub enum MethodArg {
 /// `A..B` (inclusive) or `N`.
 /// Longest wall time of one benchmark measurement, s (a day).
 const MAX_BENCH_S: f64 = 86_400.0;
+/// Most evaluations of one tuning run (each is every seed and scenario of the workload).
+const MAX_BUDGET: usize = 1_000_000;
 /// Most seeds in one range: an episode each.
 const MAX_SEEDS: u64 = 10_000_000;
 
@@ -550,7 +552,12 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 drives: drives.clone(),
                 perturb,
             };
-            let r = tune::search::tune(&cfg, method, budget.max(1), seed, &workload, !quiet);
+            if !(1..=MAX_BUDGET).contains(&budget) {
+                return Err(Failure::BadInput(anyhow::anyhow!(
+                    "--budget {budget}: must be from 1 to {MAX_BUDGET}"
+                )));
+            }
+            let r = tune::search::tune(&cfg, method, budget, seed, &workload, !quiet);
             let held = tune::search::Workload {
                 seeds: holdout,
                 drives,
@@ -824,6 +831,15 @@ fn calibrate(args: CalibrateArgs) -> Result<(), Failure> {
         return Ok(());
     }
     if args.fit {
+        let (train, test) = calibrate::fit::split(&prepared);
+        if train.is_empty() || test.is_empty() {
+            return Err(Failure::BadInput(anyhow::anyhow!(
+                "--fit trains on odd-numbered records (a name ending in -N.csv) and checks on \
+                 the others, all with delta_time <= 0.1: {} to train on, {} to check on",
+                train.len(),
+                test.len()
+            )));
+        }
         let out = calibrate::fit::run(&prepared, &RoverParams::FIRST_GUESS);
         print_out(args.json, &out, || out.text())?;
         return Ok(());

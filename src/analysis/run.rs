@@ -86,15 +86,28 @@ pub fn read_summary(path: &Path) -> Result<Vec<SummaryEntry>, AnalysisError> {
             return Err(t.bad(r, ticks, "not a whole number of ticks"));
         }
         let name = t.text(r, rover);
-        if name.is_empty() {
-            return Err(t.bad(r, rover, "empty rover name"));
+        // The name becomes a file name (records/<rover>.csv): only what a config allows.
+        if !crate::wire::is_valid_instance(name) {
+            return Err(t.bad(
+                r,
+                rover,
+                "not a rover name (ASCII letters, digits, '_' or '-')",
+            ));
         }
+        let pct = |c| -> Result<f64, AnalysisError> {
+            let v = t.number(r, c)?;
+            if (0.0..=100.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err(t.bad(r, c, "not a percentage from 0 to 100"))
+            }
+        };
         out.push(SummaryEntry {
             rover: name.to_string(),
             leader: t.text(r, leader).to_string(),
-            in_band_pct: t.number(r, in_band)?,
-            too_far_pct: t.number(r, too_far)?,
-            too_close_pct: t.number(r, too_close)?,
+            in_band_pct: pct(in_band)?,
+            too_far_pct: pct(too_far)?,
+            too_close_pct: pct(too_close)?,
             ticks: n as u64,
             min_distance: t.number(r, min_distance)?,
         });

@@ -373,12 +373,10 @@ pub fn tune(
     match method {
         Method::Random => {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let points: Vec<Vec<f64>> = (0..remaining)
-                .map(|_| params.iter().map(|_| rng.gen::<f64>()).collect())
-                .collect();
-            // Each point's episodes already fill the cores.
-            for pt in &points {
-                evaluate(pt);
+            // One point at a time (each point's episodes already fill the cores).
+            for _ in 0..remaining {
+                let pt: Vec<f64> = params.iter().map(|_| rng.gen::<f64>()).collect();
+                evaluate(&pt);
             }
         }
         Method::Grid => {
