@@ -24,6 +24,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod metrics;
+pub mod real;
 pub mod record;
 pub mod sim;
 pub mod stats;

@@ -187,7 +187,7 @@ impl PredictiveLaw {
             return 0.0;
         }
         let db = PLANT.power_deadband;
-        v.signum() * (db + (100.0 - db) * crate::sim::rover::pow(frac, 1.0 / PLANT.speed_exponent))
+        v.signum() * (db + (100.0 - db) * crate::real::Real::pow(frac, 1.0 / PLANT.speed_exponent))
     }
 
     /// The power in effect now: the one sent a dead time ago.

@@ -1,6 +1,8 @@
 //! The follower rover's dynamics: differential drive with Unity's heavy momentum and dead time.
 use std::collections::VecDeque;
 
+use crate::real::{Mask, Real};
+
 /// Every constant of the rover model, in one place so calibration can replace them.
 ///
 /// Speed: the mean wheel power p sets a steady speed `top_speed * (|p| / 100)^speed_exponent`
@@ -109,84 +111,179 @@ impl RoverParams {
 
     /// Steady speed at mean wheel power p (signed), units/s.
     pub fn steady_speed(&self, power: f64) -> f64 {
-        let a = power.abs();
-        if a <= self.power_deadband {
-            return 0.0;
-        }
-        let frac = ((a - self.power_deadband) / (100.0 - self.power_deadband)).min(1.0);
-        power.signum() * self.top_speed * pow(frac, self.speed_exponent)
+        ParamLanes::splat(self).steady_speed(power)
     }
 
     /// Target yaw rate for a power difference at a speed, deg/s.
     pub fn target_yaw_dps(&self, diff: f64, speed: f64) -> f64 {
-        let v = speed.abs();
-        let moving = (v / self.yaw_blend_speed).min(1.0);
-        let limit = self.spin_yaw_dps + (self.max_yaw_dps - self.spin_yaw_dps) * moving;
-        let gain = self.yaw_gain_dps * (1.0 + self.yaw_gain_per_speed * v).max(0.0);
-        if limit <= 0.0 || diff == 0.0 {
-            return 0.0;
+        ParamLanes::splat(self).target_yaw_dps(diff, speed)
+    }
+}
+
+/// The constants the dynamics use, one per lane (each episode of a batch may run on a
+/// perturbed plant of its own).
+#[derive(Debug, Clone, Copy)]
+pub struct ParamLanes<R: Real = f64> {
+    top_speed: R,
+    speed_exponent: R,
+    power_deadband: R,
+    tau_up_s: R,
+    tau_down_s: R,
+    max_accel: R,
+    max_decel: R,
+    yaw_gain_dps: R,
+    yaw_gain_per_speed: R,
+    max_yaw_dps: R,
+    spin_yaw_dps: R,
+    yaw_blend_speed: R,
+    yaw_tau_s: R,
+    brake_decel: R,
+}
+
+impl<R: Real> ParamLanes<R> {
+    /// Lane i from `params[i]` (the last one repeated if there are fewer).
+    pub fn new(params: &[RoverParams]) -> Self {
+        let at = |i: usize| &params[i.min(params.len() - 1)];
+        let f = |g: fn(&RoverParams) -> f64| R::from_fn(|i| g(at(i)));
+        Self {
+            top_speed: f(|p| p.top_speed),
+            speed_exponent: f(|p| p.speed_exponent),
+            power_deadband: f(|p| p.power_deadband),
+            tau_up_s: f(|p| p.tau_up_s),
+            tau_down_s: f(|p| p.tau_down_s),
+            max_accel: f(|p| p.max_accel),
+            max_decel: f(|p| p.max_decel),
+            yaw_gain_dps: f(|p| p.yaw_gain_dps),
+            yaw_gain_per_speed: f(|p| p.yaw_gain_per_speed),
+            max_yaw_dps: f(|p| p.max_yaw_dps),
+            spin_yaw_dps: f(|p| p.spin_yaw_dps),
+            yaw_blend_speed: f(|p| p.yaw_blend_speed),
+            yaw_tau_s: f(|p| p.yaw_tau_s),
+            brake_decel: f(|p| p.brake_decel),
         }
-        limit * tanh(gain * diff / limit)
     }
 
-    /// [`RoverParams::target_yaw_dps`] for a fixed power difference, with what does not
+    /// Every lane from `p`.
+    pub fn splat(p: &RoverParams) -> Self {
+        Self::new(std::slice::from_ref(p))
+    }
+
+    /// Steady speed at mean wheel power p (signed), units/s: zero inside the dead band.
+    pub fn steady_speed(&self, power: R) -> R {
+        let one = R::splat(1.0);
+        let a = power.abs();
+        let db = self.power_deadband;
+        let frac = ((a - db) / (R::splat(100.0) - db)).min(one);
+        let v = power.signum() * self.top_speed * frac.pow(self.speed_exponent);
+        R::select(a.le(db), R::splat(0.0), v)
+    }
+
+    /// Target yaw rate for a power difference at a speed, deg/s.
+    pub fn target_yaw_dps(&self, diff: R, speed: R) -> R {
+        let (zero, one) = (R::splat(0.0), R::splat(1.0));
+        let v = speed.abs();
+        let moving = (v / self.yaw_blend_speed).min(one);
+        let limit = self.spin_yaw_dps + (self.max_yaw_dps - self.spin_yaw_dps) * moving;
+        let gain = self.yaw_gain_dps * (one + self.yaw_gain_per_speed * v).max(zero);
+        let none = limit.le(zero) | diff.eq(zero);
+        R::select(none, zero, limit * (gain * diff / limit).tanh())
+    }
+
+    /// [`ParamLanes::target_yaw_dps`] for a fixed power difference, with what does not
     /// depend on the speed worked out once: a step then costs no division.
-    fn yaw_response(&self, diff: f64) -> YawResponse {
+    fn yaw_response(&self, diff: R) -> YawResponse<R> {
+        let zero = R::splat(0.0);
         YawResponse {
             diff,
-            per_limit: if self.max_yaw_dps > 0.0 {
-                self.yaw_gain_dps * diff / self.max_yaw_dps
-            } else {
-                0.0
-            },
+            per_limit: R::select(
+                self.max_yaw_dps.gt(zero),
+                self.yaw_gain_dps * diff / self.max_yaw_dps,
+                zero,
+            ),
         }
     }
 }
 
-/// The yaw target of one power difference (see [`RoverParams::yaw_response`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct YawResponse {
-    diff: f64,
+/// The yaw target of one power difference (see [`ParamLanes::yaw_response`]).
+#[derive(Debug, Clone, Copy)]
+struct YawResponse<R: Real> {
+    diff: R,
     /// `yaw_gain * diff / max_yaw`: the tanh argument at full speed, before the speed term.
-    per_limit: f64,
+    per_limit: R,
 }
 
-impl YawResponse {
+impl<R: Real> YawResponse<R> {
     /// The target at `speed` for the constants `p` it was worked out from.
-    fn target_dps(&self, p: &RoverParams, speed: f64) -> f64 {
+    fn target_dps(&self, p: &ParamLanes<R>, speed: R) -> R {
+        let (zero, one) = (R::splat(0.0), R::splat(1.0));
         let v = speed.abs();
-        if v < p.yaw_blend_speed || self.diff == 0.0 || p.max_yaw_dps <= 0.0 {
-            // Blending toward the spin limit: the general formula.
-            return p.target_yaw_dps(self.diff, speed);
+        let slope = (one + p.yaw_gain_per_speed * v).max(zero);
+        let fast = p.max_yaw_dps * (self.per_limit * slope).tanh();
+        // Blending toward the spin limit: the general formula.
+        let general = v.lt(p.yaw_blend_speed) | self.diff.eq(zero) | p.max_yaw_dps.le(zero);
+        if general.any() {
+            R::select(general, p.target_yaw_dps(self.diff, speed), fast)
+        } else {
+            fast
         }
-        let slope = (1.0 + p.yaw_gain_per_speed * v).max(0.0);
-        p.max_yaw_dps * tanh(self.per_limit * slope)
     }
 }
 
 /// Kinematic state of a rover on the plane.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct RoverState {
-    pub x: f64,
-    pub z: f64,
+pub struct RoverState<R = f64> {
+    pub x: R,
+    pub z: R,
     /// Compass heading, degrees clockwise from +z, in [0, 360).
-    pub heading_deg: f64,
+    pub heading_deg: R,
     /// Signed speed along the heading, units/s.
-    pub speed: f64,
-    pub yaw_rate_dps: f64,
+    pub speed: R,
+    pub yaw_rate_dps: R,
+}
+
+impl<R: Real> RoverState<R> {
+    /// Lane i from `states[i]`.
+    pub fn lanes(states: &[RoverState]) -> Self {
+        let at = |i: usize| &states[i.min(states.len() - 1)];
+        Self {
+            x: R::from_fn(|i| at(i).x),
+            z: R::from_fn(|i| at(i).z),
+            heading_deg: R::from_fn(|i| at(i).heading_deg),
+            speed: R::from_fn(|i| at(i).speed),
+            yaw_rate_dps: R::from_fn(|i| at(i).yaw_rate_dps),
+        }
+    }
+
+    /// Lane i alone.
+    pub fn lane(&self, i: usize) -> RoverState {
+        RoverState {
+            x: self.x.lane(i),
+            z: self.z.lane(i),
+            heading_deg: self.heading_deg.lane(i),
+            speed: self.speed.lane(i),
+            yaw_rate_dps: self.yaw_rate_dps.lane(i),
+        }
+    }
 }
 
 /// Wheel powers in effect after the dead time.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Wheels {
-    pub left: f64,
-    pub right: f64,
+pub struct Wheels<R = f64> {
+    pub left: R,
+    pub right: R,
     /// `break` strength 0..100, cleared by the next power command.
-    pub brake: f64,
+    pub brake: R,
+}
+
+impl<R: Real> Wheels<R> {
+    /// Every lane the same as `o`'s.
+    fn same(&self, o: &Self) -> bool {
+        (self.left.eq(o.left) & self.right.eq(o.right) & self.brake.eq(o.brake)).all()
+    }
 }
 
 /// Steps between exact `sin_cos` evaluations of a heading carried by small rotations.
-const HEADING_RESYNC_STEPS: u32 = 50;
+const HEADING_RESYNC_STEPS: f64 = 50.0;
 
 /// Largest turn in one step, radians, that a small rotation carries (beyond it: `sin_cos`).
 const SMALL_TURN_RAD: f64 = 0.05;
@@ -195,76 +292,79 @@ const SMALL_TURN_RAD: f64 = 0.05;
 /// step (a few multiplications) instead of a `sin_cos` per step, which was the costliest
 /// part of a physics step. Evaluated exactly every [`HEADING_RESYNC_STEPS`] steps, after a
 /// large turn, and whenever the heading was set from outside, so the carried values never
-/// drift more than about 1e-14 from the exact ones.
+/// drift more than about 1e-14 from the exact ones. Each lane decides for itself.
 #[derive(Debug, Clone, Copy)]
-pub struct HeadingTrig {
+pub struct HeadingTrig<R: Real = f64> {
     /// The heading, degrees, that `sin` and `cos` belong to (NaN: none yet).
-    for_deg: f64,
-    sin: f64,
-    cos: f64,
-    carried: u32,
+    for_deg: R,
+    sin: R,
+    cos: R,
+    /// Steps carried since the last exact evaluation.
+    carried: R,
 }
 
-impl Default for HeadingTrig {
+impl<R: Real> Default for HeadingTrig<R> {
     fn default() -> Self {
         Self {
-            for_deg: f64::NAN,
-            sin: 0.0,
-            cos: 1.0,
-            carried: 0,
+            for_deg: R::splat(f64::NAN),
+            sin: R::splat(0.0),
+            cos: R::splat(1.0),
+            carried: R::splat(0.0),
         }
     }
 }
 
-impl HeadingTrig {
+impl<R: Real> HeadingTrig<R> {
     /// Turns `heading_deg` by `delta_deg`, wrapped into [0, 360), and returns the sine and
     /// cosine of the new heading.
-    pub fn turn(&mut self, heading_deg: &mut f64, delta_deg: f64) -> (f64, f64) {
-        let known = self.for_deg == *heading_deg;
+    pub fn turn(&mut self, heading_deg: &mut R, delta_deg: R) -> (R, R) {
+        let (zero, full) = (R::splat(0.0), R::splat(360.0));
+        let known = self.for_deg.eq(*heading_deg);
         let mut h = *heading_deg + delta_deg;
-        if !(0.0..360.0).contains(&h) {
-            h = h.rem_euclid(360.0);
+        let inside = h.ge(zero) & h.lt(full);
+        if !inside.all() {
+            h = R::select(inside, h, R::from_fn(|i| h.lane(i).rem_euclid(360.0)));
         }
         *heading_deg = h;
         let d = delta_deg.to_radians();
-        if known && self.carried < HEADING_RESYNC_STEPS && d.abs() <= SMALL_TURN_RAD {
-            // Taylor series to d^7 (sin) and d^8 (cos): exact to double precision here.
-            // Multiplications by reciprocals, not divisions: a division costs ten of them.
-            const S3: f64 = 1.0 / 6.0;
-            const S5: f64 = 1.0 / 120.0;
-            const S7: f64 = 1.0 / 5040.0;
-            const C4: f64 = 1.0 / 24.0;
-            const C6: f64 = 1.0 / 720.0;
-            const C8: f64 = 1.0 / 40320.0;
-            let d2 = d * d;
-            let sd = d * (1.0 - d2 * (S3 - d2 * (S5 - d2 * S7)));
-            let cd = 1.0 - d2 * (0.5 - d2 * (C4 - d2 * (C6 - d2 * C8)));
-            let (s, c) = (self.sin, self.cos);
-            self.sin = s * cd + c * sd;
-            self.cos = c * cd - s * sd;
-            self.carried += 1;
-        } else {
-            (self.sin, self.cos) = h.to_radians().sin_cos();
-            self.carried = 0;
+        let carry = known
+            & self.carried.lt(R::splat(HEADING_RESYNC_STEPS))
+            & d.abs().le(R::splat(SMALL_TURN_RAD));
+        // Taylor series to d^7 (sin) and d^8 (cos): exact to double precision here.
+        // Multiplications by reciprocals, not divisions: a division costs ten of them.
+        let c = |v: f64| R::splat(v);
+        let d2 = d * d;
+        let sd = d * (c(1.0) - d2 * (c(1.0 / 6.0) - d2 * (c(1.0 / 120.0) - d2 * c(1.0 / 5040.0))));
+        let cd = c(1.0)
+            - d2 * (c(0.5) - d2 * (c(1.0 / 24.0) - d2 * (c(1.0 / 720.0) - d2 * c(1.0 / 40320.0))));
+        let (s, co) = (self.sin, self.cos);
+        let (mut sin, mut cos) = (s * cd + co * sd, co * cd - s * sd);
+        if !carry.all() {
+            let (es, ec) = h.to_radians().sin_cos();
+            sin = R::select(carry, sin, es);
+            cos = R::select(carry, cos, ec);
         }
+        self.sin = sin;
+        self.cos = cos;
+        self.carried = R::select(carry, self.carried + c(1.0), zero);
         self.for_deg = h;
-        (self.sin, self.cos)
+        (sin, cos)
     }
 }
 
 /// The lag factors `1 - exp(-dt / tau)` of one step, cached: two `exp` per step were the
 /// next costliest part of it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct LagFactors {
+#[derive(Debug, Clone, Copy)]
+struct LagFactors<R: Real> {
     dt: f64,
-    up: f64,
-    down: f64,
-    yaw: f64,
+    up: R,
+    down: R,
+    yaw: R,
 }
 
-impl LagFactors {
-    fn new(p: &RoverParams, dt: f64) -> Self {
-        let f = |tau: f64| 1.0 - (-dt / tau).exp();
+impl<R: Real> LagFactors<R> {
+    fn new(p: &ParamLanes<R>, dt: f64) -> Self {
+        let f = |tau: R| R::splat(1.0) - (-R::splat(dt) / tau).exp();
         Self {
             dt,
             up: f(p.tau_up_s),
@@ -275,32 +375,52 @@ impl LagFactors {
 }
 
 /// A differential-drive rover: commands wait out the dead time, then drive the dynamics.
+/// On [`crate::real::Lanes`] it is four rovers, one per episode, commanded at the same
+/// instants.
 #[derive(Debug, Clone)]
-pub struct DiffDrive {
-    /// Private so that the caches below stay true to it.
+pub struct DiffDrive<R: Real = f64> {
+    /// Lane 0's constants, as given. Private so that the caches below stay true to them.
     params: RoverParams,
-    pub state: RoverState,
-    pub wheels: Wheels,
-    /// Commands in arrival order with the simulated time they take effect.
-    pending: VecDeque<(f64, Wheels)>,
-    /// Steady speed of `wheels`, cached because the power curve costs a `powf`.
-    target_speed: f64,
+    lanes: ParamLanes<R>,
+    dead_time_s: R,
+    pub state: RoverState<R>,
+    pub wheels: Wheels<R>,
+    /// Commands in arrival order: when they arrived, and when they take effect in each lane
+    /// (lanes may have dead times of their own).
+    pending: VecDeque<(f64, R, Wheels<R>)>,
+    /// Steady speed of `wheels`, cached because the power curve costs a `ln` and an `exp`.
+    target_speed: R,
     /// The wheels `target_speed` was computed for.
-    target_for: Wheels,
-    lag: Option<LagFactors>,
-    yaw: Option<YawResponse>,
-    trig: HeadingTrig,
+    target_for: Wheels<R>,
+    lag: Option<LagFactors<R>>,
+    yaw: Option<YawResponse<R>>,
+    trig: HeadingTrig<R>,
 }
 
 impl DiffDrive {
     pub fn new(params: RoverParams, state: RoverState) -> Self {
+        Self::with_lanes(&[params], state)
+    }
+}
+
+impl<R: Real> DiffDrive<R> {
+    /// A rover per lane, lane i on `params[i]` (the last one repeated if there are fewer).
+    pub fn with_lanes(params: &[RoverParams], state: RoverState<R>) -> Self {
+        let zero = R::splat(0.0);
+        let none = Wheels {
+            left: zero,
+            right: zero,
+            brake: zero,
+        };
         Self {
-            params,
+            params: params[0],
+            lanes: ParamLanes::new(params),
+            dead_time_s: R::from_fn(|i| params[i.min(params.len() - 1)].dead_time_s),
             state,
-            wheels: Wheels::default(),
+            wheels: none,
             pending: VecDeque::new(),
-            target_speed: 0.0,
-            target_for: Wheels::default(),
+            target_speed: zero,
+            target_for: none,
             lag: None,
             yaw: None,
             trig: HeadingTrig::default(),
@@ -309,7 +429,8 @@ impl DiffDrive {
 
     /// Moves the rover as the Leader's drive asks: `speed` along the heading, turning at
     /// `turn_rate_dps`, for `dt` seconds (no dynamics, no wheels).
-    pub fn drive_kinematic(&mut self, speed: f64, turn_rate_dps: f64, dt: f64) {
+    pub fn drive_kinematic(&mut self, speed: R, turn_rate_dps: R, dt: f64) {
+        let dt = R::splat(dt);
         let s = &mut self.state;
         s.speed = speed;
         s.yaw_rate_dps = turn_rate_dps;
@@ -319,112 +440,105 @@ impl DiffDrive {
     }
 
     /// Queues wheel powers (clamped to [-100, 100]) that arrived at simulated time `now_s`.
-    pub fn command(&mut self, now_s: f64, wheels: Wheels) {
+    pub fn command(&mut self, now_s: f64, wheels: Wheels<R>) {
         let w = Wheels {
             left: clamp_power(wheels.left),
             right: clamp_power(wheels.right),
-            brake: wheels.brake.clamp(0.0, 100.0),
+            brake: wheels.brake.clamp(R::splat(0.0), R::splat(100.0)),
         };
-        let due = now_s + self.params.dead_time_s;
         // Commands of the same instant take effect together, so only the last counts: a
         // client that floods commands between two steps queues one entry, not all of them.
         match self.pending.back_mut() {
-            Some(last) if last.0 == due => last.1 = w,
-            _ => self.pending.push_back((due, w)),
+            Some(last) if last.0 == now_s => last.2 = w,
+            _ => {
+                let due = R::splat(now_s) + self.dead_time_s;
+                self.pending.push_back((now_s, due, w));
+            }
         }
     }
 
-    /// The constants this rover runs on.
+    /// The constants this rover runs on (lane 0's).
     pub fn params(&self) -> &RoverParams {
         &self.params
     }
 
     /// The powers last commanded, including any not yet in effect.
-    pub fn last_commanded(&self) -> Wheels {
-        self.pending.back().map(|(_, w)| *w).unwrap_or(self.wheels)
+    pub fn last_commanded(&self) -> Wheels<R> {
+        self.pending.back().map(|(_, _, w)| *w).unwrap_or(self.wheels)
     }
 
     /// Steady speed at equal power p.
-    pub fn steady_speed(&self, power: f64) -> f64 {
-        self.params.steady_speed(power)
+    pub fn steady_speed(&self, power: R) -> R {
+        self.lanes.steady_speed(power)
     }
 
     /// Advances the rover from `now_s` by `dt` seconds.
     pub fn step(&mut self, now_s: f64, dt: f64) {
-        while let Some(&(t, w)) = self.pending.front() {
-            if t > now_s + 1e-9 {
+        // Each lane takes, in order, the commands due by now; a command leaves the queue
+        // once every lane has taken it.
+        let now = R::splat(now_s + 1e-9);
+        let mut taken = 0;
+        for (k, &(_, due, w)) in self.pending.iter().enumerate() {
+            let m = due.le(now);
+            if !m.any() {
                 break;
             }
-            self.wheels = w;
-            self.pending.pop_front();
+            self.wheels = Wheels {
+                left: R::select(m, w.left, self.wheels.left),
+                right: R::select(m, w.right, self.wheels.right),
+                brake: R::select(m, w.brake, self.wheels.brake),
+            };
+            if m.all() && taken == k {
+                taken = k + 1;
+            }
         }
-        if self.wheels != self.target_for {
+        self.pending.drain(..taken);
+        let p = &self.lanes;
+        if !self.wheels.same(&self.target_for) {
             self.target_for = self.wheels;
-            self.target_speed = self
-                .params
-                .steady_speed((self.wheels.left + self.wheels.right) / 2.0);
+            self.target_speed =
+                p.steady_speed((self.wheels.left + self.wheels.right) / R::splat(2.0));
         }
-        let p = &self.params;
         let lag = match self.lag {
             Some(l) if l.dt == dt => l,
             _ => *self.lag.insert(LagFactors::new(p, dt)),
         };
+        let zero = R::splat(0.0);
+        let dt_r = R::splat(dt);
         let s = &mut self.state;
         let target = self.target_speed;
-        let speeding_up = target.abs() > s.speed.abs() && target * s.speed >= 0.0;
-        let (k, cap) = if speeding_up {
-            (lag.up, p.max_accel)
-        } else {
-            (lag.down, p.max_decel)
-        };
+        let speeding_up = target.abs().gt(s.speed.abs()) & (target * s.speed).ge(zero);
+        let k = R::select(speeding_up, lag.up, lag.down);
+        let cap = R::select(speeding_up, p.max_accel, p.max_decel) * dt_r;
         let dv = (target - s.speed) * k;
-        let cap = cap * dt;
         s.speed += dv.clamp(-cap, cap);
-        if self.wheels.brake > 0.0 {
-            let dv = p.brake_decel * self.wheels.brake / 100.0 * dt;
-            s.speed = if s.speed.abs() <= dv {
-                0.0
-            } else {
-                s.speed - dv * s.speed.signum()
-            };
+        let braking = self.wheels.brake.gt(zero);
+        if braking.any() {
+            let dv = p.brake_decel * self.wheels.brake / R::splat(100.0) * dt_r;
+            let braked = R::select(
+                s.speed.abs().le(dv),
+                zero,
+                s.speed - dv * s.speed.signum(),
+            );
+            s.speed = R::select(braking, braked, s.speed);
         }
         let diff = self.wheels.left - self.wheels.right;
         let yaw = match self.yaw {
-            Some(y) if y.diff == diff => y,
+            Some(y) if y.diff.eq(diff).all() => y,
             _ => *self.yaw.insert(p.yaw_response(diff)),
         };
         let yaw_target = yaw.target_dps(p, s.speed);
         s.yaw_rate_dps += (yaw_target - s.yaw_rate_dps) * lag.yaw;
-        let (sin, cos) = self.trig.turn(&mut s.heading_deg, s.yaw_rate_dps * dt);
-        s.x += s.speed * sin * dt;
-        s.z += s.speed * cos * dt;
+        let (sin, cos) = self.trig.turn(&mut s.heading_deg, s.yaw_rate_dps * dt_r);
+        s.x += s.speed * sin * dt_r;
+        s.z += s.speed * cos * dt_r;
     }
 }
 
-/// `x^e` for x in (0, 1] through `ln` and `exp`: about two thirds of the library's `powf`
-/// (13 against 21 ns here), and within a few 1e-16 of it.
-pub fn pow(x: f64, e: f64) -> f64 {
-    (e * x.ln()).exp()
-}
-
-/// tanh through one `exp`: the library's `tanh` (through `expm1`) was a sixth of a step.
-/// Agrees with it to about 1e-15 absolute, which is all the model asks.
-fn tanh(x: f64) -> f64 {
-    let a = x.abs();
-    if a > 19.0 {
-        return x.signum();
-    }
-    // On |x|, signed after: exactly odd, as the library's.
-    let e = (2.0 * a).exp();
-    (1.0 - 2.0 / (e + 1.0)).copysign(x)
-}
-
-fn clamp_power(p: f64) -> f64 {
-    if p.is_finite() {
-        p.clamp(-100.0, 100.0)
-    } else {
-        0.0
-    }
+/// Clamped to [-100, 100]; a power that is not finite is 0.
+fn clamp_power<R: Real>(p: R) -> R {
+    let finite = (p - p).eq(R::splat(0.0));
+    R::select(finite, p.clamp(R::splat(-100.0), R::splat(100.0)), R::splat(0.0))
 }
 
 #[cfg(test)]
@@ -586,34 +700,14 @@ mod tests {
     }
 
     #[test]
-    fn tanh_through_exp_agrees_with_the_library() {
-        for k in -4000..=4000 {
-            let x = f64::from(k) / 100.0;
-            assert!((tanh(x) - x.tanh()).abs() < 1e-15, "{x}");
-        }
-        assert_eq!(tanh(f64::INFINITY), 1.0);
-        assert_eq!(tanh(-1e300), -1.0);
-    }
-
-    #[test]
     fn cached_yaw_response_is_the_formula() {
-        let p = RoverParams::UNITY;
+        let p = ParamLanes::splat(&RoverParams::UNITY);
         for diff in [-200.0, -37.0, -1.0, 0.0, 0.5, 12.0, 200.0] {
             let y = p.yaw_response(diff);
             for k in 0..60 {
                 let v = f64::from(k) * 0.1 - 1.0;
                 let (a, b) = (y.target_dps(&p, v), p.target_yaw_dps(diff, v));
                 assert!((a - b).abs() < 1e-12, "{diff} {v}: {a} {b}");
-            }
-        }
-    }
-
-    #[test]
-    fn fast_pow_agrees_with_powf() {
-        for k in 1..=1000 {
-            let x = f64::from(k) / 1000.0;
-            for e in [0.3653, 0.5, 1.0 / 0.3653, 2.0] {
-                assert!((pow(x, e) - x.powf(e)).abs() < 1e-14 * x.powf(e).max(1e-300));
             }
         }
     }

@@ -7,6 +7,7 @@ use super::leader::{LeaderDrive, LeaderMotion};
 use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
 use super::script::ScriptDrive;
 use crate::config::{Config, RoverId};
+use crate::real::Real;
 
 /// Fixed physics step of the Unity simulation, s.
 pub const PHYSICS_STEP_S: f64 = 0.02;
@@ -27,37 +28,45 @@ impl Drive {
     }
 }
 
+/// The simulated world. On [`crate::real::Lanes`] it is four worlds with one topology,
+/// one clock and one command schedule, each with its own seed, plant and GPS noise: four
+/// tuning episodes stepped at once.
 #[derive(Debug, Clone)]
-pub struct World {
+pub struct World<R: Real = f64> {
     time_s: f64,
     names: Vec<String>,
     parent: Vec<Option<RoverId>>,
     /// Index 0 is the Leader, driven kinematically by `leader`; the rest are followers.
-    rovers: Vec<DiffDrive>,
-    leader: Drive,
+    rovers: Vec<DiffDrive<R>>,
+    /// One drive per lane.
+    leader: Vec<Drive>,
     leader_started: bool,
     /// The Leader's GPS only refreshes at `gps_hz`, as in Unity.
-    leader_gps: (f64, f64),
+    leader_gps: (R, R),
     gps_period_s: f64,
     next_gps_s: f64,
     /// Optional GPS noise, for robustness episodes: fixes are drawn once per physics step
     /// (followers) or per refresh (the Leader), so repeated reads agree.
-    noise: Option<GpsNoise>,
+    noise: Option<GpsNoise<R>>,
 }
 
 #[derive(Debug, Clone)]
-struct GpsNoise {
-    rng: ChaCha8Rng,
+struct GpsNoise<R> {
+    /// One per lane.
+    rngs: Vec<ChaCha8Rng>,
     normal: Normal<f64>,
-    fixes: Vec<(f64, f64)>,
+    fixes: Vec<(R, R)>,
 }
 
-impl GpsNoise {
-    fn draw(&mut self, x: f64, z: f64) -> (f64, f64) {
-        (
-            x + self.normal.sample(&mut self.rng),
-            z + self.normal.sample(&mut self.rng),
-        )
+impl<R: Real> GpsNoise<R> {
+    fn draw(&mut self, x: R, z: R) -> (R, R) {
+        let mut dx = [0.0; 8];
+        let mut dz = [0.0; 8];
+        for (i, rng) in self.rngs.iter_mut().enumerate() {
+            dx[i] = self.normal.sample(rng);
+            dz[i] = self.normal.sample(rng);
+        }
+        (x + R::from_fn(|i| dx[i]), z + R::from_fn(|i| dz[i]))
     }
 }
 
@@ -67,35 +76,50 @@ impl World {
     }
 
     pub fn with_params(cfg: &Config, params: RoverParams) -> World {
+        World::lanes(std::slice::from_ref(cfg), &[params])
+    }
+}
+
+impl<R: Real> World<R> {
+    /// Lane i from `cfgs[i]` on `params[i]` (the last of either repeated if there are fewer
+    /// than lanes). The configs must share a topology, a Leader config and a scenario, as
+    /// configs that differ only in `run.seed` do; each lane's Leader drive is seeded from its
+    /// config.
+    pub fn lanes(cfgs: &[Config], params: &[RoverParams]) -> World<R> {
+        let cfg = &cfgs[0];
         let topo = &cfg.topology;
-        let rovers: Vec<DiffDrive> = topo
+        let lane_params: Vec<RoverParams> =
+            (0..R::LANES).map(|i| params[i.min(params.len() - 1)]).collect();
+        let rovers: Vec<DiffDrive<R>> = topo
             .rovers
             .iter()
             .map(|r| {
-                DiffDrive::new(
-                    params,
-                    RoverState {
-                        x: r.start.x,
-                        z: r.start.z,
-                        heading_deg: r.start.heading_deg,
-                        ..RoverState::default()
-                    },
-                )
+                let start = RoverState {
+                    x: r.start.x,
+                    z: r.start.z,
+                    heading_deg: r.start.heading_deg,
+                    ..RoverState::default()
+                };
+                DiffDrive::with_lanes(&lane_params, RoverState::lanes(&[start]))
             })
             .collect();
         let lead = rovers[0].state;
+        let leader = (0..R::LANES)
+            .map(|i| {
+                let c = &cfgs[i.min(cfgs.len() - 1)];
+                let rng = ChaCha8Rng::seed_from_u64(c.run.seed);
+                match &c.scenario {
+                    None => Drive::Random(LeaderDrive::new(c.leader.clone(), rng)),
+                    Some(s) => Drive::Script(ScriptDrive::new(s.clone(), c.leader.clone(), rng)),
+                }
+            })
+            .collect();
         World {
             time_s: 0.0,
             names: topo.rovers.iter().map(|r| r.name.clone()).collect(),
             parent: topo.rovers.iter().map(|r| r.follows).collect(),
             rovers,
-            leader: {
-                let rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
-                match &cfg.scenario {
-                    None => Drive::Random(LeaderDrive::new(cfg.leader.clone(), rng)),
-                    Some(s) => Drive::Script(ScriptDrive::new(s.clone(), cfg.leader.clone(), rng)),
-                }
-            },
+            leader,
             leader_started: false,
             leader_gps: (lead.x, lead.z),
             gps_period_s: 1.0 / cfg.leader.gps_hz,
@@ -105,14 +129,19 @@ impl World {
     }
 
     /// Adds Gaussian noise of standard deviation `sd` to every GPS fix, seeded apart from
-    /// the Leader's drive. `sd <= 0` or non-finite turns it off.
-    pub fn set_gps_noise(&mut self, sd: f64, seed: u64) {
+    /// the Leader's drive (lane i from `seeds[i]`). `sd <= 0` or non-finite turns it off.
+    pub fn set_gps_noise(&mut self, sd: f64, seeds: &[u64]) {
         self.noise = Normal::new(0.0, sd)
             .ok()
             .filter(|_| sd > 0.0 && sd.is_finite())
             .map(|normal| {
                 let mut n = GpsNoise {
-                    rng: ChaCha8Rng::seed_from_u64(seed ^ 0x6a09_e667_f3bc_c908),
+                    rngs: (0..R::LANES)
+                        .map(|i| {
+                            let seed = seeds[i.min(seeds.len() - 1)];
+                            ChaCha8Rng::seed_from_u64(seed ^ 0x6a09_e667_f3bc_c908)
+                        })
+                        .collect(),
                     normal,
                     fixes: Vec::with_capacity(self.rovers.len()),
                 };
@@ -157,12 +186,12 @@ impl World {
     }
 
     /// True state of a rover (for tests and the referee's ground truth).
-    pub fn state(&self, id: RoverId) -> RoverState {
+    pub fn state(&self, id: RoverId) -> RoverState<R> {
         self.rovers[id.0].state
     }
 
     /// GPS as the simulation reports it: the Leader's lags at its refresh rate.
-    pub fn gps(&self, id: RoverId) -> (f64, f64) {
+    pub fn gps(&self, id: RoverId) -> (R, R) {
         if let Some(n) = &self.noise {
             return n.fixes[id.0];
         }
@@ -174,23 +203,24 @@ impl World {
         }
     }
 
-    pub fn compass(&self, id: RoverId) -> f64 {
+    pub fn compass(&self, id: RoverId) -> R {
         self.rovers[id.0].state.heading_deg
     }
 
     /// Distance from a rover to the one it follows; for the Leader, to its first follower.
-    pub fn distance(&self, id: RoverId) -> Option<f64> {
+    pub fn distance(&self, id: RoverId) -> Option<R> {
         let other = match self.parent[id.0] {
             Some(p) => p,
             None => RoverId(self.parent.iter().position(|p| *p == Some(id))?),
         };
         let a = self.rovers[id.0].state;
         let b = self.rovers[other.0].state;
-        Some((a.x - b.x).hypot(a.z - b.z))
+        let (dx, dz) = (a.x - b.x, a.z - b.z);
+        Some((dx * dx + dz * dz).sqrt())
     }
 
     /// Wheel powers for a follower; the Leader drives itself and ignores them.
-    pub fn set_power(&mut self, id: RoverId, left: f64, right: f64) {
+    pub fn set_power(&mut self, id: RoverId, left: R, right: R) {
         if id.0 == 0 {
             return;
         }
@@ -200,18 +230,18 @@ impl World {
             Wheels {
                 left,
                 right,
-                brake: 0.0,
+                brake: R::splat(0.0),
             },
         );
     }
 
     /// `setForwardPower(p)`: both wheels at p.
-    pub fn set_forward_power(&mut self, id: RoverId, power: f64) {
+    pub fn set_forward_power(&mut self, id: RoverId, power: R) {
         self.set_power(id, power, power);
     }
 
     /// `incrementPower(p)`: both wheels p more than last commanded.
-    pub fn increment_power(&mut self, id: RoverId, delta: f64) {
+    pub fn increment_power(&mut self, id: RoverId, delta: R) {
         if id.0 == 0 {
             return;
         }
@@ -219,18 +249,20 @@ impl World {
         self.set_power(id, w.left + delta, w.right + delta);
     }
 
-    /// `break(x)`: cut power and brake with strength x (0..100).
-    pub fn brake(&mut self, id: RoverId, strength: f64) {
+    /// `break(x)`: cut power and brake with strength x (0..100); NaN brakes not at all.
+    pub fn brake(&mut self, id: RoverId, strength: R) {
         if id.0 == 0 {
             return;
         }
         let t = self.time_s;
+        let zero = R::splat(0.0);
+        let finite = (strength - strength).eq(zero);
         self.rovers[id.0].command(
             t,
             Wheels {
-                left: 0.0,
-                right: 0.0,
-                brake: if strength.is_finite() { strength } else { 0.0 },
+                left: zero,
+                right: zero,
+                brake: R::select(finite, strength, zero),
             },
         );
     }
@@ -238,8 +270,17 @@ impl World {
     /// Advances the world by one physics step of `dt` seconds.
     pub fn step(&mut self, dt: f64) {
         if self.leader_started {
-            let m = self.leader.step(dt);
-            self.rovers[0].drive_kinematic(m.speed, m.turn_rate_dps, dt);
+            let mut speed = [0.0; 8];
+            let mut turn = [0.0; 8];
+            for (i, d) in self.leader.iter_mut().enumerate() {
+                let m = d.step(dt);
+                (speed[i], turn[i]) = (m.speed, m.turn_rate_dps);
+            }
+            self.rovers[0].drive_kinematic(
+                R::from_fn(|i| speed[i]),
+                R::from_fn(|i| turn[i]),
+                dt,
+            );
         }
         let t = self.time_s;
         for r in self.rovers.iter_mut().skip(1) {
@@ -306,7 +347,7 @@ mod tests {
     fn gps_noise_is_seeded_and_stable_between_steps() {
         let cfg = config::default_config();
         let mut w = World::new(&cfg);
-        w.set_gps_noise(0.1, 3);
+        w.set_gps_noise(0.1, &[3]);
         w.start_leader();
         w.step(PHYSICS_STEP_S);
         let a = w.gps(RoverId(1));

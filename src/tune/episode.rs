@@ -62,7 +62,7 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
         None => World::new(cfg),
     };
     if plant.gps_noise_sd > 0.0 {
-        world.set_gps_noise(plant.gps_noise_sd, cfg.run.seed);
+        world.set_gps_noise(plant.gps_noise_sd, &[cfg.run.seed]);
     }
     world.start_leader();
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;

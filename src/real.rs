@@ -1,0 +1,390 @@
+//! Numbers that are one value or four: the physics and the predictive law are written once
+//! over [`Real`], run on `f64` by the simulator and the daemon, and on [`Lanes`] (four
+//! episodes side by side in SIMD registers) by the tuner.
+//!
+//! Every operation gives the same bits on `f64` as on each lane of [`Lanes`], so an
+//! episode run four at a time is the episode run alone: `+ - * /` and `sqrt` are IEEE
+//! operations in both, and everything else (`exp`, `ln`, `sin_cos`, `atan2`, `min`, `max`,
+//! rounding) runs on `f64` as lane 0 of the same SIMD code. Branches on values are written
+//! as selects ([`Real::select`]), so no lane's result depends on another lane's.
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign};
+
+use wide::{f64x4, CmpEq, CmpGe, CmpGt, CmpLe, CmpLt};
+
+/// Four `f64` lanes, one episode each.
+pub type Lanes = f64x4;
+
+/// Degrees per radian, as `f64::to_degrees` has it.
+const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
+/// Radians per degree, as `f64::to_radians` has it.
+const RAD_PER_DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// A lane-wise boolean: `bool` for `f64`, a SIMD mask for [`Lanes`].
+pub trait Mask: Copy + BitAnd<Output = Self> + BitOr<Output = Self> + Not<Output = Self> {
+    /// True when any lane is set.
+    fn any(self) -> bool;
+    /// True when every lane is set.
+    fn all(self) -> bool;
+}
+
+impl Mask for bool {
+    fn any(self) -> bool {
+        self
+    }
+    fn all(self) -> bool {
+        self
+    }
+}
+
+/// A mask of [`Lanes`]: all ones or all zeros per lane.
+#[derive(Debug, Clone, Copy)]
+pub struct LaneMask(f64x4);
+
+impl BitAnd for LaneMask {
+    type Output = Self;
+    fn bitand(self, o: Self) -> Self {
+        LaneMask(self.0 & o.0)
+    }
+}
+impl BitOr for LaneMask {
+    type Output = Self;
+    fn bitor(self, o: Self) -> Self {
+        LaneMask(self.0 | o.0)
+    }
+}
+impl Not for LaneMask {
+    type Output = Self;
+    fn not(self) -> Self {
+        LaneMask(!self.0)
+    }
+}
+impl Mask for LaneMask {
+    fn any(self) -> bool {
+        self.0.any()
+    }
+    fn all(self) -> bool {
+        self.0.all()
+    }
+}
+
+/// What the physics and the laws need of a number.
+pub trait Real:
+    Copy
+    + Debug
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+{
+    type Mask: Mask;
+    /// How many values this is (at most 8).
+    const LANES: usize;
+
+    fn splat(v: f64) -> Self;
+    /// Lane `i` from `f(i)`.
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self;
+    /// Lane `i` (0 for `f64`).
+    fn lane(self, i: usize) -> f64;
+
+    fn lt(self, o: Self) -> Self::Mask;
+    fn le(self, o: Self) -> Self::Mask;
+    fn gt(self, o: Self) -> Self::Mask;
+    fn ge(self, o: Self) -> Self::Mask;
+    fn eq(self, o: Self) -> Self::Mask;
+    fn is_nan(self) -> Self::Mask;
+    /// `a` where `m` is set, `b` elsewhere.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+
+    fn abs(self) -> Self;
+    fn sqrt(self) -> Self;
+    fn floor(self) -> Self;
+    /// Round half to even.
+    fn round_ties_even(self) -> Self;
+    /// The lesser, or the other when one is NaN.
+    fn min(self, o: Self) -> Self;
+    /// The greater, or the other when one is NaN.
+    fn max(self, o: Self) -> Self;
+    fn exp(self) -> Self;
+    fn ln(self) -> Self;
+    fn sin_cos(self) -> (Self, Self);
+    /// `atan2(self, x)`.
+    fn atan2(self, x: Self) -> Self;
+    /// The magnitude of `self` with the sign of `sign`.
+    fn copysign(self, sign: Self) -> Self;
+
+    /// `self.max(lo).min(hi)`, as `f64::clamp` for lo <= hi and no NaN.
+    fn clamp(self, lo: Self, hi: Self) -> Self {
+        self.max(lo).min(hi)
+    }
+    fn to_radians(self) -> Self {
+        self * Self::splat(RAD_PER_DEG)
+    }
+    fn to_degrees(self) -> Self {
+        self * Self::splat(DEG_PER_RAD)
+    }
+    /// -1, 0 (for 0 and NaN) or 1... as `f64::signum` but 0 at 0: only for nonzero use.
+    fn signum(self) -> Self {
+        Self::splat(1.0).copysign(self)
+    }
+    /// tanh through one `exp`, exactly odd; |x| > 19 gives +-1.
+    fn tanh(self) -> Self {
+        let a = self.abs();
+        let e = (a + a).exp();
+        let t = Self::splat(1.0) - Self::splat(2.0) / (e + Self::splat(1.0));
+        Self::select(a.gt(Self::splat(19.0)), Self::splat(1.0), t).copysign(self)
+    }
+    /// `x^e` for x in (0, 1] through `ln` and `exp`.
+    fn pow(self, e: Self) -> Self {
+        (e * self.ln()).exp()
+    }
+}
+
+impl Real for f64x4 {
+    type Mask = LaneMask;
+    const LANES: usize = 4;
+
+    fn splat(v: f64) -> Self {
+        f64x4::splat(v)
+    }
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        f64x4::new([f(0), f(1), f(2), f(3)])
+    }
+    fn lane(self, i: usize) -> f64 {
+        self.as_array_ref()[i]
+    }
+    fn lt(self, o: Self) -> LaneMask {
+        LaneMask(self.cmp_lt(o))
+    }
+    fn le(self, o: Self) -> LaneMask {
+        LaneMask(self.cmp_le(o))
+    }
+    fn gt(self, o: Self) -> LaneMask {
+        LaneMask(self.cmp_gt(o))
+    }
+    fn ge(self, o: Self) -> LaneMask {
+        LaneMask(self.cmp_ge(o))
+    }
+    fn eq(self, o: Self) -> LaneMask {
+        LaneMask(self.cmp_eq(o))
+    }
+    fn is_nan(self) -> LaneMask {
+        LaneMask(f64x4::is_nan(self))
+    }
+    fn select(m: LaneMask, a: Self, b: Self) -> Self {
+        m.0.blend(a, b)
+    }
+    fn abs(self) -> Self {
+        f64x4::abs(self)
+    }
+    fn sqrt(self) -> Self {
+        f64x4::sqrt(self)
+    }
+    fn floor(self) -> Self {
+        f64x4::floor(self)
+    }
+    fn round_ties_even(self) -> Self {
+        f64x4::round(self)
+    }
+    fn min(self, o: Self) -> Self {
+        f64x4::min(self, o)
+    }
+    fn max(self, o: Self) -> Self {
+        f64x4::max(self, o)
+    }
+    fn exp(self) -> Self {
+        f64x4::exp(self)
+    }
+    fn ln(self) -> Self {
+        // wide's ln is good to about 1e-13; one Newton step on exp(y) = x makes it a few ulp.
+        let y = f64x4::ln(self);
+        let refined = y + (self * f64x4::exp(-y) - f64x4::ONE);
+        // Keep ln's own answer where the step cannot help (0, infinities, NaN).
+        refined.is_finite().blend(refined, y)
+    }
+    fn sin_cos(self) -> (Self, Self) {
+        f64x4::sin_cos(self)
+    }
+    fn atan2(self, x: Self) -> Self {
+        f64x4::atan2(self, x)
+    }
+    fn copysign(self, sign: Self) -> Self {
+        f64x4::copysign(self, sign)
+    }
+}
+
+/// Lane 0 of the SIMD operation on `v` splat.
+fn via(v: f64, op: impl Fn(f64x4) -> f64x4) -> f64 {
+    op(f64x4::splat(v)).as_array_ref()[0]
+}
+
+impl Real for f64 {
+    type Mask = bool;
+    const LANES: usize = 1;
+
+    fn splat(v: f64) -> Self {
+        v
+    }
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        f(0)
+    }
+    fn lane(self, _: usize) -> f64 {
+        self
+    }
+    fn lt(self, o: Self) -> bool {
+        self < o
+    }
+    fn le(self, o: Self) -> bool {
+        self <= o
+    }
+    fn gt(self, o: Self) -> bool {
+        self > o
+    }
+    fn ge(self, o: Self) -> bool {
+        self >= o
+    }
+    fn eq(self, o: Self) -> bool {
+        self == o
+    }
+    fn is_nan(self) -> bool {
+        f64::is_nan(self)
+    }
+    fn select(m: bool, a: Self, b: Self) -> Self {
+        if m {
+            a
+        } else {
+            b
+        }
+    }
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    fn floor(self) -> Self {
+        f64::floor(self)
+    }
+    fn round_ties_even(self) -> Self {
+        via(self, f64x4::round)
+    }
+    fn min(self, o: Self) -> Self {
+        f64x4::min(f64x4::splat(self), f64x4::splat(o)).as_array_ref()[0]
+    }
+    fn max(self, o: Self) -> Self {
+        f64x4::max(f64x4::splat(self), f64x4::splat(o)).as_array_ref()[0]
+    }
+    fn exp(self) -> Self {
+        via(self, f64x4::exp)
+    }
+    fn ln(self) -> Self {
+        via(self, Real::ln)
+    }
+    fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = f64x4::splat(self).sin_cos();
+        (s.as_array_ref()[0], c.as_array_ref()[0])
+    }
+    fn atan2(self, x: Self) -> Self {
+        f64x4::atan2(f64x4::splat(self), f64x4::splat(x)).as_array_ref()[0]
+    }
+    fn copysign(self, sign: Self) -> Self {
+        f64::copysign(self, sign)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Every operation on four lanes gives, lane by lane, the bits it gives on one `f64`.
+    #[test]
+    fn lanes_agree_with_scalars_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let specials = [0.0, -0.0, 1.0, -1.0, 19.5, -19.5, 1e-300, 359.999, 360.0, 2.5];
+        for k in 0..20_000 {
+            let pick = |rng: &mut ChaCha8Rng| {
+                if k % 10 == 0 {
+                    specials[rng.gen_range(0..specials.len())]
+                } else {
+                    rng.gen_range(-400.0..400.0) * 10f64.powi(rng.gen_range(-3..2))
+                }
+            };
+            let a: [f64; 4] = std::array::from_fn(|_| pick(&mut rng));
+            let b: [f64; 4] = std::array::from_fn(|_| pick(&mut rng));
+            let (la, lb) = (Lanes::from_fn(|i| a[i]), Lanes::from_fn(|i| b[i]));
+            type Op = (&'static str, fn(f64, f64) -> f64, fn(Lanes, Lanes) -> Lanes);
+            let ops: [Op; 14] = [
+                ("exp", |x, _| Real::exp(Real::min(x, 700.0)), |x, _| {
+                    Real::exp(Real::min(x, Lanes::splat(700.0)))
+                }),
+                ("ln", |x, _| Real::ln(x.abs()), |x, _| Real::ln(Real::abs(x))),
+                ("sin", |x, _| Real::sin_cos(x).0, |x, _| Real::sin_cos(x).0),
+                ("cos", |x, _| Real::sin_cos(x).1, |x, _| Real::sin_cos(x).1),
+                ("atan2", Real::atan2, Real::atan2),
+                ("tanh", |x, _| Real::tanh(x), |x, _| Real::tanh(x)),
+                ("pow", |x, y| Real::pow(x.abs(), y), |x, y| {
+                    Real::pow(Real::abs(x), y)
+                }),
+                ("min", Real::min, Real::min),
+                ("max", Real::max, Real::max),
+                ("clamp", |x, y| Real::clamp(x, -y.abs(), y.abs()), |x, y| {
+                    Real::clamp(x, -Real::abs(y), Real::abs(y))
+                }),
+                ("round", |x, _| Real::round_ties_even(x), |x, _| {
+                    Real::round_ties_even(x)
+                }),
+                ("sqrt", |x, _| Real::sqrt(x.abs()), |x, _| Real::sqrt(Real::abs(x))),
+                ("select", |x, y| f64::select(x.lt(y), x, y), |x, y| {
+                    Lanes::select(x.lt(y), x, y)
+                }),
+                ("copysign", Real::copysign, Real::copysign),
+            ];
+            for (name, one, four) in ops {
+                let got = four(la, lb);
+                for i in 0..4 {
+                    let want = one(a[i], b[i]);
+                    assert!(
+                        got.lane(i).to_bits() == want.to_bits()
+                            || (got.lane(i).is_nan() && want.is_nan()),
+                        "{name}({}, {}): lane {} vs scalar {}",
+                        a[i],
+                        b[i],
+                        got.lane(i),
+                        want
+                    );
+                }
+            }
+        }
+    }
+
+    /// The SIMD functions are as accurate as the model needs: a few ulp of the library's.
+    #[test]
+    fn functions_are_close_to_the_library() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        for _ in 0..20_000 {
+            let x: f64 = rng.gen_range(-20.0..20.0);
+            let y: f64 = rng.gen_range(-20.0..20.0);
+            let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-300);
+            assert!(rel(Real::exp(x), x.exp()) < 2e-15, "exp {x}: {}", Real::exp(x));
+            let l = x.abs().ln();
+            assert!((Real::ln(x.abs()) - l).abs() < 2e-15 * l.abs().max(1.0), "ln {x}: {} vs {l}", Real::ln(x.abs()));
+            assert!((Real::tanh(x) - x.tanh()).abs() < 2e-15, "tanh {x}");
+            let (s, c) = Real::sin_cos(x);
+            assert!((s - x.sin()).abs() < 2e-15 && (c - x.cos()).abs() < 2e-15, "sin_cos {x}");
+            assert!((Real::atan2(x, y) - x.atan2(y)).abs() < 2e-15, "atan2 {x} {y}");
+        }
+        assert_eq!(Real::tanh(-0.0f64).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(Real::tanh(30.0f64), 1.0);
+        assert_eq!(Real::round_ties_even(2.5f64), 2.0);
+        assert_eq!(Real::round_ties_even(-3.5f64), -4.0);
+    }
+}
