@@ -15,6 +15,7 @@ use crate::control::{Command, Controller, Diagnostics, Observation};
 use crate::daemon::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
 use crate::record::{GainColumns, Health, RecordError, Recorder, SummaryRow, Tally, TickRow};
+use crate::real::Real;
 use crate::wire::{Action, Request};
 
 /// One instant of a run, as every thread of the run counts it.
@@ -121,48 +122,74 @@ fn values<const N: usize>(v: &[f64], request: &'static str) -> Result<[f64; N], 
     })
 }
 
-/// Speed (and heading) from two successive position samples.
-#[derive(Debug, Clone, Copy, Default)]
-struct MotionEstimate {
-    last: Option<(f64, f64, f64)>,
-    speed: f64,
-    /// The last displacement, whose direction is the heading of motion.
-    moved: Option<(f64, f64)>,
+/// Speed (and heading) from two successive position samples; on lanes, of four episodes'
+/// rovers sampled at the same instants.
+#[derive(Debug, Clone, Copy)]
+pub struct MotionEstimate<R: Real = f64> {
+    /// A first sample has come.
+    started: bool,
+    /// The last sample that moved: x, z, time.
+    last: (R, R, R),
+    pub speed: R,
+    /// The last displacement, whose direction is the heading of motion, and in which lanes
+    /// there has been one.
+    moved: (R, R),
+    has_moved: R::Mask,
+}
+
+impl<R: Real> Default for MotionEstimate<R> {
+    fn default() -> Self {
+        let zero = R::splat(0.0);
+        Self {
+            started: false,
+            last: (zero, zero, zero),
+            speed: zero,
+            moved: (zero, zero),
+            has_moved: zero.lt(zero),
+        }
+    }
+}
+
+impl<R: Real> MotionEstimate<R> {
+    /// Feeds a sample at simulated time `t`.
+    pub fn update(&mut self, x: R, z: R, t: f64) {
+        let t = R::splat(t);
+        if !self.started {
+            self.started = true;
+            self.last = (x, z, t);
+            return;
+        }
+        let (lx, lz, lt) = self.last;
+        let dt = t - lt;
+        let zero = R::splat(0.0);
+        let same = x.eq(lx) & z.eq(lz);
+        // The Leader's GPS repeats between 4 Hz refreshes: keep the last estimate, but a
+        // rover that has not moved for a second has stopped.
+        let speed = R::select(same & dt.gt(R::splat(1.0)), zero, self.speed);
+        let moved = !same;
+        let (dx, dz) = (x - lx, z - lz);
+        let fresh = (dx * dx + dz * dz).sqrt() / dt;
+        self.speed = R::select(moved & dt.gt(zero), fresh, speed);
+        self.moved = (
+            R::select(moved, dx, self.moved.0),
+            R::select(moved, dz, self.moved.1),
+        );
+        self.has_moved = self.has_moved | moved;
+        self.last = (
+            R::select(moved, x, lx),
+            R::select(moved, z, lz),
+            R::select(moved, t, lt),
+        );
+    }
 }
 
 impl MotionEstimate {
-    /// Feeds a sample at simulated time `t`; returns true when the position moved.
-    fn update(&mut self, x: f64, z: f64, t: f64) -> bool {
-        match self.last {
-            Some((lx, lz, lt)) if (x, z) == (lx, lz) => {
-                // The Leader's GPS repeats between 4 Hz refreshes: keep the last estimate,
-                // but a rover that has not moved for a second has stopped.
-                if t - lt > 1.0 {
-                    self.speed = 0.0;
-                }
-                false
-            }
-            Some((lx, lz, lt)) => {
-                let dt = t - lt;
-                if dt > 0.0 {
-                    self.speed = (x - lx).hypot(z - lz) / dt;
-                }
-                self.moved = Some((x - lx, z - lz));
-                self.last = Some((x, z, t));
-                true
-            }
-            None => {
-                self.last = Some((x, z, t));
-                false
-            }
-        }
-    }
-
     /// Compass heading of the last motion, degrees; worked out only when asked for (the
     /// Leader's), since followers have a compass.
     fn heading_deg(&self) -> Option<f64> {
-        self.moved
-            .map(|(dx, dz)| dx.atan2(dz).to_degrees().rem_euclid(360.0))
+        let (dx, dz) = self.moved;
+        self.has_moved
+            .then(|| dx.atan2(dz).to_degrees().rem_euclid(360.0))
     }
 }
 

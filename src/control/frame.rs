@@ -1,48 +1,66 @@
 //! The frame transform of the original controller: world (x east, z north) to follower frame.
 use nalgebra::{Matrix2, Vector2};
 
+use crate::real::Real;
+
 /// The leader as the follower sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameView {
+pub struct FrameView<R = f64> {
     /// To the follower's right.
-    pub x: f64,
+    pub x: R,
     /// Ahead of the follower.
-    pub z: f64,
+    pub z: R,
     /// Bearing of the leader, radians, clockwise positive, in (-pi, pi].
-    pub theta_rad: f64,
-    pub distance: f64,
+    pub theta_rad: R,
+    pub distance: R,
 }
 
 /// Expresses the leader's position in the frame of a follower at (fx, fz) with compass
-/// heading `heading_deg` (degrees clockwise from +z).
+/// heading `heading_deg` (degrees clockwise from +z): the original controller's transform,
+/// as the seed law uses it.
 pub fn leader_in_follower_frame(fx: f64, fz: f64, heading_deg: f64, lx: f64, lz: f64) -> FrameView {
-    leader_in_frame(fx, fz, heading_deg.to_radians().sin_cos(), lx, lz)
-}
-
-/// As [`leader_in_follower_frame`], given the sine and cosine of the follower's heading (a
-/// law that needs them several times a tick works them out once).
-pub fn leader_in_frame(fx: f64, fz: f64, sin_cos: (f64, f64), lx: f64, lz: f64) -> FrameView {
-    let (x, z, distance) = leader_offset(fx, fz, sin_cos, lx, lz);
-    let mut theta = x.atan2(z);
+    let (s, c) = heading_deg.to_radians().sin_cos();
+    // Rows are the follower's right and forward axes written in world coordinates.
+    let to_follower = Matrix2::new(c, -s, s, c);
+    let rel = to_follower * Vector2::new(lx - fx, lz - fz);
+    let mut theta = rel.x.atan2(rel.y);
     // atan2 gives [-pi, pi]; the contract is (-pi, pi].
     if theta <= -std::f64::consts::PI {
         theta = std::f64::consts::PI;
     }
     FrameView {
+        x: rel.x,
+        z: rel.y,
+        theta_rad: theta,
+        distance: rel.norm(),
+    }
+}
+
+/// As [`leader_in_follower_frame`] on lanes (the predictive law's), given the sine and
+/// cosine of the follower's heading (a law that needs them several times a tick works them
+/// out once).
+pub fn leader_in_frame<R: Real>(fx: R, fz: R, sin_cos: (R, R), lx: R, lz: R) -> FrameView<R> {
+    let (x, z, distance) = leader_offset(fx, fz, sin_cos, lx, lz);
+    let pi = R::splat(std::f64::consts::PI);
+    let theta = x.atan2(z);
+    // atan2 gives [-pi, pi]; the contract is (-pi, pi].
+    FrameView {
         x,
         z,
-        theta_rad: theta,
+        theta_rad: R::select(theta.le(-pi), pi, theta),
         distance,
     }
 }
 
 /// The leader's offset in the follower's frame (right, ahead) and its distance, without the
 /// bearing.
-pub fn leader_offset(fx: f64, fz: f64, (s, c): (f64, f64), lx: f64, lz: f64) -> (f64, f64, f64) {
-    // Rows are the follower's right and forward axes written in world coordinates.
-    let to_follower = Matrix2::new(c, -s, s, c);
-    let rel = to_follower * Vector2::new(lx - fx, lz - fz);
-    (rel.x, rel.y, rel.norm())
+pub fn leader_offset<R: Real>(fx: R, fz: R, (s, c): (R, R), lx: R, lz: R) -> (R, R, R) {
+    let (dx, dz) = (lx - fx, lz - fz);
+    // The follower's right and forward axes written in world coordinates, dotted with the
+    // offset.
+    let x = c * dx - s * dz;
+    let z = s * dx + c * dz;
+    (x, z, (x * x + z * z).sqrt())
 }
 
 #[cfg(test)]
@@ -81,6 +99,19 @@ mod tests {
         // A leader just left of straight behind is close to pi, negative.
         let v = leader_in_follower_frame(0.0, 0.0, 0.0, -1e-6, -3.0);
         assert!(v.theta_rad < -PI + 1e-3, "{v:?}");
+    }
+
+    #[test]
+    fn lanes_transform_agrees_with_the_original() {
+        for k in 0..500 {
+            let t = f64::from(k);
+            let (fx, fz, h, lx, lz) = (t.sin() * 30.0, t.cos() * 9.0, t * 7.3 % 360.0, 4.0, -t);
+            let a = leader_in_follower_frame(fx, fz, h, lx, lz);
+            let b = leader_in_frame(fx, fz, Real::sin_cos(Real::to_radians(h)), lx, lz);
+            for (p, q) in [(a.x, b.x), (a.z, b.z), (a.distance, b.distance), (a.theta_rad, b.theta_rad)] {
+                assert!((p - q).abs() < 1e-12, "{k}: {a:?} {b:?}");
+            }
+        }
     }
 
     /// First row of Unity record 3-99: follower at (1.00003, 0.92826) heading 0.03956 deg,

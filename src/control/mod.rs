@@ -9,20 +9,21 @@ pub use frame::{leader_in_follower_frame, FrameView};
 pub use predictive::{PredictiveGains, PredictiveLaw};
 pub use seed::SeedLaw;
 
-/// What a Supervisor knows at one tick.
+/// What a Supervisor knows at one tick (on [`crate::real::Lanes`]: four episodes' worth,
+/// at one instant and in one topology).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Observation {
-    pub follower_x: f64,
-    pub follower_z: f64,
+pub struct Observation<R = f64> {
+    pub follower_x: R,
+    pub follower_z: R,
     /// Compass heading, degrees clockwise from +z.
-    pub follower_heading_deg: f64,
+    pub follower_heading_deg: R,
     /// From successive GPS fixes, units/s.
-    pub follower_speed: f64,
-    pub leader_x: f64,
-    pub leader_z: f64,
+    pub follower_speed: R,
+    pub leader_x: R,
+    pub leader_z: R,
     /// The leader's heading as the board has it (for the Leader: derived from its motion).
-    pub leader_heading_deg: f64,
-    pub leader_speed: f64,
+    pub leader_heading_deg: R,
+    pub leader_speed: R,
     /// How old the leader's pose is, s.
     pub leader_age_s: f64,
     /// Simulated time of this tick, s.
@@ -31,7 +32,7 @@ pub struct Observation {
     /// per-tick speed, rather than the head Leader's 4 Hz GPS.
     pub leader_is_follower: bool,
     /// The acceleration the leader's own controller last asked for (0 when unknown).
-    pub leader_intent_accel: f64,
+    pub leader_intent_accel: R,
 }
 
 /// Wheel powers for `setLRPower`, integers in [-100, 100].
@@ -45,6 +46,36 @@ impl Command {
     pub const STOP: Command = Command { left: 0, right: 0 };
 }
 
+/// Wheel powers on lanes: integral values in [-100, 100], as [`Command`] has them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Powers<R> {
+    pub left: R,
+    pub right: R,
+}
+
+impl Powers<f64> {
+    pub fn command(self) -> Command {
+        // Integral and within +-100 already (see `power_of`).
+        Command {
+            left: self.left as i32,
+            right: self.right as i32,
+        }
+    }
+}
+
+/// [`to_power`] on lanes, kept as a number.
+fn power_of<R: crate::real::Real>(x: R) -> R {
+    let p = x.clamp(R::splat(-100.0), R::splat(100.0)).round_ties_even();
+    R::select(x.is_nan(), R::splat(0.0), p)
+}
+
+/// What a law over lanes decides in one step.
+#[derive(Debug, Clone, Copy)]
+pub struct LawOutput<R> {
+    pub powers: Powers<R>,
+    pub diag: Diagnostics<R>,
+}
+
 /// A wheel power as `setLRPower` takes it: clamped to [-100, 100], rounded half to even
 /// (Python's `round`, as the original controller did); NaN gives 0.
 fn to_power(x: f64) -> i32 {
@@ -56,18 +87,18 @@ fn to_power(x: f64) -> i32 {
 
 /// The intermediate values of one step, recorded per tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Diagnostics {
+pub struct Diagnostics<R = f64> {
     /// Leader position in the follower's frame: x to the right, z forward.
-    pub leader_follower_x: f64,
-    pub leader_follower_z: f64,
+    pub leader_follower_x: R,
+    pub leader_follower_z: R,
     /// Angle of the leader in the follower's frame, radians, clockwise positive, in (-pi, pi].
-    pub theta_rad: f64,
-    pub distance: f64,
+    pub theta_rad: R,
+    pub distance: R,
     /// distance - optimal.
-    pub linear_error: f64,
-    pub v_without_angle: f64,
-    pub v: f64,
-    pub omega: f64,
+    pub linear_error: R,
+    pub v_without_angle: R,
+    pub v: R,
+    pub omega: R,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -100,7 +131,13 @@ impl Controller {
     pub fn step(&mut self, obs: &Observation) -> Output {
         match self {
             Controller::Seed(law) => law.step(obs),
-            Controller::Predictive(law) => law.step(obs),
+            Controller::Predictive(law) => {
+                let out = law.step(obs);
+                Output {
+                    command: out.powers.command(),
+                    diag: out.diag,
+                }
+            }
         }
     }
 

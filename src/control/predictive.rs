@@ -2,8 +2,9 @@
 //! heavy momentum and dead time, reverse power to brake, and integrals that cannot wind up.
 //!
 //! See docs/control.md for the equations.
-use super::{frame, to_power, Command, Diagnostics, Observation, Output};
-use crate::sim::rover::RoverParams;
+use super::{frame, power_of, Diagnostics, LawOutput, Observation, Powers};
+use crate::real::{Mask, Real};
+use crate::sim::rover::{ParamLanes, RoverParams};
 
 /// The plant the law believes in: the rover model calibrated against Unity's records
 /// (`convoy calibrate`). The robustness check runs the law on plants that differ from it.
@@ -82,89 +83,114 @@ impl Default for PredictiveGains {
 }
 
 /// Alpha-beta tracker of a leader's position from its fixes.
-#[derive(Debug, Clone, Copy, Default)]
-struct Track {
+#[derive(Debug, Clone, Copy)]
+struct Track<R> {
+    /// A first fix has come.
+    started: bool,
     /// Last fix as received, to spot new ones (the Leader's GPS repeats between refreshes).
-    last_fix: Option<(f64, f64)>,
-    last_t: f64,
-    x: f64,
-    z: f64,
-    vx: f64,
-    vz: f64,
+    last_fix: (R, R),
+    last_t: R,
+    x: R,
+    z: R,
+    vx: R,
+    vz: R,
 }
 
-impl Track {
-    fn update(&mut self, fx: f64, fz: f64, t: f64, alpha: f64, beta: f64) {
-        match self.last_fix {
-            None => {
-                *self = Track {
-                    last_fix: Some((fx, fz)),
-                    last_t: t,
-                    x: fx,
-                    z: fz,
-                    vx: 0.0,
-                    vz: 0.0,
-                };
-            }
-            Some(f) if f == (fx, fz) => {}
-            Some(_) => {
-                let dt = t - self.last_t;
-                if dt <= 0.0 {
-                    return;
-                }
-                let (px, pz) = (self.x + self.vx * dt, self.z + self.vz * dt);
-                let (rx, rz) = (fx - px, fz - pz);
-                self.x = px + alpha * rx;
-                self.z = pz + alpha * rz;
-                self.vx += beta / dt * rx;
-                self.vz += beta / dt * rz;
-                self.last_fix = Some((fx, fz));
-                self.last_t = t;
-            }
+impl<R: Real> Default for Track<R> {
+    fn default() -> Self {
+        let zero = R::splat(0.0);
+        Self {
+            started: false,
+            last_fix: (zero, zero),
+            last_t: zero,
+            x: zero,
+            z: zero,
+            vx: zero,
+            vz: zero,
         }
     }
+}
 
-    /// Estimated position `ahead_s` after the last fix's time.
-    fn at(&self, t: f64) -> (f64, f64) {
+impl<R: Real> Track<R> {
+    fn update(&mut self, fx: R, fz: R, t: f64, alpha: f64, beta: f64) {
+        let t = R::splat(t);
+        if !self.started {
+            *self = Track {
+                started: true,
+                last_fix: (fx, fz),
+                last_t: t,
+                x: fx,
+                z: fz,
+                ..Track::default()
+            };
+            return;
+        }
+        let (alpha, beta) = (R::splat(alpha), R::splat(beta));
         let dt = t - self.last_t;
+        // A lane whose fix repeats, or whose clock did not advance, keeps its estimate.
+        let new = !(fx.eq(self.last_fix.0) & fz.eq(self.last_fix.1)) & dt.gt(R::splat(0.0));
+        if !new.any() {
+            return;
+        }
+        let (px, pz) = (self.x + self.vx * dt, self.z + self.vz * dt);
+        let (rx, rz) = (fx - px, fz - pz);
+        let pick = |a: R, b: R| R::select(new, a, b);
+        self.x = pick(px + alpha * rx, self.x);
+        self.z = pick(pz + alpha * rz, self.z);
+        self.vx = pick(self.vx + beta / dt * rx, self.vx);
+        self.vz = pick(self.vz + beta / dt * rz, self.vz);
+        self.last_fix = (pick(fx, self.last_fix.0), pick(fz, self.last_fix.1));
+        self.last_t = pick(t, self.last_t);
+    }
+
+    /// Estimated position at `t`, from the last fix.
+    fn at(&self, t: f64) -> (R, R) {
+        let dt = R::splat(t) - self.last_t;
         (self.x + self.vx * dt, self.z + self.vz * dt)
     }
 }
 
+/// The predictive law, on one follower (`f64`) or on four episodes' followers at once
+/// ([`crate::real::Lanes`]); the lanes share gains, the nominal plant and the tick.
 #[derive(Debug, Clone)]
-pub struct PredictiveLaw {
+pub struct PredictiveLaw<R: Real = f64> {
     g: PredictiveGains,
     optimal: f64,
     dt: f64,
-    leader: Track,
+    plant: ParamLanes<R>,
+    leader: Track<R>,
     /// The follower's speed estimate, units/s.
-    speed: f64,
-    /// The follower's position estimate, `None` before the first fix.
-    own: Option<(f64, f64)>,
+    speed: R,
+    /// The follower's position estimate, valid once `own_known`.
+    own: (R, R),
+    own_known: bool,
     /// Average wheel power sent in recent ticks, newest last, for the dead-time model.
-    power_history: [f64; 8],
-    i_e: f64,
-    i_theta: f64,
-    last_v_lead: Option<f64>,
-    a_lead: f64,
-    intent: f64,
+    power_history: [R; 8],
+    i_e: R,
+    i_theta: R,
+    last_v_lead: Option<R>,
+    a_lead: R,
+    intent: R,
 }
 
-impl PredictiveLaw {
+impl<R: Real> PredictiveLaw<R> {
     pub fn new(g: PredictiveGains, optimal: f64, dt: f64) -> Self {
+        let zero = R::splat(0.0);
         Self {
             g,
             optimal,
             dt,
+            plant: ParamLanes::splat(&PLANT),
             leader: Track::default(),
-            speed: 0.0,
-            own: None,
-            power_history: [0.0; 8],
-            i_e: 0.0,
-            i_theta: 0.0,
+            speed: zero,
+            own: (zero, zero),
+            own_known: false,
+            power_history: [zero; 8],
+            i_e: zero,
+            i_theta: zero,
             last_v_lead: None,
-            a_lead: 0.0,
-            intent: 0.0,
+            a_lead: zero,
+            intent: zero,
         }
     }
 
@@ -172,7 +198,7 @@ impl PredictiveLaw {
         *self = Self::new(self.g, self.optimal, self.dt);
     }
 
-    pub fn intent_accel(&self) -> f64 {
+    pub fn intent_accel(&self) -> R {
         self.intent
     }
 
@@ -181,52 +207,48 @@ impl PredictiveLaw {
     }
 
     /// The power whose steady speed is `v` (the inverse of `RoverParams::steady_speed`).
-    fn power_for(v: f64) -> f64 {
-        let frac = (v.abs() / PLANT.top_speed).min(1.0);
-        if frac <= 0.0 {
-            return 0.0;
-        }
+    fn power_for(v: R) -> R {
+        let c = R::splat;
+        let frac = (v.abs() / c(PLANT.top_speed)).min(c(1.0));
         let db = PLANT.power_deadband;
-        v.signum() * (db + (100.0 - db) * crate::real::Real::pow(frac, 1.0 / PLANT.speed_exponent))
+        let p = v.signum() * (c(db) + c(100.0 - db) * frac.pow(c(1.0 / PLANT.speed_exponent)));
+        R::select(frac.le(c(0.0)), c(0.0), p)
     }
 
     /// The power in effect now: the one sent a dead time ago.
-    fn applied_power(&self) -> f64 {
+    fn applied_power(&self) -> R {
         let ticks = (PLANT.dead_time_s / self.dt).round() as usize;
         let n = self.power_history.len();
         self.power_history[n - 1 - ticks.min(n - 1)]
     }
 
-    pub fn step(&mut self, obs: &Observation) -> Output {
+    pub fn step(&mut self, obs: &Observation<R>) -> LawOutput<R> {
         let g = self.g;
-        let dt = self.dt;
+        let c = R::splat;
+        let dt = c(self.dt);
         let t = obs.now_s;
 
         // Own speed: the rover model run on the powers in effect carries the estimate from
         // tick to tick; an alpha-beta filter on the GPS fixes corrects it.
         let p_now = self.applied_power();
-        let target = PLANT.steady_speed(p_now);
-        let speeding_up = target.abs() > self.speed.abs() && target * self.speed >= 0.0;
-        let (tau, cap) = if speeding_up {
-            (PLANT.tau_up_s, PLANT.max_accel)
+        let target = self.plant.steady_speed(p_now);
+        let speeding_up = target.abs().gt(self.speed.abs()) & (target * self.speed).ge(c(0.0));
+        let tau = R::select(speeding_up, c(PLANT.tau_up_s), c(PLANT.tau_down_s));
+        let cap = R::select(speeding_up, c(PLANT.max_accel), c(PLANT.max_decel));
+        let (hs, hc) = obs.follower_heading_deg.to_radians().sin_cos();
+        if self.own_known {
+            let (px, pz) = self.own;
+            let (px, pz) = (px + self.speed * hs * dt, pz + self.speed * hc * dt);
+            let (rx, rz) = (obs.follower_x - px, obs.follower_z - pz);
+            let a = c(g.alpha_own);
+            self.own = (px + a * rx, pz + a * rz);
+            self.speed += c(g.beta_own) / dt * (rx * hs + rz * hc);
         } else {
-            (PLANT.tau_down_s, PLANT.max_decel)
-        };
-        let h = obs.follower_heading_deg.to_radians();
-        let (hs, hc) = h.sin_cos();
-        match self.own {
-            None => {
-                // A fresh start or a resume after the watchdog: the Supervisor's own speed
-                // from its last two fixes (0 at the very start) rather than standing still.
-                self.own = Some((obs.follower_x, obs.follower_z));
-                self.speed = obs.follower_speed;
-            }
-            Some((px, pz)) => {
-                let (px, pz) = (px + self.speed * hs * dt, pz + self.speed * hc * dt);
-                let (rx, rz) = (obs.follower_x - px, obs.follower_z - pz);
-                self.own = Some((px + g.alpha_own * rx, pz + g.alpha_own * rz));
-                self.speed += g.beta_own / dt * (rx * hs + rz * hc);
-            }
+            // A fresh start or a resume after the watchdog: the Supervisor's own speed
+            // from its last two fixes (0 at the very start) rather than standing still.
+            self.own = (obs.follower_x, obs.follower_z);
+            self.own_known = true;
+            self.speed = obs.follower_speed;
         }
         self.speed += ((target - self.speed) * (dt / tau)).clamp(-cap * dt, cap * dt);
 
@@ -243,15 +265,10 @@ impl PredictiveLaw {
             obs.leader_x,
             obs.leader_z,
         );
-        let e = distance - self.optimal;
-        let (ux, uz) = if distance > 1e-9 {
-            (
-                (obs.leader_x - obs.follower_x) / distance,
-                (obs.leader_z - obs.follower_z) / distance,
-            )
-        } else {
-            (hs, hc)
-        };
+        let e = distance - c(self.optimal);
+        let apart = distance.gt(c(1e-9));
+        let ux = R::select(apart, (obs.leader_x - obs.follower_x) / distance, hs);
+        let uz = R::select(apart, (obs.leader_z - obs.follower_z) / distance, hc);
         let mut v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
         if obs.leader_is_follower {
             // A follower's pose on the board carries its compass heading and its speed over
@@ -267,64 +284,61 @@ impl PredictiveLaw {
             } else {
                 g.a_filter_head
             };
-            self.a_lead += w * (a - self.a_lead);
+            self.a_lead += c(w) * (a - self.a_lead);
         }
         self.last_v_lead = Some(v_lead_los);
         let e_rate = v_lead_los - v_own_los;
         // Where the spacing will be when this command takes effect.
         // The spacing policy: a little more room at speed, a little less when slow.
-        let gap =
-            (g.headway_s * (self.speed - g.headway_v_ref)).clamp(-g.headway_max, g.headway_max);
-        let e_pred = e - gap + e_rate * PLANT.dead_time_s;
+        let gap = (c(g.headway_s) * (self.speed - c(g.headway_v_ref)))
+            .clamp(c(-g.headway_max), c(g.headway_max));
+        let e_pred = e - gap + e_rate * c(PLANT.dead_time_s);
 
         // Speed wanted along the heading; the integral stops growing while it saturates.
-        let cos_b = (hs * ux + hc * uz).max(0.2);
-        let i_next = (self.i_e + e_pred * dt).clamp(-g.i_max, g.i_max);
-        let v_des_los = v_lead_los + g.k_e * e_pred + g.k_v * e_rate + g.k_i * i_next;
-        let v_des = (v_des_los / cos_b).clamp(-PLANT.top_speed, PLANT.top_speed);
+        let cos_b = (hs * ux + hc * uz).max(c(0.2));
+        let i_next = (self.i_e + e_pred * dt).clamp(c(-g.i_max), c(g.i_max));
+        let v_des_los = v_lead_los + c(g.k_e) * e_pred + c(g.k_v) * e_rate + c(g.k_i) * i_next;
+        let v_des = (v_des_los / cos_b).clamp(c(-PLANT.top_speed), c(PLANT.top_speed));
         // Accelerate toward it within t_v, inverting the first-order lag.
         let a_ff = if obs.leader_is_follower {
-            (1.0 - g.w_intent) * self.a_lead + g.w_intent * obs.leader_intent_accel
+            c(1.0 - g.w_intent) * self.a_lead + c(g.w_intent) * obs.leader_intent_accel
         } else {
             self.a_lead
         };
-        let a_des = (v_des - self.speed) / g.t_v + g.k_a * a_ff;
+        let a_des = (v_des - self.speed) / c(g.t_v) + c(g.k_a) * a_ff;
         self.intent = a_des;
-        let tau_a = if (self.speed + a_des).abs() > self.speed.abs() {
-            PLANT.tau_up_s
-        } else {
-            PLANT.tau_down_s
-        };
+        let tau_a = R::select(
+            (self.speed + a_des).abs().gt(self.speed.abs()),
+            c(PLANT.tau_up_s),
+            c(PLANT.tau_down_s),
+        );
         let v_ss = self.speed + tau_a * a_des;
         let power = Self::power_for(v_ss);
-        if power.abs() < 100.0 {
-            self.i_e = i_next;
-        }
+        self.i_e = R::select(power.abs().lt(c(100.0)), i_next, self.i_e);
 
         // Heading: toward the predicted leader, yaw rate inverted through the yaw gain.
         let pursuit = frame::leader_in_frame(obs.follower_x, obs.follower_z, (hs, hc), lx, lz);
         let theta_deg = pursuit.theta_rad.to_degrees();
-        let i_theta_next =
-            (self.i_theta + g.k_i_theta * theta_deg * dt).clamp(-g.i_theta_max, g.i_theta_max);
-        let omega_dps = g.k_theta * theta_deg + i_theta_next;
-        let yaw_gain = (PLANT.yaw_gain_dps * (1.0 + PLANT.yaw_gain_per_speed * self.speed.abs()))
-            .max(0.2 * PLANT.yaw_gain_dps);
-        let diff = (omega_dps / yaw_gain).clamp(-200.0, 200.0);
-        if diff.abs() < 200.0 {
-            self.i_theta = i_theta_next;
-        }
+        let i_theta_next = (self.i_theta + c(g.k_i_theta) * theta_deg * dt)
+            .clamp(c(-g.i_theta_max), c(g.i_theta_max));
+        let omega_dps = c(g.k_theta) * theta_deg + i_theta_next;
+        let yaw_gain = (c(PLANT.yaw_gain_dps)
+            * (c(1.0) + c(PLANT.yaw_gain_per_speed) * self.speed.abs()))
+        .max(c(0.2 * PLANT.yaw_gain_dps));
+        let diff = (omega_dps / yaw_gain).clamp(c(-200.0), c(200.0));
+        self.i_theta = R::select(diff.abs().lt(c(200.0)), i_theta_next, self.i_theta);
         // Steering first: the common power gives way when a wheel would saturate.
-        let room = 100.0 - diff.abs() / 2.0;
+        let room = c(100.0) - diff.abs() / c(2.0);
         let common = power.clamp(-room, room);
-        let command = Command {
-            left: to_power(common + diff / 2.0),
-            right: to_power(common - diff / 2.0),
+        let powers = Powers {
+            left: power_of(common + diff / c(2.0)),
+            right: power_of(common - diff / c(2.0)),
         };
         self.power_history.rotate_left(1);
         let n = self.power_history.len();
-        self.power_history[n - 1] = f64::from(command.left + command.right) / 2.0;
-        Output {
-            command,
+        self.power_history[n - 1] = (powers.left + powers.right) / c(2.0);
+        LawOutput {
+            powers,
             diag: Diagnostics {
                 leader_follower_x: view_x,
                 leader_follower_z: view_z,
@@ -354,36 +368,37 @@ mod tests {
 
     #[test]
     fn too_far_speeds_up_too_close_brakes() {
-        let mut far = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
-        let c = far.step(&obs(0.0, 16.0, 0.0)).command;
+        let mut far = PredictiveLaw::<f64>::new(PredictiveGains::default(), 13.5, 0.1);
+        let c = far.step(&obs(0.0, 16.0, 0.0)).powers.command();
         assert!(c.left > 0 && c.left == c.right, "{c:?}");
-        let mut near = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        let mut near = PredictiveLaw::<f64>::new(PredictiveGains::default(), 13.5, 0.1);
         // Both at 3 u/s, the leader only 11 units ahead: once the law has learnt the
         // leader's speed, it brakes with reverse power.
-        let mut c = Command::default();
+        let mut c = super::super::Command::default();
         for k in 0..30 {
             let t = k as f64 * 0.1;
-            c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).command;
+            c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).powers.command();
         }
         assert!(c.left < 0 && c.right < 0, "{c:?}");
     }
 
     #[test]
     fn leader_to_the_right_turns_clockwise() {
-        let mut l = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        let mut l = PredictiveLaw::<f64>::new(PredictiveGains::default(), 13.5, 0.1);
         let c = l
             .step(&Observation {
                 leader_x: 5.0,
                 leader_z: 13.0,
                 ..Observation::default()
             })
-            .command;
+            .powers
+            .command();
         assert!(c.left > c.right, "{c:?}");
     }
 
     #[test]
     fn tracker_learns_a_constant_velocity() {
-        let mut tr = Track::default();
+        let mut tr = Track::<f64>::default();
         for k in 0..40 {
             let t = k as f64 * 0.25;
             tr.update(2.0 * t, 1.0 + t, t, 0.5, 0.2);
@@ -398,10 +413,11 @@ mod tests {
 
     #[test]
     fn reset_forgets_everything() {
-        let mut l = PredictiveLaw::new(PredictiveGains::default(), 13.5, 0.1);
+        let mut l = PredictiveLaw::<f64>::new(PredictiveGains::default(), 13.5, 0.1);
         let first = l.step(&obs(0.0, 16.0, 0.0));
         l.step(&obs(0.1, 16.2, 0.1));
         l.reset();
-        assert_eq!(l.step(&obs(0.0, 16.0, 0.0)), first);
+        let again = l.step(&obs(0.0, 16.0, 0.0));
+        assert_eq!((again.powers, again.diag), (first.powers, first.diag));
     }
 }

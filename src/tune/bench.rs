@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::episode::{run_episode, Plant};
+use super::episode::{run_batch, Plant, LANES};
 use crate::config::Config;
 
 #[derive(Debug, Clone, Serialize)]
@@ -12,6 +12,8 @@ pub struct EpisodeBench {
     /// The control law the Supervisors ran (`seed` or `predictive`).
     pub law: &'static str,
     pub followers: usize,
+    /// Episodes stepped side by side per thread (1 for a law without lanes).
+    pub lanes: usize,
     pub episode_s: f64,
     pub threads: usize,
     pub episodes: u64,
@@ -23,26 +25,41 @@ pub struct EpisodeBench {
     pub us_per_episode: f64,
 }
 
-/// Runs 60 s episodes of `cfg` for at least `min_wall`, on one thread, then on all.
+/// Runs 60 s episodes of `cfg` for at least `min_wall`, on one thread, then on all; each
+/// thread runs them [`LANES`] at a time where the law allows (`run_batch`), as `eval` and
+/// `tune` do.
 pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
     let mut cfg = cfg.clone();
     cfg.run.duration_s = Some(60.0);
-    let plant = Plant::default();
     let followers = cfg.topology.rovers.len() - 1;
-    let one = |seed: u64| {
-        let mut c = cfg.clone();
-        c.run.seed = seed;
-        // Keep the optimiser from dropping the work.
-        std::hint::black_box(run_episode(&c, &plant));
+    let jobs = |first: u64| -> Vec<(Config, Plant)> {
+        (first..first + LANES as u64)
+            .map(|seed| {
+                let mut c = cfg.clone();
+                c.run.seed = seed;
+                (c, Plant::default())
+            })
+            .collect()
+    };
+    let lanes = if super::episode::lanes_can_share(&jobs(0)) {
+        LANES
+    } else {
+        1
+    };
+    // One batch of LANES episodes; keep the optimiser from dropping the work.
+    let batch = |first: u64| {
+        std::hint::black_box(run_batch(&jobs(first)));
     };
     // Warm up.
-    one(0);
+    batch(0);
+    let per_batch = LANES as u64;
     let report = |threads: usize, episodes: u64, wall: Duration| {
         let wall_s = wall.as_secs_f64();
         let eps = episodes as f64 / wall_s;
         EpisodeBench {
             law: cfg.control.law.name(),
             followers,
+            lanes,
             episode_s: 60.0,
             threads,
             episodes,
@@ -56,18 +73,20 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
     let start = Instant::now();
     let mut n = 0u64;
     while start.elapsed() < min_wall {
-        one(n);
-        n += 1;
+        batch(n);
+        n += per_batch;
     }
     out.push(report(1, n, start.elapsed()));
 
     let threads = rayon::current_num_threads();
-    let batch = (n.max(1) * threads as u64).max(threads as u64);
+    let round = (n.max(per_batch) * threads as u64).div_ceil(per_batch);
     let start = Instant::now();
     let mut total = 0u64;
     while start.elapsed() < min_wall {
-        (total..total + batch).into_par_iter().for_each(one);
-        total += batch;
+        (0..round)
+            .into_par_iter()
+            .for_each(|k| batch(total + k * per_batch));
+        total += round * per_batch;
     }
     out.push(report(threads, total, start.elapsed()));
     out
@@ -75,9 +94,10 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
 
 pub fn table(rows: &[EpisodeBench]) -> String {
     let mut s = format!(
-        "{:<11} {:<8} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12}\n",
+        "{:<11} {:<8} {:>5} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12}\n",
         "law",
         "threads",
+        "lanes",
         "followers",
         "episodes",
         "wall s",
@@ -87,9 +107,10 @@ pub fn table(rows: &[EpisodeBench]) -> String {
     );
     for r in rows {
         s.push_str(&format!(
-            "{:<11} {:<8} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1}\n",
+            "{:<11} {:<8} {:>5} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1}\n",
             r.law,
             r.threads,
+            r.lanes,
             r.followers,
             r.episodes,
             r.wall_s,

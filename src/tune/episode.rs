@@ -1,10 +1,14 @@
 //! In-process episodes: the daemon's Supervisors and the simulator's World, stepped in one
 //! thread with no sockets and no clocks, in exactly the order of a lockstep run.
+use rayon::prelude::*;
+
 use crate::board::Board;
-use crate::config::{Config, RoverId};
+use crate::config::{Config, LawConfig, RoverId};
+use crate::control::{Observation, PredictiveLaw};
+use crate::real::{Lanes, Real};
 use crate::sim::rover::RoverParams;
 use crate::sim::{World, PHYSICS_STEP_S};
-use crate::supervisor::{Clock, LeaderObserver, StepClock, Supervisor};
+use crate::supervisor::{Clock, LeaderObserver, MotionEstimate, StepClock, Supervisor};
 
 /// One follower's figures over an episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -106,4 +110,194 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
             })
             .collect(),
     }
+}
+
+/// Episodes of one config stepped side by side, one per SIMD lane.
+pub const LANES: usize = <Lanes as Real>::LANES;
+
+/// Runs `jobs` on all cores, [`LANES`] at a time where they can share lanes; the results
+/// come in the jobs' order. An episode's result does not depend on the others it ran with.
+pub fn run_episodes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
+    jobs.par_chunks(LANES).flat_map_iter(run_batch).collect()
+}
+
+/// Runs up to [`LANES`] episodes: side by side when they differ only in seed and plant and
+/// run the predictive law, one by one otherwise. Each result is the one [`run_episode`]
+/// gives for the same job (tests/episode_lanes.rs).
+pub fn run_batch(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
+    if jobs.len() > 1 && jobs.len() <= LANES && lanes_can_share(jobs) {
+        run_lanes(jobs)
+    } else {
+        jobs.iter().map(|(c, p)| run_episode(c, p)).collect()
+    }
+}
+
+/// True when the jobs differ only in their seeds and rover constants, and run a law that
+/// is written over lanes.
+pub fn lanes_can_share(jobs: &[(Config, Plant)]) -> bool {
+    let (first, plant) = &jobs[0];
+    if !matches!(first.control.law, LawConfig::Predictive(_)) {
+        return false;
+    }
+    let mut base = first.clone();
+    jobs.iter().all(|(c, p)| {
+        base.run.seed = c.run.seed;
+        *c == base && p.gps_noise_sd == plant.gps_noise_sd
+    })
+}
+
+/// A follower's state in a batch: the pure parts of its Supervisor, on lanes.
+struct LaneFollower {
+    id: RoverId,
+    leader: RoverId,
+    law: PredictiveLaw<Lanes>,
+    motion: MotionEstimate<Lanes>,
+    in_band: Lanes,
+    too_far: Lanes,
+    too_close: Lanes,
+    min_distance: Lanes,
+    spacing_sq_sum: Lanes,
+    ticks: u64,
+}
+
+/// A rover's pose as the board would carry it for the one behind.
+#[derive(Debug, Clone, Copy)]
+struct LanePose {
+    x: Lanes,
+    z: Lanes,
+    heading_deg: Lanes,
+    speed: Lanes,
+    intent_accel: Lanes,
+}
+
+/// [`run_episode`] for 2..=[`LANES`] compatible jobs at once: the same World, law, motion
+/// estimate and band, on lanes. The board and the watchdog are left out: in an episode
+/// every pose is fresh at every tick, so the watchdog never stops a follower, and what a
+/// Supervisor publishes is read by the one behind within the same tick.
+fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
+    let cfg = &jobs[0].0;
+    let LawConfig::Predictive(gains) = cfg.control.law else {
+        unreachable!("lanes_can_share checked the law");
+    };
+    let cfgs: Vec<Config> = jobs.iter().map(|(c, _)| c.clone()).collect();
+    let params: Vec<RoverParams> = jobs
+        .iter()
+        .map(|(_, p)| p.params.unwrap_or(RoverParams::UNITY))
+        .collect();
+    let duration = cfg.run.duration_s.unwrap_or(60.0);
+    let mut world = World::<Lanes>::lanes(&cfgs, &params);
+    let sd = jobs[0].1.gps_noise_sd;
+    if sd > 0.0 {
+        let seeds: Vec<u64> = cfgs.iter().map(|c| c.run.seed).collect();
+        world.set_gps_noise(sd, &seeds);
+    }
+    world.start_leader();
+    let zero = Lanes::splat(0.0);
+    let optimal = cfg.band.optimal();
+    let mut followers: Vec<LaneFollower> = cfg
+        .topology
+        .followers()
+        .map(|spec| LaneFollower {
+            id: spec.id,
+            leader: spec.follows.unwrap_or(RoverId(0)),
+            law: PredictiveLaw::new(gains, optimal, cfg.control.period_s),
+            motion: MotionEstimate::default(),
+            in_band: zero,
+            too_far: zero,
+            too_close: zero,
+            min_distance: Lanes::splat(f64::INFINITY),
+            spacing_sq_sum: zero,
+            ticks: 0,
+        })
+        .collect();
+    let still = LanePose {
+        x: zero,
+        z: zero,
+        heading_deg: zero,
+        speed: zero,
+        intent_accel: zero,
+    };
+    let mut poses = vec![still; cfg.topology.rovers.len()];
+    let (close, far) = (
+        Lanes::splat(cfg.band.too_close),
+        Lanes::splat(cfg.band.too_far),
+    );
+    let one = Lanes::splat(1.0);
+    let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
+    loop {
+        let t = world.time_s();
+        if t >= duration - 1e-9 {
+            break;
+        }
+        // Phase 1: every rover's sample, as the board would hold it.
+        let (x, z) = world.gps(RoverId(0));
+        poses[0] = LanePose { x, z, ..still };
+        for f in followers.iter_mut() {
+            let (x, z) = world.gps(f.id);
+            f.motion.update(x, z, t);
+            poses[f.id.0] = LanePose {
+                x,
+                z,
+                heading_deg: world.compass(f.id),
+                speed: f.motion.speed,
+                intent_accel: f.law.intent_accel(),
+            };
+        }
+        // Phase 2: decide and command.
+        for f in followers.iter_mut() {
+            let (own, leader) = (poses[f.id.0], poses[f.leader.0]);
+            let out = f.law.step(&Observation {
+                follower_x: own.x,
+                follower_z: own.z,
+                follower_heading_deg: own.heading_deg,
+                follower_speed: own.speed,
+                leader_x: leader.x,
+                leader_z: leader.z,
+                leader_heading_deg: leader.heading_deg,
+                leader_speed: leader.speed,
+                leader_age_s: 0.0,
+                now_s: t,
+                leader_is_follower: f.leader != RoverId(0),
+                leader_intent_accel: leader.intent_accel,
+            });
+            let d = out.diag.distance;
+            // Band::classify: too close below the band, too far above it.
+            let is_close = d.lt(close);
+            let is_far = !is_close & d.gt(far);
+            f.too_close += Lanes::select(is_close, one, zero);
+            f.too_far += Lanes::select(is_far, one, zero);
+            f.in_band += Lanes::select(is_close | is_far, zero, one);
+            f.min_distance = f.min_distance.min(d);
+            f.spacing_sq_sum += out.diag.linear_error * out.diag.linear_error;
+            f.ticks += 1;
+            world.set_power(f.id, out.powers.left, out.powers.right);
+        }
+        for _ in 0..steps {
+            world.step(PHYSICS_STEP_S);
+        }
+    }
+    (0..jobs.len())
+        .map(|lane| EpisodeResult {
+            seed: cfgs[lane].run.seed,
+            followers: followers
+                .iter()
+                .map(|f| {
+                    let total = f.ticks.max(1) as f64;
+                    FollowerResult {
+                        rover: cfg.topology.get(f.id).name.clone(),
+                        position: cfg.topology.depth(f.id),
+                        in_band: f.in_band.lane(lane) / total,
+                        too_far: f.too_far.lane(lane) / total,
+                        too_close: f.too_close.lane(lane) / total,
+                        min_distance: f.min_distance.lane(lane),
+                        spacing_rms: match f.ticks {
+                            0 => 0.0,
+                            n => (f.spacing_sq_sum.lane(lane) / n as f64).sqrt(),
+                        },
+                        ticks: f.ticks,
+                    }
+                })
+                .collect(),
+        })
+        .collect()
 }

@@ -5,4 +5,7 @@ pub mod eval;
 pub mod perturb;
 pub mod search;
 
-pub use episode::{run_episode, EpisodeResult, FollowerResult, Plant};
+pub use episode::{
+    lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, FollowerResult, Plant,
+    LANES,
+};
