@@ -12,6 +12,9 @@ use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub
 
 use wide::{f64x4, CmpEq, CmpGe, CmpGt, CmpLe, CmpLt};
 
+/// The most lanes a [`Real`] may have.
+pub const MAX_LANES: usize = 32;
+
 /// Four `f64` lanes, one episode each.
 pub type Lanes = f64x4;
 
@@ -85,7 +88,7 @@ pub trait Real:
     + MulAssign
 {
     type Mask: Mask;
-    /// How many values this is (at most 8).
+    /// How many values this is (at most [`MAX_LANES`]).
     const LANES: usize;
 
     fn splat(v: f64) -> Self;
@@ -386,5 +389,126 @@ mod tests {
         assert_eq!(Real::tanh(30.0f64), 1.0);
         assert_eq!(Real::round_ties_even(2.5f64), 2.0);
         assert_eq!(Real::round_ties_even(-3.5f64), -4.0);
+    }
+}
+
+/// 4 N lanes as N [`Lanes`]: N independent instruction streams, which the physics' long
+/// chains of dependent operations (an `exp` feeds a division feeds the next step) need to
+/// keep the SIMD units busy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wide<const N: usize>([f64x4; N]);
+
+/// A mask of [`Wide`].
+#[derive(Debug, Clone, Copy)]
+pub struct WideMask<const N: usize>([LaneMask; N]);
+
+impl<const N: usize> BitAnd for WideMask<N> {
+    type Output = Self;
+    fn bitand(self, o: Self) -> Self {
+        WideMask(std::array::from_fn(|k| self.0[k] & o.0[k]))
+    }
+}
+impl<const N: usize> BitOr for WideMask<N> {
+    type Output = Self;
+    fn bitor(self, o: Self) -> Self {
+        WideMask(std::array::from_fn(|k| self.0[k] | o.0[k]))
+    }
+}
+impl<const N: usize> Not for WideMask<N> {
+    type Output = Self;
+    fn not(self) -> Self {
+        WideMask(std::array::from_fn(|k| !self.0[k]))
+    }
+}
+impl<const N: usize> Mask for WideMask<N> {
+    fn any(self) -> bool {
+        self.0.iter().any(|m| m.any())
+    }
+    fn all(self) -> bool {
+        self.0.iter().all(|m| m.all())
+    }
+}
+
+macro_rules! wide_binop {
+    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt) => {
+        impl<const N: usize> $tr for Wide<N> {
+            type Output = Self;
+            fn $f(self, o: Self) -> Self {
+                Wide(std::array::from_fn(|k| self.0[k] $op o.0[k]))
+            }
+        }
+        impl<const N: usize> $atr for Wide<N> {
+            fn $af(&mut self, o: Self) {
+                *self = *self $op o;
+            }
+        }
+    };
+}
+wide_binop!(Add, add, AddAssign, add_assign, +);
+wide_binop!(Sub, sub, SubAssign, sub_assign, -);
+wide_binop!(Mul, mul, MulAssign, mul_assign, *);
+impl<const N: usize> Div for Wide<N> {
+    type Output = Self;
+    fn div(self, o: Self) -> Self {
+        Wide(std::array::from_fn(|k| self.0[k] / o.0[k]))
+    }
+}
+impl<const N: usize> Neg for Wide<N> {
+    type Output = Self;
+    fn neg(self) -> Self {
+        Wide(std::array::from_fn(|k| -self.0[k]))
+    }
+}
+
+macro_rules! wide_unary {
+    ($($f:ident),*) => {
+        $(fn $f(self) -> Self {
+            Wide(std::array::from_fn(|k| Real::$f(self.0[k])))
+        })*
+    };
+}
+macro_rules! wide_binary {
+    ($($f:ident),*) => {
+        $(fn $f(self, o: Self) -> Self {
+            Wide(std::array::from_fn(|k| Real::$f(self.0[k], o.0[k])))
+        })*
+    };
+}
+macro_rules! wide_cmp {
+    ($($f:ident),*) => {
+        $(fn $f(self, o: Self) -> WideMask<N> {
+            WideMask(std::array::from_fn(|k| Real::$f(self.0[k], o.0[k])))
+        })*
+    };
+}
+
+impl<const N: usize> Real for Wide<N> {
+    type Mask = WideMask<N>;
+    const LANES: usize = 4 * N;
+
+    fn splat(v: f64) -> Self {
+        Wide([f64x4::splat(v); N])
+    }
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        Wide(std::array::from_fn(|k| Real::from_fn(|i| f(4 * k + i))))
+    }
+    fn lane(self, i: usize) -> f64 {
+        self.0[i / 4].lane(i % 4)
+    }
+    wide_cmp!(lt, le, gt, ge, eq);
+    fn is_nan(self) -> WideMask<N> {
+        WideMask(std::array::from_fn(|k| Real::is_nan(self.0[k])))
+    }
+    fn select(m: WideMask<N>, a: Self, b: Self) -> Self {
+        Wide(std::array::from_fn(|k| Real::select(m.0[k], a.0[k], b.0[k])))
+    }
+    wide_unary!(abs, sqrt, floor, round_ties_even, exp, ln);
+    wide_binary!(min, max, atan2, copysign);
+    fn sin_cos(self) -> (Self, Self) {
+        let sc: [(f64x4, f64x4); N] = std::array::from_fn(|k| Real::sin_cos(self.0[k]));
+        (
+            Wide(std::array::from_fn(|k| sc[k].0)),
+            Wide(std::array::from_fn(|k| sc[k].1)),
+        )
     }
 }

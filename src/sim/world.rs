@@ -7,7 +7,7 @@ use super::leader::{LeaderDrive, LeaderMotion};
 use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
 use super::script::ScriptDrive;
 use crate::config::{Config, RoverId};
-use crate::real::Real;
+use crate::real::{Real, MAX_LANES};
 
 /// Fixed physics step of the Unity simulation, s.
 pub const PHYSICS_STEP_S: f64 = 0.02;
@@ -60,8 +60,8 @@ struct GpsNoise<R> {
 
 impl<R: Real> GpsNoise<R> {
     fn draw(&mut self, x: R, z: R) -> (R, R) {
-        let mut dx = [0.0; 8];
-        let mut dz = [0.0; 8];
+        let mut dx = [0.0; MAX_LANES];
+        let mut dz = [0.0; MAX_LANES];
         for (i, rng) in self.rngs.iter_mut().enumerate() {
             dx[i] = self.normal.sample(rng);
             dz[i] = self.normal.sample(rng);
@@ -270,8 +270,8 @@ impl<R: Real> World<R> {
     /// Advances the world by one physics step of `dt` seconds.
     pub fn step(&mut self, dt: f64) {
         if self.leader_started {
-            let mut speed = [0.0; 8];
-            let mut turn = [0.0; 8];
+            let mut speed = [0.0; MAX_LANES];
+            let mut turn = [0.0; MAX_LANES];
             for (i, d) in self.leader.iter_mut().enumerate() {
                 let m = d.step(dt);
                 (speed[i], turn[i]) = (m.speed, m.turn_rate_dps);

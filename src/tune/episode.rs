@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use crate::board::Board;
 use crate::config::{Config, LawConfig, RoverId};
 use crate::control::{Observation, PredictiveLaw};
-use crate::real::{Lanes, Real};
+use crate::real::Real;
 use crate::sim::rover::RoverParams;
 use crate::sim::{World, PHYSICS_STEP_S};
 use crate::supervisor::{Clock, LeaderObserver, MotionEstimate, StepClock, Supervisor};
@@ -113,7 +113,10 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
 }
 
 /// Episodes of one config stepped side by side, one per SIMD lane.
-pub const LANES: usize = <Lanes as Real>::LANES;
+pub const LANES: usize = <BatchLanes as Real>::LANES;
+
+/// The lanes a batch runs on.
+pub type BatchLanes = crate::real::Wide<4>;
 
 /// Runs `jobs` on all cores, [`LANES`] at a time where they can share lanes; the results
 /// come in the jobs' order. An episode's result does not depend on the others it ran with.
@@ -150,24 +153,24 @@ pub fn lanes_can_share(jobs: &[(Config, Plant)]) -> bool {
 struct LaneFollower {
     id: RoverId,
     leader: RoverId,
-    law: PredictiveLaw<Lanes>,
-    motion: MotionEstimate<Lanes>,
-    in_band: Lanes,
-    too_far: Lanes,
-    too_close: Lanes,
-    min_distance: Lanes,
-    spacing_sq_sum: Lanes,
+    law: PredictiveLaw<BatchLanes>,
+    motion: MotionEstimate<BatchLanes>,
+    in_band: BatchLanes,
+    too_far: BatchLanes,
+    too_close: BatchLanes,
+    min_distance: BatchLanes,
+    spacing_sq_sum: BatchLanes,
     ticks: u64,
 }
 
 /// A rover's pose as the board would carry it for the one behind.
 #[derive(Debug, Clone, Copy)]
 struct LanePose {
-    x: Lanes,
-    z: Lanes,
-    heading_deg: Lanes,
-    speed: Lanes,
-    intent_accel: Lanes,
+    x: BatchLanes,
+    z: BatchLanes,
+    heading_deg: BatchLanes,
+    speed: BatchLanes,
+    intent_accel: BatchLanes,
 }
 
 /// [`run_episode`] for 2..=[`LANES`] compatible jobs at once: the same World, law, motion
@@ -185,14 +188,14 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
         .map(|(_, p)| p.params.unwrap_or(RoverParams::UNITY))
         .collect();
     let duration = cfg.run.duration_s.unwrap_or(60.0);
-    let mut world = World::<Lanes>::lanes(&cfgs, &params);
+    let mut world = World::<BatchLanes>::lanes(&cfgs, &params);
     let sd = jobs[0].1.gps_noise_sd;
     if sd > 0.0 {
         let seeds: Vec<u64> = cfgs.iter().map(|c| c.run.seed).collect();
         world.set_gps_noise(sd, &seeds);
     }
     world.start_leader();
-    let zero = Lanes::splat(0.0);
+    let zero = BatchLanes::splat(0.0);
     let optimal = cfg.band.optimal();
     let mut followers: Vec<LaneFollower> = cfg
         .topology
@@ -205,7 +208,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
             in_band: zero,
             too_far: zero,
             too_close: zero,
-            min_distance: Lanes::splat(f64::INFINITY),
+            min_distance: BatchLanes::splat(f64::INFINITY),
             spacing_sq_sum: zero,
             ticks: 0,
         })
@@ -219,10 +222,10 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
     };
     let mut poses = vec![still; cfg.topology.rovers.len()];
     let (close, far) = (
-        Lanes::splat(cfg.band.too_close),
-        Lanes::splat(cfg.band.too_far),
+        BatchLanes::splat(cfg.band.too_close),
+        BatchLanes::splat(cfg.band.too_far),
     );
-    let one = Lanes::splat(1.0);
+    let one = BatchLanes::splat(1.0);
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
     loop {
         let t = world.time_s();
@@ -264,9 +267,9 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
             // Band::classify: too close below the band, too far above it.
             let is_close = d.lt(close);
             let is_far = !is_close & d.gt(far);
-            f.too_close += Lanes::select(is_close, one, zero);
-            f.too_far += Lanes::select(is_far, one, zero);
-            f.in_band += Lanes::select(is_close | is_far, zero, one);
+            f.too_close += BatchLanes::select(is_close, one, zero);
+            f.too_far += BatchLanes::select(is_far, one, zero);
+            f.in_band += BatchLanes::select(is_close | is_far, zero, one);
             f.min_distance = f.min_distance.min(d);
             f.spacing_sq_sum += out.diag.linear_error * out.diag.linear_error;
             f.ticks += 1;
