@@ -24,18 +24,28 @@ const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
 const RAD_PER_DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// A lane-wise boolean: `bool` for `f64`, a SIMD mask for [`Lanes`].
-pub trait Mask: Copy + BitAnd<Output = Self> + BitOr<Output = Self> + Not<Output = Self> {
+pub trait Mask:
+    Copy + Debug + BitAnd<Output = Self> + BitOr<Output = Self> + Not<Output = Self>
+{
     /// True when any lane is set.
     fn any(self) -> bool;
     /// True when every lane is set.
     fn all(self) -> bool;
+    /// Lane `i` (0 for `bool`).
+    fn lane(self, i: usize) -> bool;
 }
 
 impl Mask for bool {
+    #[inline(always)]
     fn any(self) -> bool {
         self
     }
+    #[inline(always)]
     fn all(self) -> bool {
+        self
+    }
+    #[inline(always)]
+    fn lane(self, _: usize) -> bool {
         self
     }
 }
@@ -46,28 +56,37 @@ pub struct LaneMask(f64x4);
 
 impl BitAnd for LaneMask {
     type Output = Self;
+    #[inline(always)]
     fn bitand(self, o: Self) -> Self {
         LaneMask(self.0 & o.0)
     }
 }
 impl BitOr for LaneMask {
     type Output = Self;
+    #[inline(always)]
     fn bitor(self, o: Self) -> Self {
         LaneMask(self.0 | o.0)
     }
 }
 impl Not for LaneMask {
     type Output = Self;
+    #[inline(always)]
     fn not(self) -> Self {
         LaneMask(!self.0)
     }
 }
 impl Mask for LaneMask {
+    #[inline(always)]
     fn any(self) -> bool {
         self.0.any()
     }
+    #[inline(always)]
     fn all(self) -> bool {
         self.0.all()
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> bool {
+        self.0.as_array_ref()[i].to_bits() != 0
     }
 }
 
@@ -124,20 +143,25 @@ pub trait Real:
     fn copysign(self, sign: Self) -> Self;
 
     /// `self.max(lo).min(hi)`, as `f64::clamp` for lo <= hi and no NaN.
+    #[inline(always)]
     fn clamp(self, lo: Self, hi: Self) -> Self {
         self.max(lo).min(hi)
     }
+    #[inline(always)]
     fn to_radians(self) -> Self {
         self * Self::splat(RAD_PER_DEG)
     }
+    #[inline(always)]
     fn to_degrees(self) -> Self {
         self * Self::splat(DEG_PER_RAD)
     }
     /// -1, 0 (for 0 and NaN) or 1... as `f64::signum` but 0 at 0: only for nonzero use.
+    #[inline(always)]
     fn signum(self) -> Self {
         Self::splat(1.0).copysign(self)
     }
     /// tanh through one `exp`, exactly odd; |x| > 19 gives +-1.
+    #[inline(always)]
     fn tanh(self) -> Self {
         let a = self.abs();
         let e = (a + a).exp();
@@ -145,6 +169,7 @@ pub trait Real:
         Self::select(a.gt(Self::splat(19.0)), Self::splat(1.0), t).copysign(self)
     }
     /// `x^e` for x in (0, 1] through `ln` and `exp`.
+    #[inline(always)]
     fn pow(self, e: Self) -> Self {
         (e * self.ln()).exp()
     }
@@ -154,57 +179,75 @@ impl Real for f64x4 {
     type Mask = LaneMask;
     const LANES: usize = 4;
 
+    #[inline(always)]
     fn splat(v: f64) -> Self {
         f64x4::splat(v)
     }
+    #[inline(always)]
     fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
         f64x4::new([f(0), f(1), f(2), f(3)])
     }
+    #[inline(always)]
     fn lane(self, i: usize) -> f64 {
         self.as_array_ref()[i]
     }
+    #[inline(always)]
     fn lt(self, o: Self) -> LaneMask {
         LaneMask(self.cmp_lt(o))
     }
+    #[inline(always)]
     fn le(self, o: Self) -> LaneMask {
         LaneMask(self.cmp_le(o))
     }
+    #[inline(always)]
     fn gt(self, o: Self) -> LaneMask {
         LaneMask(self.cmp_gt(o))
     }
+    #[inline(always)]
     fn ge(self, o: Self) -> LaneMask {
         LaneMask(self.cmp_ge(o))
     }
+    #[inline(always)]
     fn eq(self, o: Self) -> LaneMask {
         LaneMask(self.cmp_eq(o))
     }
+    #[inline(always)]
     fn is_nan(self) -> LaneMask {
         LaneMask(f64x4::is_nan(self))
     }
+    #[inline(always)]
     fn select(m: LaneMask, a: Self, b: Self) -> Self {
         m.0.blend(a, b)
     }
+    #[inline(always)]
     fn abs(self) -> Self {
         f64x4::abs(self)
     }
+    #[inline(always)]
     fn sqrt(self) -> Self {
         f64x4::sqrt(self)
     }
+    #[inline(always)]
     fn floor(self) -> Self {
         f64x4::floor(self)
     }
+    #[inline(always)]
     fn round_ties_even(self) -> Self {
         f64x4::round(self)
     }
+    #[inline(always)]
     fn min(self, o: Self) -> Self {
         f64x4::min(self, o)
     }
+    #[inline(always)]
     fn max(self, o: Self) -> Self {
         f64x4::max(self, o)
     }
+    #[inline(always)]
     fn exp(self) -> Self {
         f64x4::exp(self)
     }
+    #[inline(always)]
     fn ln(self) -> Self {
         // wide's ln is good to about 1e-13; one Newton step on exp(y) = x makes it a few ulp.
         let y = f64x4::ln(self);
@@ -212,18 +255,22 @@ impl Real for f64x4 {
         // Keep ln's own answer where the step cannot help (0, infinities, NaN).
         refined.is_finite().blend(refined, y)
     }
+    #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
         f64x4::sin_cos(self)
     }
+    #[inline(always)]
     fn atan2(self, x: Self) -> Self {
         f64x4::atan2(self, x)
     }
+    #[inline(always)]
     fn copysign(self, sign: Self) -> Self {
         f64x4::copysign(self, sign)
     }
 }
 
 /// Lane 0 of the SIMD operation on `v` splat.
+#[inline(always)]
 fn via(v: f64, op: impl Fn(f64x4) -> f64x4) -> f64 {
     op(f64x4::splat(v)).as_array_ref()[0]
 }
@@ -232,33 +279,43 @@ impl Real for f64 {
     type Mask = bool;
     const LANES: usize = 1;
 
+    #[inline(always)]
     fn splat(v: f64) -> Self {
         v
     }
+    #[inline(always)]
     fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
         f(0)
     }
+    #[inline(always)]
     fn lane(self, _: usize) -> f64 {
         self
     }
+    #[inline(always)]
     fn lt(self, o: Self) -> bool {
         self < o
     }
+    #[inline(always)]
     fn le(self, o: Self) -> bool {
         self <= o
     }
+    #[inline(always)]
     fn gt(self, o: Self) -> bool {
         self > o
     }
+    #[inline(always)]
     fn ge(self, o: Self) -> bool {
         self >= o
     }
+    #[inline(always)]
     fn eq(self, o: Self) -> bool {
         self == o
     }
+    #[inline(always)]
     fn is_nan(self) -> bool {
         f64::is_nan(self)
     }
+    #[inline(always)]
     fn select(m: bool, a: Self, b: Self) -> Self {
         if m {
             a
@@ -266,39 +323,228 @@ impl Real for f64 {
             b
         }
     }
+    #[inline(always)]
     fn abs(self) -> Self {
         f64::abs(self)
     }
+    #[inline(always)]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
     }
+    #[inline(always)]
     fn floor(self) -> Self {
         f64::floor(self)
     }
+    #[inline(always)]
     fn round_ties_even(self) -> Self {
         via(self, f64x4::round)
     }
+    #[inline(always)]
     fn min(self, o: Self) -> Self {
         f64x4::min(f64x4::splat(self), f64x4::splat(o)).as_array_ref()[0]
     }
+    #[inline(always)]
     fn max(self, o: Self) -> Self {
         f64x4::max(f64x4::splat(self), f64x4::splat(o)).as_array_ref()[0]
     }
+    #[inline(always)]
     fn exp(self) -> Self {
         via(self, f64x4::exp)
     }
+    #[inline(always)]
     fn ln(self) -> Self {
         via(self, Real::ln)
     }
+    #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
         let (s, c) = f64x4::splat(self).sin_cos();
         (s.as_array_ref()[0], c.as_array_ref()[0])
     }
+    #[inline(always)]
     fn atan2(self, x: Self) -> Self {
         f64x4::atan2(f64x4::splat(self), f64x4::splat(x)).as_array_ref()[0]
     }
+    #[inline(always)]
     fn copysign(self, sign: Self) -> Self {
         f64::copysign(self, sign)
+    }
+}
+
+/// 4 N lanes as N [`Lanes`]: N independent instruction streams, which the physics' long
+/// chains of dependent operations (an `exp` feeds a division feeds the next step) need to
+/// keep the SIMD units busy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wide<const N: usize>([f64x4; N]);
+
+/// A mask of [`Wide`].
+#[derive(Debug, Clone, Copy)]
+pub struct WideMask<const N: usize>([LaneMask; N]);
+
+impl<const N: usize> BitAnd for WideMask<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(mut self, o: Self) -> Self {
+        for k in 0..N {
+            self.0[k] = self.0[k] & o.0[k];
+        }
+        self
+    }
+}
+impl<const N: usize> BitOr for WideMask<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(mut self, o: Self) -> Self {
+        for k in 0..N {
+            self.0[k] = self.0[k] | o.0[k];
+        }
+        self
+    }
+}
+impl<const N: usize> Not for WideMask<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(mut self) -> Self {
+        for k in 0..N {
+            self.0[k] = !self.0[k];
+        }
+        self
+    }
+}
+impl<const N: usize> Mask for WideMask<N> {
+    #[inline(always)]
+    fn any(self) -> bool {
+        self.0.iter().any(|m| m.any())
+    }
+    #[inline(always)]
+    fn all(self) -> bool {
+        self.0.iter().all(|m| m.all())
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> bool {
+        self.0[i / 4].lane(i % 4)
+    }
+}
+
+macro_rules! wide_binop {
+    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt) => {
+        impl<const N: usize> $tr for Wide<N> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(mut self, o: Self) -> Self {
+                for k in 0..N {
+                    self.0[k] = self.0[k] $op o.0[k];
+                }
+                self
+            }
+        }
+        impl<const N: usize> $atr for Wide<N> {
+            #[inline(always)]
+            fn $af(&mut self, o: Self) {
+                *self = *self $op o;
+            }
+        }
+    };
+}
+wide_binop!(Add, add, AddAssign, add_assign, +);
+wide_binop!(Sub, sub, SubAssign, sub_assign, -);
+wide_binop!(Mul, mul, MulAssign, mul_assign, *);
+impl<const N: usize> Div for Wide<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(mut self, o: Self) -> Self {
+        for k in 0..N {
+            self.0[k] = self.0[k] / o.0[k];
+        }
+        self
+    }
+}
+impl<const N: usize> Neg for Wide<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(mut self) -> Self {
+        for k in 0..N {
+            self.0[k] = -self.0[k];
+        }
+        self
+    }
+}
+
+macro_rules! wide_unary {
+    ($($f:ident),*) => {
+        $(#[inline(always)] fn $f(mut self) -> Self {
+            for k in 0..N {
+                self.0[k] = Real::$f(self.0[k]);
+            }
+            self
+        })*
+    };
+}
+macro_rules! wide_binary {
+    ($($f:ident),*) => {
+        $(#[inline(always)] fn $f(mut self, o: Self) -> Self {
+            for k in 0..N {
+                self.0[k] = Real::$f(self.0[k], o.0[k]);
+            }
+            self
+        })*
+    };
+}
+macro_rules! wide_cmp {
+    ($($f:ident),*) => {
+        $(#[inline(always)] fn $f(self, o: Self) -> WideMask<N> {
+            let mut m = WideMask([LaneMask(f64x4::ZERO); N]);
+            for k in 0..N {
+                m.0[k] = Real::$f(self.0[k], o.0[k]);
+            }
+            m
+        })*
+    };
+}
+
+impl<const N: usize> Real for Wide<N> {
+    type Mask = WideMask<N>;
+    const LANES: usize = 4 * N;
+
+    #[inline(always)]
+    fn splat(v: f64) -> Self {
+        Wide([f64x4::splat(v); N])
+    }
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        let mut v = Self::splat(0.0);
+        for k in 0..N {
+            v.0[k] = Real::from_fn(|i| f(4 * k + i));
+        }
+        v
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.0[i / 4].lane(i % 4)
+    }
+    wide_cmp!(lt, le, gt, ge, eq);
+    #[inline(always)]
+    fn is_nan(self) -> WideMask<N> {
+        let mut m = WideMask([LaneMask(f64x4::ZERO); N]);
+        for k in 0..N {
+            m.0[k] = Real::is_nan(self.0[k]);
+        }
+        m
+    }
+    #[inline(always)]
+    fn select(m: WideMask<N>, a: Self, b: Self) -> Self {
+        Wide(std::array::from_fn(|k| {
+            Real::select(m.0[k], a.0[k], b.0[k])
+        }))
+    }
+    wide_unary!(abs, sqrt, floor, round_ties_even, exp, ln);
+    wide_binary!(min, max, atan2, copysign);
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let (mut s, mut c) = (self, self);
+        for k in 0..N {
+            (s.0[k], c.0[k]) = Real::sin_cos(self.0[k]);
+        }
+        (s, c)
     }
 }
 
@@ -312,7 +558,9 @@ mod tests {
     #[test]
     fn lanes_agree_with_scalars_bit_for_bit() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let specials = [0.0, -0.0, 1.0, -1.0, 19.5, -19.5, 1e-300, 359.999, 360.0, 2.5];
+        let specials = [
+            0.0, -0.0, 1.0, -1.0, 19.5, -19.5, 1e-300, 359.999, 360.0, 2.5,
+        ];
         for k in 0..20_000 {
             let pick = |rng: &mut ChaCha8Rng| {
                 if k % 10 == 0 {
@@ -326,29 +574,47 @@ mod tests {
             let (la, lb) = (Lanes::from_fn(|i| a[i]), Lanes::from_fn(|i| b[i]));
             type Op = (&'static str, fn(f64, f64) -> f64, fn(Lanes, Lanes) -> Lanes);
             let ops: [Op; 14] = [
-                ("exp", |x, _| Real::exp(Real::min(x, 700.0)), |x, _| {
-                    Real::exp(Real::min(x, Lanes::splat(700.0)))
-                }),
-                ("ln", |x, _| Real::ln(x.abs()), |x, _| Real::ln(Real::abs(x))),
+                (
+                    "exp",
+                    |x, _| Real::exp(Real::min(x, 700.0)),
+                    |x, _| Real::exp(Real::min(x, Lanes::splat(700.0))),
+                ),
+                (
+                    "ln",
+                    |x, _| Real::ln(x.abs()),
+                    |x, _| Real::ln(Real::abs(x)),
+                ),
                 ("sin", |x, _| Real::sin_cos(x).0, |x, _| Real::sin_cos(x).0),
                 ("cos", |x, _| Real::sin_cos(x).1, |x, _| Real::sin_cos(x).1),
                 ("atan2", Real::atan2, Real::atan2),
                 ("tanh", |x, _| Real::tanh(x), |x, _| Real::tanh(x)),
-                ("pow", |x, y| Real::pow(x.abs(), y), |x, y| {
-                    Real::pow(Real::abs(x), y)
-                }),
+                (
+                    "pow",
+                    |x, y| Real::pow(x.abs(), y),
+                    |x, y| Real::pow(Real::abs(x), y),
+                ),
                 ("min", Real::min, Real::min),
                 ("max", Real::max, Real::max),
-                ("clamp", |x, y| Real::clamp(x, -y.abs(), y.abs()), |x, y| {
-                    Real::clamp(x, -Real::abs(y), Real::abs(y))
-                }),
-                ("round", |x, _| Real::round_ties_even(x), |x, _| {
-                    Real::round_ties_even(x)
-                }),
-                ("sqrt", |x, _| Real::sqrt(x.abs()), |x, _| Real::sqrt(Real::abs(x))),
-                ("select", |x, y| f64::select(x.lt(y), x, y), |x, y| {
-                    Lanes::select(x.lt(y), x, y)
-                }),
+                (
+                    "clamp",
+                    |x, y| Real::clamp(x, -y.abs(), y.abs()),
+                    |x, y| Real::clamp(x, -Real::abs(y), Real::abs(y)),
+                ),
+                (
+                    "round",
+                    |x, _| Real::round_ties_even(x),
+                    |x, _| Real::round_ties_even(x),
+                ),
+                (
+                    "sqrt",
+                    |x, _| Real::sqrt(x.abs()),
+                    |x, _| Real::sqrt(Real::abs(x)),
+                ),
+                (
+                    "select",
+                    |x, y| f64::select(x.lt(y), x, y),
+                    |x, y| Lanes::select(x.lt(y), x, y),
+                ),
                 ("copysign", Real::copysign, Real::copysign),
             ];
             for (name, one, four) in ops {
@@ -377,138 +643,31 @@ mod tests {
             let x: f64 = rng.gen_range(-20.0..20.0);
             let y: f64 = rng.gen_range(-20.0..20.0);
             let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-300);
-            assert!(rel(Real::exp(x), x.exp()) < 2e-15, "exp {x}: {}", Real::exp(x));
+            assert!(
+                rel(Real::exp(x), x.exp()) < 2e-15,
+                "exp {x}: {}",
+                Real::exp(x)
+            );
             let l = x.abs().ln();
-            assert!((Real::ln(x.abs()) - l).abs() < 2e-15 * l.abs().max(1.0), "ln {x}: {} vs {l}", Real::ln(x.abs()));
+            assert!(
+                (Real::ln(x.abs()) - l).abs() < 2e-15 * l.abs().max(1.0),
+                "ln {x}: {} vs {l}",
+                Real::ln(x.abs())
+            );
             assert!((Real::tanh(x) - x.tanh()).abs() < 2e-15, "tanh {x}");
             let (s, c) = Real::sin_cos(x);
-            assert!((s - x.sin()).abs() < 2e-15 && (c - x.cos()).abs() < 2e-15, "sin_cos {x}");
-            assert!((Real::atan2(x, y) - x.atan2(y)).abs() < 2e-15, "atan2 {x} {y}");
+            assert!(
+                (s - x.sin()).abs() < 2e-15 && (c - x.cos()).abs() < 2e-15,
+                "sin_cos {x}"
+            );
+            assert!(
+                (Real::atan2(x, y) - x.atan2(y)).abs() < 2e-15,
+                "atan2 {x} {y}"
+            );
         }
         assert_eq!(Real::tanh(-0.0f64).to_bits(), (-0.0f64).to_bits());
         assert_eq!(Real::tanh(30.0f64), 1.0);
         assert_eq!(Real::round_ties_even(2.5f64), 2.0);
         assert_eq!(Real::round_ties_even(-3.5f64), -4.0);
-    }
-}
-
-/// 4 N lanes as N [`Lanes`]: N independent instruction streams, which the physics' long
-/// chains of dependent operations (an `exp` feeds a division feeds the next step) need to
-/// keep the SIMD units busy.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Wide<const N: usize>([f64x4; N]);
-
-/// A mask of [`Wide`].
-#[derive(Debug, Clone, Copy)]
-pub struct WideMask<const N: usize>([LaneMask; N]);
-
-impl<const N: usize> BitAnd for WideMask<N> {
-    type Output = Self;
-    fn bitand(self, o: Self) -> Self {
-        WideMask(std::array::from_fn(|k| self.0[k] & o.0[k]))
-    }
-}
-impl<const N: usize> BitOr for WideMask<N> {
-    type Output = Self;
-    fn bitor(self, o: Self) -> Self {
-        WideMask(std::array::from_fn(|k| self.0[k] | o.0[k]))
-    }
-}
-impl<const N: usize> Not for WideMask<N> {
-    type Output = Self;
-    fn not(self) -> Self {
-        WideMask(std::array::from_fn(|k| !self.0[k]))
-    }
-}
-impl<const N: usize> Mask for WideMask<N> {
-    fn any(self) -> bool {
-        self.0.iter().any(|m| m.any())
-    }
-    fn all(self) -> bool {
-        self.0.iter().all(|m| m.all())
-    }
-}
-
-macro_rules! wide_binop {
-    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt) => {
-        impl<const N: usize> $tr for Wide<N> {
-            type Output = Self;
-            fn $f(self, o: Self) -> Self {
-                Wide(std::array::from_fn(|k| self.0[k] $op o.0[k]))
-            }
-        }
-        impl<const N: usize> $atr for Wide<N> {
-            fn $af(&mut self, o: Self) {
-                *self = *self $op o;
-            }
-        }
-    };
-}
-wide_binop!(Add, add, AddAssign, add_assign, +);
-wide_binop!(Sub, sub, SubAssign, sub_assign, -);
-wide_binop!(Mul, mul, MulAssign, mul_assign, *);
-impl<const N: usize> Div for Wide<N> {
-    type Output = Self;
-    fn div(self, o: Self) -> Self {
-        Wide(std::array::from_fn(|k| self.0[k] / o.0[k]))
-    }
-}
-impl<const N: usize> Neg for Wide<N> {
-    type Output = Self;
-    fn neg(self) -> Self {
-        Wide(std::array::from_fn(|k| -self.0[k]))
-    }
-}
-
-macro_rules! wide_unary {
-    ($($f:ident),*) => {
-        $(fn $f(self) -> Self {
-            Wide(std::array::from_fn(|k| Real::$f(self.0[k])))
-        })*
-    };
-}
-macro_rules! wide_binary {
-    ($($f:ident),*) => {
-        $(fn $f(self, o: Self) -> Self {
-            Wide(std::array::from_fn(|k| Real::$f(self.0[k], o.0[k])))
-        })*
-    };
-}
-macro_rules! wide_cmp {
-    ($($f:ident),*) => {
-        $(fn $f(self, o: Self) -> WideMask<N> {
-            WideMask(std::array::from_fn(|k| Real::$f(self.0[k], o.0[k])))
-        })*
-    };
-}
-
-impl<const N: usize> Real for Wide<N> {
-    type Mask = WideMask<N>;
-    const LANES: usize = 4 * N;
-
-    fn splat(v: f64) -> Self {
-        Wide([f64x4::splat(v); N])
-    }
-    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
-        Wide(std::array::from_fn(|k| Real::from_fn(|i| f(4 * k + i))))
-    }
-    fn lane(self, i: usize) -> f64 {
-        self.0[i / 4].lane(i % 4)
-    }
-    wide_cmp!(lt, le, gt, ge, eq);
-    fn is_nan(self) -> WideMask<N> {
-        WideMask(std::array::from_fn(|k| Real::is_nan(self.0[k])))
-    }
-    fn select(m: WideMask<N>, a: Self, b: Self) -> Self {
-        Wide(std::array::from_fn(|k| Real::select(m.0[k], a.0[k], b.0[k])))
-    }
-    wide_unary!(abs, sqrt, floor, round_ties_even, exp, ln);
-    wide_binary!(min, max, atan2, copysign);
-    fn sin_cos(self) -> (Self, Self) {
-        let sc: [(f64x4, f64x4); N] = std::array::from_fn(|k| Real::sin_cos(self.0[k]));
-        (
-            Wide(std::array::from_fn(|k| sc[k].0)),
-            Wide(std::array::from_fn(|k| sc[k].1)),
-        )
     }
 }

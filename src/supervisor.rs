@@ -14,8 +14,8 @@ use crate::config::{Band, BandState, Config, RoverId};
 use crate::control::{Command, Controller, Diagnostics, Observation};
 use crate::daemon::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
-use crate::record::{GainColumns, Health, RecordError, Recorder, SummaryRow, Tally, TickRow};
 use crate::real::Real;
+use crate::record::{GainColumns, Health, RecordError, Recorder, SummaryRow, Tally, TickRow};
 use crate::wire::{Action, Request};
 
 /// One instant of a run, as every thread of the run counts it.

@@ -9,7 +9,12 @@ use convoy::tune::{
 };
 
 fn load(name: &str) -> Config {
-    config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config").join(name)).unwrap()
+    config::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config")
+            .join(name),
+    )
+    .unwrap()
 }
 
 fn jobs(cfg: &Config, seeds: &[u64], plant: impl Fn(u64) -> Plant) -> Vec<(Config, Plant)> {
@@ -38,7 +43,10 @@ fn assert_same(batch: &[EpisodeResult], alone: &[EpisodeResult]) {
         .iter()
         .map(|r| r.followers[0].spacing_rms.to_bits())
         .collect();
-    assert!(rms.windows(2).any(|w| w[0] != w[1]), "lanes all alike: {rms:?}");
+    assert!(
+        rms.windows(2).any(|w| w[0] != w[1]),
+        "lanes all alike: {rms:?}"
+    );
 }
 
 fn check(jobs: &[(Config, Plant)]) {
@@ -102,7 +110,10 @@ fn jobs_that_cannot_share_lanes_run_alone() {
     mixed.extend(jobs(&pair, &[3, 4, 5, 6, 7, 8, 9], |_| Plant::default()));
     let alone: Vec<EpisodeResult> = mixed.iter().map(|(c, p)| run_episode(c, p)).collect();
     assert!(!lanes_can_share(&mixed[..2]), "the seed law has no lanes");
-    assert!(!lanes_can_share(&mixed[1..3]), "two laws cannot share lanes");
+    assert!(
+        !lanes_can_share(&mixed[1..3]),
+        "two laws cannot share lanes"
+    );
     let all = run_episodes(&mixed);
     assert_eq!(all, alone);
     assert!(LANES >= 2);

@@ -108,7 +108,12 @@ mod tests {
             let (fx, fz, h, lx, lz) = (t.sin() * 30.0, t.cos() * 9.0, t * 7.3 % 360.0, 4.0, -t);
             let a = leader_in_follower_frame(fx, fz, h, lx, lz);
             let b = leader_in_frame(fx, fz, Real::sin_cos(Real::to_radians(h)), lx, lz);
-            for (p, q) in [(a.x, b.x), (a.z, b.z), (a.distance, b.distance), (a.theta_rad, b.theta_rad)] {
+            for (p, q) in [
+                (a.x, b.x),
+                (a.z, b.z),
+                (a.distance, b.distance),
+                (a.theta_rad, b.theta_rad),
+            ] {
                 assert!((p - q).abs() < 1e-12, "{k}: {a:?} {b:?}");
             }
         }

@@ -1,9 +1,10 @@
 //! The Leader's seeded random drive: speeds up, slows down, turns left, right or goes straight.
-use rand::distributions::{Bernoulli, Distribution};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Geometric};
 
 use crate::config::LeaderConfig;
+use crate::real::{Mask, Real};
 
 /// Speed and turn rate the drive asks of the Leader at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -12,103 +13,226 @@ pub struct LeaderMotion {
     pub turn_rate_dps: f64,
 }
 
+/// The drive of one Leader, or of four episodes' Leaders side by side (one seeded generator
+/// each). Between events a step is a few lane-wise operations; an event (a trend flip, a
+/// speed limit, the end of a segment or of the start-up ramp) is handled lane by lane, in
+/// the order the drive defines, so each lane draws from its generator exactly as it would
+/// alone.
 #[derive(Debug, Clone)]
-pub struct LeaderDrive {
+pub struct LeaderDrive<R: Real = f64> {
     cfg: LeaderConfig,
-    rng: ChaCha8Rng,
-    motion: LeaderMotion,
+    rngs: Vec<ChaCha8Rng>,
+    speed: R,
+    turn_rate_dps: R,
     /// Signed acceleration of the current speed trend, units/s^2.
-    accel: f64,
+    accel: R,
     /// Seconds left in the current turning/straight segment.
-    segment_left_s: f64,
+    segment_left_s: R,
     /// Until the Leader first reaches its minimum speed it only ramps up.
-    ramping: bool,
-    /// The trend-flip draw of one step, for the step length it was made for.
-    flip: Option<(f64, Bernoulli)>,
+    ramping: R::Mask,
+    /// Steps left until the next trend flip (a flip happens in each step with probability
+    /// `trend_flips_per_min * dt / 60`, so the wait is geometric and drawn once per flip).
+    flip_in: R,
+    /// The waiting-time law of flips, for the step length it was made for (`None`: never).
+    flips: Option<(f64, Option<Geometric>)>,
 }
 
 impl LeaderDrive {
     pub fn new(cfg: LeaderConfig, rng: ChaCha8Rng) -> Self {
-        Self {
-            cfg,
-            rng,
-            motion: LeaderMotion::default(),
-            accel: 0.0,
-            segment_left_s: 0.0,
-            ramping: true,
-            flip: None,
-        }
+        LeaderDrive::lanes(cfg, vec![rng])
     }
 
     pub fn motion(&self) -> LeaderMotion {
-        self.motion
+        LeaderMotion {
+            speed: self.speed,
+            turn_rate_dps: self.turn_rate_dps,
+        }
     }
 
-    fn new_trend(&mut self, up: bool) {
-        let a = self.rng.gen_range(self.cfg.min_accel..=self.cfg.max_accel);
-        self.accel = if up { a } else { -a };
+    /// Advances the drive by `dt` seconds and returns the motion to apply.
+    pub fn step(&mut self, dt: f64) -> LeaderMotion {
+        let (speed, turn_rate_dps) = self.step_lanes(dt);
+        LeaderMotion {
+            speed,
+            turn_rate_dps,
+        }
+    }
+}
+
+impl<R: Real> LeaderDrive<R> {
+    /// Lane i driven by `rngs[i]` (the last one's seed repeated if there are fewer).
+    pub fn lanes(cfg: LeaderConfig, mut rngs: Vec<ChaCha8Rng>) -> Self {
+        while rngs.len() < R::LANES {
+            let last = rngs[rngs.len() - 1].clone();
+            rngs.push(last);
+        }
+        rngs.truncate(R::LANES);
+        let zero = R::splat(0.0);
+        Self {
+            cfg,
+            rngs,
+            speed: zero,
+            turn_rate_dps: zero,
+            accel: zero,
+            segment_left_s: zero,
+            ramping: zero.eq(zero),
+            flip_in: zero,
+            flips: None,
+        }
     }
 
-    fn new_segment(&mut self) {
-        let c = &self.cfg;
-        self.segment_left_s = self.rng.gen_range(c.segment_min_s..=c.segment_max_s);
-        let straight = self.rng.gen_bool(c.straight_share);
-        self.motion.turn_rate_dps = if straight {
+    fn new_trend(cfg: &LeaderConfig, rng: &mut ChaCha8Rng, up: bool) -> f64 {
+        let a = rng.gen_range(cfg.min_accel..=cfg.max_accel);
+        if up {
+            a
+        } else {
+            -a
+        }
+    }
+
+    /// A new segment's length and turn rate.
+    fn new_segment(cfg: &LeaderConfig, rng: &mut ChaCha8Rng) -> (f64, f64) {
+        let left = rng.gen_range(cfg.segment_min_s..=cfg.segment_max_s);
+        let straight = rng.gen_bool(cfg.straight_share);
+        let rate = if straight {
             0.0
         } else {
             // Gentle turns are common and hard turns rare, as in the Unity records.
-            let u: f64 = self.rng.gen();
-            let rate = c.min_turn_rate_dps + (c.max_turn_rate_dps - c.min_turn_rate_dps) * u * u;
-            if self.rng.gen_bool(0.5) {
+            let u: f64 = rng.gen();
+            let rate =
+                cfg.min_turn_rate_dps + (cfg.max_turn_rate_dps - cfg.min_turn_rate_dps) * u * u;
+            if rng.gen_bool(0.5) {
                 rate
             } else {
                 -rate
             }
         };
+        (left, rate)
     }
 
-    /// Advances the drive by `dt` seconds and returns the motion to apply.
-    pub fn step(&mut self, dt: f64) -> LeaderMotion {
-        let c = &self.cfg;
-        if self.ramping {
-            self.motion.speed += c.ramp_accel * dt;
-            if self.motion.speed >= c.min_speed {
-                self.ramping = false;
-                self.new_trend(true);
-                self.new_segment();
-            }
-            return self.motion;
+    /// Steps until the next flip, at least 1.
+    fn flip_wait(law: Option<Geometric>, rng: &mut ChaCha8Rng) -> f64 {
+        match law {
+            // Failures before the first success, plus the step of the success.
+            Some(g) => g.sample(rng) as f64 + 1.0,
+            None => f64::INFINITY,
         }
-        // The same draw as `gen_bool`, with its threshold worked out once per step length.
-        let flip = match self.flip {
-            Some((for_dt, b)) if for_dt == dt => b,
+    }
+
+    /// Advances every lane by `dt` seconds; returns the speeds and turn rates to apply.
+    pub fn step_lanes(&mut self, dt: f64) -> (R, R) {
+        let law = match self.flips {
+            Some((for_dt, law)) if for_dt == dt => law,
             _ => {
-                let p = c.trend_flips_per_min / 60.0 * dt;
+                let p = self.cfg.trend_flips_per_min / 60.0 * dt;
                 let p = if p.is_nan() { 0.0 } else { p.clamp(0.0, 1.0) };
-                let b = Bernoulli::new(p).unwrap_or_else(|_| unreachable!("p is in [0, 1]"));
-                self.flip = Some((dt, b));
-                b
+                let law = (p > 0.0).then(|| Geometric::new(p).ok()).flatten();
+                self.flips = Some((dt, law));
+                law
             }
         };
-        let (min_speed, max_speed) = (c.min_speed, c.max_speed);
-        if flip.sample(&mut self.rng) {
-            let up = self.accel < 0.0;
-            self.new_trend(up);
+        let c = R::splat;
+        let dt_r = c(dt);
+        let cfg = &self.cfg;
+        if self.ramping.any() {
+            // Ramping lanes speed up until the minimum speed; then their first trend and
+            // segment, and their first wait for a flip.
+            let ramped = self.speed + c(cfg.ramp_accel) * dt_r;
+            self.speed = R::select(self.ramping, ramped, self.speed);
+            let done = self.ramping & self.speed.ge(c(cfg.min_speed));
+            if done.any() {
+                let (mut accel, mut left, mut turn, mut wait) = (
+                    self.accel,
+                    self.segment_left_s,
+                    self.turn_rate_dps,
+                    self.flip_in,
+                );
+                for (i, rng) in self.rngs.iter_mut().enumerate() {
+                    if !done.lane(i) {
+                        continue;
+                    }
+                    let a = Self::new_trend(cfg, rng, true);
+                    let (l, t) = Self::new_segment(cfg, rng);
+                    let w = Self::flip_wait(law, rng);
+                    accel = set_lane(accel, i, a);
+                    left = set_lane(left, i, l);
+                    turn = set_lane(turn, i, t);
+                    wait = set_lane(wait, i, w);
+                }
+                (
+                    self.accel,
+                    self.segment_left_s,
+                    self.turn_rate_dps,
+                    self.flip_in,
+                ) = (accel, left, turn, wait);
+            }
+            // Lanes that were ramping at the start of this step do nothing more in it.
+            let was_ramping = self.ramping;
+            self.ramping = was_ramping & !done;
+            if was_ramping.all() {
+                return (self.speed, self.turn_rate_dps);
+            }
+            return self.drive(dt_r, law, !was_ramping);
         }
-        self.motion.speed += self.accel * dt;
-        if self.motion.speed >= max_speed {
-            self.motion.speed = max_speed;
-            self.new_trend(false);
-        } else if self.motion.speed <= min_speed {
-            self.motion.speed = min_speed;
-            self.new_trend(true);
-        }
-        self.segment_left_s -= dt;
-        if self.segment_left_s <= 0.0 {
-            self.new_segment();
-        }
-        self.motion
+        self.drive(dt_r, law, c(0.0).eq(c(0.0)))
     }
+
+    /// One step of the lanes in `driving` past their ramp.
+    fn drive(&mut self, dt: R, law: Option<Geometric>, driving: R::Mask) -> (R, R) {
+        let c = R::splat;
+        let cfg = &self.cfg;
+        // A trend flip, first: it sets this step's acceleration.
+        let wait = self.flip_in - c(1.0);
+        self.flip_in = R::select(driving, wait, self.flip_in);
+        let flip = driving & self.flip_in.le(c(0.0));
+        if flip.any() {
+            let (mut accel, mut wait) = (self.accel, self.flip_in);
+            for (i, rng) in self.rngs.iter_mut().enumerate() {
+                if flip.lane(i) {
+                    let up = accel.lane(i) < 0.0;
+                    wait = set_lane(wait, i, Self::flip_wait(law, rng));
+                    accel = set_lane(accel, i, Self::new_trend(cfg, rng, up));
+                }
+            }
+            (self.accel, self.flip_in) = (accel, wait);
+        }
+        let moved = self.speed + self.accel * dt;
+        let (min, max) = (c(cfg.min_speed), c(cfg.max_speed));
+        let at_max = moved.ge(max);
+        let at_min = !at_max & moved.le(min);
+        let speed = R::select(at_max, max, R::select(at_min, min, moved));
+        self.speed = R::select(driving, speed, self.speed);
+        let limited = driving & (at_max | at_min);
+        if limited.any() {
+            let mut accel = self.accel;
+            for (i, rng) in self.rngs.iter_mut().enumerate() {
+                if limited.lane(i) {
+                    accel = set_lane(accel, i, Self::new_trend(cfg, rng, at_min.lane(i)));
+                }
+            }
+            self.accel = accel;
+        }
+        let left = self.segment_left_s - dt;
+        self.segment_left_s = R::select(driving, left, self.segment_left_s);
+        let ended = driving & self.segment_left_s.le(c(0.0));
+        if ended.any() {
+            let (mut left, mut turn) = (self.segment_left_s, self.turn_rate_dps);
+            for (i, rng) in self.rngs.iter_mut().enumerate() {
+                if ended.lane(i) {
+                    let (l, t) = Self::new_segment(cfg, rng);
+                    left = set_lane(left, i, l);
+                    turn = set_lane(turn, i, t);
+                }
+            }
+            (self.segment_left_s, self.turn_rate_dps) = (left, turn);
+        }
+        (self.speed, self.turn_rate_dps)
+    }
+}
+
+/// `v` with lane `i` set to `x`.
+fn set_lane<R: Real>(v: R, i: usize, x: f64) -> R {
+    R::from_fn(|k| if k == i { x } else { v.lane(k) })
 }
 
 #[cfg(test)]

@@ -275,12 +275,6 @@ pub struct Wheels<R = f64> {
     pub brake: R,
 }
 
-impl<R: Real> Wheels<R> {
-    /// Every lane the same as `o`'s.
-    fn same(&self, o: &Self) -> bool {
-        (self.left.eq(o.left) & self.right.eq(o.right) & self.brake.eq(o.brake)).all()
-    }
-}
 
 /// Steps between exact `sin_cos` evaluations of a heading carried by small rotations.
 const HEADING_RESYNC_STEPS: f64 = 50.0;
@@ -384,16 +378,19 @@ pub struct DiffDrive<R: Real = f64> {
     lanes: ParamLanes<R>,
     dead_time_s: R,
     pub state: RoverState<R>,
-    pub wheels: Wheels<R>,
+    /// The wheels in effect (read-only outside: the caches follow the commands).
+    wheels: Wheels<R>,
     /// Commands in arrival order: when they arrived, and when they take effect in each lane
     /// (lanes may have dead times of their own).
     pending: VecDeque<(f64, R, Wheels<R>)>,
+    /// `wheels` changed since the caches below were worked out from them.
+    dirty: bool,
     /// Steady speed of `wheels`, cached because the power curve costs a `ln` and an `exp`.
     target_speed: R,
-    /// The wheels `target_speed` was computed for.
-    target_for: Wheels<R>,
+    /// Some lane brakes.
+    braking: bool,
+    yaw: YawResponse<R>,
     lag: Option<LagFactors<R>>,
-    yaw: Option<YawResponse<R>>,
     trig: HeadingTrig<R>,
 }
 
@@ -419,10 +416,14 @@ impl<R: Real> DiffDrive<R> {
             state,
             wheels: none,
             pending: VecDeque::new(),
+            dirty: true,
             target_speed: zero,
-            target_for: none,
+            braking: false,
+            yaw: YawResponse {
+                diff: zero,
+                per_limit: zero,
+            },
             lag: None,
-            yaw: None,
             trig: HeadingTrig::default(),
         }
     }
@@ -462,9 +463,17 @@ impl<R: Real> DiffDrive<R> {
         &self.params
     }
 
+    /// The wheel powers in effect now.
+    pub fn wheels(&self) -> Wheels<R> {
+        self.wheels
+    }
+
     /// The powers last commanded, including any not yet in effect.
     pub fn last_commanded(&self) -> Wheels<R> {
-        self.pending.back().map(|(_, _, w)| *w).unwrap_or(self.wheels)
+        self.pending
+            .back()
+            .map(|(_, _, w)| *w)
+            .unwrap_or(self.wheels)
     }
 
     /// Steady speed at equal power p.
@@ -488,22 +497,25 @@ impl<R: Real> DiffDrive<R> {
                 right: R::select(m, w.right, self.wheels.right),
                 brake: R::select(m, w.brake, self.wheels.brake),
             };
+            self.dirty = true;
             if m.all() && taken == k {
                 taken = k + 1;
             }
         }
         self.pending.drain(..taken);
         let p = &self.lanes;
-        if !self.wheels.same(&self.target_for) {
-            self.target_for = self.wheels;
-            self.target_speed =
-                p.steady_speed((self.wheels.left + self.wheels.right) / R::splat(2.0));
+        let zero = R::splat(0.0);
+        if self.dirty {
+            let w = self.wheels;
+            self.target_speed = p.steady_speed((w.left + w.right) / R::splat(2.0));
+            self.braking = w.brake.gt(zero).any();
+            self.yaw = p.yaw_response(w.left - w.right);
+            self.dirty = false;
         }
         let lag = match self.lag {
             Some(l) if l.dt == dt => l,
             _ => *self.lag.insert(LagFactors::new(p, dt)),
         };
-        let zero = R::splat(0.0);
         let dt_r = R::splat(dt);
         let s = &mut self.state;
         let target = self.target_speed;
@@ -512,22 +524,13 @@ impl<R: Real> DiffDrive<R> {
         let cap = R::select(speeding_up, p.max_accel, p.max_decel) * dt_r;
         let dv = (target - s.speed) * k;
         s.speed += dv.clamp(-cap, cap);
-        let braking = self.wheels.brake.gt(zero);
-        if braking.any() {
+        if self.braking {
+            let braking = self.wheels.brake.gt(zero);
             let dv = p.brake_decel * self.wheels.brake / R::splat(100.0) * dt_r;
-            let braked = R::select(
-                s.speed.abs().le(dv),
-                zero,
-                s.speed - dv * s.speed.signum(),
-            );
+            let braked = R::select(s.speed.abs().le(dv), zero, s.speed - dv * s.speed.signum());
             s.speed = R::select(braking, braked, s.speed);
         }
-        let diff = self.wheels.left - self.wheels.right;
-        let yaw = match self.yaw {
-            Some(y) if y.diff.eq(diff).all() => y,
-            _ => *self.yaw.insert(p.yaw_response(diff)),
-        };
-        let yaw_target = yaw.target_dps(p, s.speed);
+        let yaw_target = self.yaw.target_dps(p, s.speed);
         s.yaw_rate_dps += (yaw_target - s.yaw_rate_dps) * lag.yaw;
         let (sin, cos) = self.trig.turn(&mut s.heading_deg, s.yaw_rate_dps * dt_r);
         s.x += s.speed * sin * dt_r;
@@ -538,7 +541,11 @@ impl<R: Real> DiffDrive<R> {
 /// Clamped to [-100, 100]; a power that is not finite is 0.
 fn clamp_power<R: Real>(p: R) -> R {
     let finite = (p - p).eq(R::splat(0.0));
-    R::select(finite, p.clamp(R::splat(-100.0), R::splat(100.0)), R::splat(0.0))
+    R::select(
+        finite,
+        p.clamp(R::splat(-100.0), R::splat(100.0)),
+        R::splat(0.0),
+    )
 }
 
 #[cfg(test)]
@@ -722,7 +729,7 @@ mod tests {
         assert_eq!(r.pending.len(), 2);
         // The last of the instant is the one in effect after the dead time.
         run(&mut r, 0.0, RoverParams::UNITY.dead_time_s + 0.01);
-        assert_eq!(r.wheels.left, 99.0);
+        assert_eq!(r.wheels().left, 99.0);
     }
 
     #[test]

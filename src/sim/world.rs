@@ -3,7 +3,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::leader::{LeaderDrive, LeaderMotion};
+use super::leader::LeaderDrive;
 use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
 use super::script::ScriptDrive;
 use crate::config::{Config, RoverId};
@@ -12,18 +12,26 @@ use crate::real::{Real, MAX_LANES};
 /// Fixed physics step of the Unity simulation, s.
 pub const PHYSICS_STEP_S: f64 = 0.02;
 
-/// What moves the Leader.
+/// What moves the Leader (of each lane).
 #[derive(Debug, Clone)]
-enum Drive {
-    Random(LeaderDrive),
-    Script(ScriptDrive),
+enum Drive<R: Real> {
+    Random(LeaderDrive<R>),
+    Script(Vec<ScriptDrive>),
 }
 
-impl Drive {
-    fn step(&mut self, dt: f64) -> LeaderMotion {
+impl<R: Real> Drive<R> {
+    fn step(&mut self, dt: f64) -> (R, R) {
         match self {
-            Drive::Random(d) => d.step(dt),
-            Drive::Script(d) => d.step(dt),
+            Drive::Random(d) => d.step_lanes(dt),
+            Drive::Script(lanes) => {
+                let mut speed = [0.0; MAX_LANES];
+                let mut turn = [0.0; MAX_LANES];
+                for (i, d) in lanes.iter_mut().enumerate() {
+                    let m = d.step(dt);
+                    (speed[i], turn[i]) = (m.speed, m.turn_rate_dps);
+                }
+                (R::from_fn(|i| speed[i]), R::from_fn(|i| turn[i]))
+            }
         }
     }
 }
@@ -38,8 +46,7 @@ pub struct World<R: Real = f64> {
     parent: Vec<Option<RoverId>>,
     /// Index 0 is the Leader, driven kinematically by `leader`; the rest are followers.
     rovers: Vec<DiffDrive<R>>,
-    /// One drive per lane.
-    leader: Vec<Drive>,
+    leader: Drive<R>,
     leader_started: bool,
     /// The Leader's GPS only refreshes at `gps_hz`, as in Unity.
     leader_gps: (R, R),
@@ -88,8 +95,9 @@ impl<R: Real> World<R> {
     pub fn lanes(cfgs: &[Config], params: &[RoverParams]) -> World<R> {
         let cfg = &cfgs[0];
         let topo = &cfg.topology;
-        let lane_params: Vec<RoverParams> =
-            (0..R::LANES).map(|i| params[i.min(params.len() - 1)]).collect();
+        let lane_params: Vec<RoverParams> = (0..R::LANES)
+            .map(|i| params[i.min(params.len() - 1)])
+            .collect();
         let rovers: Vec<DiffDrive<R>> = topo
             .rovers
             .iter()
@@ -104,16 +112,26 @@ impl<R: Real> World<R> {
             })
             .collect();
         let lead = rovers[0].state;
-        let leader = (0..R::LANES)
-            .map(|i| {
-                let c = &cfgs[i.min(cfgs.len() - 1)];
-                let rng = ChaCha8Rng::seed_from_u64(c.run.seed);
-                match &c.scenario {
-                    None => Drive::Random(LeaderDrive::new(c.leader.clone(), rng)),
-                    Some(s) => Drive::Script(ScriptDrive::new(s.clone(), c.leader.clone(), rng)),
-                }
-            })
-            .collect();
+        let lane_cfg = |i: usize| &cfgs[i.min(cfgs.len() - 1)];
+        let rng = |i: usize| ChaCha8Rng::seed_from_u64(lane_cfg(i).run.seed);
+        let leader = match &cfg.scenario {
+            None => Drive::Random(LeaderDrive::lanes(
+                cfg.leader.clone(),
+                (0..R::LANES).map(rng).collect(),
+            )),
+            Some(_) => Drive::Script(
+                (0..R::LANES)
+                    .map(|i| {
+                        let c = lane_cfg(i);
+                        let s = c
+                            .scenario
+                            .clone()
+                            .unwrap_or_else(|| unreachable!("lanes share a scenario"));
+                        ScriptDrive::new(s, c.leader.clone(), rng(i))
+                    })
+                    .collect(),
+            ),
+        };
         World {
             time_s: 0.0,
             names: topo.rovers.iter().map(|r| r.name.clone()).collect(),
@@ -270,17 +288,8 @@ impl<R: Real> World<R> {
     /// Advances the world by one physics step of `dt` seconds.
     pub fn step(&mut self, dt: f64) {
         if self.leader_started {
-            let mut speed = [0.0; MAX_LANES];
-            let mut turn = [0.0; MAX_LANES];
-            for (i, d) in self.leader.iter_mut().enumerate() {
-                let m = d.step(dt);
-                (speed[i], turn[i]) = (m.speed, m.turn_rate_dps);
-            }
-            self.rovers[0].drive_kinematic(
-                R::from_fn(|i| speed[i]),
-                R::from_fn(|i| turn[i]),
-                dt,
-            );
+            let (speed, turn) = self.leader.step(dt);
+            self.rovers[0].drive_kinematic(speed, turn, dt);
         }
         let t = self.time_s;
         for r in self.rovers.iter_mut().skip(1) {
