@@ -295,6 +295,8 @@ pub struct HeadingTrig<R: Real = f64> {
     cos: R,
     /// Steps carried since the last exact evaluation.
     carried: R,
+    /// The last step's turn, radians, and its sine and cosine.
+    rotation: (R, R, R),
 }
 
 impl<R: Real> Default for HeadingTrig<R> {
@@ -304,6 +306,7 @@ impl<R: Real> Default for HeadingTrig<R> {
             sin: R::splat(0.0),
             cos: R::splat(1.0),
             carried: R::splat(0.0),
+            rotation: (R::splat(0.0), R::splat(0.0), R::splat(1.0)),
         }
     }
 }
@@ -324,13 +327,20 @@ impl<R: Real> HeadingTrig<R> {
         let carry = known
             & self.carried.lt(R::splat(HEADING_RESYNC_STEPS))
             & d.abs().le(R::splat(SMALL_TURN_RAD));
-        // Taylor series to d^7 (sin) and d^8 (cos): exact to double precision here.
-        // Multiplications by reciprocals, not divisions: a division costs ten of them.
         let c = |v: f64| R::splat(v);
-        let d2 = d * d;
-        let sd = d * (c(1.0) - d2 * (c(1.0 / 6.0) - d2 * (c(1.0 / 120.0) - d2 * c(1.0 / 5040.0))));
-        let cd = c(1.0)
-            - d2 * (c(0.5) - d2 * (c(1.0 / 24.0) - d2 * (c(1.0 / 720.0) - d2 * c(1.0 / 40320.0))));
+        // The Leader turns at one rate for seconds at a time: its rotation is reused.
+        if !d.eq(self.rotation.0).all() {
+            // Taylor series to d^7 (sin) and d^8 (cos): exact to double precision here.
+            // Multiplications by reciprocals, not divisions: a division costs ten of them.
+            let d2 = d * d;
+            let sd =
+                d * (c(1.0) - d2 * (c(1.0 / 6.0) - d2 * (c(1.0 / 120.0) - d2 * c(1.0 / 5040.0))));
+            let cd = c(1.0)
+                - d2 * (c(0.5)
+                    - d2 * (c(1.0 / 24.0) - d2 * (c(1.0 / 720.0) - d2 * c(1.0 / 40320.0))));
+            self.rotation = (d, sd, cd);
+        }
+        let (_, sd, cd) = self.rotation;
         let (s, co) = (self.sin, self.cos);
         let (mut sin, mut cos) = (s * cd + co * sd, co * cd - s * sd);
         if !carry.all() {
