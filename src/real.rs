@@ -160,13 +160,28 @@ pub trait Real:
     fn signum(self) -> Self {
         Self::splat(1.0).copysign(self)
     }
-    /// tanh through one `exp`, exactly odd; |x| > 19 gives +-1.
+    /// tanh, exactly odd: below 0.625 in magnitude a rational function (Cephes' tanh, one
+    /// division and no `exp`: the rover's yaw target stays there), above it through one
+    /// `exp`; beyond 19, +-1.
     #[inline(always)]
     fn tanh(self) -> Self {
+        let c = Self::splat;
         let a = self.abs();
-        let e = (a + a).exp();
-        let t = Self::splat(1.0) - Self::splat(2.0) / (e + Self::splat(1.0));
-        Self::select(a.gt(Self::splat(19.0)), Self::splat(1.0), t).copysign(self)
+        let z = a * a;
+        let p = (c(-9.643_991_794_250_523e-1) * z + c(-9.928_772_310_019_186e1)) * z
+            + c(-1.614_687_684_417_084_5e3);
+        let q = ((z + c(1.128_116_784_916_329_3e2)) * z + c(2.235_488_390_601_005_8e3)) * z
+            + c(4.844_063_053_251_255e3);
+        let small = a + a * (z * p / q);
+        let near = a.lt(c(0.625));
+        let t = if near.all() {
+            small
+        } else {
+            let e = (a + a).exp();
+            let big = c(1.0) - c(2.0) / (e + c(1.0));
+            Self::select(near, small, Self::select(a.gt(c(19.0)), c(1.0), big))
+        };
+        t.copysign(self)
     }
     /// `x^e` for x in (0, 1] through `ln` and `exp`.
     #[inline(always)]
