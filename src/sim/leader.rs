@@ -120,6 +120,7 @@ impl<R: Real> LeaderDrive<R> {
     }
 
     /// Advances every lane by `dt` seconds; returns the speeds and turn rates to apply.
+    #[inline(always)]
     pub fn step_lanes(&mut self, dt: f64) -> (R, R) {
         let law = match self.flips {
             Some((for_dt, law)) if for_dt == dt => law,
@@ -178,9 +179,24 @@ impl<R: Real> LeaderDrive<R> {
     }
 
     /// One step of the lanes in `driving` past their ramp.
+    #[inline(always)]
     fn drive(&mut self, dt: R, law: Option<Geometric>, driving: R::Mask) -> (R, R) {
         let c = R::splat;
         let cfg = &self.cfg;
+        if driving.all() {
+            // Most steps of most lanes have no event: a flip, a speed limit, a segment's end.
+            let wait = self.flip_in - c(1.0);
+            let left = self.segment_left_s - dt;
+            let moved = self.speed + self.accel * dt;
+            let event = wait.le(c(0.0))
+                | left.le(c(0.0))
+                | moved.ge(c(cfg.max_speed))
+                | moved.le(c(cfg.min_speed));
+            if !event.any() {
+                (self.flip_in, self.segment_left_s, self.speed) = (wait, left, moved);
+                return (self.speed, self.turn_rate_dps);
+            }
+        }
         // A trend flip, first: it sets this step's acceleration.
         let wait = self.flip_in - c(1.0);
         self.flip_in = R::select(driving, wait, self.flip_in);

@@ -169,6 +169,7 @@ impl<R: Real> ParamLanes<R> {
     }
 
     /// Steady speed at mean wheel power p (signed), units/s: zero inside the dead band.
+    #[inline(always)]
     pub fn steady_speed(&self, power: R) -> R {
         let one = R::splat(1.0);
         let a = power.abs();
@@ -179,6 +180,7 @@ impl<R: Real> ParamLanes<R> {
     }
 
     /// Target yaw rate for a power difference at a speed, deg/s.
+    #[inline(always)]
     pub fn target_yaw_dps(&self, diff: R, speed: R) -> R {
         let (zero, one) = (R::splat(0.0), R::splat(1.0));
         let v = speed.abs();
@@ -214,6 +216,7 @@ struct YawResponse<R: Real> {
 
 impl<R: Real> YawResponse<R> {
     /// The target at `speed` for the constants `p` it was worked out from.
+    #[inline(always)]
     fn target_dps(&self, p: &ParamLanes<R>, speed: R) -> R {
         let (zero, one) = (R::splat(0.0), R::splat(1.0));
         let v = speed.abs();
@@ -314,6 +317,7 @@ impl<R: Real> Default for HeadingTrig<R> {
 impl<R: Real> HeadingTrig<R> {
     /// Turns `heading_deg` by `delta_deg`, wrapped into [0, 360), and returns the sine and
     /// cosine of the new heading.
+    #[inline(always)]
     pub fn turn(&mut self, heading_deg: &mut R, delta_deg: R) -> (R, R) {
         let (zero, full) = (R::splat(0.0), R::splat(360.0));
         let known = self.for_deg.eq(*heading_deg);
@@ -440,6 +444,7 @@ impl<R: Real> DiffDrive<R> {
 
     /// Moves the rover as the Leader's drive asks: `speed` along the heading, turning at
     /// `turn_rate_dps`, for `dt` seconds (no dynamics, no wheels).
+    #[inline(always)]
     pub fn drive_kinematic(&mut self, speed: R, turn_rate_dps: R, dt: f64) {
         let dt = R::splat(dt);
         let s = &mut self.state;
@@ -492,6 +497,7 @@ impl<R: Real> DiffDrive<R> {
     }
 
     /// Advances the rover from `now_s` by `dt` seconds.
+    #[inline(always)]
     pub fn step(&mut self, now_s: f64, dt: f64) {
         // Each lane takes, in order, the commands due by now; a command leaves the queue
         // once every lane has taken it.

@@ -20,6 +20,7 @@ enum Drive<R: Real> {
 }
 
 impl<R: Real> Drive<R> {
+    #[inline(always)]
     fn step(&mut self, dt: f64) -> (R, R) {
         match self {
             Drive::Random(d) => d.step_lanes(dt),
@@ -286,6 +287,7 @@ impl<R: Real> World<R> {
     }
 
     /// Advances the world by one physics step of `dt` seconds.
+    #[inline(always)]
     pub fn step(&mut self, dt: f64) {
         if self.leader_started {
             let (speed, turn) = self.leader.step(dt);
