@@ -166,6 +166,8 @@ pub struct PredictiveLaw<R: Real = f64> {
     own_known: bool,
     /// Average wheel power sent in recent ticks, newest last, for the dead-time model.
     power_history: [R; 8],
+    /// Where the newest entry of `power_history` is (a ring).
+    newest: usize,
     i_e: R,
     i_theta: R,
     last_v_lead: Option<R>,
@@ -186,6 +188,7 @@ impl<R: Real> PredictiveLaw<R> {
             own: (zero, zero),
             own_known: false,
             power_history: [zero; 8],
+            newest: 7,
             i_e: zero,
             i_theta: zero,
             last_v_lead: None,
@@ -219,9 +222,10 @@ impl<R: Real> PredictiveLaw<R> {
     fn applied_power(&self) -> R {
         let ticks = (PLANT.dead_time_s / self.dt).round() as usize;
         let n = self.power_history.len();
-        self.power_history[n - 1 - ticks.min(n - 1)]
+        self.power_history[(self.newest + n - ticks.min(n - 1)) % n]
     }
 
+    #[inline(always)]
     pub fn step(&mut self, obs: &Observation<R>) -> LawOutput<R> {
         let g = self.g;
         let c = R::splat;
@@ -334,9 +338,8 @@ impl<R: Real> PredictiveLaw<R> {
             left: power_of(common + diff / c(2.0)),
             right: power_of(common - diff / c(2.0)),
         };
-        self.power_history.rotate_left(1);
-        let n = self.power_history.len();
-        self.power_history[n - 1] = (powers.left + powers.right) / c(2.0);
+        self.newest = (self.newest + 1) % self.power_history.len();
+        self.power_history[self.newest] = (powers.left + powers.right) / c(2.0);
         LawOutput {
             powers,
             diag: Diagnostics {
