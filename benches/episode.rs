@@ -1,17 +1,21 @@
 //! Where a tuning episode's time goes: the world's physics, the Supervisors' ticks, the set-up.
 //!
 //! `cargo bench --bench episode`. "world 60 s" steps the pair's World 3000 times with a
-//! command every 5 steps, as an episode does, and nothing else ("two worlds" does two of
-//! them interleaved, to see whether one step waits on its own chain of dependencies, which
-//! interleaving would hide); "episode 60 s" is a whole
-//! in-process episode (`convoy::tune::run_episode`) of each law; "episode set-up" one of
-//! 0.1 s, which is almost only the construction of the Supervisors, the board and the World.
+//! command every 5 steps, as an episode does, and nothing else; "world 60 s in lanes" does
+//! the same for a World of `LANES` episodes side by side (divide by `LANES` for one);
+//! "episode 60 s" is a whole in-process episode (`convoy::tune::run_episode`) of each law,
+//! "episodes 60 s in lanes" `LANES` predictive ones at once (`run_batch`, as `eval`, `tune`
+//! and `bench episodes` run them); "episode set-up" one of 0.1 s, which is almost only the
+//! construction of the Supervisors, the board and the World.
 use std::hint::black_box;
 
 use convoy::config::{self, Config, LawConfig, RoverId};
 use convoy::control::PredictiveGains;
+use convoy::real::Real;
+use convoy::sim::rover::RoverParams;
 use convoy::sim::{World, PHYSICS_STEP_S};
-use convoy::tune::{run_episode, Plant};
+use convoy::tune::episode::BatchLanes;
+use convoy::tune::{run_batch, run_episode, Plant, LANES};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn pair(law: LawConfig, duration_s: f64) -> Config {
@@ -38,23 +42,31 @@ fn benches(c: &mut Criterion) {
             black_box(w.state(RoverId(1)))
         })
     });
-    c.bench_function("two worlds 60 s, interleaved", |b| {
-        b.iter(|| {
-            let mut w = [World::new(&cfg), World::new(&cfg)];
-            for x in w.iter_mut() {
-                x.start_leader();
-            }
-            for k in 0..3000u32 {
-                for x in w.iter_mut() {
-                    if k % 5 == 0 {
-                        let turn = f64::from(k % 40) - 20.0;
-                        x.set_power(RoverId(1), 60.0 + turn, 60.0 - turn);
-                    }
-                    x.step(PHYSICS_STEP_S);
-                }
-            }
-            black_box((w[0].state(RoverId(1)), w[1].state(RoverId(1))))
+    let cfgs: Vec<Config> = (0..LANES as u64)
+        .map(|seed| {
+            let mut c = cfg.clone();
+            c.run.seed = seed;
+            c
         })
+        .collect();
+    c.bench_function("world 60 s in lanes", |b| {
+        b.iter(|| {
+            let mut w = World::<BatchLanes>::lanes(&cfgs, &[RoverParams::UNITY]);
+            w.start_leader();
+            for k in 0..3000u32 {
+                if k % 5 == 0 {
+                    let turn = BatchLanes::splat(f64::from(k % 40) - 20.0);
+                    let base = BatchLanes::splat(60.0);
+                    w.set_power(RoverId(1), base + turn, base - turn);
+                }
+                w.step(PHYSICS_STEP_S);
+            }
+            black_box(w.state(RoverId(1)).x.lane(0))
+        })
+    });
+    let jobs: Vec<(Config, Plant)> = cfgs.iter().map(|c| (c.clone(), Plant::default())).collect();
+    c.bench_function("episodes 60 s in lanes, predictive law", |b| {
+        b.iter(|| black_box(run_batch(black_box(&jobs))))
     });
     for (name, law) in [
         ("predictive", predictive),

@@ -122,6 +122,10 @@ pub trait Real:
     fn ge(self, o: Self) -> Self::Mask;
     fn eq(self, o: Self) -> Self::Mask;
     fn is_nan(self) -> Self::Mask;
+    /// Neither infinite nor NaN.
+    fn is_finite(self) -> Self::Mask {
+        self.abs().lt(Self::splat(f64::INFINITY))
+    }
     /// `a` where `m` is set, `b` elsewhere.
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
 
@@ -170,7 +174,7 @@ pub trait Real:
         let z = a * a;
         let p = (c(-9.643_991_794_250_523e-1) * z + c(-9.928_772_310_019_186e1)) * z
             + c(-1.614_687_684_417_084_5e3);
-        let q = ((z + c(1.128_116_784_916_329_3e2)) * z + c(2.235_488_390_601_005_8e3)) * z
+        let q = ((z + c(1.128_116_784_916_329_3e2)) * z + c(2.235_488_390_601_006e3)) * z
             + c(4.844_063_053_251_255e3);
         let small = a + a * (z * p / q);
         let near = a.lt(c(0.625));
@@ -441,13 +445,13 @@ impl<const N: usize> Mask for WideMask<N> {
 }
 
 macro_rules! wide_binop {
-    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt) => {
+    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt, $aop:tt) => {
         impl<const N: usize> $tr for Wide<N> {
             type Output = Self;
             #[inline(always)]
             fn $f(mut self, o: Self) -> Self {
                 for k in 0..N {
-                    self.0[k] = self.0[k] $op o.0[k];
+                    self.0[k] $aop o.0[k];
                 }
                 self
             }
@@ -460,15 +464,15 @@ macro_rules! wide_binop {
         }
     };
 }
-wide_binop!(Add, add, AddAssign, add_assign, +);
-wide_binop!(Sub, sub, SubAssign, sub_assign, -);
-wide_binop!(Mul, mul, MulAssign, mul_assign, *);
+wide_binop!(Add, add, AddAssign, add_assign, +, +=);
+wide_binop!(Sub, sub, SubAssign, sub_assign, -, -=);
+wide_binop!(Mul, mul, MulAssign, mul_assign, *, *=);
 impl<const N: usize> Div for Wide<N> {
     type Output = Self;
     #[inline(always)]
     fn div(mut self, o: Self) -> Self {
         for k in 0..N {
-            self.0[k] = self.0[k] / o.0[k];
+            self.0[k] /= o.0[k];
         }
         self
     }

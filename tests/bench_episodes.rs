@@ -1,5 +1,5 @@
 //! `convoy bench episodes --json`: both laws of the built-in pair, one core and all cores,
-//! with figures that are consistent with each other (the speed itself is for the bench to
+//! in lanes where the law has them, with figures that are consistent with each other (the speed itself is for the bench to
 //! print, not for a test to judge).
 mod common;
 
@@ -35,4 +35,10 @@ fn bench_episodes_reports_both_laws_on_one_and_all_cores() {
     let all = rows[1]["threads"].as_u64().unwrap();
     assert!(all >= 1);
     assert_eq!(rows[3]["threads"].as_u64(), Some(all));
+    // The predictive law runs in SIMD lanes, the seed law one episode at a time; the
+    // episodes counted are whole batches.
+    let lanes = rows[0]["lanes"].as_u64().unwrap();
+    assert!(lanes >= 2, "{}", rows[0]);
+    assert_eq!(rows[0]["episodes"].as_u64().unwrap() % lanes, 0);
+    assert_eq!(rows[2]["lanes"].as_u64(), Some(1));
 }

@@ -116,5 +116,5 @@ fn jobs_that_cannot_share_lanes_run_alone() {
     );
     let all = run_episodes(&mixed);
     assert_eq!(all, alone);
-    assert!(LANES >= 2);
+    const { assert!(LANES >= 2) };
 }

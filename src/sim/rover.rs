@@ -278,7 +278,6 @@ pub struct Wheels<R = f64> {
     pub brake: R,
 }
 
-
 /// Steps between exact `sin_cos` evaluations of a heading carried by small rotations.
 const HEADING_RESYNC_STEPS: f64 = 50.0;
 
@@ -556,7 +555,7 @@ impl<R: Real> DiffDrive<R> {
 
 /// Clamped to [-100, 100]; a power that is not finite is 0.
 fn clamp_power<R: Real>(p: R) -> R {
-    let finite = (p - p).eq(R::splat(0.0));
+    let finite = p.is_finite();
     R::select(
         finite,
         p.clamp(R::splat(-100.0), R::splat(100.0)),

@@ -275,7 +275,7 @@ impl<R: Real> World<R> {
         }
         let t = self.time_s;
         let zero = R::splat(0.0);
-        let finite = (strength - strength).eq(zero);
+        let finite = strength.is_finite();
         self.rovers[id.0].command(
             t,
             Wheels {

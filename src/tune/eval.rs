@@ -1,8 +1,7 @@
 //! Evaluation over many seeds: episodes on all cores, described per follower.
-use rayon::prelude::*;
 use serde::Serialize;
 
-use super::episode::{run_episode, EpisodeResult, Plant};
+use super::episode::{run_episodes, EpisodeResult, Plant};
 use crate::config::Config;
 use crate::stats::{cell, Describe};
 
@@ -33,20 +32,21 @@ pub struct Evaluation {
     pub followers: Vec<FollowerSummary>,
 }
 
-/// Runs one episode per seed in `seeds` (inclusive) on all cores; `plant` gives each seed's plant.
+/// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
+/// law allows; `plant` gives each seed's plant.
 pub fn evaluate(
     cfg: &Config,
     seeds: (u64, u64),
     plant: &(dyn Fn(u64) -> Plant + Sync),
 ) -> Vec<EpisodeResult> {
-    (seeds.0..=seeds.1)
-        .into_par_iter()
+    let jobs: Vec<(Config, Plant)> = (seeds.0..=seeds.1)
         .map(|seed| {
             let mut c = cfg.clone();
             c.run.seed = seed;
-            run_episode(&c, &plant(seed))
+            (c, plant(seed))
         })
-        .collect()
+        .collect();
+    run_episodes(&jobs)
 }
 
 pub fn summarize(

@@ -6,10 +6,9 @@ use cmaes::{CMAESOptions, DVector};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::Serialize;
 
-use super::episode::{run_episode, EpisodeResult, Plant};
+use super::episode::{run_episodes, EpisodeResult, Plant};
 use crate::config::{Config, LawConfig, PredictiveGains, Scenario, SeedGains};
 
 /// One tunable gain and the box it is searched in.
@@ -269,32 +268,37 @@ pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
     }
 }
 
-/// Every episode of the workload for one law, on all cores.
+/// Every episode of the workload for one law, on all cores; grouped by Leader drive, so
+/// that runs of one drive share SIMD lanes.
 pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<(Group, EpisodeResult)> {
-    let none = None;
-    let jobs: Vec<(u64, &Option<Scenario>, bool)> = (w.seeds.0..=w.seeds.1)
-        .flat_map(|s| {
-            let perturbed = w.perturb.then_some((s, &none, true));
-            w.drives.iter().map(move |d| (s, d, false)).chain(perturbed)
-        })
-        .collect();
-    jobs.par_iter()
-        .map(|(seed, drive, perturbed)| {
+    let seeds = w.seeds.0..=w.seeds.1;
+    let mut jobs: Vec<(Group, (Config, Plant))> = Vec::new();
+    for drive in &w.drives {
+        for seed in seeds.clone() {
             let mut c = cfg.clone();
-            c.run.seed = *seed;
+            c.run.seed = seed;
             c.control.law = *law;
-            c.scenario = (*drive).clone();
-            let (group, plant) = if *perturbed {
-                c.topology.rovers.truncate(2);
-                (Group::Perturbed, super::perturb::plant(*seed))
-            } else if drive.is_some() {
-                (Group::Scenario, Plant::default())
+            c.scenario = drive.clone();
+            let group = if drive.is_some() {
+                Group::Scenario
             } else {
-                (Group::Random, Plant::default())
+                Group::Random
             };
-            (group, run_episode(&c, &plant))
-        })
-        .collect()
+            jobs.push((group, (c, Plant::default())));
+        }
+    }
+    if w.perturb {
+        for seed in seeds {
+            let mut c = cfg.clone();
+            c.run.seed = seed;
+            c.control.law = *law;
+            c.scenario = None;
+            c.topology.rovers.truncate(2);
+            jobs.push((Group::Perturbed, (c, super::perturb::plant(seed))));
+        }
+    }
+    let (groups, jobs): (Vec<Group>, Vec<(Config, Plant)>) = jobs.into_iter().unzip();
+    groups.into_iter().zip(run_episodes(&jobs)).collect()
 }
 
 #[derive(Debug, Clone, Serialize)]
