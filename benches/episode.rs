@@ -51,7 +51,8 @@ fn benches(c: &mut Criterion) {
         .collect();
     c.bench_function("world 60 s in lanes", |b| {
         b.iter(|| {
-            let mut w = World::<BatchLanes>::lanes(&cfgs, &[RoverParams::UNITY]);
+            let refs: Vec<&Config> = cfgs.iter().collect();
+            let mut w = World::<BatchLanes>::lanes(&refs, &[RoverParams::UNITY]);
             w.start_leader();
             for k in 0..3000u32 {
                 if k % 5 == 0 {

@@ -268,11 +268,9 @@ impl Real for f64x4 {
     }
     #[inline(always)]
     fn ln(self) -> Self {
-        // wide's ln is good to about 1e-13; one Newton step on exp(y) = x makes it a few ulp.
-        let y = f64x4::ln(self);
-        let refined = y + (self * f64x4::exp(-y) - f64x4::ONE);
-        // Keep ln's own answer where the step cannot help (0, infinities, NaN).
-        refined.is_finite().blend(refined, y)
+        // Good to about 1e-13, relative: all the power curve needs (a Newton step on
+        // exp(y) = x would make it a few ulp, for 7 % of an episode).
+        f64x4::ln(self)
     }
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
@@ -654,7 +652,8 @@ mod tests {
         }
     }
 
-    /// The SIMD functions are as accurate as the model needs: a few ulp of the library's.
+    /// The SIMD functions are as accurate as the model needs: a few ulp of the library's,
+    /// `ln` within about 1e-13 (only the power curve uses it, through `pow`).
     #[test]
     fn functions_are_close_to_the_library() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
@@ -669,7 +668,7 @@ mod tests {
             );
             let l = x.abs().ln();
             assert!(
-                (Real::ln(x.abs()) - l).abs() < 2e-15 * l.abs().max(1.0),
+                (Real::ln(x.abs()) - l).abs() < 2e-13 * l.abs().max(1.0),
                 "ln {x}: {} vs {l}",
                 Real::ln(x.abs())
             );

@@ -152,6 +152,7 @@ impl<R: Real> Default for MotionEstimate<R> {
 
 impl<R: Real> MotionEstimate<R> {
     /// Feeds a sample at simulated time `t`.
+    #[inline(always)]
     pub fn update(&mut self, x: R, z: R, t: f64) {
         let t = R::splat(t);
         if !self.started {

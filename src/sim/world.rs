@@ -84,7 +84,7 @@ impl World {
     }
 
     pub fn with_params(cfg: &Config, params: RoverParams) -> World {
-        World::lanes(std::slice::from_ref(cfg), &[params])
+        World::lanes(&[cfg], &[params])
     }
 }
 
@@ -93,8 +93,8 @@ impl<R: Real> World<R> {
     /// than lanes). The configs must share a topology, a Leader config and a scenario, as
     /// configs that differ only in `run.seed` do; each lane's Leader drive is seeded from its
     /// config.
-    pub fn lanes(cfgs: &[Config], params: &[RoverParams]) -> World<R> {
-        let cfg = &cfgs[0];
+    pub fn lanes(cfgs: &[&Config], params: &[RoverParams]) -> World<R> {
+        let cfg = cfgs[0];
         let topo = &cfg.topology;
         let lane_params: Vec<RoverParams> = (0..R::LANES)
             .map(|i| params[i.min(params.len() - 1)])
@@ -113,7 +113,7 @@ impl<R: Real> World<R> {
             })
             .collect();
         let lead = rovers[0].state;
-        let lane_cfg = |i: usize| &cfgs[i.min(cfgs.len() - 1)];
+        let lane_cfg = |i: usize| cfgs[i.min(cfgs.len() - 1)];
         let rng = |i: usize| ChaCha8Rng::seed_from_u64(lane_cfg(i).run.seed);
         let leader = match &cfg.scenario {
             None => Drive::Random(LeaderDrive::lanes(

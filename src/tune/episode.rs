@@ -182,7 +182,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
     let LawConfig::Predictive(gains) = cfg.control.law else {
         unreachable!("lanes_can_share checked the law");
     };
-    let cfgs: Vec<Config> = jobs.iter().map(|(c, _)| c.clone()).collect();
+    let cfgs: Vec<&Config> = jobs.iter().map(|(c, _)| c).collect();
     let params: Vec<RoverParams> = jobs
         .iter()
         .map(|(_, p)| p.params.unwrap_or(RoverParams::UNITY))
