@@ -195,9 +195,13 @@ mod tests {
         const SLOTS: usize = 3;
         let (board, writers) = Board::new(SLOTS);
         let stop = Arc::new(AtomicBool::new(false));
+        // Poses published so far: readers go on until the writers have been at it (on a
+        // loaded 2-core machine the readers can otherwise finish before a writer runs).
+        let published = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let mut handles = Vec::new();
         for mut w in writers {
             let stop = Arc::clone(&stop);
+            let published = Arc::clone(&published);
             handles.push(std::thread::spawn(move || {
                 let mut k: u64 = 1;
                 while !stop.load(Ordering::Relaxed) {
@@ -211,6 +215,7 @@ mod tests {
                         intent_accel: 3.0 * f,
                     });
                     k += 1;
+                    published.fetch_add(1, Ordering::Relaxed);
                     // Real writers publish at the control rate; a writer that never pauses
                     // would starve readers on a 2-core machine, which is not what we test.
                     for _ in 0..200 {
@@ -223,10 +228,18 @@ mod tests {
         let mut readers = Vec::new();
         for _ in 0..2 {
             let board = Arc::clone(&board);
+            let published = Arc::clone(&published);
             readers.push(std::thread::spawn(move || {
                 let mut checked = 0u64;
                 let mut last = [0u64; SLOTS];
-                for i in 0..200_000 {
+                let started = std::time::Instant::now();
+                for i in 0.. {
+                    if i >= 200_000
+                        && (published.load(Ordering::Relaxed) > 3000
+                            || started.elapsed().as_secs() >= 20)
+                    {
+                        break;
+                    }
                     let id = RoverId(i % SLOTS);
                     if let Some(p) = board.read(id) {
                         let k = p.sampled_ns;
