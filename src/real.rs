@@ -18,6 +18,23 @@ pub const MAX_LANES: usize = 32;
 /// Four `f64` lanes, one episode each.
 pub type Lanes = f64x4;
 
+/// 2^1000, exactly.
+const TWO_TO_1000: f64 = 1.071_508_607_186_267_3e301;
+
+/// exp beyond wide's range, lane by lane.
+trait ExpLarge {
+    fn exp_large(self) -> Self;
+}
+
+impl ExpLarge for f64x4 {
+    /// `exp` for x in (708, 709.8]: e^(x/2) squared, which overflows only where the true
+    /// value does.
+    fn exp_large(self) -> Self {
+        let half = f64x4::exp(self * f64x4::splat(0.5));
+        half * half
+    }
+}
+
 /// Degrees per radian, as `f64::to_degrees` has it.
 const DEG_PER_RAD: f64 = 180.0 / std::f64::consts::PI;
 /// Radians per degree, as `f64::to_radians` has it.
@@ -164,6 +181,20 @@ pub trait Real:
     fn signum(self) -> Self {
         Self::splat(1.0).copysign(self)
     }
+    /// An angle in degrees brought into [0, 360) (`rem_euclid`, lane by lane, where needed).
+    #[inline(always)]
+    fn wrap_degrees(self) -> Self {
+        let inside = self.ge(Self::splat(0.0)) & self.lt(Self::splat(360.0));
+        if inside.all() {
+            self
+        } else {
+            Self::select(
+                inside,
+                self,
+                Self::from_fn(|i| self.lane(i).rem_euclid(360.0)),
+            )
+        }
+    }
     /// tanh, exactly odd: below 0.625 in magnitude a rational function (Cephes' tanh, one
     /// division and no `exp`: the rover's yaw target stays there), above it through one
     /// `exp`; beyond 19, +-1.
@@ -264,13 +295,33 @@ impl Real for f64x4 {
     }
     #[inline(always)]
     fn exp(self) -> Self {
-        f64x4::exp(self)
+        // wide's exp gives 0 beyond +-708.4 and for NaN: overflow is infinite, NaN stays
+        // NaN (below -708.4 the true value is subnormal; 0 is kept).
+        let e = f64x4::exp(self);
+        let e = self.cmp_gt(f64x4::splat(708.0)).blend(self.exp_large(), e);
+        // ln(f64::MAX) = 709.78...
+        let e = self
+            .cmp_gt(f64x4::splat(709.8))
+            .blend(f64x4::splat(f64::INFINITY), e);
+        self.is_nan().blend(self, e)
     }
     #[inline(always)]
     fn ln(self) -> Self {
         // Good to about 1e-13, relative: all the power curve needs (a Newton step on
-        // exp(y) = x would make it a few ulp, for 7 % of an episode).
-        f64x4::ln(self)
+        // exp(y) = x would make it a few ulp, for 7 % of an episode). wide's ln is only
+        // right from 1.2e-38 (f32's smallest normal) up: smaller values are scaled by
+        // 2^1000 first (within 1e-12 there); 0 gives -inf, a negative number or NaN gives NaN, inf gives inf.
+        let tiny = self.cmp_lt(f64x4::splat(1e-30));
+        let scaled = tiny.blend(self * f64x4::splat(TWO_TO_1000), self);
+        let l = f64x4::ln(scaled);
+        let l = tiny.blend(l - f64x4::splat(1000.0 * std::f64::consts::LN_2), l);
+        let l = self
+            .cmp_eq(f64x4::ZERO)
+            .blend(f64x4::splat(f64::NEG_INFINITY), l);
+        let l = self
+            .cmp_eq(f64x4::splat(f64::INFINITY))
+            .blend(f64x4::splat(f64::INFINITY), l);
+        (self.cmp_lt(f64x4::ZERO) | self.is_nan()).blend(f64x4::splat(f64::NAN), l)
     }
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
@@ -366,11 +417,11 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn exp(self) -> Self {
-        via(self, f64x4::exp)
+        via(self, <f64x4 as Real>::exp)
     }
     #[inline(always)]
     fn ln(self) -> Self {
-        via(self, Real::ln)
+        via(self, <f64x4 as Real>::ln)
     }
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
@@ -576,7 +627,23 @@ mod tests {
     fn lanes_agree_with_scalars_bit_for_bit() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let specials = [
-            0.0, -0.0, 1.0, -1.0, 19.5, -19.5, 1e-300, 359.999, 360.0, 2.5,
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            19.5,
+            -19.5,
+            1e-300,
+            359.999,
+            360.0,
+            2.5,
+            708.5,
+            750.0,
+            -750.0,
+            5e-324,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
         ];
         for k in 0..20_000 {
             let pick = |rng: &mut ChaCha8Rng| {
@@ -591,11 +658,7 @@ mod tests {
             let (la, lb) = (Lanes::from_fn(|i| a[i]), Lanes::from_fn(|i| b[i]));
             type Op = (&'static str, fn(f64, f64) -> f64, fn(Lanes, Lanes) -> Lanes);
             let ops: [Op; 14] = [
-                (
-                    "exp",
-                    |x, _| Real::exp(Real::min(x, 700.0)),
-                    |x, _| Real::exp(Real::min(x, Lanes::splat(700.0))),
-                ),
+                ("exp", |x, _| Real::exp(x), |x, _| Real::exp(x)),
                 (
                     "ln",
                     |x, _| Real::ln(x.abs()),
@@ -634,6 +697,22 @@ mod tests {
                 ),
                 ("copysign", Real::copysign, Real::copysign),
             ];
+            // And on Wide<2>, whose lanes 4..8 are a second f64x4.
+            let (wa, wb) = (
+                Wide::<2>::from_fn(|i| a[i % 4]),
+                Wide::<2>::from_fn(|i| b[(i + 1) % 4]),
+            );
+            let wide = Real::tanh(wa) * Real::exp(Real::min(wb, Wide::<2>::splat(5.0)))
+                + Wide::<2>::select(wa.lt(wb), wa, wb);
+            for i in 0..8 {
+                let (x, y) = (a[i % 4], b[(i + 1) % 4]);
+                let want = Real::tanh(x) * Real::exp(Real::min(y, 5.0)) + f64::select(x < y, x, y);
+                let got = wide.lane(i);
+                assert!(
+                    got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                    "Wide<2> lane {i}: {got} vs {want}"
+                );
+            }
             for (name, one, four) in ops {
                 let got = four(la, lb);
                 for i in 0..4 {
@@ -683,6 +762,50 @@ mod tests {
                 "atan2 {x} {y}"
             );
         }
+        // The edges: overflow, underflow, zero, tiny and huge numbers, NaN.
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+        for x in [-700.0, -300.0, 300.0, 700.0, 708.3, 708.5, 709.0, 709.7] {
+            assert!(
+                rel(Real::exp(x), x.exp()) < 1e-14,
+                "exp {x}: {}",
+                Real::exp(x)
+            );
+        }
+        assert_eq!(Real::exp(709.9f64), f64::INFINITY);
+        assert_eq!(Real::exp(f64::INFINITY), f64::INFINITY);
+        assert_eq!(Real::exp(f64::NEG_INFINITY), 0.0);
+        assert_eq!(Real::exp(-800.0f64), 0.0);
+        assert!(Real::exp(f64::NAN).is_nan());
+        for x in [
+            5e-324,
+            1e-310,
+            2.3e-308,
+            1e-200,
+            1e-40,
+            1e-31,
+            1e-29,
+            1e100,
+            f64::MAX,
+        ] {
+            let l = x.ln();
+            // Scaled by 2^1000 below 1e-30: within 1e-12 there.
+            let tol = if x < 1e-30 { 1e-12 } else { 2e-13 };
+            assert!(
+                (Real::ln(x) - l).abs() < tol * l.abs(),
+                "ln {x:e}: {}",
+                Real::ln(x)
+            );
+        }
+        assert_eq!(Real::ln(0.0f64), f64::NEG_INFINITY);
+        assert_eq!(Real::ln(f64::INFINITY), f64::INFINITY);
+        assert!(Real::ln(-1.0f64).is_nan() && Real::ln(f64::NAN).is_nan());
+        assert!(Real::tanh(f64::NAN).is_nan());
+        assert_eq!(Real::tanh(f64::INFINITY), 1.0);
+        assert_eq!(Real::tanh(-1e300f64), -1.0);
+        assert!(
+            (Real::pow(1e-310f64, 0.3653) - 1e-310f64.powf(0.3653)).abs()
+                < 1e-12 * 1e-310f64.powf(0.3653)
+        );
         assert_eq!(Real::tanh(-0.0f64).to_bits(), (-0.0f64).to_bits());
         assert_eq!(Real::tanh(30.0f64), 1.0);
         assert_eq!(Real::round_ties_even(2.5f64), 2.0);

@@ -1,12 +1,18 @@
-//! Episodes run four at a time in SIMD lanes give, bit for bit, what each gives alone: on
-//! a pair, a chain of 8, perturbed plants with GPS noise, and a scripted Leader. And jobs
-//! that cannot share lanes (the seed law, mixed scenarios) still get their own results.
+//! Episodes run side by side in SIMD lanes give, bit for bit, what each gives alone: on
+//! a pair (a few and a full batch), a chain of 8, perturbed plants with GPS noise, and a
+//! scripted Leader; rovers in lanes match rovers alone step by step under brakes and odd
+//! plants. And jobs that cannot share lanes (the seed law, two laws) still get their own
+//! results.
 use std::path::Path;
 
 use convoy::config::{self, Config};
+use convoy::real::{Real, Wide};
+use convoy::sim::rover::{DiffDrive, RoverParams, RoverState, Wheels};
 use convoy::tune::{
     lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, Plant, LANES,
 };
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 fn load(name: &str) -> Config {
     config::load(
@@ -56,7 +62,7 @@ fn check(jobs: &[(Config, Plant)]) {
 }
 
 #[test]
-fn a_pair_four_at_a_time_is_each_pair_alone() {
+fn a_few_pairs_in_lanes_are_each_pair_alone() {
     let mut cfg = load("pair.toml");
     cfg.run.duration_s = Some(30.0);
     check(&jobs(&cfg, &[1, 2, 3, 4], |_| Plant::default()));
@@ -65,7 +71,98 @@ fn a_pair_four_at_a_time_is_each_pair_alone() {
 }
 
 #[test]
-fn a_chain_of_eight_four_at_a_time() {
+fn a_full_batch_is_each_pair_alone() {
+    let mut cfg = load("pair.toml");
+    cfg.run.duration_s = Some(20.0);
+    let seeds: Vec<u64> = (100..100 + LANES as u64).collect();
+    // Every lane its own episode: every SIMD block carries distinct data.
+    check(&jobs(&cfg, &seeds, |_| Plant::default()));
+    // And through run_episodes, which cuts a longer list into batches of LANES.
+    let seeds: Vec<u64> = (200..200 + 2 * LANES as u64 + 3).collect();
+    let many = jobs(&cfg, &seeds, |_| Plant::default());
+    assert!(lanes_can_share(&many[..LANES]));
+    let alone: Vec<EpisodeResult> = many.iter().map(|(c, p)| run_episode(c, p)).collect();
+    assert_same(&run_episodes(&many), &alone);
+}
+
+/// Rovers in lanes against rovers alone, step by step, with what the episodes never do:
+/// brakes, several commands in one instant, out-of-range powers, and lanes whose dead time,
+/// dead band, brake, yaw limit and blend speed differ.
+#[test]
+fn rovers_in_lanes_with_brakes_and_plants_of_their_own() {
+    type W = Wide<4>;
+    for seed in 0..6u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let params: Vec<RoverParams> = (0..W::LANES)
+            .map(|_| RoverParams {
+                dead_time_s: [0.0, 0.02, 0.1, 0.13, 0.5, 1.3][rng.gen_range(0..6)],
+                power_deadband: rng.gen_range(0.0..20.0),
+                brake_decel: rng.gen_range(0.0..20.0),
+                max_yaw_dps: rng.gen_range(-5.0..200.0),
+                yaw_blend_speed: rng.gen_range(0.0..3.0),
+                ..RoverParams::UNITY
+            })
+            .collect();
+        let start = RoverState {
+            heading_deg: 350.0,
+            ..RoverState::default()
+        };
+        let mut lanes = DiffDrive::<W>::with_lanes(&params, RoverState::lanes(&[start]));
+        let mut alone: Vec<DiffDrive> = params.iter().map(|p| DiffDrive::new(*p, start)).collect();
+        for step in 0..1500u32 {
+            let t = f64::from(step) * 0.02;
+            let commands = if rng.gen_bool(0.3) {
+                rng.gen_range(1..4)
+            } else {
+                0
+            };
+            for _ in 0..commands {
+                let v: Vec<(f64, f64, f64)> = (0..W::LANES)
+                    .map(|_| {
+                        let brake = if rng.gen_bool(0.1) {
+                            rng.gen_range(-10.0..150.0)
+                        } else {
+                            0.0
+                        };
+                        (
+                            rng.gen_range(-130.0..130.0),
+                            rng.gen_range(-130.0..130.0),
+                            brake,
+                        )
+                    })
+                    .collect();
+                lanes.command(
+                    t,
+                    Wheels {
+                        left: W::from_fn(|i| v[i].0),
+                        right: W::from_fn(|i| v[i].1),
+                        brake: W::from_fn(|i| v[i].2),
+                    },
+                );
+                for (a, &(left, right, brake)) in alone.iter_mut().zip(&v) {
+                    a.command(t, Wheels { left, right, brake });
+                }
+            }
+            lanes.step(t, 0.02);
+            for (i, a) in alone.iter_mut().enumerate() {
+                a.step(t, 0.02);
+                let (l, s) = (lanes.state.lane(i), a.state);
+                let bits = |r: RoverState| {
+                    [r.x, r.z, r.heading_deg, r.speed, r.yaw_rate_dps].map(f64::to_bits)
+                };
+                assert_eq!(
+                    bits(l),
+                    bits(s),
+                    "seed {seed} step {step} lane {i}: {l:?} vs {s:?}"
+                );
+            }
+        }
+        assert!(alone.iter().any(|a| a.state.speed != 0.0));
+    }
+}
+
+#[test]
+fn a_chain_of_eight_in_lanes() {
     let mut cfg = load("convoy.toml");
     let chain = config::parse(
         "[simulator]\nbase_port = 0\n[convoy]\nfollowers = 8\n",

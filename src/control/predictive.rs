@@ -239,7 +239,12 @@ impl<R: Real> PredictiveLaw<R> {
         let speeding_up = target.abs().gt(self.speed.abs()) & (target * self.speed).ge(c(0.0));
         let tau = R::select(speeding_up, c(PLANT.tau_up_s), c(PLANT.tau_down_s));
         let cap = R::select(speeding_up, c(PLANT.max_accel), c(PLANT.max_decel));
-        let (hs, hc) = obs.follower_heading_deg.to_radians().sin_cos();
+        // A compass says [0, 360); wrapping first keeps sin_cos in the range it is exact in.
+        let (hs, hc) = obs
+            .follower_heading_deg
+            .wrap_degrees()
+            .to_radians()
+            .sin_cos();
         if self.own_known {
             let (px, pz) = self.own;
             let (px, pz) = (px + self.speed * hs * dt, pz + self.speed * hc * dt);
@@ -277,7 +282,7 @@ impl<R: Real> PredictiveLaw<R> {
         if obs.leader_is_follower {
             // A follower's pose on the board carries its compass heading and its speed over
             // the last tick: fresher than what the tracker can infer from positions.
-            let (ls, lc) = obs.leader_heading_deg.to_radians().sin_cos();
+            let (ls, lc) = obs.leader_heading_deg.wrap_degrees().to_radians().sin_cos();
             v_lead_los = obs.leader_speed * (ls * ux + lc * uz);
         }
         let v_own_los = self.speed * (hs * ux + hc * uz);

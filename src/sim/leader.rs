@@ -6,6 +6,9 @@ use rand_distr::{Distribution, Geometric};
 use crate::config::LeaderConfig;
 use crate::real::{Mask, Real};
 
+/// Smallest chance of a trend flip in one step that is not taken as none.
+const MIN_FLIP_CHANCE: f64 = 1e-12;
+
 /// Speed and turn rate the drive asks of the Leader at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LeaderMotion {
@@ -124,11 +127,25 @@ impl<R: Real> LeaderDrive<R> {
     pub fn step_lanes(&mut self, dt: f64) -> (R, R) {
         let law = match self.flips {
             Some((for_dt, law)) if for_dt == dt => law,
-            _ => {
+            before => {
                 let p = self.cfg.trend_flips_per_min / 60.0 * dt;
                 let p = if p.is_nan() { 0.0 } else { p.clamp(0.0, 1.0) };
-                let law = (p > 0.0).then(|| Geometric::new(p).ok()).flatten();
+                // Rarer than once in 1e12 steps is never (rand_distr's Geometric does not
+                // end for a p whose 1 - p rounds to 1).
+                let law = (p >= MIN_FLIP_CHANCE)
+                    .then(|| Geometric::new(p).ok())
+                    .flatten();
                 self.flips = Some((dt, law));
+                if before.is_some() {
+                    // A new step length: the waits drawn for the old one no longer hold.
+                    let mut wait = self.flip_in;
+                    for (i, rng) in self.rngs.iter_mut().enumerate() {
+                        if !self.ramping.lane(i) {
+                            wait = set_lane(wait, i, Self::flip_wait(law, rng));
+                        }
+                    }
+                    self.flip_in = wait;
+                }
                 law
             }
         };
@@ -275,6 +292,21 @@ mod tests {
         assert!(after.iter().any(|m| m.turn_rate_dps == 0.0));
         assert!(after.iter().any(|m| m.turn_rate_dps > 0.0));
         assert!(after.iter().any(|m| m.turn_rate_dps < 0.0));
+    }
+
+    #[test]
+    fn a_tiny_flip_rate_is_no_flips_and_does_not_hang() {
+        for rate in [1e-14, 1e-9, 0.0] {
+            let cfg = LeaderConfig {
+                trend_flips_per_min: rate,
+                ..LeaderConfig::default()
+            };
+            let mut d = LeaderDrive::new(cfg, ChaCha8Rng::seed_from_u64(1));
+            for _ in 0..3000 {
+                d.step(0.02);
+            }
+            assert!(d.motion().speed > 0.0);
+        }
     }
 
     #[test]

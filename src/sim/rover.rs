@@ -318,13 +318,9 @@ impl<R: Real> HeadingTrig<R> {
     /// cosine of the new heading.
     #[inline(always)]
     pub fn turn(&mut self, heading_deg: &mut R, delta_deg: R) -> (R, R) {
-        let (zero, full) = (R::splat(0.0), R::splat(360.0));
+        let zero = R::splat(0.0);
         let known = self.for_deg.eq(*heading_deg);
-        let mut h = *heading_deg + delta_deg;
-        let inside = h.ge(zero) & h.lt(full);
-        if !inside.all() {
-            h = R::select(inside, h, R::from_fn(|i| h.lane(i).rem_euclid(360.0)));
-        }
+        let h = (*heading_deg + delta_deg).wrap_degrees();
         *heading_deg = h;
         let d = delta_deg.to_radians();
         let carry = known

@@ -94,6 +94,7 @@ impl<R: Real> World<R> {
     /// configs that differ only in `run.seed` do; each lane's Leader drive is seeded from its
     /// config.
     pub fn lanes(cfgs: &[&Config], params: &[RoverParams]) -> World<R> {
+        const { assert!(R::LANES <= MAX_LANES) };
         let cfg = cfgs[0];
         let topo = &cfg.topology;
         let lane_params: Vec<RoverParams> = (0..R::LANES)
