@@ -25,6 +25,19 @@ pub struct Pose {
     pub intent_accel: f64,
 }
 
+impl Pose {
+    /// The fields a control law reads.
+    pub fn seen(&self) -> crate::control::Seen {
+        crate::control::Seen {
+            x: self.x,
+            z: self.z,
+            heading_deg: self.heading_deg,
+            speed: self.speed,
+            intent_accel: self.intent_accel,
+        }
+    }
+}
+
 const FIELDS: usize = 6;
 
 /// Each slot on cache lines of its own: in a chain, thread i+1 writes slot i+1 while it

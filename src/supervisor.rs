@@ -626,20 +626,13 @@ impl Supervisor {
             self.controller.reset();
         }
         let leader_age_ms = age_ns.unwrap_or(0) as f64 / 1e6;
-        let out = self.controller.step(&Observation {
-            follower_x: own.x,
-            follower_z: own.z,
-            follower_heading_deg: own.heading_deg,
-            follower_speed: own.speed,
-            leader_x: leader.x,
-            leader_z: leader.z,
-            leader_heading_deg: leader.heading_deg,
-            leader_speed: leader.speed,
-            leader_age_s: leader_age_ms / 1000.0,
-            now_s: t,
-            leader_is_follower: self.leader != RoverId(0),
-            leader_intent_accel: leader.intent_accel,
-        });
+        let out = self.controller.step(&Observation::of(
+            own.seen(),
+            leader.seen(),
+            leader_age_ms / 1000.0,
+            t,
+            self.leader != RoverId(0),
+        ));
         let state = self.band.classify(out.diag.distance);
         self.tally.add(state);
         self.min_distance = self.min_distance.min(out.diag.distance);

@@ -203,14 +203,19 @@ fn jobs_that_cannot_share_lanes_run_alone() {
     seed_law.run.duration_s = Some(10.0);
     let mut pair = load("pair.toml");
     pair.run.duration_s = Some(10.0);
+    // The first batch mixes the laws and runs one by one; the second is all predictive and
+    // shares lanes: both come back in the jobs' order, each with its own result.
     let mut mixed = jobs(&seed_law, &[1, 2], |_| Plant::default());
-    mixed.extend(jobs(&pair, &[3, 4, 5, 6, 7, 8, 9], |_| Plant::default()));
+    let seeds: Vec<u64> = (3..3 + LANES as u64 + 4).collect();
+    mixed.extend(jobs(&pair, &seeds, |_| Plant::default()));
     let alone: Vec<EpisodeResult> = mixed.iter().map(|(c, p)| run_episode(c, p)).collect();
     assert!(!lanes_can_share(&mixed[..2]), "the seed law has no lanes");
     assert!(
         !lanes_can_share(&mixed[1..3]),
         "two laws cannot share lanes"
     );
+    assert!(!lanes_can_share(&mixed[..LANES]));
+    assert!(lanes_can_share(&mixed[LANES..]));
     let all = run_episodes(&mixed);
     assert_eq!(all, alone);
     const { assert!(LANES >= 2) };

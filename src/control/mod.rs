@@ -35,6 +35,43 @@ pub struct Observation<R = f64> {
     pub leader_intent_accel: R,
 }
 
+/// What the board carries of one rover, as a law reads it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Seen<R = f64> {
+    pub x: R,
+    pub z: R,
+    pub heading_deg: R,
+    pub speed: R,
+    pub intent_accel: R,
+}
+
+impl<R: crate::real::Real> Observation<R> {
+    /// A follower's observation from its own sample and its leader's, as the Supervisor
+    /// and the tuner's episodes both build it.
+    pub fn of(
+        own: Seen<R>,
+        leader: Seen<R>,
+        leader_age_s: f64,
+        now_s: f64,
+        leader_is_follower: bool,
+    ) -> Self {
+        Observation {
+            follower_x: own.x,
+            follower_z: own.z,
+            follower_heading_deg: own.heading_deg,
+            follower_speed: own.speed,
+            leader_x: leader.x,
+            leader_z: leader.z,
+            leader_heading_deg: leader.heading_deg,
+            leader_speed: leader.speed,
+            leader_age_s,
+            now_s,
+            leader_is_follower,
+            leader_intent_accel: leader.intent_accel,
+        }
+    }
+}
+
 /// Wheel powers for `setLRPower`, integers in [-100, 100].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Command {

@@ -305,7 +305,11 @@ mod tests {
             for _ in 0..3000 {
                 d.step(0.02);
             }
-            assert!(d.motion().speed > 0.0);
+            assert!(
+                !d.ramping && d.flip_in.is_infinite(),
+                "{rate}: {}",
+                d.flip_in
+            );
         }
     }
 

@@ -382,8 +382,7 @@ impl<R: Real> LagFactors<R> {
 /// instants.
 #[derive(Debug, Clone)]
 pub struct DiffDrive<R: Real = f64> {
-    /// Lane 0's constants, as given. Private so that the caches below stay true to them.
-    params: RoverParams,
+    /// Private so that the caches below stay true to them.
     lanes: ParamLanes<R>,
     dead_time_s: R,
     pub state: RoverState<R>,
@@ -419,7 +418,6 @@ impl<R: Real> DiffDrive<R> {
             brake: zero,
         };
         Self {
-            params: params[0],
             lanes: ParamLanes::new(params),
             dead_time_s: R::from_fn(|i| params[i.min(params.len() - 1)].dead_time_s),
             state,
@@ -468,11 +466,6 @@ impl<R: Real> DiffDrive<R> {
         }
     }
 
-    /// The constants this rover runs on (lane 0's).
-    pub fn params(&self) -> &RoverParams {
-        &self.params
-    }
-
     /// The wheel powers in effect now.
     pub fn wheels(&self) -> Wheels<R> {
         self.wheels
@@ -484,11 +477,6 @@ impl<R: Real> DiffDrive<R> {
             .back()
             .map(|(_, _, w)| *w)
             .unwrap_or(self.wheels)
-    }
-
-    /// Steady speed at equal power p.
-    pub fn steady_speed(&self, power: R) -> R {
-        self.lanes.steady_speed(power)
     }
 
     /// Advances the rover from `now_s` by `dt` seconds.

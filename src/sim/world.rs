@@ -121,16 +121,10 @@ impl<R: Real> World<R> {
                 cfg.leader.clone(),
                 (0..R::LANES).map(rng).collect(),
             )),
-            Some(_) => Drive::Script(
+            // Every lane drives the first config's scenario (the lanes share one).
+            Some(s) => Drive::Script(
                 (0..R::LANES)
-                    .map(|i| {
-                        let c = lane_cfg(i);
-                        let s = c
-                            .scenario
-                            .clone()
-                            .unwrap_or_else(|| unreachable!("lanes share a scenario"));
-                        ScriptDrive::new(s, c.leader.clone(), rng(i))
-                    })
+                    .map(|i| ScriptDrive::new(s.clone(), cfg.leader.clone(), rng(i)))
                     .collect(),
             ),
         };

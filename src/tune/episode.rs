@@ -4,7 +4,7 @@ use rayon::prelude::*;
 
 use crate::board::Board;
 use crate::config::{Config, LawConfig, RoverId};
-use crate::control::{Observation, PredictiveLaw};
+use crate::control::{Observation, PredictiveLaw, Seen};
 use crate::real::Real;
 use crate::sim::rover::RoverParams;
 use crate::sim::{World, PHYSICS_STEP_S};
@@ -163,16 +163,6 @@ struct LaneFollower {
     ticks: u64,
 }
 
-/// A rover's pose as the board would carry it for the one behind.
-#[derive(Debug, Clone, Copy)]
-struct LanePose {
-    x: BatchLanes,
-    z: BatchLanes,
-    heading_deg: BatchLanes,
-    speed: BatchLanes,
-    intent_accel: BatchLanes,
-}
-
 /// [`run_episode`] for 2..=[`LANES`] compatible jobs at once: the same World, law, motion
 /// estimate and band, on lanes. The board and the watchdog are left out: in an episode
 /// every pose is fresh at every tick, so the watchdog never stops a follower, and what a
@@ -213,7 +203,8 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
             ticks: 0,
         })
         .collect();
-    let still = LanePose {
+    // What the board would carry of each rover for the one behind.
+    let still = Seen {
         x: zero,
         z: zero,
         heading_deg: zero,
@@ -234,11 +225,11 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
         }
         // Phase 1: every rover's sample, as the board would hold it.
         let (x, z) = world.gps(RoverId(0));
-        poses[0] = LanePose { x, z, ..still };
+        poses[0] = Seen { x, z, ..still };
         for f in followers.iter_mut() {
             let (x, z) = world.gps(f.id);
             f.motion.update(x, z, t);
-            poses[f.id.0] = LanePose {
+            poses[f.id.0] = Seen {
                 x,
                 z,
                 heading_deg: world.compass(f.id),
@@ -248,21 +239,13 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
         }
         // Phase 2: decide and command.
         for f in followers.iter_mut() {
-            let (own, leader) = (poses[f.id.0], poses[f.leader.0]);
-            let out = f.law.step(&Observation {
-                follower_x: own.x,
-                follower_z: own.z,
-                follower_heading_deg: own.heading_deg,
-                follower_speed: own.speed,
-                leader_x: leader.x,
-                leader_z: leader.z,
-                leader_heading_deg: leader.heading_deg,
-                leader_speed: leader.speed,
-                leader_age_s: 0.0,
-                now_s: t,
-                leader_is_follower: f.leader != RoverId(0),
-                leader_intent_accel: leader.intent_accel,
-            });
+            let out = f.law.step(&Observation::of(
+                poses[f.id.0],
+                poses[f.leader.0],
+                0.0,
+                t,
+                f.leader != RoverId(0),
+            ));
             let d = out.diag.distance;
             // Band::classify: too close below the band, too far above it.
             let is_close = d.lt(close);
