@@ -87,7 +87,7 @@ fn uncontended(c: &mut Criterion) {
     let (board, mut writers) = Board::new(1);
     writers[0].publish(pose(1));
     g.bench_function("board read", |b| {
-        b.iter(|| black_box(board.read(black_box(RoverId(0)))))
+        b.iter(|| black_box(board.read(black_box(RoverId::LEADER))))
     });
     let mut k = 0u64;
     g.bench_function("board write", |b| {
@@ -124,7 +124,7 @@ fn with_reader(c: &mut Criterion) {
     {
         let b2 = Arc::clone(&board);
         let _reader = Background::start("with reader/board write", move || {
-            black_box(b2.read(RoverId(0)));
+            black_box(b2.read(RoverId::LEADER));
         });
         g.bench_function("board write", |b| {
             b.iter(|| {
@@ -175,7 +175,7 @@ fn with_writer(c: &mut Criterion) {
             w.publish(pose(k));
         });
         g.bench_function("board read", |b| {
-            b.iter(|| black_box(board.read(black_box(RoverId(0)))))
+            b.iter(|| black_box(board.read(black_box(RoverId::LEADER))))
         });
     }
     {

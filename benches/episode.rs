@@ -9,18 +9,17 @@
 //! construction of the Supervisors, the board and the World.
 use std::hint::black_box;
 
-use convoy::config::{self, Config, LawConfig, RoverId};
-use convoy::control::PredictiveGains;
+use convoy::config::{self, Config, RoverId};
+use convoy::control::{LawConfig, PredictiveGains, SeedGains};
+use convoy::plant::RoverParams;
 use convoy::real::Real;
-use convoy::sim::rover::RoverParams;
 use convoy::sim::{World, PHYSICS_STEP_S};
 use convoy::tune::episode::BatchLanes;
 use convoy::tune::{run_batch, run_episode, Plant, LANES};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn pair(law: LawConfig, duration_s: f64) -> Config {
-    let mut cfg = config::default_config();
-    cfg.control.law = law;
+    let mut cfg = config::pair(law);
     cfg.run.duration_s = Some(duration_s);
     cfg
 }
@@ -71,7 +70,7 @@ fn benches(c: &mut Criterion) {
     });
     for (name, law) in [
         ("predictive", predictive),
-        ("seed", config::default_config().control.law),
+        ("seed", LawConfig::Seed(SeedGains::default())),
     ] {
         let long = pair(law, 60.0);
         c.bench_function(&format!("episode 60 s, {name} law"), |b| {

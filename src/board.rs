@@ -186,7 +186,7 @@ mod tests {
     #[test]
     fn empty_until_written() {
         let (board, mut w) = Board::new(2);
-        assert_eq!(board.read(RoverId(0)), None);
+        assert_eq!(board.read(RoverId::LEADER), None);
         assert_eq!(board.read(RoverId(5)), None);
         let p = Pose {
             x: 1.0,
@@ -197,7 +197,7 @@ mod tests {
             intent_accel: 6.0,
         };
         w[0].publish(p);
-        assert_eq!(board.read(RoverId(0)), Some(p));
+        assert_eq!(board.read(RoverId::LEADER), Some(p));
         assert_eq!(board.read(RoverId(1)), None);
     }
 
@@ -286,7 +286,7 @@ mod tests {
             ..Pose::default()
         });
         std::thread::sleep(Duration::from_millis(5));
-        let p = board.read(RoverId(0)).unwrap();
+        let p = board.read(RoverId::LEADER).unwrap();
         assert!(board.age(&p) >= Duration::from_millis(5));
     }
 }

@@ -11,8 +11,8 @@ use crate::analysis::{self, AnalysisError};
 use crate::calibrate;
 use crate::config::{self, Config, ConfigError, SimMode};
 use crate::daemon;
+use crate::plant::RoverParams;
 use crate::record;
-use crate::sim::rover::RoverParams;
 use crate::sim::{self, SimOptions};
 use crate::tune;
 
@@ -656,12 +656,11 @@ fn dispatch(cli: Cli) -> Result<(), Failure> {
                 let cfgs = match config {
                     Some(p) => vec![load(&p)?],
                     None => {
-                        let seed = config::default_config();
-                        let mut predictive = seed.clone();
-                        predictive.control.law = config::LawConfig::Predictive(
-                            crate::control::PredictiveGains::default(),
-                        );
-                        vec![predictive, seed]
+                        use crate::control::{LawConfig, PredictiveGains, SeedGains};
+                        vec![
+                            config::pair(LawConfig::Predictive(PredictiveGains::default())),
+                            config::pair(LawConfig::Seed(SeedGains::default())),
+                        ]
                     }
                 };
                 if !(seconds > 0.0 && seconds <= MAX_BENCH_S) {
@@ -880,11 +879,11 @@ pub fn describe(cfg: &Config) -> String {
         "law: {}{}\n",
         cfg.control.law.name(),
         match &cfg.control.law {
-            config::LawConfig::Predictive(g) => format!(
+            crate::control::LawConfig::Predictive(g) => format!(
                 " (time gap {} s around {} u/s, at most {} units)",
                 g.headway_s, g.headway_v_ref, g.headway_max
             ),
-            config::LawConfig::Seed(_) => " (the original controller)".to_string(),
+            crate::control::LawConfig::Seed(_) => " (the original controller)".to_string(),
         }
     ));
     s.push_str(&format!(

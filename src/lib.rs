@@ -16,18 +16,24 @@
 //! - [`calibrate`]: replay Unity's records through the rover model, fit its constants.
 //! - [`cli`]: the `convoy` command line.
 pub mod analysis;
+pub mod band;
 pub mod bench;
 pub mod board;
 pub mod calibrate;
 pub mod cli;
+pub mod clock;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod link;
 pub mod metrics;
+pub mod motion;
+pub mod plant;
 pub mod real;
 pub mod record;
 pub mod sim;
 pub mod stats;
 pub mod supervisor;
+pub mod thread;
 pub mod tune;
 pub mod wire;

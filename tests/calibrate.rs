@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use common::*;
 use convoy::calibrate::{self, leader_stats, replay, report};
 use convoy::config::LeaderConfig;
-use convoy::sim::rover::RoverParams;
+use convoy::plant::RoverParams;
 
 const FIXTURES: &str = "tests/fixtures/calibrate";
 

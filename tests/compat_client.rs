@@ -8,7 +8,7 @@ use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use common::*;
-use convoy::config::SeedGains;
+use convoy::control::SeedGains;
 use convoy::control::{Observation, SeedLaw};
 
 /// One socket, used the way the Python client used it.

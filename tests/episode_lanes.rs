@@ -6,8 +6,9 @@
 use std::path::Path;
 
 use convoy::config::{self, Config};
+use convoy::plant::RoverParams;
 use convoy::real::{Real, Wide};
-use convoy::sim::rover::{DiffDrive, RoverParams, RoverState, Wheels};
+use convoy::sim::rover::{DiffDrive, RoverState, Wheels};
 use convoy::tune::{
     lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, Plant, LANES,
 };

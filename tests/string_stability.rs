@@ -1,7 +1,8 @@
 //! The shipped law keeps a chain of 8 string-stable: the spacing-error RMS does not grow
 //! from one follower to the next (docs/control.md, "String stability"), and every follower
 //! stays in the band. In-process episodes, the same code `convoy eval` runs.
-use convoy::config::{self, Config, LawConfig};
+use convoy::config::{self, Config};
+use convoy::control::LawConfig;
 use convoy::tune::eval::{evaluate, summarize};
 use convoy::tune::Plant;
 

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use common::proxy::{sim_time, Proxy};
 use common::*;
-use convoy::config::SeedGains;
+use convoy::control::SeedGains;
 use convoy::control::{Observation, SeedLaw};
 
 const PERIOD_S: f64 = 0.1;
@@ -39,7 +39,7 @@ fn a_stale_leader_stops_its_follower_within_one_period() {
         dir.path(),
         "run.toml",
         &format!(
-            "[simulator]\nmode = \"external\"\n[daemon]\nstale_after_ms = {}\n[run]\nduration_s = 0\n{}",
+            "[simulator]\nmode = \"external\"\n[control]\nlaw = \"seed\"\n[daemon]\nstale_after_ms = {}\n[run]\nduration_s = 0\n{}",
             STALE_S * 1000.0,
             chain_rovers(2, Some(&ports))
         ),

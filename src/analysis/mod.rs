@@ -20,7 +20,7 @@ use std::io;
 use std::path::PathBuf;
 
 use crate::config::ConfigError;
-use crate::daemon::link::LinkError;
+use crate::link::LinkError;
 
 #[derive(Debug, thiserror::Error)]
 pub enum AnalysisError {

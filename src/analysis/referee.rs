@@ -16,9 +16,10 @@ use serde::Serialize;
 use tracing::{info, warn};
 
 use super::AnalysisError;
-use crate::config::{Band, Config};
-use crate::daemon::link::{Link, LinkError};
-use crate::record::Tally;
+use crate::band::Band;
+use crate::band::Tally;
+use crate::config::Config;
+use crate::link::{Link, LinkError};
 use crate::wire::{Action, Request};
 
 /// Two rover centres closer than this have collided.

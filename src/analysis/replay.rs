@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use super::run::{RunData, SummaryEntry};
 use super::{write_file, AnalysisError};
-use crate::config::BandState;
+use crate::band::BandState;
 
 const TEMPLATE: &str = include_str!("replay.html");
 const DATA_SLOT: &str = "/*REPLAY_DATA*/";

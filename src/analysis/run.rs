@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::table::Table;
 use super::AnalysisError;
-use crate::config::{Band, BandState};
+use crate::band::{Band, BandState};
 
 /// One row of `summary.csv`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

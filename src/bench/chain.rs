@@ -639,7 +639,8 @@ mod tests {
 
     #[test]
     fn a_last_follower_that_was_only_stopped_has_no_age() {
-        use crate::record::{GainColumns, Tally};
+        use crate::band::Tally;
+        use crate::record::GainColumns;
         let mut row = SummaryRow::new(
             "Follower64",
             "Follower63",

@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use super::resources::own_cpu_s;
 use crate::config::{self, RoverId};
-use crate::daemon::link::{Link, LinkError};
+use crate::link::{Link, LinkError};
 use crate::metrics::Latency;
 use crate::sim::{self, SimOptions};
 use crate::wire::{Action, Request};
@@ -73,25 +73,22 @@ pub fn run(clients: &[usize], seconds: f64) -> Result<Vec<SimThroughput>, SimBen
             let barrier = Arc::clone(&start_line);
             let wall = Duration::from_secs_f64(seconds);
             threads.push(
-                std::thread::Builder::new()
-                    .name(format!("bench-client-{i}"))
-                    .stack_size(crate::daemon::THREAD_STACK_BYTES)
-                    .spawn(move || {
-                        let mut rtt = Latency::new();
-                        let mut count = 0u64;
-                        barrier.wait();
-                        let end = Instant::now() + wall;
-                        while Instant::now() < end {
-                            let t0 = Instant::now();
-                            if link.request(&gps).is_err() {
-                                break;
-                            }
-                            rtt.record_ns(t0.elapsed().as_nanos() as u64);
-                            count += 1;
+                crate::thread::spawn_named(format!("bench-client-{i}"), move || {
+                    let mut rtt = Latency::new();
+                    let mut count = 0u64;
+                    barrier.wait();
+                    let end = Instant::now() + wall;
+                    while Instant::now() < end {
+                        let t0 = Instant::now();
+                        if link.request(&gps).is_err() {
+                            break;
                         }
-                        (count, rtt)
-                    })
-                    .map_err(SimBenchError::Thread)?,
+                        rtt.record_ns(t0.elapsed().as_nanos() as u64);
+                        count += 1;
+                    }
+                    (count, rtt)
+                })
+                .map_err(SimBenchError::Thread)?,
             );
         }
         let cpu0 = own_cpu_s();

@@ -6,7 +6,7 @@ use std::fmt::Write;
 use super::record::run_number;
 use super::replay::{self, ErrorSummary, Prepared, StartError};
 use super::report::{par_map, FAST_DELTA_TIME};
-use crate::sim::rover::RoverParams;
+use crate::plant::RoverParams;
 use crate::sim::PHYSICS_STEP_S;
 
 /// Start rows used while searching (every n-th) and in the final polish.

@@ -2,7 +2,8 @@
 //! wheel commands at their real tick times and compare the predicted pose 1 s and 5 s on.
 use super::record::Record;
 use super::timing::{self, TickTimes};
-use crate::sim::rover::{DiffDrive, RoverParams, RoverState, Wheels};
+use crate::plant::RoverParams;
+use crate::sim::rover::{DiffDrive, RoverState, Wheels};
 use crate::sim::PHYSICS_STEP_S;
 
 /// The two prediction horizons, s.

@@ -7,7 +7,7 @@ use super::replay::{self, quantile, ErrorSummary, Prepared, StartError};
 use super::timing::PeriodSource;
 use super::Skipped;
 use crate::config::LeaderConfig;
-use crate::sim::rover::RoverParams;
+use crate::plant::RoverParams;
 
 /// Records with a control sleep up to this (s) are the ones the targets are about.
 pub const FAST_DELTA_TIME: f64 = 0.1;

@@ -1,11 +1,16 @@
 //! Configuration: TOML in (`raw`), a validated model out (`model`), errors that name the key.
+mod check;
 pub mod model;
 pub mod raw;
+mod section;
+pub mod topology;
 
 use std::fmt;
 use std::path::Path;
 
+pub use check::{metrics_addr, time_scale};
 pub use model::*;
+pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
 
 /// A value that failed validation: which key, what it was, what would be valid.
 #[derive(Debug, Clone, PartialEq)]
@@ -111,10 +116,19 @@ pub fn load_scenario(name: &str, config_path: Option<&Path>) -> Result<Scenario,
     })
 }
 
-/// The defaults alone: a Leader and one follower.
+/// The defaults alone: what `config/convoy.toml` ships, a Leader and four followers.
 pub fn default_config() -> Config {
     // An empty document always validates; the fallback only guards against a future bug.
     parse("", "(defaults)").unwrap_or_else(|e| panic!("built-in defaults are invalid: {e}"))
+}
+
+/// The defaults with the original pair: a Leader and one follower (`Rover`), as the seed's
+/// Unity scene had, running `law`.
+pub fn pair(law: crate::control::LawConfig) -> Config {
+    let mut cfg = parse("[convoy]\nfollowers = 1\n", "(defaults)")
+        .unwrap_or_else(|e| panic!("built-in defaults are invalid: {e}"));
+    cfg.control.law = law;
+    cfg
 }
 
 /// Deserializes TOML, naming the key of a value of the wrong type (toml's own message
@@ -192,16 +206,19 @@ mod tests {
     }
 
     #[test]
-    fn defaults_are_the_original_pair() {
+    fn defaults_are_what_ships() {
+        // A user's own config that leaves a key out gets what config/convoy.toml says: the
+        // predictive law and a chain of four (the built-in defaults once said seed and one).
         let c = default_config();
-        assert_eq!(c.topology.rovers.len(), 2);
-        assert_eq!(c.topology.leader().name, "Leader");
-        assert_eq!(c.topology.rovers[1].name, "Rover");
+        let shipped =
+            load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/convoy.toml")).unwrap();
+        assert_eq!(c, shipped);
+        assert_eq!(c.control.law.name(), "predictive");
+        assert_eq!(c.topology.rovers.len(), 5);
         assert_eq!(c.topology.rovers[1].start.z, 14.96 - 14.03);
         assert_eq!(c.band.optimal(), 13.5);
-        assert_eq!(c.control.period_s, 0.1);
-        assert_eq!(c.run.duration_s, Some(60.0));
-        assert_eq!(c.control.law, LawConfig::Seed(SeedGains::default()));
+        let no_followers_key = parse("[convoy]\nleader = \"Head\"\n", "t").unwrap();
+        assert_eq!(no_followers_key.topology.rovers.len(), 5);
     }
 
     #[test]
@@ -243,7 +260,7 @@ mod tests {
         let names: Vec<_> = c.topology.rovers.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(names, ["L", "A", "C", "B"]);
         assert_eq!(c.topology.by_name("B").unwrap().follows, Some(RoverId(1)));
-        assert_eq!(c.topology.children(RoverId(0)).count(), 2);
+        assert_eq!(c.topology.children(RoverId::LEADER).count(), 2);
         // Siblings start side by side, not on top of each other.
         let a = c.topology.by_name("A").unwrap().start;
         let cc = c.topology.by_name("C").unwrap().start;

@@ -1,11 +1,11 @@
 //! Control laws: pure `step(observation) -> command` functions, no I/O and no clocks.
 pub mod frame;
+pub mod law;
 pub mod predictive;
 pub mod seed;
 
-use crate::config::LawConfig;
-
 pub use frame::{leader_in_follower_frame, FrameView};
+pub use law::{LawConfig, SeedGains};
 pub use predictive::{PredictiveGains, PredictiveLaw};
 pub use seed::SeedLaw;
 

@@ -3,8 +3,8 @@
 //!
 //! See docs/control.md for the equations.
 use super::{frame, power_of, Diagnostics, LawOutput, Observation, Powers};
+use crate::plant::{ParamLanes, RoverParams};
 use crate::real::{Mask, Real};
-use crate::sim::rover::{ParamLanes, RoverParams};
 
 /// The plant the law believes in: the rover model calibrated against Unity's records
 /// (`convoy calibrate`). The robustness check runs the law on plants that differ from it.

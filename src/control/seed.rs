@@ -1,6 +1,6 @@
 //! The seed law: the original Python controller's logistic/tanh linear law and PID angular law.
+use super::law::SeedGains;
 use super::{frame, to_power, Command, Diagnostics, Observation, Output};
-use crate::config::SeedGains;
 
 /// The original initialised its previous linear error to 1.0 (every Unity record's first
 /// row shows it), so the first d_rate is (d - 1) / dt.

@@ -87,10 +87,13 @@ mod tests {
             let writer = std::thread::spawn(move || {
                 std::thread::sleep(Duration::from_micros(i * 20));
                 v.store(1, Ordering::Release);
-                b.ring(RoverId(0));
+                b.ring(RoverId::LEADER);
             });
             let deadline = Instant::now() + Duration::from_secs(30);
-            assert!(bells.wait_until(RoverId(0), deadline, || value.load(Ordering::Acquire) == 1));
+            assert!(
+                bells.wait_until(RoverId::LEADER, deadline, || value.load(Ordering::Acquire)
+                    == 1)
+            );
             writer.join().unwrap();
         }
         assert!(
@@ -105,7 +108,7 @@ mod tests {
         let bells = Doorbells::new(1);
         let start = Instant::now();
         let deadline = start + Duration::from_millis(20);
-        assert!(!bells.wait_until(RoverId(0), deadline, || false));
+        assert!(!bells.wait_until(RoverId::LEADER, deadline, || false));
         assert!(start.elapsed() >= Duration::from_millis(20));
         // An unknown rover neither panics nor waits.
         bells.ring(RoverId(9));

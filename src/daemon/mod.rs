@@ -4,7 +4,6 @@
 //! coordinator tells every thread to sample, then to act, then advances the world with
 //! `World,step(n)`, so a run is a pure function of the config and the seed.
 pub mod doorbell;
-pub mod link;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -17,14 +16,15 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use tracing::{debug, error, info, warn};
 
 use crate::board::Board;
+use crate::clock::{Clock, RunClock, StepClock};
 use crate::config::{Config, RoverId, SimMode, Threading};
+use crate::link::{Link, LinkError};
 use crate::metrics::Registry;
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions, PHYSICS_STEP_S};
-use crate::supervisor::{Clock, LeaderObserver, RunClock, StepClock, Supervisor, TickError};
+use crate::supervisor::{LeaderObserver, Supervisor, TickError};
 use crate::wire::{Action, LogBudget, Request, WORLD_INSTANCE};
 use doorbell::Doorbells;
-use link::{Link, LinkError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
@@ -62,10 +62,6 @@ pub struct RunReport {
 
 /// How long to keep trying to reach an external simulator at start-up.
 const CONNECT_FOR: Duration = Duration::from_secs(5);
-
-/// Stack of every daemon thread. Set explicitly so that 257 threads stay small: a tick
-/// needs a few KiB, the default would reserve 2 MiB each.
-pub const THREAD_STACK_BYTES: usize = 256 * 1024;
 
 /// In step, a Supervisor waits for its leader's pose of this tick at most this share of a
 /// period past the tick instant, then acts on the latest pose it has.
@@ -326,7 +322,7 @@ impl Worker {
                         None => Ok(()),
                     };
                     // The Leader is always slot 0.
-                    bells.ring(RoverId(0));
+                    bells.ring(RoverId::LEADER);
                     let name = o.name().to_string();
                     self.settle(&name, result);
                 }
@@ -456,7 +452,7 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     let _metrics = start_metrics(cfg, &registry)?;
 
     let mut observer = LeaderObserver::new(cfg, leader_writer);
-    let leader_addr = addr_of(RoverId(0));
+    let leader_addr = addr_of(RoverId::LEADER);
     let mut leader_link = connect(leader_addr)?;
     observer.start(&mut leader_link)?;
 
@@ -561,10 +557,7 @@ fn spawn<T: Send + 'static>(
     name: String,
     body: impl FnOnce() -> T + Send + 'static,
 ) -> Result<(String, JoinHandle<T>), DaemonError> {
-    std::thread::Builder::new()
-        .name(name.clone())
-        .stack_size(THREAD_STACK_BYTES)
-        .spawn(body)
+    crate::thread::spawn_named(name.clone(), body)
         .map(|h| (name.clone(), h))
         .map_err(|source| DaemonError::Thread { name, source })
 }

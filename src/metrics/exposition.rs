@@ -168,7 +168,7 @@ pub fn status(reg: &Registry) -> Status {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::BandState;
+    use crate::band::BandState;
     use crate::metrics::{CommandTiming, FollowerMetrics};
     use std::sync::Arc;
     use std::time::Instant;

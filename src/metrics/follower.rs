@@ -7,8 +7,8 @@ use parking_lot::Mutex;
 use serde::Serialize;
 
 use super::latency::{Latency, Quantiles};
-use crate::config::BandState;
-use crate::record::Tally;
+use crate::band::BandState;
+use crate::band::Tally;
 
 /// A command interval longer than this many periods is a deadline miss.
 pub const DEADLINE_PERIODS: f64 = 1.5;

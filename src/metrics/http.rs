@@ -35,11 +35,9 @@ impl MetricsServer {
         let bound = server.server_addr().to_ip().unwrap_or(addr);
         let stop = Arc::new(AtomicBool::new(false));
         let s = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("metrics-http".into())
-            .stack_size(crate::daemon::THREAD_STACK_BYTES)
-            .spawn(move || serve(&server, &registry, &s))
-            .map_err(MetricsError::Thread)?;
+        let thread =
+            crate::thread::spawn_named("metrics-http", move || serve(&server, &registry, &s))
+                .map_err(MetricsError::Thread)?;
         info!(addr = %bound, "metrics endpoint: /metrics (Prometheus), /status (JSON)");
         Ok(MetricsServer {
             addr: bound,

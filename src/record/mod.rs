@@ -5,8 +5,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{BandState, LawConfig};
+mod row;
+
+use crate::band::Tally;
+use crate::control::LawConfig;
 use crate::metrics::FollowerSnapshot;
+pub use row::{Controlled, RowHeader};
 
 /// One control tick of one follower. The original recorder's columns come first, under
 /// their original names, so the original analysis scripts read these files unchanged.
@@ -150,45 +154,6 @@ impl Recorder {
             path: self.path.clone(),
             source: e.into(),
         })
-    }
-}
-
-/// How many ticks a follower spent in each band state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Tally {
-    pub in_band: u64,
-    pub too_far: u64,
-    pub too_close: u64,
-}
-
-impl Tally {
-    pub fn add(&mut self, state: BandState) {
-        match state {
-            BandState::InBand => self.in_band += 1,
-            BandState::TooFar => self.too_far += 1,
-            BandState::TooClose => self.too_close += 1,
-        }
-    }
-
-    pub fn ticks(&self) -> u64 {
-        self.in_band + self.too_far + self.too_close
-    }
-
-    fn pct(&self, n: u64) -> f64 {
-        match self.ticks() {
-            0 => 0.0,
-            t => 100.0 * n as f64 / t as f64,
-        }
-    }
-
-    pub fn in_band_pct(&self) -> f64 {
-        self.pct(self.in_band)
-    }
-    pub fn too_far_pct(&self) -> f64 {
-        self.pct(self.too_far)
-    }
-    pub fn too_close_pct(&self) -> f64 {
-        self.pct(self.too_close)
     }
 }
 
@@ -449,6 +414,7 @@ pub fn health_table(rows: &[SummaryRow]) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::band::BandState;
 
     #[test]
     fn tally_percentages() {

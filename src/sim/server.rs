@@ -26,6 +26,7 @@ use tracing::{debug, info, warn};
 
 use super::world::{World, PHYSICS_STEP_S};
 use crate::config::{Config, RoverId};
+use crate::thread::spawn_named;
 use crate::wire::{
     Action, LineReader, LogBudget, ReadError, Reply, Request, WireError, WORLD_INSTANCE,
 };
@@ -47,10 +48,6 @@ pub const MAX_STEPS_PER_REQUEST: u32 = 500;
 const CLIENT_READ_WAIT: Duration = Duration::from_millis(50);
 /// A client that does not read its replies is dropped once a write has waited this long.
 const CLIENT_WRITE_TIMEOUT: Duration = Duration::from_millis(500);
-
-/// Stack of every simulator thread: a request needs a few KiB, and a chain of 256 has
-/// over 500 simulator threads, which the default 2 MiB would make needlessly large.
-pub const THREAD_STACK_BYTES: usize = 256 * 1024;
 
 /// An idle listener polls for connections at this interval, doubling up to the maximum:
 /// with one listener per rover, 257 listeners polling every 10 ms cost more CPU than the
@@ -200,11 +197,10 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         }
         let shared = Arc::clone(&shared);
         threads.push(
-            std::thread::Builder::new()
-                .name(format!("sim-listen-{}", local.port()))
-                .stack_size(THREAD_STACK_BYTES)
-                .spawn(move || accept_loop(listener, shared))
-                .map_err(SimError::Thread)?,
+            spawn_named(format!("sim-listen-{}", local.port()), move || {
+                accept_loop(listener, shared)
+            })
+            .map_err(SimError::Thread)?,
         );
     }
 
@@ -214,11 +210,10 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         let physics_world = Arc::clone(&world);
         let physics_stop = Arc::clone(&stop);
         threads.push(
-            std::thread::Builder::new()
-                .name("sim-physics".into())
-                .stack_size(THREAD_STACK_BYTES)
-                .spawn(move || physics_loop(physics_world, physics_stop, time_scale))
-                .map_err(SimError::Thread)?,
+            spawn_named("sim-physics", move || {
+                physics_loop(physics_world, physics_stop, time_scale)
+            })
+            .map_err(SimError::Thread)?,
         );
     }
     Ok(SimHandle {
@@ -290,11 +285,9 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
                     continue;
                 }
                 let shared = Arc::clone(&shared);
-                match std::thread::Builder::new()
-                    .name(format!("sim-client-{}", peer.port()))
-                    .stack_size(THREAD_STACK_BYTES)
-                    .spawn(move || serve_client(stream, peer, shared))
-                {
+                match spawn_named(format!("sim-client-{}", peer.port()), move || {
+                    serve_client(stream, peer, shared)
+                }) {
                     Ok(h) => clients.push(h),
                     Err(e) => {
                         warn!(%peer, error = %e, "cannot start a client thread; dropping client")

@@ -4,9 +4,10 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use super::leader::LeaderDrive;
-use super::rover::{DiffDrive, RoverParams, RoverState, Wheels};
+use super::rover::{DiffDrive, RoverState, Wheels};
 use super::script::ScriptDrive;
 use crate::config::{Config, RoverId};
+use crate::plant::RoverParams;
 use crate::real::{Real, MAX_LANES};
 
 /// Fixed physics step of the Unity simulation, s.
@@ -323,13 +324,13 @@ mod tests {
         for _ in 0..50 {
             w.step(PHYSICS_STEP_S);
         }
-        assert_eq!(w.state(RoverId(0)).speed, 0.0);
+        assert_eq!(w.state(RoverId::LEADER).speed, 0.0);
         w.start_leader();
         let mut changes = 0;
-        let mut last = w.gps(RoverId(0));
+        let mut last = w.gps(RoverId::LEADER);
         for _ in 0..500 {
             w.step(PHYSICS_STEP_S);
-            let g = w.gps(RoverId(0));
+            let g = w.gps(RoverId::LEADER);
             if g != last {
                 changes += 1;
                 last = g;
@@ -337,7 +338,7 @@ mod tests {
         }
         // 10 s at 4 Hz.
         assert!((39..=41).contains(&changes), "{changes}");
-        assert!(w.state(RoverId(0)).speed > 1.0);
+        assert!(w.state(RoverId::LEADER).speed > 1.0);
     }
 
     #[test]
@@ -346,7 +347,7 @@ mod tests {
         let w = World::new(&cfg);
         let d = w.distance(RoverId(1)).unwrap();
         assert!((d - 14.03).abs() < 1e-9);
-        assert_eq!(w.distance(RoverId(0)), Some(d));
+        assert_eq!(w.distance(RoverId::LEADER), Some(d));
     }
 
     #[test]
@@ -383,7 +384,7 @@ mod tests {
             for _ in 0..3000 {
                 w.step(PHYSICS_STEP_S);
             }
-            (w.state(RoverId(0)), w.state(RoverId(1)))
+            (w.state(RoverId::LEADER), w.state(RoverId(1)))
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5).0, run(6).0);

@@ -3,12 +3,15 @@
 use rayon::prelude::*;
 
 use crate::board::Board;
-use crate::config::{Config, LawConfig, RoverId};
+use crate::clock::{Clock, StepClock};
+use crate::config::{Config, RoverId};
+use crate::control::LawConfig;
 use crate::control::{Observation, PredictiveLaw, Seen};
+use crate::motion::MotionEstimate;
+use crate::plant::RoverParams;
 use crate::real::Real;
-use crate::sim::rover::RoverParams;
 use crate::sim::{World, PHYSICS_STEP_S};
-use crate::supervisor::{Clock, LeaderObserver, MotionEstimate, StepClock, Supervisor};
+use crate::supervisor::{LeaderObserver, Supervisor};
 
 /// One follower's figures over an episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,7 +59,7 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
         .map(|(spec, w)| {
             (
                 spec.id,
-                spec.follows.unwrap_or(RoverId(0)),
+                spec.follows.unwrap_or(RoverId::LEADER),
                 Supervisor::new(cfg, spec.id, w, None),
             )
         })
@@ -76,7 +79,7 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
             break;
         }
         let now = StepClock { sim_s: t }.now();
-        let (x, z) = world.gps(RoverId(0));
+        let (x, z) = world.gps(RoverId::LEADER);
         observer.feed(x, z, now);
         for (id, _, sup) in sups.iter_mut() {
             let (x, z) = world.gps(*id);
@@ -192,7 +195,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
         .followers()
         .map(|spec| LaneFollower {
             id: spec.id,
-            leader: spec.follows.unwrap_or(RoverId(0)),
+            leader: spec.follows.unwrap_or(RoverId::LEADER),
             law: PredictiveLaw::new(gains, optimal, cfg.control.period_s),
             motion: MotionEstimate::default(),
             in_band: zero,
@@ -224,7 +227,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
             break;
         }
         // Phase 1: every rover's sample, as the board would hold it.
-        let (x, z) = world.gps(RoverId(0));
+        let (x, z) = world.gps(RoverId::LEADER);
         poses[0] = Seen { x, z, ..still };
         for f in followers.iter_mut() {
             let (x, z) = world.gps(f.id);
@@ -244,7 +247,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
                 poses[f.leader.0],
                 0.0,
                 t,
-                f.leader != RoverId(0),
+                f.leader != RoverId::LEADER,
             ));
             let d = out.diag.distance;
             // Band::classify: too close below the band, too far above it.

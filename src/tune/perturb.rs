@@ -3,7 +3,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::episode::Plant;
-use crate::sim::rover::RoverParams;
+use crate::plant::RoverParams;
 
 /// Standard deviation of the GPS noise of a perturbed episode, units.
 pub const GPS_NOISE_SD: f64 = 0.1;

@@ -9,7 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::episode::{run_episodes, EpisodeResult, Plant};
-use crate::config::{Config, LawConfig, PredictiveGains, Scenario, SeedGains};
+use crate::config::{Config, Scenario};
+use crate::control::{LawConfig, PredictiveGains, SeedGains};
 
 /// One tunable gain and the box it is searched in.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -4,92 +4,29 @@
 //! The watchdog lives here: a tick without a fresh pose of the leader, or without the
 //! follower's own pose, commands `setLRPower(0,0)` instead of the controller's output, and
 //! the first tick with fresh data again starts from a reset controller.
+mod observer;
+mod watchdog;
+
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 
 use tracing::{debug, info, warn};
 
+pub use observer::LeaderObserver;
+pub use watchdog::StopCause;
+use watchdog::{stale_after_ns, Episode};
+
+use crate::band::{BandState, Score, Tally};
 use crate::board::{Board, Pose, SlotWriter};
-use crate::config::{Band, BandState, Config, RoverId};
+use crate::clock::{Clock, Stamp};
+use crate::config::{Config, RoverId};
 use crate::control::{Command, Controller, Diagnostics, Observation};
-use crate::daemon::link::{Link, LinkError};
+use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
-use crate::real::Real;
-use crate::record::{GainColumns, Health, RecordError, Recorder, SummaryRow, Tally, TickRow};
+use crate::motion::MotionEstimate;
+use crate::record::{
+    Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SummaryRow, TickRow,
+};
 use crate::wire::{Action, Request};
-
-/// One instant of a run, as every thread of the run counts it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Stamp {
-    /// Simulated seconds since the run started.
-    pub sim_s: f64,
-    /// The stamp put on poses: wall-clock ns since the run started in real time,
-    /// simulated ns in lockstep, so that ages are deterministic there.
-    pub ns: u64,
-}
-
-/// Where the current time comes from.
-pub trait Clock {
-    fn now(&self) -> Stamp;
-}
-
-/// Real time: wall clock scaled to simulated time.
-#[derive(Debug, Clone, Copy)]
-pub struct RunClock {
-    pub start: Instant,
-    pub time_scale: f64,
-    /// Control period in simulated seconds.
-    pub period_s: f64,
-}
-
-impl RunClock {
-    pub fn sim_time(&self, at: Instant) -> f64 {
-        at.saturating_duration_since(self.start).as_secs_f64() * self.time_scale
-    }
-    pub fn period_wall(&self) -> Duration {
-        Duration::from_secs_f64(self.period_s / self.time_scale)
-    }
-    /// Wall-clock instant of tick `k`.
-    pub fn tick_at(&self, k: u64) -> Instant {
-        self.start + self.period_wall().mul_f64(k as f64)
-    }
-    /// Tick `k` as `Stamp::ns` counts it: ns since the run started.
-    pub fn tick_ns(&self, k: u64) -> u64 {
-        self.tick_at(k)
-            .saturating_duration_since(self.start)
-            .as_nanos() as u64
-            + RUN_NS_ORIGIN
-    }
-}
-
-impl Clock for RunClock {
-    fn now(&self) -> Stamp {
-        let at = Instant::now();
-        Stamp {
-            sim_s: self.sim_time(at),
-            ns: at.saturating_duration_since(self.start).as_nanos() as u64 + RUN_NS_ORIGIN,
-        }
-    }
-}
-
-/// `Stamp::ns` of the run's start. The priming sample, taken before the run's clock starts,
-/// is stamped 0, so it is always older than anything sampled in tick 0.
-pub const RUN_NS_ORIGIN: u64 = 1;
-
-/// Lockstep: the time is the world's, as the last `World,step` reply gave it.
-#[derive(Debug, Clone, Copy)]
-pub struct StepClock {
-    pub sim_s: f64,
-}
-
-impl Clock for StepClock {
-    fn now(&self) -> Stamp {
-        Stamp {
-            sim_s: self.sim_s,
-            ns: (self.sim_s * 1e9).round() as u64,
-        }
-    }
-}
 
 #[derive(Debug, thiserror::Error)]
 pub enum TickError {
@@ -111,7 +48,10 @@ pub enum TickError {
 /// differences the laws take overflow, so such a reply is a bad one.
 const MAX_REPLY_VALUE: f64 = 1e9;
 
-fn values<const N: usize>(v: &[f64], request: &'static str) -> Result<[f64; N], TickError> {
+pub(super) fn values<const N: usize>(
+    v: &[f64],
+    request: &'static str,
+) -> Result<[f64; N], TickError> {
     if v.iter().any(|x| x.abs() > MAX_REPLY_VALUE) {
         return Err(TickError::OutOfRange { request });
     }
@@ -122,201 +62,8 @@ fn values<const N: usize>(v: &[f64], request: &'static str) -> Result<[f64; N], 
     })
 }
 
-/// Speed (and heading) from two successive position samples; on lanes, of four episodes'
-/// rovers sampled at the same instants.
-#[derive(Debug, Clone, Copy)]
-pub struct MotionEstimate<R: Real = f64> {
-    /// A first sample has come.
-    started: bool,
-    /// The last sample that moved: x, z, time.
-    last: (R, R, R),
-    pub speed: R,
-    /// The last displacement, whose direction is the heading of motion, and in which lanes
-    /// there has been one.
-    moved: (R, R),
-    has_moved: R::Mask,
-}
-
-impl<R: Real> Default for MotionEstimate<R> {
-    fn default() -> Self {
-        let zero = R::splat(0.0);
-        Self {
-            started: false,
-            last: (zero, zero, zero),
-            speed: zero,
-            moved: (zero, zero),
-            has_moved: zero.lt(zero),
-        }
-    }
-}
-
-impl<R: Real> MotionEstimate<R> {
-    /// Feeds a sample at simulated time `t`.
-    #[inline(always)]
-    pub fn update(&mut self, x: R, z: R, t: f64) {
-        let t = R::splat(t);
-        if !self.started {
-            self.started = true;
-            self.last = (x, z, t);
-            return;
-        }
-        let (lx, lz, lt) = self.last;
-        let dt = t - lt;
-        let zero = R::splat(0.0);
-        let same = x.eq(lx) & z.eq(lz);
-        // The Leader's GPS repeats between 4 Hz refreshes: keep the last estimate, but a
-        // rover that has not moved for a second has stopped.
-        let speed = R::select(same & dt.gt(R::splat(1.0)), zero, self.speed);
-        let moved = !same;
-        let (dx, dz) = (x - lx, z - lz);
-        let fresh = (dx * dx + dz * dz).sqrt() / dt;
-        self.speed = R::select(moved & dt.gt(zero), fresh, speed);
-        self.moved = (
-            R::select(moved, dx, self.moved.0),
-            R::select(moved, dz, self.moved.1),
-        );
-        self.has_moved = self.has_moved | moved;
-        self.last = (
-            R::select(moved, x, lx),
-            R::select(moved, z, lz),
-            R::select(moved, t, lt),
-        );
-    }
-}
-
-impl MotionEstimate {
-    /// Compass heading of the last motion, degrees; worked out only when asked for (the
-    /// Leader's), since followers have a compass.
-    fn heading_deg(&self) -> Option<f64> {
-        let (dx, dz) = self.moved;
-        self.has_moved
-            .then(|| dx.atan2(dz).to_degrees().rem_euclid(360.0))
-    }
-}
-
-/// Why the watchdog stopped a follower on a tick instead of letting the controller drive it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StopCause {
-    /// No connection to the follower's channel.
-    Disconnected,
-    /// The follower's own GPS or compass could not be read this tick.
-    FollowerUnread,
-    /// The leader has no pose on the board yet.
-    NoLeaderPose,
-    /// The leader's pose is older than `[daemon] stale_after_ms`.
-    LeaderStale,
-}
-
-impl StopCause {
-    /// As written in the records' `watchdog` column.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            StopCause::Disconnected => "disconnected",
-            StopCause::FollowerUnread => "follower_unread",
-            StopCause::NoLeaderPose => "no_leader_pose",
-            StopCause::LeaderStale => "leader_stale",
-        }
-    }
-}
-
-/// A run of consecutive stopped ticks.
-#[derive(Debug, Clone, Copy)]
-struct Episode {
-    cause: StopCause,
-    since_s: f64,
-    ticks: u64,
-}
-
 /// Records are flushed at least this often, so a crash or a kill loses little.
 const FLUSH_EVERY_ROWS: u32 = 10;
-
-/// Polls the Leader's GPS and publishes its pose, heading and speed derived from motion.
-pub struct LeaderObserver {
-    name: String,
-    writer: SlotWriter,
-    motion: MotionEstimate,
-    start_heading_deg: f64,
-    gps: Request,
-    health: Health,
-}
-
-impl LeaderObserver {
-    pub fn new(cfg: &Config, writer: SlotWriter) -> Self {
-        let leader = cfg.topology.leader();
-        Self {
-            name: leader.name.clone(),
-            writer,
-            motion: MotionEstimate::default(),
-            start_heading_deg: leader.start.heading_deg,
-            gps: Request::call(leader.name.clone(), Action::Gps),
-            health: Health::default(),
-        }
-    }
-
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
-    /// Bad replies, timeouts and reconnects of the Leader's channel.
-    pub fn health(&self) -> Health {
-        self.health
-    }
-
-    /// A new connection: the simulator may have restarted, so motion starts afresh.
-    pub fn reconnected(&mut self) {
-        self.health.reconnects += 1;
-        self.motion = MotionEstimate::default();
-    }
-
-    /// Forgets the samples so far, so the next speed is not taken over a gap of unknown
-    /// length (the priming sample before the run's clock starts).
-    pub fn forget_motion(&mut self) {
-        self.motion = MotionEstimate::default();
-    }
-
-    /// Sends `ready` (the Leader starts driving) and waits briefly for its confirmation.
-    pub fn start(&mut self, link: &mut Link) -> Result<(), LinkError> {
-        link.send(&Request::Ready)?;
-        match link.read_raw_line()? {
-            Some(line) => info!(leader = %self.name, confirmation = %line, "Leader started"),
-            None => warn!(leader = %self.name, "no confirmation of `ready`; going on"),
-        }
-        Ok(())
-    }
-
-    pub fn tick(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
-        let result = self.poll(link, clock);
-        count(&mut self.health, link, &result);
-        result
-    }
-
-    fn poll(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
-        let reply = link.request(&self.gps)?;
-        let now = clock.now();
-        let [x, z] = values::<2>(&reply.values, "GPS()")?;
-        self.feed(x, z, now);
-        Ok(())
-    }
-
-    /// A tick without a socket: observe a GPS fix and publish the pose.
-    pub fn feed(&mut self, x: f64, z: f64, now: Stamp) {
-        let pose = self.observe(x, z, now);
-        self.writer.publish(pose);
-    }
-
-    /// The pure part of a tick: a GPS fix in, the Leader's pose out.
-    pub fn observe(&mut self, x: f64, z: f64, now: Stamp) -> Pose {
-        self.motion.update(x, z, now.sim_s);
-        Pose {
-            x,
-            z,
-            heading_deg: self.motion.heading_deg().unwrap_or(self.start_heading_deg),
-            speed: self.motion.speed,
-            sampled_ns: now.ns,
-            intent_accel: 0.0,
-        }
-    }
-}
 
 /// What one tick decided.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -361,21 +108,16 @@ pub struct Figures {
 
 /// One follower's control loop state.
 pub struct Supervisor {
-    name: String,
-    leader_name: String,
     leader: RoverId,
     board: Arc<Board>,
     writer: SlotWriter,
     controller: Controller,
-    band: Band,
-    period_s: f64,
-    gains: GainColumns,
+    /// Names, gains and band: the constant columns of every row, and the band it keeps.
+    rows: RowHeader,
     /// `None` in the tuner's in-process episodes, which keep only the figures.
     recorder: Option<Recorder>,
-    tally: Tally,
-    min_distance: f64,
-    /// Sum of squared spacing errors (distance - optimal), for the RMS.
-    spacing_sq_sum: f64,
+    /// The band tally, closest distance and spacing error of the ticks the law drove.
+    score: Score,
     motion: MotionEstimate,
     /// The follower's pose from this tick's sample phase, for the act phase.
     sampled: Option<(Pose, f64)>,
@@ -400,21 +142,21 @@ pub struct Supervisor {
 impl Supervisor {
     pub fn new(cfg: &Config, id: RoverId, writer: SlotWriter, recorder: Option<Recorder>) -> Self {
         let spec = cfg.topology.get(id);
-        let leader = spec.follows.unwrap_or(RoverId(0));
+        let leader = spec.follows.unwrap_or(RoverId::LEADER);
         Self {
-            name: spec.name.clone(),
-            leader_name: cfg.topology.get(leader).name.clone(),
             leader,
             board: Arc::clone(writer.board()),
             writer,
             controller: Controller::new(&cfg.control.law, cfg.band.optimal(), cfg.control.period_s),
-            band: cfg.band,
-            period_s: cfg.control.period_s,
-            gains: GainColumns::of(&cfg.control.law),
+            rows: RowHeader {
+                rover: spec.name.clone(),
+                leader: cfg.topology.get(leader).name.clone(),
+                period_s: cfg.control.period_s,
+                gains: GainColumns::of(&cfg.control.law),
+                band: cfg.band,
+            },
             recorder,
-            tally: Tally::default(),
-            min_distance: f64::INFINITY,
-            spacing_sq_sum: 0.0,
+            score: Score::default(),
             motion: MotionEstimate::default(),
             sampled: None,
             unread: None,
@@ -440,7 +182,7 @@ impl Supervisor {
     }
 
     pub fn leader_name(&self) -> &str {
-        &self.leader_name
+        &self.rows.leader
     }
 
     /// The leader's latest pose on the board.
@@ -458,7 +200,7 @@ impl Supervisor {
     }
 
     pub fn name(&self) -> &str {
-        &self.name
+        &self.rows.rover
     }
 
     /// The reliability counters so far.
@@ -555,7 +297,7 @@ impl Supervisor {
         let decision = self.decide(leader, clock.now());
         let sent = match link {
             Some(l) => l
-                .send(&set_power(&self.name, decision.command))
+                .send(&set_power(&self.rows.rover, decision.command))
                 .map_err(TickError::from),
             None => Ok(()),
         };
@@ -617,8 +359,8 @@ impl Supervisor {
         };
         if let Some(ep) = self.episode.take() {
             info!(
-                rover = %self.name,
-                leader = %self.leader_name,
+                rover = %self.rows.rover,
+                leader = %self.rows.leader,
                 stopped_ticks = ep.ticks,
                 stopped_s = now.sim_s - ep.since_s,
                 "watchdog: fresh data again; controller reset, resuming"
@@ -631,12 +373,16 @@ impl Supervisor {
             leader.seen(),
             leader_age_ms / 1000.0,
             t,
-            self.leader != RoverId(0),
+            self.leader != RoverId::LEADER,
         ));
-        let state = self.band.classify(out.diag.distance);
-        self.tally.add(state);
-        self.min_distance = self.min_distance.min(out.diag.distance);
-        self.spacing_sq_sum += out.diag.linear_error * out.diag.linear_error;
+        let state = match self
+            .score
+            .add(&self.rows.band, out.diag.distance, out.diag.linear_error)
+        {
+            (true, _) => BandState::TooClose,
+            (_, true) => BandState::TooFar,
+            _ => BandState::InBand,
+        };
         Decision {
             command: out.command,
             tick: Some(TickBasis {
@@ -654,101 +400,34 @@ impl Supervisor {
 
     /// The record of a decided tick, controlled or stopped.
     pub fn row_of(&self, decision: &Decision) -> Option<TickRow> {
+        let h = &self.rows;
         match (&decision.tick, &decision.stopped) {
-            (Some(d), _) => Some(self.row(d)),
-            (None, Some(st)) => {
-                Some(self.stopped_row(st.own, st.leader, st.now, st.age_ns, st.cause))
-            }
+            (Some(d), _) => Some(h.controlled(&Controlled {
+                time_s: d.time_s,
+                own: &d.own,
+                leader: &d.leader,
+                leader_age_ms: d.leader_age_ms,
+                command: d.command,
+                diag: &d.diag,
+                state: d.state,
+            })),
+            (None, Some(st)) => Some(h.stopped(
+                st.own,
+                st.leader.as_ref(),
+                st.now.sim_s,
+                st.age_ns,
+                st.cause.as_str(),
+            )),
             (None, None) => None,
-        }
-    }
-
-    /// A record with this Supervisor's constant columns (gains, band, names) filled in and
-    /// every measured one empty (NaN, 0 power, no state).
-    fn row_base(&self, time: f64) -> TickRow {
-        let nan = f64::NAN;
-        let g = &self.gains;
-        TickRow {
-            time,
-            delta_time: self.period_s,
-            follower_world_cs_x: nan,
-            follower_world_cs_z: nan,
-            follower_compass_heading: nan,
-            leader_world_cs_x: nan,
-            leader_world_cs_z: nan,
-            leader_follower_cs_x: nan,
-            leader_follower_cs_z: nan,
-            compass_relative_error_heading: nan,
-            linear_distance_error: nan,
-            omega: nan,
-            v: nan,
-            v_without_angle_error: nan,
-            v_max: g.v_max,
-            left_wheel_velocity: 0,
-            right_wheel_velocity: 0,
-            follower_wheel_radius: g.follower_wheel_radius,
-            follower_axle_length: g.follower_axle_length,
-            proportional_gain: g.proportional_gain,
-            integral_gain: g.integral_gain,
-            derivative_gain: g.derivative_gain,
-            logistic_function_mid: g.logistic_function_mid,
-            logistic_function_growth_rate: g.logistic_function_growth_rate,
-            lin_val_err_deriv_coeff: g.lin_val_err_deriv_coeff,
-            max_follower_distance: self.band.too_far,
-            min_follower_distance: self.band.too_close,
-            optimal_follower_distance: self.band.optimal(),
-            rover: self.name.clone(),
-            leader: self.leader_name.clone(),
-            distance: nan,
-            band_state: "",
-            follower_speed: nan,
-            leader_compass_heading: nan,
-            leader_speed: nan,
-            leader_pose_age_ms: nan,
-            watchdog: "",
-        }
-    }
-
-    /// The record of one tick.
-    fn row(&self, d: &TickBasis) -> TickRow {
-        TickRow {
-            follower_world_cs_x: d.own.x,
-            follower_world_cs_z: d.own.z,
-            follower_compass_heading: d.own.heading_deg,
-            leader_world_cs_x: d.leader.x,
-            leader_world_cs_z: d.leader.z,
-            leader_follower_cs_x: d.diag.leader_follower_x,
-            leader_follower_cs_z: d.diag.leader_follower_z,
-            compass_relative_error_heading: d.diag.theta_rad.to_degrees(),
-            linear_distance_error: d.diag.linear_error,
-            omega: d.diag.omega,
-            v: d.diag.v,
-            v_without_angle_error: d.diag.v_without_angle,
-            left_wheel_velocity: d.command.left,
-            right_wheel_velocity: d.command.right,
-            distance: d.diag.distance,
-            band_state: d.state.as_str(),
-            follower_speed: d.own.speed,
-            leader_compass_heading: d.leader.heading_deg,
-            leader_speed: d.leader.speed,
-            leader_pose_age_ms: d.leader_age_ms,
-            ..self.row_base(d.time_s)
         }
     }
 
     /// The figures so far, without flushing anything.
     pub fn figures(&self) -> Figures {
         Figures {
-            tally: self.tally,
-            min_distance: self.min_distance,
-            spacing_rms: self.spacing_rms(),
-        }
-    }
-
-    fn spacing_rms(&self) -> f64 {
-        match self.tally.ticks() {
-            0 => 0.0,
-            n => (self.spacing_sq_sum / n as f64).sqrt(),
+            tally: self.score.tally(0),
+            min_distance: self.score.min_distance,
+            spacing_rms: self.score.spacing_rms(0),
         }
     }
 
@@ -763,15 +442,15 @@ impl Supervisor {
             Some(ep) => {
                 ep.ticks += 1;
                 if ep.cause != cause {
-                    debug!(rover = %self.name, from = ep.cause.as_str(), to = cause.as_str(), "watchdog: still stopped, for another reason");
+                    debug!(rover = %self.rows.rover, from = ep.cause.as_str(), to = cause.as_str(), "watchdog: still stopped, for another reason");
                     ep.cause = cause;
                 }
             }
             None => {
                 self.health.watchdog_stops += 1;
                 warn!(
-                    rover = %self.name,
-                    leader = %self.leader_name,
+                    rover = %self.rows.rover,
+                    leader = %self.rows.leader,
                     cause = cause.as_str(),
                     leader_pose_age_ms = age_ns.map(|a| a as f64 / 1e6),
                     "watchdog: follower stopped (setLRPower(0,0)) until fresh data returns"
@@ -785,57 +464,26 @@ impl Supervisor {
         }
     }
 
-    /// The row of a stopped tick: what is known, NaN for what is not, command (0, 0).
-    fn stopped_row(
-        &self,
-        own: Option<(Pose, f64)>,
-        leader: Option<Pose>,
-        now: Stamp,
-        age_ns: Option<u64>,
-        cause: StopCause,
-    ) -> TickRow {
-        let nan = f64::NAN;
-        let (own_pose, t) = match own {
-            Some((p, t)) => (Some(p), t),
-            None => (None, now.sim_s),
-        };
-        let own_field = |f: fn(&Pose) -> f64| own_pose.as_ref().map_or(nan, f);
-        let leader_field = |f: fn(&Pose) -> f64| leader.as_ref().map_or(nan, f);
-        TickRow {
-            follower_world_cs_x: own_field(|p| p.x),
-            follower_world_cs_z: own_field(|p| p.z),
-            follower_compass_heading: own_field(|p| p.heading_deg),
-            leader_world_cs_x: leader_field(|p| p.x),
-            leader_world_cs_z: leader_field(|p| p.z),
-            follower_speed: own_field(|p| p.speed),
-            leader_compass_heading: leader_field(|p| p.heading_deg),
-            leader_speed: leader_field(|p| p.speed),
-            leader_pose_age_ms: age_ns.map_or(nan, |a| a as f64 / 1e6),
-            watchdog: cause.as_str(),
-            ..self.row_base(t)
-        }
-    }
-
     /// Stops the follower: `setLRPower(0,0)`.
     pub fn stop(&mut self, link: &mut Link) -> Result<(), LinkError> {
-        link.send(&set_power(&self.name, Command::STOP))
+        link.send(&set_power(&self.rows.rover, Command::STOP))
     }
 
     /// Flushes the records and returns the run's figures.
     pub fn finish(mut self) -> (SummaryRow, Result<(), RecordError>) {
         let flushed = self.recorder.as_mut().map_or(Ok(()), Recorder::flush);
-        let min = if self.min_distance.is_finite() {
-            self.min_distance
+        let min = if self.score.min_distance.is_finite() {
+            self.score.min_distance
         } else {
             0.0
         };
         let row = SummaryRow::new(
-            &self.name,
-            &self.leader_name,
-            &self.tally,
+            &self.rows.rover,
+            &self.rows.leader,
+            &self.score.tally(0),
             min,
-            self.spacing_rms(),
-            self.gains,
+            self.score.spacing_rms(0),
+            self.rows.gains,
         )
         .with_health(self.health);
         let row = match &self.metrics {
@@ -846,19 +494,8 @@ impl Supervisor {
     }
 }
 
-/// The watchdog's threshold in the units poses are stamped in: wall-clock ns in real time
-/// (so simulated ms are divided by the time scale), simulated ns in lockstep.
-fn stale_after_ns(cfg: &Config) -> u64 {
-    let stamp_ns_per_sim_s = if cfg.simulator.lockstep {
-        1e9
-    } else {
-        1e9 / cfg.simulator.time_scale
-    };
-    (cfg.daemon.stale_after_s * stamp_ns_per_sim_s).round() as u64
-}
-
 /// Adds what one tick's exchange went through to a channel's counters.
-fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
+pub(super) fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
     health.bad_replies += link.take_skipped();
     match result {
         Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,
@@ -961,7 +598,7 @@ mod tests {
         let h = s.health();
         assert_eq!((h.watchdog_stops, h.stale_ticks), (1, 2));
         // The band tally only counts the tick that was controlled.
-        assert_eq!(s.tally.ticks(), 1);
+        assert_eq!(s.figures().tally.ticks(), 1);
     }
 
     #[test]
