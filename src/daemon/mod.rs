@@ -444,10 +444,10 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
             Supervisor::new(cfg, spec.id, writer, Some(recorder)),
         ));
     }
-    let registry = Arc::new(Registry::attach(
-        cfg,
-        supervisors.iter_mut().map(|(_, s)| s),
-    ));
+    let registry = Arc::new(Registry::new(cfg));
+    for ((_, s), m) in supervisors.iter_mut().zip(&registry.followers) {
+        s.attach_metrics(Arc::clone(m));
+    }
     // Lives until the run returns; dropping it stops the endpoint.
     let _metrics = start_metrics(cfg, &registry)?;
 

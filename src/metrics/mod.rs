@@ -17,8 +17,7 @@ use std::time::Instant;
 pub use follower::{CommandTiming, FollowerMetrics, FollowerSnapshot, DEADLINE_PERIODS};
 pub use latency::{Latency, Quantiles};
 
-use crate::config::{Config, Threading};
-use crate::supervisor::Supervisor;
+use crate::config::{Config, RoverId, Threading};
 
 /// The followers of one run and what the run is, for whoever reports on it.
 #[derive(Debug)]
@@ -31,14 +30,17 @@ pub struct Registry {
 }
 
 impl Registry {
-    /// Gives every Supervisor its metrics and keeps a handle on each.
-    pub fn attach<'a>(cfg: &Config, supervisors: impl Iterator<Item = &'a mut Supervisor>) -> Self {
+    /// One follower's metrics for every follower of the topology, in its order; the
+    /// daemon hands each to its Supervisor.
+    pub fn new(cfg: &Config) -> Self {
         let period_ns = period_on_run_clock_ns(cfg);
-        let followers = supervisors
-            .map(|s| {
-                let m = Arc::new(FollowerMetrics::new(s.name(), s.leader_name(), period_ns));
-                s.attach_metrics(Arc::clone(&m));
-                m
+        let followers = cfg
+            .topology
+            .followers()
+            .map(|spec| {
+                let leader = spec.follows.unwrap_or(RoverId::LEADER);
+                let leader = &cfg.topology.get(leader).name;
+                Arc::new(FollowerMetrics::new(&spec.name, leader, period_ns))
             })
             .collect();
         Self {
