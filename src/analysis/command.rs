@@ -78,9 +78,9 @@ pub fn referee(
         board.write_samples(path)?;
     }
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| AnalysisError::Write {
+        std::fs::create_dir_all(dir).map_err(|cause| AnalysisError::Write {
             path: dir.to_path_buf(),
-            source,
+            cause,
         })?;
     }
     let text = serde_json::to_string_pretty(&verdict)

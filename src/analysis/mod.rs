@@ -22,12 +22,13 @@ use std::path::PathBuf;
 use crate::config::ConfigError;
 use crate::daemon::link::LinkError;
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum AnalysisError {
-    #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: io::Error },
-    #[error("{path}: {source}")]
-    Csv { path: PathBuf, source: csv::Error },
+    #[error("cannot read {path}: {cause}")]
+    Read { path: PathBuf, cause: io::Error },
+    #[error("{path}: {cause}")]
+    Csv { path: PathBuf, cause: csv::Error },
     #[error("{path}: no column `{column}`")]
     MissingColumn { path: PathBuf, column: String },
     #[error("{path}, line {line}: `{column}` = {value:?}: {reason}")]
@@ -42,13 +43,13 @@ pub enum AnalysisError {
     Invalid { path: PathBuf, message: String },
     #[error("{0}")]
     Usage(String),
-    #[error("{0}")]
+    #[error(transparent)]
     Config(#[from] ConfigError),
-    #[error("cannot write {path}: {source}")]
-    Write { path: PathBuf, source: io::Error },
+    #[error("cannot write {path}: {cause}")]
+    Write { path: PathBuf, cause: io::Error },
     #[error("cannot draw {path}: {message}")]
     Plot { path: PathBuf, message: String },
-    #[error("{0}")]
+    #[error(transparent)]
     Link(#[from] LinkError),
     #[error("{0}")]
     Runtime(String),
@@ -75,8 +76,8 @@ impl AnalysisError {
 
 /// Writes a whole file, naming it in the error.
 pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> Result<(), AnalysisError> {
-    std::fs::write(path, bytes).map_err(|source| AnalysisError::Write {
+    std::fs::write(path, bytes).map_err(|cause| AnalysisError::Write {
         path: path.to_path_buf(),
-        source,
+        cause,
     })
 }

@@ -96,7 +96,7 @@ impl Scoreboard {
     pub fn write_samples(&self, path: &std::path::Path) -> Result<(), AnalysisError> {
         let err = |e: csv::Error| AnalysisError::Write {
             path: path.to_path_buf(),
-            source: e.into(),
+            cause: e.into(),
         };
         let mut w = csv::Writer::from_path(path).map_err(err)?;
         let mut header = vec!["time_s".to_string()];
@@ -113,9 +113,9 @@ impl Scoreboard {
             }
             w.write_record(&row).map_err(err)?;
         }
-        w.flush().map_err(|source| AnalysisError::Write {
+        w.flush().map_err(|cause| AnalysisError::Write {
             path: path.to_path_buf(),
-            source,
+            cause,
         })
     }
 

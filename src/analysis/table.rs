@@ -18,13 +18,13 @@ pub struct Column {
 
 impl Table {
     pub fn read(path: &Path) -> Result<Table, AnalysisError> {
-        let csv_err = |source| AnalysisError::Csv {
+        let csv_err = |cause| AnalysisError::Csv {
             path: path.to_path_buf(),
-            source,
+            cause,
         };
-        let file = std::fs::File::open(path).map_err(|source| AnalysisError::Read {
+        let file = std::fs::File::open(path).map_err(|cause| AnalysisError::Read {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         let mut rdr = csv::Reader::from_reader(std::io::BufReader::new(file));
         let headers = rdr.headers().map_err(csv_err)?.clone();

@@ -14,18 +14,16 @@ use super::resources::{load_average, wait_with_usage};
 use crate::config::Threading;
 use crate::record::{read_summary, SummaryRow};
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
-    #[error("cannot prepare {path}: {source}")]
+    #[error("cannot prepare {path}: {cause}")]
     Prepare {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
-    #[error("cannot run {exe}: {source}")]
-    Spawn {
-        exe: PathBuf,
-        source: std::io::Error,
-    },
+    #[error("cannot run {exe}: {cause}")]
+    Spawn { exe: PathBuf, cause: std::io::Error },
     #[error(
         "the run with {followers} followers, {gap_ms} ms gap, {mode} failed ({status}):\n{stderr}"
     )]
@@ -36,7 +34,7 @@ pub enum BenchError {
         status: String,
         stderr: String,
     },
-    #[error("{0}")]
+    #[error(transparent)]
     Summary(#[from] crate::record::RecordError),
     #[error("the run with {0} followers wrote an empty summary")]
     EmptySummary(usize),
@@ -184,9 +182,9 @@ pub fn run_case(
     let dir = o
         .scratch
         .join(format!("n{followers}-gap{gap_ms}-{}", mode_name(mode)));
-    let prepare = |path: &Path, source| BenchError::Prepare {
+    let prepare = |path: &Path, cause| BenchError::Prepare {
         path: path.to_path_buf(),
-        source,
+        cause,
     };
     std::fs::create_dir_all(&dir).map_err(|e| prepare(&dir, e))?;
     let cfg = dir.join("chain.toml");
@@ -208,16 +206,16 @@ pub fn run_case(
         .stdout(Stdio::null())
         .stderr(stderr)
         .spawn()
-        .map_err(|source| BenchError::Spawn {
+        .map_err(|cause| BenchError::Spawn {
             exe: o.exe.clone(),
-            source,
+            cause,
         })?;
     // A tick in progress when the run ends still finishes: allow one long tick and start-up.
     let timeout = Duration::from_secs_f64(wall_s * 2.0 + 60.0);
     let (status, usage) =
-        wait_with_usage(&mut child, timeout).map_err(|source| BenchError::Spawn {
+        wait_with_usage(&mut child, timeout).map_err(|cause| BenchError::Spawn {
             exe: o.exe.clone(),
-            source,
+            cause,
         })?;
     if !status.success() {
         return Err(BenchError::Run {

@@ -21,9 +21,9 @@ const ROVERS: usize = 64;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimBenchError {
-    #[error("cannot start the simulator: {0}")]
+    #[error(transparent)]
     Sim(#[from] sim::server::SimError),
-    #[error("{0}")]
+    #[error(transparent)]
     Link(#[from] LinkError),
     #[error("cannot start a client thread: {0}")]
     Thread(std::io::Error),

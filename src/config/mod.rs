@@ -35,13 +35,11 @@ impl fmt::Display for Invalid {
     }
 }
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{path}: cannot read the file: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error("{path}: cannot read the file: {cause}")]
+    Read { path: String, cause: std::io::Error },
     #[error("{path}: {message}")]
     Syntax { path: String, message: String },
     #[error("{path}: {invalid}")]
@@ -60,9 +58,9 @@ pub fn parse(text: &str, path: &str) -> Result<Config, ConfigError> {
 /// Reads, parses and validates a config file.
 pub fn load(path: &Path) -> Result<Config, ConfigError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+    let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read {
         path: shown.clone(),
-        source,
+        cause,
     })?;
     parse(&text, &shown)
 }
@@ -88,9 +86,9 @@ pub fn load_scenario(name: &str, config_path: Option<&Path>) -> Result<Scenario,
         .cloned()
         .unwrap_or_else(|| candidates[0].clone());
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(&path).map_err(|source| ConfigError::Read {
+    let text = std::fs::read_to_string(&path).map_err(|cause| ConfigError::Read {
         path: shown.clone(),
-        source,
+        cause,
     })?;
     let raw: raw::RawScenarioFile = from_toml(&text, &shown)?;
     let section = raw.scenario.ok_or_else(|| ConfigError::Invalid {

@@ -11,12 +11,13 @@ use tracing::{debug, warn};
 
 use crate::wire::{LineReader, LogBudget, ReadError, Reply, Request, WireError};
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
-    #[error("cannot connect to {addr}: {source}")]
-    Connect { addr: SocketAddr, source: io::Error },
-    #[error("write to {addr} failed: {source}")]
-    Write { addr: SocketAddr, source: io::Error },
+    #[error("cannot connect to {addr}: {cause}")]
+    Connect { addr: SocketAddr, cause: io::Error },
+    #[error("write to {addr} failed: {cause}")]
+    Write { addr: SocketAddr, cause: io::Error },
     #[error("no reply from {addr} to `{request}` within {timeout:?}")]
     Timeout {
         addr: SocketAddr,
@@ -25,8 +26,8 @@ pub enum LinkError {
     },
     #[error("{addr} closed the connection")]
     Closed { addr: SocketAddr },
-    #[error("read from {addr} failed: {source}")]
-    Read { addr: SocketAddr, source: io::Error },
+    #[error("read from {addr} failed: {cause}")]
+    Read { addr: SocketAddr, cause: io::Error },
 }
 
 /// Shortest socket read timeout; `set_read_timeout` refuses zero.
@@ -77,7 +78,7 @@ impl Link {
         min_gap: Duration,
         connect_timeout: Duration,
     ) -> Result<Link, LinkError> {
-        let err = |source| LinkError::Connect { addr, source };
+        let err = |cause| LinkError::Connect { addr, cause };
         let stream =
             TcpStream::connect_timeout(&addr, connect_timeout.max(MIN_READ_WAIT)).map_err(err)?;
         // Connecting to a local port nobody listens on can, rarely, connect the socket to
@@ -139,9 +140,9 @@ impl Link {
         let line = request.to_line();
         self.writer
             .write_all(line.as_bytes())
-            .map_err(|source| LinkError::Write {
+            .map_err(|cause| LinkError::Write {
                 addr: self.addr,
-                source,
+                cause,
             })?;
         self.last_write = Some(Instant::now());
         Ok(())
@@ -186,9 +187,9 @@ impl Link {
             let lines = first.to_line() + &second.to_line();
             self.writer
                 .write_all(lines.as_bytes())
-                .map_err(|source| LinkError::Write {
+                .map_err(|cause| LinkError::Write {
                     addr: self.addr,
-                    source,
+                    cause,
                 })?;
             self.last_write = Some(Instant::now());
         } else {
@@ -225,7 +226,7 @@ impl Link {
                 self.desync = true;
                 Err(self.timed_out(request))
             }
-            Err(AwaitError::Io(source)) => Err(LinkError::Read { addr, source }),
+            Err(AwaitError::Io(cause)) => Err(LinkError::Read { addr, cause }),
         }
     }
 
@@ -248,9 +249,9 @@ impl Link {
             Err(e) if e.is_timeout() => Ok(None),
             Err(ReadError::Wire(_)) => Ok(None),
             Err(ReadError::Closed) => Err(LinkError::Closed { addr: self.addr }),
-            Err(ReadError::Io(source)) => Err(LinkError::Read {
+            Err(ReadError::Io(cause)) => Err(LinkError::Read {
                 addr: self.addr,
-                source,
+                cause,
             }),
         }
     }
@@ -278,7 +279,7 @@ impl Link {
         let stream = self.reader.get_ref();
         stream
             .set_nonblocking(true)
-            .map_err(|source| LinkError::Read { addr, source })?;
+            .map_err(|cause| LinkError::Read { addr, cause })?;
         let mut dropped = 0u32;
         // Bounded: a peer that streams faster than we drain must not keep us here.
         let until = Instant::now() + Duration::from_millis(5);
@@ -287,12 +288,12 @@ impl Link {
                 Ok(_) | Err(ReadError::Wire(_)) => dropped += 1,
                 Err(e) if e.is_timeout() => break Ok(()),
                 Err(ReadError::Closed) => break Err(LinkError::Closed { addr }),
-                Err(ReadError::Io(source)) => break Err(LinkError::Read { addr, source }),
+                Err(ReadError::Io(cause)) => break Err(LinkError::Read { addr, cause }),
             }
         };
         let restored = self.reader.get_ref().set_nonblocking(false);
         outcome?;
-        restored.map_err(|source| LinkError::Read { addr, source })?;
+        restored.map_err(|cause| LinkError::Read { addr, cause })?;
         if dropped > 0 {
             debug!(%addr, dropped, "dropped late replies");
         }

@@ -102,14 +102,15 @@ impl GainColumns {
     }
 }
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
-    #[error("cannot create {path}: {source}")]
-    Create { path: PathBuf, source: io::Error },
-    #[error("cannot write {path}: {source}")]
-    Write { path: PathBuf, source: csv::Error },
-    #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: csv::Error },
+    #[error("cannot create {path}: {cause}")]
+    Create { path: PathBuf, cause: io::Error },
+    #[error("cannot write {path}: {cause}")]
+    Write { path: PathBuf, cause: csv::Error },
+    #[error("cannot read {path}: {cause}")]
+    Read { path: PathBuf, cause: csv::Error },
 }
 
 /// Writes one follower's ticks to `DIR/records/<rover>.csv`.
@@ -121,14 +122,14 @@ pub struct Recorder {
 impl Recorder {
     pub fn create(out_dir: &Path, rover: &str) -> Result<Recorder, RecordError> {
         let dir = out_dir.join("records");
-        std::fs::create_dir_all(&dir).map_err(|source| RecordError::Create {
+        std::fs::create_dir_all(&dir).map_err(|cause| RecordError::Create {
             path: dir.clone(),
-            source,
+            cause,
         })?;
         let path = dir.join(format!("{rover}.csv"));
-        let file = File::create(&path).map_err(|source| RecordError::Create {
+        let file = File::create(&path).map_err(|cause| RecordError::Create {
             path: path.clone(),
-            source,
+            cause,
         })?;
         Ok(Recorder {
             path,
@@ -139,16 +140,16 @@ impl Recorder {
     pub fn write(&mut self, row: &TickRow) -> Result<(), RecordError> {
         self.writer
             .serialize(row)
-            .map_err(|source| RecordError::Write {
+            .map_err(|cause| RecordError::Write {
                 path: self.path.clone(),
-                source,
+                cause,
             })
     }
 
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.writer.flush().map_err(|e| RecordError::Write {
             path: self.path.clone(),
-            source: e.into(),
+            cause: e.into(),
         })
     }
 }
@@ -338,23 +339,23 @@ impl SummaryRow {
 
 /// Reads a `summary.csv` back (the benchmarks read their runs' summaries).
 pub fn read_summary(path: &Path) -> Result<Vec<SummaryRow>, RecordError> {
-    let err = |source: csv::Error| RecordError::Read {
+    let err = |cause: csv::Error| RecordError::Read {
         path: path.to_path_buf(),
-        source,
+        cause,
     };
     let mut r = csv::Reader::from_path(path).map_err(err)?;
     r.deserialize().map(|row| row.map_err(err)).collect()
 }
 
 pub fn write_summary(path: &Path, rows: &[SummaryRow]) -> Result<(), RecordError> {
-    let file = File::create(path).map_err(|source| RecordError::Create {
+    let file = File::create(path).map_err(|cause| RecordError::Create {
         path: path.to_path_buf(),
-        source,
+        cause,
     })?;
     let mut w = csv::Writer::from_writer(BufWriter::new(file));
-    let err = |source: csv::Error| RecordError::Write {
+    let err = |cause: csv::Error| RecordError::Write {
         path: path.to_path_buf(),
-        source,
+        cause,
     };
     for r in rows {
         w.serialize(r).map_err(err)?;

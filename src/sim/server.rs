@@ -72,12 +72,13 @@ pub struct SimOptions {
     pub lockstep: Option<bool>,
 }
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("cannot listen on {addr}: {source}")]
-    Bind { addr: SocketAddr, source: io::Error },
-    #[error("cannot open the command log {path}: {source}")]
-    CommandLog { path: PathBuf, source: io::Error },
+    #[error("cannot listen on {addr}: {cause}")]
+    Bind { addr: SocketAddr, cause: io::Error },
+    #[error("cannot open the command log {path}: {cause}")]
+    CommandLog { path: PathBuf, cause: io::Error },
     #[error("cannot start a simulator thread: {0}")]
     Thread(io::Error),
 }
@@ -149,13 +150,13 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
     let command_log = match &opts.command_log {
         None => None,
         Some(path) => {
-            let mut f = File::create(path).map_err(|source| SimError::CommandLog {
+            let mut f = File::create(path).map_err(|cause| SimError::CommandLog {
                 path: path.clone(),
-                source,
+                cause,
             })?;
-            writeln!(f, "time_s,rover,left,right").map_err(|source| SimError::CommandLog {
+            writeln!(f, "time_s,rover,left,right").map_err(|cause| SimError::CommandLog {
                 path: path.clone(),
-                source,
+                cause,
             })?;
             Some(Mutex::new(LineWriter::new(f)))
         }
@@ -183,13 +184,13 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
     for ((port, _), ids) in groups {
         let want = SocketAddr::new(cfg.simulator.host, port);
         let listener =
-            TcpListener::bind(want).map_err(|source| SimError::Bind { addr: want, source })?;
+            TcpListener::bind(want).map_err(|cause| SimError::Bind { addr: want, cause })?;
         let local = listener
             .local_addr()
-            .map_err(|source| SimError::Bind { addr: want, source })?;
+            .map_err(|cause| SimError::Bind { addr: want, cause })?;
         listener
             .set_nonblocking(true)
-            .map_err(|source| SimError::Bind { addr: want, source })?;
+            .map_err(|cause| SimError::Bind { addr: want, cause })?;
         let names: Vec<&str> = ids
             .iter()
             .map(|id| cfg.topology.get(*id).name.as_str())
