@@ -26,19 +26,17 @@ use crate::wire::{Action, LogBudget, Request, WORLD_INSTANCE};
 use doorbell::Doorbells;
 use link::{Link, LinkError};
 
+/// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
-    #[error("embedded simulator: {0}")]
+    #[error(transparent)]
     Sim(#[from] sim::server::SimError),
     #[error(transparent)]
     Link(#[from] LinkError),
     #[error(transparent)]
     Record(#[from] RecordError),
-    #[error("cannot start thread {name}: {source}")]
-    Thread {
-        name: String,
-        source: std::io::Error,
-    },
+    #[error("cannot start thread {name}: {cause}")]
+    Thread { name: String, cause: std::io::Error },
     #[error("thread {0} panicked")]
     Panicked(String),
     #[error("lockstep: the simulator's reply to {0} carries no time")]
@@ -47,7 +45,7 @@ pub enum DaemonError {
         "lockstep: the simulator's time did not advance on `World,step` ({from} s, then {to} s)"
     )]
     TimeStood { from: f64, to: f64 },
-    #[error("{0}")]
+    #[error(transparent)]
     Metrics(#[from] crate::metrics::http::MetricsError),
 }
 
@@ -415,6 +413,16 @@ enum Phase {
 
 /// Runs the convoy until `cfg.run.duration_s` of simulated time has passed or `shutdown` is set.
 pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonError> {
+    run_observed(cfg, shutdown, |_| {})
+}
+
+/// As [`run`], handing `on_start` the run's per-follower metrics once every follower has
+/// them (the CLI's live status line reads them while the run goes on).
+pub fn run_observed(
+    cfg: &Config,
+    shutdown: Arc<AtomicBool>,
+    on_start: impl FnOnce(&Arc<Registry>),
+) -> Result<RunReport, DaemonError> {
     let embedded = match cfg.simulator.mode {
         SimMode::Embedded => Some(sim::server::start(cfg, &SimOptions::default())?),
         SimMode::External => None,
@@ -454,6 +462,7 @@ pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonE
     ));
     // Lives until the run returns; dropping it stops the endpoint.
     let _metrics = start_metrics(cfg, &registry)?;
+    on_start(&registry);
 
     let mut observer = LeaderObserver::new(cfg, leader_writer);
     let leader_addr = addr_of(RoverId(0));
@@ -566,7 +575,7 @@ fn spawn<T: Send + 'static>(
         .stack_size(THREAD_STACK_BYTES)
         .spawn(body)
         .map(|h| (name.clone(), h))
-        .map_err(|source| DaemonError::Thread { name, source })
+        .map_err(|cause| DaemonError::Thread { name, cause })
 }
 
 fn join_all(
