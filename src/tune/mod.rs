@@ -3,9 +3,11 @@ pub mod bench;
 pub mod episode;
 pub mod eval;
 pub mod perturb;
+pub mod report;
 pub mod search;
 
 pub use episode::{
     lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, FollowerResult, Plant,
     LANES,
 };
+pub use report::TuneReport;
