@@ -2,6 +2,7 @@
 //! and end marked) and `deviation.svg` (distance minus optimal over time per follower, band shaded).
 use std::path::PathBuf;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::run::RunData;
@@ -39,23 +40,21 @@ fn plot_err(path: &std::path::Path) -> impl Fn(String) -> AnalysisError + '_ {
     }
 }
 
-/// `paths.svg` as text.
-pub fn paths_svg(run: &RunData) -> Result<String, String> {
-    let tracks = run.tracks();
-    let (mut x0, mut x1, mut z0, mut z1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in tracks.iter().flat_map(|t| t.points.iter()) {
-        x0 = x0.min(p.x);
-        x1 = x1.max(p.x);
-        z0 = z0.min(p.z);
-        z1 = z1.max(p.z);
-    }
-    if x0 > x1 {
-        return Err("no positions recorded".into());
-    }
-    // Equal scale on both axes: widen the narrower range to the plot area's aspect.
-    let (w, h) = (1000u32, 820u32);
-    let (area_w, area_h) = (f64::from(w) - 90.0, f64::from(h) - 110.0);
-    let pad = 5.0;
+/// Size of `paths.svg`, px.
+const PATHS_SIZE: (u32, u32) = (1000, 820);
+/// Room around the outermost positions, units.
+const PATHS_PAD: f64 = 5.0;
+
+/// The x and z ranges that hold `extent` (`[x0, x1, z0, z1]`) with `pad` around it, centred
+/// on it, and have the aspect of a plot area of `area` px, so that a unit is as long
+/// across as it is up (the narrower range is widened).
+pub fn equal_aspect(
+    extent: [f64; 4],
+    pad: f64,
+    area: (u32, u32),
+) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let [x0, x1, z0, z1] = extent;
+    let (area_w, area_h) = (f64::from(area.0.max(1)), f64::from(area.1.max(1)));
     let (mut dx, mut dz) = (x1 - x0 + 2.0 * pad, z1 - z0 + 2.0 * pad);
     if dx / dz < area_w / area_h {
         dx = dz * area_w / area_h;
@@ -63,24 +62,60 @@ pub fn paths_svg(run: &RunData) -> Result<String, String> {
         dz = dx * area_h / area_w;
     }
     let (cx, cz) = ((x0 + x1) / 2.0, (z0 + z1) / 2.0);
+    (cx - dx / 2.0..cx + dx / 2.0, cz - dz / 2.0..cz + dz / 2.0)
+}
+
+/// `paths.svg`'s chart on `root` over the given ranges (caption and label areas included).
+fn paths_chart<'a, DB: DrawingBackend + 'a>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    x: std::ops::Range<f64>,
+    z: std::ops::Range<f64>,
+) -> Result<ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>, String> {
+    ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x, z)
+        .map_err(|e| e.to_string())
+}
+
+/// `paths.svg` as text.
+pub fn paths_svg(run: &RunData) -> Result<String, String> {
+    let tracks = run.tracks();
+    let (mut x0, mut x1, mut z0, mut z1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in tracks.iter().flat_map(|t| t.points.iter()) {
+        if p.x.is_finite() && p.z.is_finite() {
+            x0 = x0.min(p.x);
+            x1 = x1.max(p.x);
+            z0 = z0.min(p.z);
+            z1 = z1.max(p.z);
+        }
+    }
+    if x0 > x1 {
+        return Err("no positions recorded".into());
+    }
+    let (w, h) = PATHS_SIZE;
+    let caption = format!(
+        "Paths, {:.0} s simulated (circle: start, cross: end)",
+        run.duration_s()
+    );
+    // The plot area is what is left after the caption and the label areas: measured on a
+    // scratch chart of the same size, so the aspect is exact.
+    let area = {
+        let mut scratch = String::new();
+        let root = SVGBackend::with_string(&mut scratch, (w, h)).into_drawing_area();
+        let chart = paths_chart(&root, &caption, 0.0..1.0, 0.0..1.0)?;
+        chart.plotting_area().dim_in_pixel()
+    };
+    let (xs, zs) = equal_aspect([x0, x1, z0, z1], PATHS_PAD, area);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         let e = |e: DrawingAreaErrorKind<_>| e.to_string();
         root.fill(&WHITE).map_err(e)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!(
-                    "Paths, {:.0} s simulated (circle: start, cross: end)",
-                    run.duration_s()
-                ),
-                ("sans-serif", 22),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(cx - dx / 2.0..cx + dx / 2.0, cz - dz / 2.0..cz + dz / 2.0)
-            .map_err(e)?;
+        let mut chart = paths_chart(&root, &caption, xs, zs)?;
         chart
             .configure_mesh()
             .x_desc("x (east, units)")
@@ -220,4 +255,31 @@ pub fn write(run: &RunData) -> Result<Vec<PathBuf>, AnalysisError> {
     let svg = deviation_svg(run).map_err(plot_err(&deviation))?;
     write_file(&deviation, svg.as_bytes())?;
     Ok(vec![paths, deviation])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_aspect_fits_the_data_and_keeps_units_square() {
+        // A pair 14 units apart on z, not moving on x: 24 x 10 units with the padding,
+        // widened on x to a 900 x 700 px area.
+        let (x, z) = equal_aspect([1.0, 1.0, 0.9, 14.9], 5.0, (900, 700));
+        assert!(
+            (z.start - -4.1).abs() < 1e-9 && (z.end - 19.9).abs() < 1e-9,
+            "{z:?}"
+        );
+        let px_per_unit_x = 900.0 / (x.end - x.start);
+        let px_per_unit_z = 700.0 / (z.end - z.start);
+        assert!((px_per_unit_x - px_per_unit_z).abs() < 1e-9);
+        assert!(((x.start + x.end) / 2.0 - 1.0).abs() < 1e-9, "{x:?}");
+        // Wide data is widened on z instead.
+        let (x, z) = equal_aspect([0.0, 200.0, 0.0, 10.0], 5.0, (900, 700));
+        assert!((x.end - x.start - 210.0).abs() < 1e-9, "{x:?}");
+        assert!(
+            ((z.end - z.start) - 210.0 * 700.0 / 900.0).abs() < 1e-9,
+            "{z:?}"
+        );
+    }
 }
