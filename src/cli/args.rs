@@ -1,0 +1,360 @@
+//! The raw flags: clap's structs as the user typed them, before any check (that is `cli::validate`).
+//!
+//! Numbers that a user may type negative (`--duration -5`) take `allow_negative_numbers`,
+//! so that our own check answers, not clap's advice to write `-- -5`; whole numbers go
+//! through [`unsigned`] for the same reason.
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "convoy",
+    version,
+    about = "Drives convoys of rovers over the SimGen protocol"
+)]
+pub struct Cli {
+    /// Log as JSON lines (one object per event) instead of human-readable text; the level
+    /// still comes from RUST_LOG (default info).
+    #[arg(long, global = true)]
+    pub log_json: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the convoy daemon (with the embedded simulator unless the config says external).
+    Run(RunArgs),
+    /// Run only the headless simulator, until SIGINT/SIGTERM.
+    Sim(SimArgs),
+    /// Validate a config and print the law and the resolved topology.
+    Check {
+        /// Config file [default: config/convoy.toml].
+        config: Option<PathBuf>,
+    },
+    /// Run in-process episodes (no sockets) over a range of seeds, on all cores.
+    Eval(EvalArgs),
+    /// Search the control law's gains on in-process episodes (random, grid or CMA-ES).
+    Tune(TuneArgs),
+    /// Write replay.html, paths.svg and deviation.svg into a run directory.
+    Replay {
+        /// A directory written by `convoy run --out DIR`.
+        dir: PathBuf,
+    },
+    /// Statistics across runs, per position in the chain.
+    Report {
+        /// Run directories or summary.csv files.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Watch a running simulator from outside and judge the run.
+    Referee(RefereeArgs),
+    /// Replay Unity records through the rover model and compare; measure the Leader.
+    Calibrate(CalibrateArgs),
+    /// Benchmarks that print figures.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+    /// Print a shell completion script (for example `convoy completions bash > /etc/bash_completion.d/convoy`).
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Print the manual page in roff (`convoy man | man -l -`).
+    Man,
+}
+
+/// Overrides shared by `run` and `sim`.
+#[derive(Debug, clap::Args)]
+pub struct Overrides {
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, allow_negative_numbers = true)]
+    pub time_scale: Option<f64>,
+    /// Seed of every random source.
+    #[arg(long, allow_negative_numbers = true, value_parser = unsigned::<u64>)]
+    pub seed: Option<u64>,
+    /// Lockstep: the world advances only on `World,step(n)`, one control period at a
+    /// time, so a run is a pure function of config and seed.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// A scripted Leader: a name under config/scenarios/ (straight, sharp-turns,
+    /// brake-and-go, zigzag, slalom-slow) or a path to a scenario file.
+    #[arg(long)]
+    pub scenario: Option<String>,
+}
+
+/// `convoy run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Config file [default: config/convoy.toml].
+    pub config: Option<PathBuf>,
+    /// Simulated seconds to run; 0 runs until SIGINT/SIGTERM.
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Replace the topology with a chain of N followers.
+    #[arg(long, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+    pub followers: Option<usize>,
+    /// Output directory for records/ and summary.csv.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Serve /metrics and /status on this loopback address (overrides `[daemon] metrics_addr`).
+    #[arg(long)]
+    pub metrics_addr: Option<String>,
+    /// Do not write replay.html, paths.svg and deviation.svg at the end.
+    #[arg(long)]
+    pub no_replay: bool,
+    /// Print the summary as one JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+    /// No live status line on a terminal.
+    #[arg(long)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub overrides: Overrides,
+}
+
+/// `convoy sim`.
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// Config file [default: config/convoy.toml].
+    pub config: Option<PathBuf>,
+    /// Write every wheel command received to this CSV file.
+    #[arg(long)]
+    pub command_log: Option<PathBuf>,
+    #[command(flatten)]
+    pub overrides: Overrides,
+}
+
+/// `convoy eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    pub config: PathBuf,
+    /// Seeds, inclusive: `A..B` or one number.
+    #[arg(long, default_value = "1..100", allow_hyphen_values = true, value_parser = parse_seeds)]
+    pub seeds: (u64, u64),
+    /// A scripted Leader (see `run --scenario`).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Replace the topology with a chain of N followers.
+    #[arg(long, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+    pub followers: Option<usize>,
+    /// Perturb the plant per episode and add GPS noise (the robustness check).
+    #[arg(long)]
+    pub perturb: bool,
+    /// Seconds per episode (default: the config's duration, or 60).
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `convoy tune`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TuneArgs {
+    pub config: PathBuf,
+    /// Evaluations of the workload (each: every seed, random Leader and every scenario).
+    #[arg(long, default_value_t = 200, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+    pub budget: usize,
+    /// Seeds to tune on, inclusive.
+    #[arg(long, default_value = "1..20", allow_hyphen_values = true, value_parser = parse_seeds)]
+    pub seeds: (u64, u64),
+    /// Seeds to report on afterwards, never tuned on.
+    #[arg(long, default_value = "10001..10200", allow_hyphen_values = true, value_parser = parse_seeds)]
+    pub holdout: (u64, u64),
+    /// Scripted scenarios besides the random Leader, comma-separated ("none" for none).
+    #[arg(
+        long,
+        default_value = "straight,sharp-turns,brake-and-go,zigzag,slalom-slow"
+    )]
+    pub scenarios: String,
+    #[arg(long, value_enum, default_value = "cmaes")]
+    pub method: MethodArg,
+    /// Seed of the search itself.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true, value_parser = unsigned::<u64>)]
+    pub seed: u64,
+    /// Replace the topology with a chain of N followers.
+    #[arg(long, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+    pub followers: Option<usize>,
+    /// Also tune on a perturbed plant with noisy GPS (one episode per seed).
+    #[arg(long)]
+    pub perturb: bool,
+    /// Write the best gains as a config snippet that `convoy run` accepts.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    Random,
+    Grid,
+    Cmaes,
+}
+
+/// `convoy referee`.
+#[derive(Debug, clap::Args)]
+pub struct RefereeArgs {
+    pub config: PathBuf,
+    /// Verdict JSON file [default: <[run] out>/referee.json].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Polls per simulated second.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub rate: f64,
+    /// Also write every sample (time, every rover's GPS) to this CSV file.
+    #[arg(long)]
+    pub samples: Option<PathBuf>,
+}
+
+/// `convoy calibrate [FILES or DIR...] [--json] [--fit]`.
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// Record files or directories of them [default: ../shared/unity-records/master].
+    pub paths: Vec<PathBuf>,
+    /// Print one JSON object instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Fit the rover constants on the odd-numbered runs, report on the even ones.
+    #[arg(long)]
+    pub fit: bool,
+    /// Fit the [leader] settings to the records' Leader statistics.
+    #[arg(long)]
+    pub fit_leader: bool,
+    /// Take the Leader's [leader] settings from this config instead of the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Episodes per second and the real-time factor of a 60 s pair episode, on one core and on all.
+    Episodes {
+        /// Config (default: the built-in pair, once with the predictive law, once with the
+        /// seed law).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Seconds of wall time per measurement.
+        #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The chain run on the embedded simulator in real time, threaded and sequential side by
+    /// side: per N, gap and mode the last follower's command interval, leader-pose age and
+    /// tick latency, deadline misses, CPU time, peak RSS, and the sequential/threaded ratios.
+    Chain(ChainArgs),
+    /// GPS requests per second the simulator serves on loopback, closed loop, per client count.
+    Sim {
+        #[arg(long, value_delimiter = ',', default_value = "1,8,64", allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+        clients: Vec<usize>,
+        /// Wall seconds per client count.
+        #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+        seconds: f64,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// `convoy bench chain`.
+#[derive(Debug, clap::Args)]
+pub struct ChainArgs {
+    /// Chain lengths.
+    #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32,64", allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+    pub followers: Vec<usize>,
+    /// Minimum gaps between two messages on one socket, ms (10 is real Unity's).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,10",
+        allow_negative_numbers = true
+    )]
+    pub gap_ms: Vec<f64>,
+    /// Which modes to run.
+    #[arg(long, value_delimiter = ',', default_value = "threaded,sequential")]
+    pub modes: Vec<String>,
+    /// Wall seconds per run (time scale 1): 10 s is 100 commands, so the p99 is not
+    /// simply the worst one.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub duration: f64,
+    /// Sequential runs are lengthened to six ticks, but to at most this many seconds.
+    #[arg(long, default_value_t = 15.0, allow_negative_numbers = true)]
+    pub max_sequential: f64,
+    /// Control period, ms.
+    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
+    pub period_ms: f64,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Most seeds in one range: an episode each.
+const MAX_SEEDS: u64 = 10_000_000;
+
+/// A whole number 0 or more, with our message for a negative one (clap's own parser would
+/// say "invalid digit").
+pub fn unsigned<T: std::str::FromStr>(s: &str) -> Result<T, String> {
+    if s.trim_start().starts_with('-') {
+        return Err(format!("must be >= 0, got {s}"));
+    }
+    s.trim()
+        .parse()
+        .map_err(|_| format!("expected a whole number, got {s:?}"))
+}
+
+/// `A..B` (inclusive) or `N`.
+pub fn parse_seeds(s: &str) -> Result<(u64, u64), String> {
+    let bad = || format!("{s:?}: expected a seed range A..B (inclusive) or one seed N");
+    let (a, b) = match s.split_once("..") {
+        Some((a, b)) => (a.trim(), b.trim()),
+        None => (s.trim(), s.trim()),
+    };
+    if a.starts_with('-') || b.starts_with('-') {
+        return Err(format!("{s:?}: seeds must be >= 0"));
+    }
+    let a: u64 = a.parse().map_err(|_| bad())?;
+    let b: u64 = b.parse().map_err(|_| bad())?;
+    if a > b {
+        return Err(format!("{s:?}: the range is empty (A > B)"));
+    }
+    if b - a >= MAX_SEEDS {
+        return Err(format!("{s:?}: at most {MAX_SEEDS} seeds in one range"));
+    }
+    Ok((a, b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn clap_definitions_are_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn seeds_ranges_and_single_seeds() {
+        assert_eq!(parse_seeds("3..7"), Ok((3, 7)));
+        assert_eq!(parse_seeds("5"), Ok((5, 5)));
+        assert!(parse_seeds("7..3").unwrap_err().contains("empty"));
+        assert!(parse_seeds("-1..3").unwrap_err().contains(">= 0"));
+        assert!(parse_seeds("x")
+            .unwrap_err()
+            .contains("expected a seed range"));
+    }
+
+    #[test]
+    fn negative_whole_numbers_get_our_message() {
+        assert_eq!(unsigned::<usize>("-5").unwrap_err(), "must be >= 0, got -5");
+        assert_eq!(unsigned::<usize>("12"), Ok(12));
+        assert!(unsigned::<u64>("1.5").unwrap_err().contains("whole number"));
+    }
+}
