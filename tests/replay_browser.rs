@@ -16,7 +16,7 @@ fn chromium(args: &[&str], url: &str) -> (String, String) {
     assert!(
         Path::new(CHROMIUM).exists(),
         "{CHROMIUM} is missing: the replay test needs Debian's chromium \
-         (apt-get install -y chromium; .ci/run installs it)"
+         (`bash tests/run.sh` installs it: apt-get install -y chromium)"
     );
     let profile = tempfile::tempdir().unwrap();
     let out = Command::new(CHROMIUM)
