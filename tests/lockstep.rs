@@ -183,5 +183,6 @@ fn every_shipped_scenario_runs() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("loop-the-loop.toml: cannot read the file"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--scenario loop-the-loop: no such scenario; the scenarios are brake-and-go, sharp-turns"), "{err}");
 }
