@@ -2,6 +2,7 @@
 //! thread with no sockets and no clocks, in exactly the order of a lockstep run.
 use rayon::prelude::*;
 
+use crate::band::{Score, Tally};
 use crate::board::Board;
 use crate::clock::{Clock, StepClock};
 use crate::config::{Config, RoverId};
@@ -99,19 +100,31 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
             .iter()
             .map(|(id, _, sup)| {
                 let f = sup.figures();
-                let total = f.tally.ticks().max(1) as f64;
-                FollowerResult {
-                    rover: sup.name().to_string(),
-                    position: cfg.topology.depth(*id),
-                    in_band: f.tally.in_band as f64 / total,
-                    too_far: f.tally.too_far as f64 / total,
-                    too_close: f.tally.too_close as f64 / total,
-                    min_distance: f.min_distance,
-                    spacing_rms: f.spacing_rms,
-                    ticks: f.tally.ticks(),
-                }
+                result_of(cfg, *id, &f.tally, f.min_distance, f.spacing_rms)
             })
             .collect(),
+    }
+}
+
+/// One follower's result from its tally and figures, alike for an episode alone and one
+/// in lanes.
+fn result_of(
+    cfg: &Config,
+    id: RoverId,
+    tally: &Tally,
+    min_distance: f64,
+    spacing_rms: f64,
+) -> FollowerResult {
+    let total = tally.ticks().max(1) as f64;
+    FollowerResult {
+        rover: cfg.topology.get(id).name.clone(),
+        position: cfg.topology.depth(id),
+        in_band: tally.in_band as f64 / total,
+        too_far: tally.too_far as f64 / total,
+        too_close: tally.too_close as f64 / total,
+        min_distance,
+        spacing_rms,
+        ticks: tally.ticks(),
     }
 }
 
@@ -158,12 +171,7 @@ struct LaneFollower {
     leader: RoverId,
     law: PredictiveLaw<BatchLanes>,
     motion: MotionEstimate<BatchLanes>,
-    in_band: BatchLanes,
-    too_far: BatchLanes,
-    too_close: BatchLanes,
-    min_distance: BatchLanes,
-    spacing_sq_sum: BatchLanes,
-    ticks: u64,
+    score: Score<BatchLanes>,
 }
 
 /// [`run_episode`] for 2..=[`LANES`] compatible jobs at once: the same World, law, motion
@@ -198,12 +206,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
             leader: spec.follows.unwrap_or(RoverId::LEADER),
             law: PredictiveLaw::new(gains, optimal, cfg.control.period_s),
             motion: MotionEstimate::default(),
-            in_band: zero,
-            too_far: zero,
-            too_close: zero,
-            min_distance: BatchLanes::splat(f64::INFINITY),
-            spacing_sq_sum: zero,
-            ticks: 0,
+            score: Score::default(),
         })
         .collect();
     // What the board would carry of each rover for the one behind.
@@ -215,11 +218,6 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
         intent_accel: zero,
     };
     let mut poses = vec![still; cfg.topology.rovers.len()];
-    let (close, far) = (
-        BatchLanes::splat(cfg.band.too_close),
-        BatchLanes::splat(cfg.band.too_far),
-    );
-    let one = BatchLanes::splat(1.0);
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
     loop {
         let t = world.time_s();
@@ -249,16 +247,8 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
                 t,
                 f.leader != RoverId::LEADER,
             ));
-            let d = out.diag.distance;
-            // Band::classify: too close below the band, too far above it.
-            let is_close = d.lt(close);
-            let is_far = !is_close & d.gt(far);
-            f.too_close += BatchLanes::select(is_close, one, zero);
-            f.too_far += BatchLanes::select(is_far, one, zero);
-            f.in_band += BatchLanes::select(is_close | is_far, zero, one);
-            f.min_distance = f.min_distance.min(d);
-            f.spacing_sq_sum += out.diag.linear_error * out.diag.linear_error;
-            f.ticks += 1;
+            f.score
+                .add(&cfg.band, out.diag.distance, out.diag.linear_error);
             world.set_power(f.id, out.powers.left, out.powers.right);
         }
         for _ in 0..steps {
@@ -271,20 +261,13 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
             followers: followers
                 .iter()
                 .map(|f| {
-                    let total = f.ticks.max(1) as f64;
-                    FollowerResult {
-                        rover: cfg.topology.get(f.id).name.clone(),
-                        position: cfg.topology.depth(f.id),
-                        in_band: f.in_band.lane(lane) / total,
-                        too_far: f.too_far.lane(lane) / total,
-                        too_close: f.too_close.lane(lane) / total,
-                        min_distance: f.min_distance.lane(lane),
-                        spacing_rms: match f.ticks {
-                            0 => 0.0,
-                            n => (f.spacing_sq_sum.lane(lane) / n as f64).sqrt(),
-                        },
-                        ticks: f.ticks,
-                    }
+                    result_of(
+                        cfg,
+                        f.id,
+                        &f.score.tally(lane),
+                        f.score.min_distance.lane(lane),
+                        f.score.spacing_rms(lane),
+                    )
                 })
                 .collect(),
         })
