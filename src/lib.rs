@@ -31,6 +31,7 @@ pub mod motion;
 pub mod plant;
 pub mod real;
 pub mod record;
+pub mod referee;
 pub mod sim;
 pub mod stats;
 pub mod supervisor;

@@ -6,10 +6,10 @@ use std::time::Duration;
 
 use tracing::warn;
 
-use super::referee::{self, RefereeOptions};
 use super::run::RunData;
 use super::{plots, replay, report, write_file, AnalysisError};
 use crate::config;
+use crate::referee::{self, RefereeOptions};
 
 /// Writes `replay.html`, `paths.svg` and `deviation.svg` into a run directory; returns their paths.
 pub fn write_views(dir: &Path) -> Result<Vec<PathBuf>, AnalysisError> {

@@ -1,16 +1,15 @@
 //! Post-run analysis: a run directory read back (`run`), the browser replay (`replay`), static
-//! SVG plots (`plots`), statistics across runs (`report`) and the independent referee (`referee`).
+//! SVG plots (`plots`), statistics across runs (`report`) the `convoy referee` command
+//! (the referee itself, a live client, is `crate::referee`).
 //!
 //! - [`table`]: CSV files read by column name, so extra or reordered columns do no harm.
 //! - [`run`]: `summary.csv` and `records/<rover>.csv` of one run, with every rover's track.
 //! - [`replay`]: `replay.html`, one self-contained page (data, script and style inline).
 //! - [`plots`]: `paths.svg` and `deviation.svg`.
 //! - [`report`]: the in-band / too-far / too-close statistics and spacing-error RMS per chain position.
-//! - [`referee`]: polls every rover's GPS from outside the daemon and writes a verdict.
 //! - [`command`]: the `convoy replay`, `report` and `referee` commands, called by `cli`.
 pub mod command;
 pub mod plots;
-pub mod referee;
 pub mod replay;
 pub mod report;
 pub mod run;
@@ -21,6 +20,7 @@ use std::path::PathBuf;
 
 use crate::config::ConfigError;
 use crate::link::LinkError;
+use crate::record::RecordError;
 
 /// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
 #[derive(Debug, thiserror::Error)]
@@ -53,6 +53,10 @@ pub enum AnalysisError {
     Link(#[from] LinkError),
     #[error("{0}")]
     Runtime(String),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error(transparent)]
+    Referee(#[from] crate::referee::RefereeError),
 }
 
 impl AnalysisError {
@@ -70,6 +74,10 @@ impl AnalysisError {
             | AnalysisError::Plot { .. }
             | AnalysisError::Link(_)
             | AnalysisError::Runtime(_) => false,
+            AnalysisError::Referee(e) => matches!(e, crate::referee::RefereeError::Usage(_)),
+            AnalysisError::Record(e) => {
+                !matches!(e, RecordError::Create { .. } | RecordError::Write { .. })
+            }
         }
     }
 }

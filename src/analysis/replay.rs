@@ -4,9 +4,10 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::run::{RunData, SummaryEntry};
+use super::run::RunData;
 use super::{write_file, AnalysisError};
 use crate::band::BandState;
+use crate::record::SummaryRow;
 
 const TEMPLATE: &str = include_str!("replay.html");
 const DATA_SLOT: &str = "/*REPLAY_DATA*/";
@@ -19,7 +20,7 @@ struct PageData<'a> {
     note: String,
     duration_s: f64,
     rovers: Vec<RoverData>,
-    summary: &'a [SummaryEntry],
+    summary: &'a [SummaryRow],
 }
 
 #[derive(Debug, Serialize)]

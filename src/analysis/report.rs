@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::run::{depths, read_records, read_summary};
+use super::run::{depths, read_records};
 use super::AnalysisError;
+use crate::record::read_summary;
 use crate::stats::{cell, Describe};
 
 /// One follower of one run.

@@ -6,18 +6,7 @@ use std::path::{Path, PathBuf};
 use super::table::Table;
 use super::AnalysisError;
 use crate::band::{Band, BandState};
-
-/// One row of `summary.csv`.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct SummaryEntry {
-    pub rover: String,
-    pub leader: String,
-    pub in_band_pct: f64,
-    pub too_far_pct: f64,
-    pub too_close_pct: f64,
-    pub ticks: u64,
-    pub min_distance: f64,
-}
+use crate::record::SummaryRow;
 
 /// One control tick of one follower, as recorded.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,57 +57,6 @@ pub struct Track {
     /// Hops from the Leader: 0 for the Leader, 1 for the first follower.
     pub depth: usize,
     pub points: Vec<TrackPoint>,
-}
-
-pub fn read_summary(path: &Path) -> Result<Vec<SummaryEntry>, AnalysisError> {
-    let t = Table::read(path)?;
-    let rover = t.column("rover")?;
-    let leader = t.column("leader")?;
-    let in_band = t.column("in_band_pct")?;
-    let too_far = t.column("too_far_pct")?;
-    let too_close = t.column("too_close_pct")?;
-    let ticks = t.column("ticks")?;
-    let min_distance = t.column("min_distance")?;
-    let mut out = Vec::with_capacity(t.len());
-    for r in 0..t.len() {
-        let n = t.number(r, ticks)?;
-        if !(n >= 0.0 && n.fract() == 0.0) {
-            return Err(t.bad(r, ticks, "not a whole number of ticks"));
-        }
-        let name = t.text(r, rover);
-        // The name becomes a file name (records/<rover>.csv): only what a config allows.
-        if !crate::wire::is_valid_instance(name) {
-            return Err(t.bad(
-                r,
-                rover,
-                "not a rover name (ASCII letters, digits, '_' or '-')",
-            ));
-        }
-        let pct = |c| -> Result<f64, AnalysisError> {
-            let v = t.number(r, c)?;
-            if (0.0..=100.0).contains(&v) {
-                Ok(v)
-            } else {
-                Err(t.bad(r, c, "not a percentage from 0 to 100"))
-            }
-        };
-        out.push(SummaryEntry {
-            rover: name.to_string(),
-            leader: t.text(r, leader).to_string(),
-            in_band_pct: pct(in_band)?,
-            too_far_pct: pct(too_far)?,
-            too_close_pct: pct(too_close)?,
-            ticks: n as u64,
-            min_distance: t.number(r, min_distance)?,
-        });
-    }
-    if out.is_empty() {
-        return Err(AnalysisError::Invalid {
-            path: path.to_path_buf(),
-            message: "no follower in the summary".into(),
-        });
-    }
-    Ok(out)
 }
 
 pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
@@ -227,7 +165,7 @@ pub fn depths(
 #[derive(Debug, Clone)]
 pub struct RunData {
     pub dir: PathBuf,
-    pub summary: Vec<SummaryEntry>,
+    pub summary: Vec<SummaryRow>,
     /// In the summary's order (the topology's).
     pub followers: Vec<FollowerRecords>,
     pub leader: String,
@@ -238,7 +176,7 @@ impl RunData {
     /// Reads `DIR/summary.csv` and `DIR/records/<rover>.csv` for every follower it names.
     pub fn load(dir: &Path) -> Result<RunData, AnalysisError> {
         let summary_path = dir.join("summary.csv");
-        let summary = read_summary(&summary_path)?;
+        let summary = crate::record::read_summary(&summary_path)?;
         let pairs: Vec<(String, String)> = summary
             .iter()
             .map(|s| (s.rover.clone(), s.leader.clone()))
@@ -420,14 +358,5 @@ mod tests {
         // No leader heading column: the Leader's heading is its direction of motion (north).
         assert_eq!(tracks[0].points[0].heading_deg, 0.0);
         assert_eq!(run.duration_s(), 0.1);
-    }
-
-    #[test]
-    fn summary_without_a_column_names_it() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("summary.csv");
-        std::fs::write(&p, "rover,leader,in_band_pct\nRover,Leader,50\n").unwrap();
-        let e = read_summary(&p).unwrap_err().to_string();
-        assert!(e.contains("no column `too_far_pct`"), "{e}");
     }
 }

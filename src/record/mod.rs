@@ -6,11 +6,13 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod row;
+mod summary;
 
 use crate::band::Tally;
 use crate::control::LawConfig;
 use crate::metrics::FollowerSnapshot;
 pub use row::{Controlled, RowHeader};
+pub use summary::read_summary;
 
 /// One control tick of one follower. The original recorder's columns come first, under
 /// their original names, so the original analysis scripts read these files unchanged.
@@ -115,6 +117,18 @@ pub enum RecordError {
     Write { path: PathBuf, cause: csv::Error },
     #[error("cannot read {path}: {cause}")]
     Read { path: PathBuf, cause: csv::Error },
+    #[error("{path}: no column `{column}`")]
+    MissingColumn { path: PathBuf, column: String },
+    #[error("{path}, line {line}: `{column}` = {value:?}: {reason}")]
+    BadValue {
+        path: PathBuf,
+        line: u64,
+        column: String,
+        value: String,
+        reason: String,
+    },
+    #[error("{path}: no follower in the summary")]
+    Empty { path: PathBuf },
 }
 
 /// Writes one follower's ticks to `DIR/records/<rover>.csv`.
@@ -159,7 +173,10 @@ impl Recorder {
 }
 
 /// One row of `summary.csv`: a follower's whole run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Read back, only the band columns are required: a summary of an older version, without
+/// the timing and health columns, still loads (those read as 0).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct SummaryRow {
     pub rover: String,
     pub leader: String,
@@ -300,16 +317,6 @@ impl SummaryRow {
             ..self
         }
     }
-}
-
-/// Reads a `summary.csv` back (the benchmarks read their runs' summaries).
-pub fn read_summary(path: &Path) -> Result<Vec<SummaryRow>, RecordError> {
-    let err = |cause: csv::Error| RecordError::Read {
-        path: path.to_path_buf(),
-        cause,
-    };
-    let mut r = csv::Reader::from_path(path).map_err(err)?;
-    r.deserialize().map(|row| row.map_err(err)).collect()
 }
 
 pub fn write_summary(path: &Path, rows: &[SummaryRow]) -> Result<(), RecordError> {

@@ -15,12 +15,28 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tracing::{info, warn};
 
-use super::AnalysisError;
 use crate::band::Band;
 use crate::band::Tally;
 use crate::config::Config;
 use crate::link::{Link, LinkError};
 use crate::wire::{Action, Request};
+
+/// What can stop the referee. Causes are in the messages, so `{:#}` prints each once.
+#[derive(Debug, thiserror::Error)]
+pub enum RefereeError {
+    /// The config or the options ask for what the referee cannot do (exit 2).
+    #[error("{0}")]
+    Usage(String),
+    #[error("{0}")]
+    Runtime(String),
+    #[error("cannot write {path}: {cause}")]
+    Write {
+        path: std::path::PathBuf,
+        cause: std::io::Error,
+    },
+    #[error(transparent)]
+    Link(#[from] LinkError),
+}
 
 /// Two rover centres closer than this have collided.
 pub const COLLISION_DISTANCE: f64 = 3.0;
@@ -94,8 +110,8 @@ impl Scoreboard {
     }
 
     /// The kept samples as CSV: `time_s` then `<rover>_x,<rover>_z` for every rover.
-    pub fn write_samples(&self, path: &std::path::Path) -> Result<(), AnalysisError> {
-        let err = |e: csv::Error| AnalysisError::Write {
+    pub fn write_samples(&self, path: &std::path::Path) -> Result<(), RefereeError> {
+        let err = |e: csv::Error| RefereeError::Write {
             path: path.to_path_buf(),
             cause: e.into(),
         };
@@ -114,7 +130,7 @@ impl Scoreboard {
             }
             w.write_record(&row).map_err(err)?;
         }
-        w.flush().map_err(|cause| AnalysisError::Write {
+        w.flush().map_err(|cause| RefereeError::Write {
             path: path.to_path_buf(),
             cause,
         })
@@ -333,12 +349,12 @@ struct Channels {
 }
 
 impl Channels {
-    fn open(cfg: &Config) -> Result<Channels, AnalysisError> {
+    fn open(cfg: &Config) -> Result<Channels, RefereeError> {
         let mut addrs: Vec<SocketAddr> = Vec::new();
         let mut link_of = Vec::new();
         for r in &cfg.topology.rovers {
             if r.port == 0 {
-                return Err(AnalysisError::Usage(format!(
+                return Err(RefereeError::Usage(format!(
                     "rover {} has port 0: the referee needs the simulator's real ports in the config",
                     r.name
                 )));
@@ -411,9 +427,9 @@ pub fn run(
     cfg: &Config,
     opts: &RefereeOptions,
     shutdown: &AtomicBool,
-) -> Result<(Verdict, Scoreboard), AnalysisError> {
+) -> Result<(Verdict, Scoreboard), RefereeError> {
     if !(opts.rate_hz >= MIN_RATE_HZ && opts.rate_hz <= MAX_RATE_HZ) {
-        return Err(AnalysisError::Usage(format!(
+        return Err(RefereeError::Usage(format!(
             "--rate {}: must be from {MIN_RATE_HZ} to {MAX_RATE_HZ}",
             opts.rate_hz
         )));
@@ -508,14 +524,14 @@ pub fn run(
         k = (k + 1).max(current);
     }
     if board.samples() == 0 {
-        return Err(AnalysisError::Runtime("the referee took no sample".into()));
+        return Err(RefereeError::Runtime("the referee took no sample".into()));
     }
     let v = board.verdict(opts.rate_hz, time_scale, duration_s, skipped);
     Ok((v, board))
 }
 
-fn not_started(opts: &RefereeOptions) -> AnalysisError {
-    AnalysisError::Runtime(format!(
+fn not_started(opts: &RefereeOptions) -> RefereeError {
+    RefereeError::Runtime(format!(
         "the Leader did not start moving within {:?}: is a daemon running against this simulator?",
         opts.wait_for_start
     ))
