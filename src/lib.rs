@@ -1,19 +1,27 @@
 //! convoy: a daemon that drives convoys of rovers over the SimGen protocol, and the headless
-//! simulator it drives.
+//! simulator it drives. The modules, lowest layer first (no module uses one above it:
+//! `tests/module_graph.rs`):
 //!
-//! - [`wire`]: the SimGen text protocol, parsing and framing.
+//! - [`real`]: one number (`f64`) or sixteen in SIMD lanes; the physics and the law are
+//!   written over it. [`stats`]: `describe()` and quantiles. [`thread`]: named threads with
+//!   a small stack. [`clock`]: the run's clocks and stamps. [`wire`]: the SimGen text
+//!   protocol, parsing and framing.
+//! - [`band`]: the distance band, its classification and tally. [`link`]: one client
+//!   socket with deadlines. [`motion`]: speed from successive fixes. [`plant`]: the rover
+//!   model's constants.
+//! - [`control`]: pure control laws, `Controller::step(observation) -> command`, and the
+//!   law configs.
 //! - [`config`]: TOML in, validated model out.
-//! - [`control`]: pure control laws, `Controller::step(observation) -> command`.
-//! - [`board`]: the lock-free pose board shared by the Supervisors.
-//! - [`supervisor`]: one Leader/Follower pair per thread, and the Leader's observer.
-//! - [`daemon`]: topology to threads, run until the duration or a signal, clean stop.
-//! - [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
-//! - [`record`]: per-tick CSV and the run summary.
-//! - [`metrics`]: what the daemon measures about itself (histograms, Prometheus, JSON).
-//! - [`tune`]: in-process episodes, evaluation, benchmarks and the gain search.
-//! - [`bench`]: the chain benchmark (threaded against sequential) and the simulator's throughput.
-//! - [`analysis`]: after a run: browser replay, SVG plots, cross-run report, the referee.
-//! - [`calibrate`]: replay Unity's records through the rover model, fit its constants.
+//! - [`board`]: the lock-free pose board. [`metrics`]: what the daemon measures about
+//!   itself (histograms, Prometheus, JSON). [`referee`]: a judge from outside the daemon.
+//!   [`sim`]: the headless simulator (world, rover dynamics, Leader drive, TCP server).
+//! - [`record`]: per-tick CSV and the run summary. [`calibrate`]: Unity's records replayed
+//!   through the rover model, and the fit.
+//! - [`supervisor`]: one Leader/Follower pair, and the Leader's observer. [`analysis`]:
+//!   after a run: replay, plots, the cross-run report. [`bench`](mod@bench): the chain and simulator
+//!   benchmarks.
+//! - [`daemon`]: topology to units and threads, the schedules, clean stop. [`tune`]:
+//!   in-process episodes, evaluation, benchmarks and the gain search.
 //! - [`cli`]: the `convoy` command line.
 pub mod analysis;
 pub mod band;

@@ -1,7 +1,7 @@
 //! The daemon: builds the topology's units and worker threads, runs them until the duration
 //! or a signal, then stops every rover.
 //!
-//! - [`unit`]: what a worker drives (the Leader's observer, a Supervisor), one lifecycle.
+//! - [`unit`](mod@unit): what a worker drives (the Leader's observer, a Supervisor), one lifecycle.
 //! - `worker`: one thread's units, socket and reconnects.
 //! - `schedule`: real time (in step, or sequential as the original) and lockstep.
 //! - [`doorbell`]: a rover's "my pose of this tick is on the board".

@@ -1,7 +1,8 @@
 //! The SimGen wire protocol: message syntax (`message`) and newline framing (`line`),
 //! shared by the daemon's client side and the headless simulator's server side.
 //!
-//! See `docs/simgen-protocol.md`. Everything here is pure except [`LineReader`], which
+//! See `docs/protocol.md` (our extensions, and SimGen's protocol as the original project
+//! documented it). Everything here is pure except [`LineReader`], which
 //! only wraps a caller-supplied `Read`.
 
 pub mod line;
