@@ -4,6 +4,7 @@
 //! The watchdog lives here: a tick without a fresh pose of the leader, or without the
 //! follower's own pose, commands `setLRPower(0,0)` instead of the controller's output, and
 //! the first tick with fresh data again starts from a reset controller.
+mod exchange;
 mod observer;
 mod watchdog;
 
@@ -11,6 +12,8 @@ use std::sync::Arc;
 
 use tracing::{debug, info, warn};
 
+use exchange::{count, values};
+pub use exchange::{set_power, TickError};
 pub use observer::LeaderObserver;
 pub use watchdog::StopCause;
 use watchdog::{stale_after_ns, Episode};
@@ -27,40 +30,6 @@ use crate::record::{
     Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SummaryRow, TickRow,
 };
 use crate::wire::{Action, Request};
-
-#[derive(Debug, thiserror::Error)]
-pub enum TickError {
-    #[error(transparent)]
-    Link(#[from] LinkError),
-    #[error(transparent)]
-    Record(#[from] RecordError),
-    #[error("reply to {request} has {got} values, expected {expected}")]
-    Shape {
-        request: &'static str,
-        expected: usize,
-        got: usize,
-    },
-    #[error("reply to {request} has a value beyond +-1e9")]
-    OutOfRange { request: &'static str },
-}
-
-/// Largest magnitude a position or heading from the simulator may have: past it the
-/// differences the laws take overflow, so such a reply is a bad one.
-const MAX_REPLY_VALUE: f64 = 1e9;
-
-pub(super) fn values<const N: usize>(
-    v: &[f64],
-    request: &'static str,
-) -> Result<[f64; N], TickError> {
-    if v.iter().any(|x| x.abs() > MAX_REPLY_VALUE) {
-        return Err(TickError::OutOfRange { request });
-    }
-    v.try_into().map_err(|_| TickError::Shape {
-        request,
-        expected: N,
-        got: v.len(),
-    })
-}
 
 /// Records are flushed at least this often, so a crash or a kill loses little.
 const FLUSH_EVERY_ROWS: u32 = 10;
@@ -492,26 +461,6 @@ impl Supervisor {
         };
         (row, flushed)
     }
-}
-
-/// Adds what one tick's exchange went through to a channel's counters.
-pub(super) fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
-    health.bad_replies += link.take_skipped();
-    match result {
-        Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,
-        Err(TickError::Shape { .. } | TickError::OutOfRange { .. }) => health.bad_replies += 1,
-        _ => {}
-    }
-}
-
-pub fn set_power(name: &str, c: Command) -> Request {
-    Request::call(
-        name.to_string(),
-        Action::SetLrPower {
-            left: f64::from(c.left),
-            right: f64::from(c.right),
-        },
-    )
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! heading and speed worked out from its motion (the Leader has no compass to ask).
 use tracing::{info, warn};
 
-use super::{count, values, TickError};
+use super::exchange::{count, values, TickError};
 use crate::board::{Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
 use crate::config::Config;

@@ -1,0 +1,61 @@
+//! One tick's exchange with the simulator, as the Supervisor and the observer see it: the
+//! replies checked for shape and range, the failures a tick can end in and the counters
+//! they go to, and the wheel command as a request.
+use crate::control::Command;
+use crate::link::{Link, LinkError};
+use crate::record::{Health, RecordError};
+use crate::wire::{Action, Request};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TickError {
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    #[error("reply to {request} has {got} values, expected {expected}")]
+    Shape {
+        request: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("reply to {request} has a value beyond +-1e9")]
+    OutOfRange { request: &'static str },
+}
+
+/// Largest magnitude a position or heading from the simulator may have: past it the
+/// differences the laws take overflow, so such a reply is a bad one.
+const MAX_REPLY_VALUE: f64 = 1e9;
+
+pub(super) fn values<const N: usize>(
+    v: &[f64],
+    request: &'static str,
+) -> Result<[f64; N], TickError> {
+    if v.iter().any(|x| x.abs() > MAX_REPLY_VALUE) {
+        return Err(TickError::OutOfRange { request });
+    }
+    v.try_into().map_err(|_| TickError::Shape {
+        request,
+        expected: N,
+        got: v.len(),
+    })
+}
+
+/// Adds what one tick's exchange went through to a channel's counters.
+pub(super) fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
+    health.bad_replies += link.take_skipped();
+    match result {
+        Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,
+        Err(TickError::Shape { .. } | TickError::OutOfRange { .. }) => health.bad_replies += 1,
+        _ => {}
+    }
+}
+
+pub fn set_power(name: &str, c: Command) -> Request {
+    Request::call(
+        name.to_string(),
+        Action::SetLrPower {
+            left: f64::from(c.left),
+            right: f64::from(c.right),
+        },
+    )
+}
