@@ -9,11 +9,16 @@ use std::time::{Duration, Instant};
 use common::*;
 
 fn get(addr: &str, path: &str) -> String {
+    get_with(addr, path, "")
+}
+
+/// A GET with extra header lines (each ending in CRLF).
+fn get_with(addr: &str, path: &str, headers: &str) -> String {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     write!(
         s,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\n{headers}Connection: close\r\n\r\n"
     )
     .unwrap();
     let mut text = String::new();
@@ -107,6 +112,27 @@ fn metrics_endpoint_serves_every_follower_while_the_run_is_live() {
         "convoy_follower_deadline_misses_total counter",
     ] {
         assert!(text.contains(&format!("# TYPE {family}")), "{family}");
+    }
+
+    // A Prometheus server asks for OpenMetrics first: counters are typed without `_total`
+    // there, their samples keep it, and the exposition ends with `# EOF`.
+    let om = get_with(
+        &addr,
+        "/metrics",
+        "Accept: application/openmetrics-text;version=1.0.0;q=0.5,text/plain;version=0.0.4;q=0.3\r\n",
+    );
+    assert!(om.contains("application/openmetrics-text"), "{om}");
+    assert!(om.ends_with("# EOF\n"), "{om}");
+    assert!(
+        om.contains("# TYPE convoy_follower_deadline_misses counter\n"),
+        "{om}"
+    );
+    for (f, l) in followers.iter().zip(leaders) {
+        let series = format!("convoy_follower_commands_total{{rover=\"{f}\",leader=\"{l}\"}}");
+        assert!(
+            sample(&om, &series).is_some_and(|n| n >= 5.0),
+            "{series}:\n{om}"
+        );
     }
 
     let status = get(&addr, "/status");

@@ -1,145 +1,211 @@
-//! The registry as Prometheus text (`/metrics`) and as JSON (`/status`).
-use std::fmt::Write;
+//! The registry as Prometheus text (`/metrics`: the 0.0.4 format or OpenMetrics, both
+//! encoded by `prometheus-client`) and as JSON (`/status`).
+use std::sync::Arc;
 
+use prometheus_client::collector::Collector;
+use prometheus_client::encoding::{prometheus_text, text, DescriptorEncoder, NoLabelSet};
+use prometheus_client::metrics::MetricType;
 use serde::Serialize;
 
+use super::follower::FollowerState;
 use super::{FollowerSnapshot, Latency, Registry};
 use crate::config::Threading;
 
 /// Upper bounds of the histogram buckets, seconds: fine below a period (chain lag, tick
 /// latency), around it (100, 110, 150 ms for the command interval) and well past it.
+/// The HDR histograms behind them keep every value to 1 %, so any bounds could be read off;
+/// `/status` gives their p50, p99 and max.
 const BUCKETS_S: [f64; 16] = [
     0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.11, 0.15, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0,
 ];
 
-/// Prometheus label values escape `\`, `"` and newlines.
-fn escape(v: &str) -> String {
-    v.replace('\\', "\\\\")
-        .replace('"', "\\\"")
-        .replace('\n', "\\n")
+/// The two text formats of `/metrics`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// Prometheus' text format 0.0.4: what `curl` and older scrapers get.
+    Prometheus,
+    /// OpenMetrics 1.0: what a Prometheus server asks for first.
+    OpenMetrics,
 }
 
-fn header(out: &mut String, name: &str, kind: &str, help: &str) {
-    let _ = writeln!(out, "# HELP {name} {help}");
-    let _ = writeln!(out, "# TYPE {name} {kind}");
+impl Format {
+    /// OpenMetrics if the `Accept` header names it, else the 0.0.4 text, which every
+    /// scraper reads (Prometheus itself offers both, OpenMetrics first).
+    pub fn negotiate(accept: Option<&str>) -> Format {
+        match accept {
+            Some(a) if a.contains("application/openmetrics-text") => Format::OpenMetrics,
+            _ => Format::Prometheus,
+        }
+    }
+
+    pub fn content_type(self) -> &'static str {
+        match self {
+            Format::Prometheus => prometheus_text::CONTENT_TYPE,
+            Format::OpenMetrics => "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        }
+    }
 }
 
-/// Prometheus' text exposition format, version 0.0.4.
-pub fn prometheus(reg: &Registry) -> String {
-    let mut out = String::with_capacity(512 + reg.followers.len() * 6000);
-    header(
-        &mut out,
-        "convoy_run_seconds",
-        "gauge",
-        "Wall-clock seconds since the run started.",
-    );
-    let _ = writeln!(
-        out,
-        "convoy_run_seconds {}",
-        reg.started.elapsed().as_secs_f64()
-    );
-    header(
-        &mut out,
-        "convoy_followers",
-        "gauge",
-        "Followers in the run.",
-    );
-    let _ = writeln!(out, "convoy_followers {}", reg.followers.len());
+/// `/metrics` of one run: a `prometheus-client` registry whose only collector reads the
+/// followers' live figures at each scrape, so the Supervisors keep writing their own
+/// `FollowerState` and nothing is copied between scrapes.
+#[derive(Debug)]
+pub struct Exposition {
+    registry: prometheus_client::registry::Registry,
+}
 
-    let labels: Vec<String> = reg
-        .followers
-        .iter()
-        .map(|m| {
-            format!(
-                "rover=\"{}\",leader=\"{}\"",
-                escape(&m.rover),
-                escape(&m.leader)
-            )
-        })
-        .collect();
-    type Scalar = fn(&super::follower::FollowerState) -> f64;
-    let scalars: [(&str, &str, &str, Scalar); 6] = [
-        (
-            "convoy_follower_distance",
-            "gauge",
-            "Latest distance to the leader, world units (NaN before the first tick with both poses).",
-            |s| s.distance,
-        ),
-        (
-            "convoy_follower_in_band_ratio",
-            "gauge",
-            "Share of the ticks so far with the distance in the band.",
-            |s| s.tally.in_band_pct() / 100.0,
-        ),
-        (
-            "convoy_follower_commands_total",
-            "counter",
-            "Wheel commands sent.",
-            |s| s.commands as f64,
-        ),
-        (
-            "convoy_follower_deadline_misses_total",
-            "counter",
-            "Command intervals longer than 1.5 control periods.",
-            |s| s.deadline_misses as f64,
-        ),
-        (
-            "convoy_follower_stale_stops_total",
-            "counter",
-            "Stop commands sent because the follower's or its leader's pose was missing.",
-            |s| s.stale_stops as f64,
-        ),
-        (
-            "convoy_follower_reconnects_total",
-            "counter",
-            "Connections to the simulator re-established.",
-            |s| s.reconnects as f64,
-        ),
-    ];
-    for (name, kind, help, value) in scalars {
-        header(&mut out, name, kind, help);
-        for (m, l) in reg.followers.iter().zip(&labels) {
-            let v = m.with_state(value);
-            let _ = writeln!(out, "{name}{{{l}}} {v}");
-        }
+impl Exposition {
+    pub fn new(reg: Arc<Registry>) -> Self {
+        let mut registry = prometheus_client::registry::Registry::default();
+        registry.register_collector(Box::new(RunCollector(reg)));
+        Self { registry }
     }
-    type Hist = fn(&super::follower::FollowerState) -> &Latency;
-    let histograms: [(&str, &str, Hist); 3] = [
-        (
-            "convoy_follower_leader_pose_age_seconds",
-            "Chain lag: command sent minus the leader's pose sampled (run clock: simulated in lockstep).",
-            |s| &s.leader_pose_age,
-        ),
-        (
-            "convoy_follower_tick_latency_seconds",
-            "Own pose request sent to command sent.",
-            |s| &s.tick_latency,
-        ),
-        (
-            "convoy_follower_command_interval_seconds",
-            "Time between two consecutive commands to the follower; the target is the control period.",
-            |s| &s.command_interval,
-        ),
-    ];
-    for (name, help, get) in histograms {
-        header(&mut out, name, "histogram", help);
-        for (m, l) in reg.followers.iter().zip(&labels) {
-            m.with_state(|s| {
-                let h = get(s);
-                for le in BUCKETS_S {
-                    let _ = writeln!(
-                        out,
-                        "{name}_bucket{{{l},le=\"{le}\"}} {}",
-                        h.count_at_most_s(le)
-                    );
-                }
-                let _ = writeln!(out, "{name}_bucket{{{l},le=\"+Inf\"}} {}", h.count());
-                let _ = writeln!(out, "{name}_sum{{{l}}} {}", h.sum_s());
-                let _ = writeln!(out, "{name}_count{{{l}}} {}", h.count());
-            });
-        }
+
+    /// The whole exposition in `format`.
+    pub fn text(&self, format: Format) -> String {
+        let mut out = String::new();
+        // Writing into a String cannot fail, and our collector returns only the writer's errors.
+        let written = match format {
+            Format::Prometheus => prometheus_text::encode(&mut out, &self.registry),
+            Format::OpenMetrics => text::encode(&mut out, &self.registry),
+        };
+        debug_assert!(written.is_ok());
+        out
     }
+}
+
+/// Reads a run's [`Registry`] into `prometheus-client`'s encoders.
+#[derive(Debug)]
+struct RunCollector(Arc<Registry>);
+
+type Scalar = fn(&FollowerState) -> f64;
+type Count = fn(&FollowerState) -> u64;
+type Hist = fn(&FollowerState) -> &Latency;
+
+/// Per-follower gauges: name, help, value.
+const GAUGES: [(&str, &str, Scalar); 2] = [
+    (
+        "convoy_follower_distance",
+        "Latest distance to the leader, world units (NaN before the first tick with both poses).",
+        |s| s.distance,
+    ),
+    (
+        "convoy_follower_in_band_ratio",
+        "Share of the ticks so far with the distance in the band.",
+        |s| s.tally.in_band_pct() / 100.0,
+    ),
+];
+
+/// Per-follower counters, named without the `_total` the encoders add.
+const COUNTERS: [(&str, &str, Count); 4] = [
+    ("convoy_follower_commands", "Wheel commands sent.", |s| {
+        s.commands
+    }),
+    (
+        "convoy_follower_deadline_misses",
+        "Command intervals longer than 1.5 control periods.",
+        |s| s.deadline_misses,
+    ),
+    (
+        "convoy_follower_stale_stops",
+        "Stop commands sent because the follower's or its leader's pose was missing.",
+        |s| s.stale_stops,
+    ),
+    (
+        "convoy_follower_reconnects",
+        "Connections to the simulator re-established.",
+        |s| s.reconnects,
+    ),
+];
+
+/// Per-follower histograms, read off the HDR histograms at [`BUCKETS_S`].
+const HISTOGRAMS: [(&str, &str, Hist); 3] = [
+    (
+        "convoy_follower_leader_pose_age_seconds",
+        "Chain lag: command sent minus the leader's pose sampled (run clock: simulated in lockstep).",
+        |s| &s.leader_pose_age,
+    ),
+    (
+        "convoy_follower_tick_latency_seconds",
+        "Own pose request sent to command sent.",
+        |s| &s.tick_latency,
+    ),
+    (
+        "convoy_follower_command_interval_seconds",
+        "Time between two consecutive commands to the follower; the target is the control period.",
+        |s| &s.command_interval,
+    ),
+];
+
+/// `(upper bound, count in that bucket alone)`, as `prometheus-client` takes them, ending
+/// with `+Inf` for the values past the last bound.
+fn buckets(h: &Latency) -> Vec<(f64, u64)> {
+    let mut below = 0;
+    let mut out = Vec::with_capacity(BUCKETS_S.len() + 1);
+    for le in BUCKETS_S {
+        let at_most = h.count_at_most_s(le);
+        out.push((le, at_most.saturating_sub(below)));
+        below = at_most;
+    }
+    out.push((f64::INFINITY, h.count().saturating_sub(below)));
     out
+}
+
+impl Collector for RunCollector {
+    fn encode(&self, mut encoder: DescriptorEncoder) -> Result<(), std::fmt::Error> {
+        let reg = &self.0;
+        encoder
+            .encode_descriptor(
+                "convoy_run_seconds",
+                "Wall-clock seconds since the run started.",
+                None,
+                MetricType::Gauge,
+            )?
+            .encode_gauge(&reg.started.elapsed().as_secs_f64())?;
+        encoder
+            .encode_descriptor(
+                "convoy_followers",
+                "Followers in the run.",
+                None,
+                MetricType::Gauge,
+            )?
+            .encode_gauge(&(reg.followers.len() as u64))?;
+
+        let labels: Vec<[(&str, &str); 2]> = reg
+            .followers
+            .iter()
+            .map(|m| [("rover", m.rover.as_str()), ("leader", m.leader.as_str())])
+            .collect();
+        for (name, help, value) in GAUGES {
+            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
+            for (m, l) in reg.followers.iter().zip(&labels) {
+                family
+                    .encode_family(l)?
+                    .encode_gauge(&m.with_state(value))?;
+            }
+        }
+        for (name, help, value) in COUNTERS {
+            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
+            for (m, l) in reg.followers.iter().zip(&labels) {
+                family
+                    .encode_family(l)?
+                    .encode_counter::<NoLabelSet, _, u64>(&m.with_state(value), None)?;
+            }
+        }
+        for (name, help, get) in HISTOGRAMS {
+            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Histogram)?;
+            for (m, l) in reg.followers.iter().zip(&labels) {
+                let (sum, count, buckets) = m.with_state(|s| {
+                    let h = get(s);
+                    (h.sum_s(), h.count(), buckets(h))
+                });
+                family
+                    .encode_family(l)?
+                    .encode_histogram::<NoLabelSet>(sum, count, &buckets, None)?;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// `/status`: what the run is and every follower's figures.
@@ -170,11 +236,10 @@ mod tests {
     use super::*;
     use crate::config::BandState;
     use crate::metrics::{CommandTiming, FollowerMetrics};
-    use std::sync::Arc;
     use std::time::Instant;
 
-    fn registry() -> Registry {
-        let m = Arc::new(FollowerMetrics::new("Follower2", "Rover", 100_000_000));
+    fn registry(rover: &str) -> Arc<Registry> {
+        let m = Arc::new(FollowerMetrics::new(rover, "Rover", 100_000_000));
         for k in 1..=3u64 {
             m.on_command(&CommandTiming {
                 tick_started_ns: Some(k * 100_000_000),
@@ -183,40 +248,30 @@ mod tests {
                 outcome: Some((13.0, BandState::InBand)),
             });
         }
-        Registry {
+        Arc::new(Registry {
             started: Instant::now(),
             period_s: 0.1,
             threading: Threading::Threaded,
             lockstep: false,
             followers: vec![m],
-        }
+        })
     }
 
-    #[test]
-    fn prometheus_text_has_help_type_and_labelled_series() {
-        let text = prometheus(&registry());
-        let l = "rover=\"Follower2\",leader=\"Rover\"";
-        for want in [
-            "# TYPE convoy_follower_leader_pose_age_seconds histogram".to_string(),
-            format!("convoy_follower_distance{{{l}}} 13"),
-            format!("convoy_follower_commands_total{{{l}}} 3"),
-            format!("convoy_follower_in_band_ratio{{{l}}} 1"),
-            // Ages of 2 ms: none at or below 1 ms, all three at or below 2 ms.
-            format!("convoy_follower_leader_pose_age_seconds_bucket{{{l},le=\"0.001\"}} 0"),
-            format!("convoy_follower_leader_pose_age_seconds_bucket{{{l},le=\"0.002\"}} 3"),
-            format!("convoy_follower_leader_pose_age_seconds_bucket{{{l},le=\"+Inf\"}} 3"),
-            format!("convoy_follower_command_interval_seconds_count{{{l}}} 2"),
-        ] {
-            assert!(text.contains(&want), "missing {want} in\n{text}");
-        }
-        // Every sample line belongs to a metric declared with HELP and TYPE before it.
+    /// The value of one sample line `NAME{LABELS} VALUE`.
+    fn sample(text: &str, series: &str) -> Option<f64> {
+        text.lines()
+            .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.parse().ok())
+    }
+
+    /// Every sample line belongs to a metric declared with HELP and TYPE before it.
+    fn assert_declared(text: &str) {
         let mut declared = Vec::new();
         for line in text.lines() {
             if let Some(rest) = line.strip_prefix("# TYPE ") {
                 declared.push(rest.split(' ').next().unwrap().to_string());
             } else if !line.starts_with('#') {
                 let name = line.split(['{', ' ']).next().unwrap();
-                let base = ["_bucket", "_sum", "_count"]
+                let base = ["_bucket", "_sum", "_count", "_total"]
                     .iter()
                     .find_map(|s| {
                         name.strip_suffix(s)
@@ -229,8 +284,99 @@ mod tests {
     }
 
     #[test]
+    fn prometheus_text_has_help_type_and_labelled_series() {
+        let text = Exposition::new(registry("Follower2")).text(Format::Prometheus);
+        let l = "rover=\"Follower2\",leader=\"Rover\"";
+        for want in [
+            "# TYPE convoy_follower_leader_pose_age_seconds histogram",
+            "# TYPE convoy_follower_commands_total counter",
+            "# HELP convoy_follower_commands_total Wheel commands sent.",
+        ] {
+            assert!(text.contains(want), "missing {want} in\n{text}");
+        }
+        let h = "convoy_follower_leader_pose_age_seconds";
+        for (series, want) in [
+            ("convoy_followers".to_string(), 1.0),
+            (format!("convoy_follower_distance{{{l}}}"), 13.0),
+            (format!("convoy_follower_commands_total{{{l}}}"), 3.0),
+            (format!("convoy_follower_in_band_ratio{{{l}}}"), 1.0),
+            // Ages of 2 ms: none at or below 1 ms, all three at or below 2 ms.
+            (format!("{h}_bucket{{{l},le=\"0.001\"}}"), 0.0),
+            (format!("{h}_bucket{{{l},le=\"0.002\"}}"), 3.0),
+            (format!("{h}_bucket{{{l},le=\"10\"}}"), 3.0),
+            (format!("{h}_bucket{{{l},le=\"+Inf\"}}"), 3.0),
+            (format!("{h}_count{{{l}}}"), 3.0),
+            (
+                format!("convoy_follower_command_interval_seconds_count{{{l}}}"),
+                2.0,
+            ),
+        ] {
+            assert_eq!(sample(&text, &series), Some(want), "{series} in\n{text}");
+        }
+        let sum = sample(&text, &format!("{h}_sum{{{l}}}")).unwrap();
+        assert!((sum - 0.006).abs() < 1e-12, "{sum}");
+        // One +Inf bucket per histogram, none added twice by the encoder.
+        assert_eq!(text.matches("le=\"+Inf\"").count(), HISTOGRAMS.len());
+        assert_declared(&text);
+        assert!(!text.contains("# EOF"));
+    }
+
+    #[test]
+    fn openmetrics_text_types_counters_without_total_and_ends_with_eof() {
+        let text = Exposition::new(registry("Follower2")).text(Format::OpenMetrics);
+        let l = "rover=\"Follower2\",leader=\"Rover\"";
+        assert!(text.ends_with("# EOF\n"), "{text}");
+        assert!(
+            text.contains("# TYPE convoy_follower_commands counter\n"),
+            "{text}"
+        );
+        assert_eq!(
+            sample(&text, &format!("convoy_follower_commands_total{{{l}}}")),
+            Some(3.0)
+        );
+        // This encoder writes `le` before the family's labels (order carries no meaning).
+        assert_eq!(
+            sample(
+                &text,
+                &format!("convoy_follower_leader_pose_age_seconds_bucket{{le=\"+Inf\",{l}}}")
+            ),
+            Some(3.0)
+        );
+        assert_declared(&text);
+    }
+
+    #[test]
+    fn buckets_hold_each_value_once_with_the_rest_in_inf() {
+        let mut h = Latency::new();
+        for ms in [0, 1, 7, 7, 300, 20_000] {
+            h.record_ns(ms * 1_000_000);
+        }
+        let b = buckets(&h);
+        assert_eq!(b.len(), BUCKETS_S.len() + 1);
+        assert_eq!(b.iter().map(|(_, n)| n).sum::<u64>(), h.count());
+        assert_eq!(b.last(), Some(&(f64::INFINITY, 1)), "{b:?}");
+        let at = |le: f64| b.iter().find(|(u, _)| *u == le).map(|(_, n)| *n);
+        assert_eq!(at(0.0005), Some(1));
+        assert_eq!(at(0.001), Some(1));
+        assert_eq!(at(0.01), Some(2));
+        assert_eq!(at(0.5), Some(1));
+    }
+
+    #[test]
+    fn negotiates_openmetrics_only_when_asked() {
+        let prometheus_server =
+            "application/openmetrics-text;version=1.0.0;q=0.5,text/plain;version=0.0.4;q=0.3";
+        assert_eq!(
+            Format::negotiate(Some(prometheus_server)),
+            Format::OpenMetrics
+        );
+        assert_eq!(Format::negotiate(Some("*/*")), Format::Prometheus);
+        assert_eq!(Format::negotiate(None), Format::Prometheus);
+    }
+
+    #[test]
     fn status_is_json_with_every_follower() {
-        let v = serde_json::to_value(status(&registry())).unwrap();
+        let v = serde_json::to_value(status(&registry("Follower2"))).unwrap();
         assert_eq!(v["threading"], "threaded");
         assert_eq!(v["followers"][0]["rover"], "Follower2");
         assert_eq!(v["followers"][0]["commands"], 3);
@@ -239,6 +385,12 @@ mod tests {
 
     #[test]
     fn label_values_are_escaped() {
-        assert_eq!(escape("a\"b\\c\nd"), "a\\\"b\\\\c\\nd");
+        for format in [Format::Prometheus, Format::OpenMetrics] {
+            let text = Exposition::new(registry("a\"b\\c\nd")).text(format);
+            assert!(
+                text.contains("{rover=\"a\\\"b\\\\c\\nd\",leader=\"Rover\"}"),
+                "{text}"
+            );
+        }
     }
 }

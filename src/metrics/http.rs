@@ -1,4 +1,4 @@
-//! The metrics endpoint: `/metrics` (Prometheus text) and `/status` (JSON) on a loopback address.
+//! The metrics endpoint: `/metrics` (Prometheus text or OpenMetrics) and `/status` (JSON) on a loopback address.
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -8,7 +8,8 @@ use std::time::Duration;
 use tiny_http::{Header, Response, Server};
 use tracing::{debug, info, warn};
 
-use super::{exposition, Registry};
+use super::exposition::{self, Exposition, Format};
+use super::Registry;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MetricsError {
@@ -38,7 +39,10 @@ impl MetricsServer {
         let thread = std::thread::Builder::new()
             .name("metrics-http".into())
             .stack_size(crate::daemon::THREAD_STACK_BYTES)
-            .spawn(move || serve(&server, &registry, &s))
+            .spawn(move || {
+                let metrics = Exposition::new(Arc::clone(&registry));
+                serve(&server, &registry, &metrics, &s)
+            })
             .map_err(MetricsError::Thread)?;
         info!(addr = %bound, "metrics endpoint: /metrics (Prometheus), /status (JSON)");
         Ok(MetricsServer {
@@ -67,7 +71,16 @@ fn header(value: &'static str) -> Option<Header> {
     Header::from_bytes("Content-Type", value).ok()
 }
 
-fn serve(server: &Server, registry: &Registry, stop: &AtomicBool) {
+/// The request's `Accept` header, if it has one.
+fn accept(request: &tiny_http::Request) -> Option<&str> {
+    request
+        .headers()
+        .iter()
+        .find(|h| h.field.equiv("Accept"))
+        .map(|h| h.value.as_str())
+}
+
+fn serve(server: &Server, registry: &Registry, metrics: &Exposition, stop: &AtomicBool) {
     while !stop.load(Ordering::SeqCst) {
         let request = match server.recv_timeout(Duration::from_millis(100)) {
             Ok(Some(r)) => r,
@@ -81,11 +94,10 @@ fn serve(server: &Server, registry: &Registry, stop: &AtomicBool) {
         // The query string, if any, does not choose anything.
         let path = request.url().split('?').next().unwrap_or("").to_string();
         let (code, body, kind) = match path.as_str() {
-            "/metrics" => (
-                200,
-                exposition::prometheus(registry),
-                "text/plain; version=0.0.4; charset=utf-8",
-            ),
+            "/metrics" => {
+                let format = Format::negotiate(accept(&request));
+                (200, metrics.text(format), format.content_type())
+            }
             "/status" => match serde_json::to_string_pretty(&exposition::status(registry)) {
                 Ok(json) => (200, json, "application/json"),
                 Err(e) => (500, format!("{e}\n"), "text/plain; charset=utf-8"),
@@ -116,11 +128,16 @@ mod tests {
     use std::time::Instant;
 
     fn get(addr: SocketAddr, path: &str) -> String {
+        get_with(addr, path, "")
+    }
+
+    /// A GET with extra header lines (each ending in CRLF).
+    fn get_with(addr: SocketAddr, path: &str, headers: &str) -> String {
         let mut s = TcpStream::connect(addr).unwrap();
         s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
         write!(
             s,
-            "GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+            "GET {path} HTTP/1.1\r\nHost: x\r\n{headers}Connection: close\r\n\r\n"
         )
         .unwrap();
         let mut text = String::new();
@@ -150,6 +167,22 @@ mod tests {
         assert!(
             m.contains("convoy_follower_commands_total{rover=\"Rover\",leader=\"Leader\"} 0"),
             "{m}"
+        );
+        assert!(!m.contains("# EOF"), "{m}");
+        // What a Prometheus server sends: OpenMetrics first.
+        let om = get_with(
+            addr,
+            "/metrics",
+            "Accept: application/openmetrics-text;version=1.0.0;q=0.5,text/plain;version=0.0.4;q=0.3\r\n",
+        );
+        assert!(
+            om.contains("Content-Type: application/openmetrics-text; version=1.0.0"),
+            "{om}"
+        );
+        assert!(om.ends_with("# EOF\n"), "{om}");
+        assert!(
+            om.contains("convoy_follower_commands_total{rover=\"Rover\",leader=\"Leader\"} 0"),
+            "{om}"
         );
         let s = get(addr, "/status?pretty");
         assert!(
