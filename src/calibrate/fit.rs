@@ -3,6 +3,13 @@
 //! effect on step boundaries), trained on odd-numbered runs and checked on even ones.
 use std::fmt::Write;
 
+use argmin::core::{
+    CostFunction, Executor, IterState, Problem, Solver, State, TerminationReason,
+    TerminationStatus, KV,
+};
+use argmin::solver::neldermead::NelderMead;
+use nalgebra::DVector;
+
 use super::record::run_number;
 use super::replay::{self, ErrorSummary, Prepared, StartError};
 use super::report::{par_map, FAST_DELTA_TIME};
@@ -106,80 +113,102 @@ pub fn loss(records: &[Prepared], params: &RoverParams, stride: usize) -> f64 {
     }
 }
 
-/// Minimises `f` from `x0` with the Nelder-Mead simplex; returns the best point and value.
+/// The loss as argmin sees it; NaN counts as infinitely bad, so the simplex can always
+/// order its vertices.
+struct Objective<'a>(&'a dyn Fn(&[f64]) -> f64);
+
+impl CostFunction for Objective<'_> {
+    type Param = DVector<f64>;
+    type Output = f64;
+
+    fn cost(&self, x: &DVector<f64>) -> Result<f64, argmin::core::Error> {
+        let v = (self.0)(x.as_slice());
+        Ok(if v.is_nan() { f64::INFINITY } else { v })
+    }
+}
+
+type Simplex = NelderMead<DVector<f64>, f64>;
+type NmState = IterState<DVector<f64>, (), (), (), (), f64>;
+
+/// argmin's Nelder-Mead, stopped after `max_evals` evaluations of the loss rather than
+/// after a number of iterations: an iteration costs one evaluation, two, or n + 2 when
+/// the simplex shrinks, and the evaluations are what a fit pays for.
+struct EvalBudget {
+    simplex: Simplex,
+    max_evals: u64,
+}
+
+impl<'a> Solver<Objective<'a>, NmState> for EvalBudget {
+    fn name(&self) -> &str {
+        "Nelder-Mead within an evaluation budget"
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<Objective<'a>>,
+        state: NmState,
+    ) -> Result<(NmState, Option<KV>), argmin::core::Error> {
+        self.simplex.init(problem, state)
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<Objective<'a>>,
+        state: NmState,
+    ) -> Result<(NmState, Option<KV>), argmin::core::Error> {
+        self.simplex.next_iter(problem, state)
+    }
+
+    fn terminate(&mut self, state: &NmState) -> TerminationStatus {
+        let evals = state.get_func_counts().get("cost_count").copied();
+        if evals.unwrap_or(0) >= self.max_evals {
+            return TerminationStatus::Terminated(TerminationReason::SolverExit(
+                "evaluation budget spent".into(),
+            ));
+        }
+        <Simplex as Solver<Objective<'a>, NmState>>::terminate(&mut self.simplex, state)
+    }
+}
+
+/// Spread of the simplex's values below which it has collapsed and stops early: far
+/// below any difference between two fits (the budget is what normally ends a run).
+const SD_TOLERANCE: f64 = 1e-12;
+
+/// Minimises `f` from `x0` with argmin's Nelder-Mead, the first simplex `x0` and `x0`
+/// moved by `steps[i]` along each axis, for at most about `max_evals` evaluations (a final
+/// shrink may spend n more); returns the best point and value.
 pub fn nelder_mead(
-    f: &mut dyn FnMut(&[f64]) -> f64,
+    f: &dyn Fn(&[f64]) -> f64,
     x0: &[f64],
     steps: &[f64],
     max_evals: usize,
 ) -> (Vec<f64>, f64) {
-    let n = x0.len();
-    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
-    simplex.push((x0.to_vec(), f(x0)));
-    for i in 0..n {
-        let mut x = x0.to_vec();
-        x[i] += steps[i];
-        let fx = f(&x);
-        simplex.push((x, fx));
+    let start = DVector::from_column_slice(x0);
+    let mut vertices = vec![start.clone()];
+    for (i, step) in steps.iter().enumerate() {
+        let mut x = start.clone();
+        x[i] += step;
+        vertices.push(x);
     }
-    let mut evals = n + 1;
-    while evals < max_evals {
-        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-        let (best, worst) = (simplex[0].1, simplex[n].1);
-        if (worst - best).abs() <= 1e-7 * (best.abs() + 1e-12) {
-            break;
-        }
-        let centroid: Vec<f64> = (0..n)
-            .map(|j| simplex[..n].iter().map(|(x, _)| x[j]).sum::<f64>() / n as f64)
-            .collect();
-        let towards = |t: f64, x: &[f64]| -> Vec<f64> {
-            centroid
-                .iter()
-                .zip(x)
-                .map(|(c, xi)| c + t * (xi - c))
-                .collect()
-        };
-        let xr = towards(-1.0, &simplex[n].0);
-        let fr = f(&xr);
-        evals += 1;
-        if fr < simplex[0].1 {
-            let xe = towards(-2.0, &simplex[n].0);
-            let fe = f(&xe);
-            evals += 1;
-            simplex[n] = if fe < fr { (xe, fe) } else { (xr, fr) };
-        } else if fr < simplex[n - 1].1 {
-            simplex[n] = (xr, fr);
-        } else {
-            let (xc, fc) = if fr < simplex[n].1 {
-                let xc = towards(-0.5, &simplex[n].0);
-                let fc = f(&xc);
-                (xc, fc)
-            } else {
-                let xc = towards(0.5, &simplex[n].0);
-                let fc = f(&xc);
-                (xc, fc)
-            };
-            evals += 1;
-            if fc < simplex[n].1.min(fr) {
-                simplex[n] = (xc, fc);
-            } else {
-                let x0 = simplex[0].0.clone();
-                for s in simplex.iter_mut().skip(1) {
-                    let x: Vec<f64> = x0
-                        .iter()
-                        .zip(&s.0)
-                        .map(|(a, b)| a + 0.5 * (b - a))
-                        .collect();
-                    s.1 = f(&x);
-                    s.0 = x;
-                    evals += 1;
-                }
-            }
-        }
-    }
-    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-    let (x, fx) = simplex.swap_remove(0);
-    (x, fx)
+    let solver = EvalBudget {
+        simplex: NelderMead::new(vertices)
+            .with_sd_tolerance(SD_TOLERANCE)
+            .unwrap_or_else(|e| unreachable!("a positive constant tolerance is valid: {e}")),
+        max_evals: max_evals as u64,
+    };
+    let run = Executor::new(Objective(f), solver)
+        .configure(|s| s.counting(true).max_iters(u64::MAX))
+        .run();
+    let best = run.ok().and_then(|r| {
+        let s = r.state();
+        Some((s.get_best_param()?.as_slice().to_vec(), s.get_best_cost()))
+    });
+    // The objective never fails and NaN is mapped away, so argmin has nothing to stop on
+    // but the budget and the tolerance; should it still give up, the start stands.
+    best.unwrap_or_else(|| {
+        tracing::warn!("Nelder-Mead stopped without a point; keeping the start");
+        (x0.to_vec(), f(x0))
+    })
 }
 
 /// Applies a point of the search space to `base`, clamping every knob into its range.
@@ -199,7 +228,7 @@ pub fn fit_continuous(
     let knobs = knobs();
     let x0: Vec<f64> = knobs.iter().map(|k| (k.get)(start)).collect();
     let steps: Vec<f64> = knobs.iter().map(|k| k.step).collect();
-    let mut f = |x: &[f64]| {
+    let f = |x: &[f64]| {
         let p = apply(start, &knobs, x);
         // Outside the ranges the clamp holds the model still; a penalty keeps the simplex in.
         let out: f64 = knobs
@@ -209,7 +238,7 @@ pub fn fit_continuous(
             .sum();
         loss(train, &p, stride) + out
     };
-    let (x, fx) = nelder_mead(&mut f, &x0, &steps, max_evals);
+    let (x, fx) = nelder_mead(&f, &x0, &steps, max_evals);
     (apply(start, &knobs, &x), fx)
 }
 
@@ -347,12 +376,42 @@ mod tests {
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
-        let mut f = |x: &[f64]| (x[0] - 3.0).powi(2) + 10.0 * (x[1] + 1.0).powi(2);
-        let (x, fx) = nelder_mead(&mut f, &[0.0, 0.0], &[1.0, 1.0], 500);
+        let f = |x: &[f64]| (x[0] - 3.0).powi(2) + 10.0 * (x[1] + 1.0).powi(2);
+        let (x, fx) = nelder_mead(&f, &[0.0, 0.0], &[1.0, 1.0], 500);
         assert!(
             (x[0] - 3.0).abs() < 1e-3 && (x[1] + 1.0).abs() < 1e-3,
             "{x:?}"
         );
         assert!(fx < 1e-6);
+    }
+
+    #[test]
+    fn nelder_mead_spends_its_budget_of_evaluations_not_iterations() {
+        let calls = std::cell::Cell::new(0usize);
+        // Rosenbrock in four dimensions: far from converged after 60 evaluations.
+        let f = |x: &[f64]| {
+            calls.set(calls.get() + 1);
+            x.windows(2)
+                .map(|w| 100.0 * (w[1] - w[0] * w[0]).powi(2) + (1.0 - w[0]).powi(2))
+                .sum()
+        };
+        let (x, fx) = nelder_mead(&f, &[-1.2, 1.0, -1.2, 1.0], &[0.5; 4], 60);
+        // The last iteration may shrink the simplex: n more evaluations past the budget.
+        assert!((60..=60 + 4 + 1).contains(&calls.get()), "{}", calls.get());
+        assert_eq!(f(&x), fx);
+    }
+
+    #[test]
+    fn nelder_mead_treats_nan_as_worst() {
+        // NaN right of 1: the minimum of (x - 3)^2 there is out of reach, so it ends at 1.
+        let f = |x: &[f64]| {
+            if x[0] > 1.0 {
+                f64::NAN
+            } else {
+                (x[0] - 3.0).powi(2)
+            }
+        };
+        let (x, fx) = nelder_mead(&f, &[0.0], &[0.5], 200);
+        assert!(fx.is_finite() && (x[0] - 1.0).abs() < 1e-3, "{x:?} {fx}");
     }
 }

@@ -75,7 +75,7 @@ pub struct LeaderFit {
 pub fn run(records: &LeaderStats, start: &LeaderConfig, period_s: f64) -> LeaderFit {
     let knobs = knobs();
     let stats = |c: &LeaderConfig| leader_stats::simulated(c, LEADER_RUNS, LEADER_RUN_S, period_s);
-    let mut f = |x: &[f64]| {
+    let f = |x: &[f64]| {
         let c = apply(start, &knobs, x);
         match stats(&c) {
             Some(o) => {
@@ -88,7 +88,7 @@ pub fn run(records: &LeaderStats, start: &LeaderConfig, period_s: f64) -> Leader
     let mut x: Vec<f64> = knobs.iter().map(|k| (k.get)(start)).collect();
     let steps: Vec<f64> = knobs.iter().map(|k| k.step).collect();
     for _ in 0..RESTARTS {
-        x = nelder_mead(&mut f, &x, &steps, MAX_EVALS).0;
+        x = nelder_mead(&f, &x, &steps, MAX_EVALS).0;
     }
     let fitted = apply(start, &knobs, &x);
     let row = |c: &LeaderConfig| {
