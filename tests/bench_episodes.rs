@@ -41,4 +41,28 @@ fn bench_episodes_reports_both_laws_on_one_and_all_cores() {
     assert!(lanes >= 2, "{}", rows[0]);
     assert_eq!(rows[0]["episodes"].as_u64().unwrap() % lanes, 0);
     assert_eq!(rows[2]["lanes"].as_u64(), Some(1));
+    // Every row says what it ran on: the speed of the lanes depends on the SIMD level.
+    for r in &rows {
+        let m = &r["machine"];
+        assert!(!m["cpu_model"].as_str().unwrap().is_empty(), "{r}");
+        assert!(
+            m["simd_built"].as_str().unwrap().starts_with("x86-64"),
+            "{r}"
+        );
+        let built = m["simd_built_features"].as_array().unwrap();
+        let cpu = m["simd_cpu_features"].as_array().unwrap();
+        assert!(built.iter().all(|f| cpu.contains(f)), "{r}");
+    }
+    // And the table says it in its first line.
+    let o = convoy()
+        .args(["bench", "episodes", "--seconds", "0.05"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let first = table.lines().next().unwrap_or("");
+    assert!(
+        first.starts_with("CPU: ") && first.contains("built for x86-64"),
+        "{table}"
+    );
 }

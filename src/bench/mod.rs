@@ -3,6 +3,8 @@
 //! - [`chain`]: `convoy bench chain`, one `convoy run` child per case, with the ratios.
 //! - [`sim`]: `convoy bench sim`, GPS requests per second the simulator serves.
 //! - [`resources`]: CPU time and peak RSS of a process.
+//! - [`machine`]: the CPU model and the SIMD level built for and present.
 pub mod chain;
+pub mod machine;
 pub mod resources;
 pub mod sim;

@@ -67,6 +67,22 @@ pub fn own_cpu_s() -> f64 {
     }
 }
 
+/// CPU time of the calling thread so far, s: unlike wall time, not lengthened while
+/// other work on a shared machine has the core.
+pub fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime fills the timespec we pass; the clock id is a constant Linux has.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 / 1e9
+    } else {
+        0.0
+    }
+}
+
 /// Peak resident set size of this process (VmHWM in /proc/self/status), bytes.
 pub fn own_peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -104,6 +120,16 @@ mod tests {
     fn own_figures_are_there() {
         assert!(own_peak_rss_bytes().unwrap() > 0);
         assert!(own_cpu_s() >= 0.0);
+        // A thread that spins for 20 ms of wall time has used CPU time, and no more than that.
+        let (c0, t0) = (thread_cpu_s(), Instant::now());
+        while t0.elapsed() < Duration::from_millis(20) {
+            std::hint::black_box(0u64);
+        }
+        let used = thread_cpu_s() - c0;
+        assert!(
+            used > 0.0 && used <= t0.elapsed().as_secs_f64() + 1e-3,
+            "{used}"
+        );
         assert!(load_average().is_some());
     }
 }

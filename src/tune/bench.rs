@@ -5,6 +5,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::episode::{run_batch, Plant, LANES};
+use crate::bench::machine::{self, Machine};
+use crate::bench::resources::{own_cpu_s, thread_cpu_s};
 use crate::config::Config;
 
 #[derive(Debug, Clone, Serialize)]
@@ -23,6 +25,13 @@ pub struct EpisodeBench {
     pub real_time_factor: f64,
     /// Wall time of one episode, microseconds (for all cores: wall time / episodes).
     pub us_per_episode: f64,
+    /// CPU time of one episode, microseconds: of the measuring thread on one core, of the
+    /// whole process on all. On a shared machine this is the steadier figure: wall time
+    /// also counts the moments another process had the core.
+    pub cpu_us_per_episode: f64,
+    /// The CPU, and the SIMD level this binary was built for and the CPU has: the speed
+    /// of the lanes depends on both.
+    pub machine: Machine,
 }
 
 /// Runs 60 s episodes of `cfg` for at least `min_wall`, on one thread, then on all; each
@@ -53,7 +62,8 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
     // Warm up.
     batch(0);
     let per_batch = LANES as u64;
-    let report = |threads: usize, episodes: u64, wall: Duration| {
+    let here = machine::this();
+    let report = |threads: usize, episodes: u64, wall: Duration, cpu_s: f64| {
         let wall_s = wall.as_secs_f64();
         let eps = episodes as f64 / wall_s;
         EpisodeBench {
@@ -67,20 +77,22 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
             episodes_per_s: eps,
             real_time_factor: eps * 60.0,
             us_per_episode: 1e6 / eps,
+            cpu_us_per_episode: 1e6 * cpu_s / episodes.max(1) as f64,
+            machine: here.clone(),
         }
     };
     let mut out = Vec::new();
-    let start = Instant::now();
+    let (start, cpu0) = (Instant::now(), thread_cpu_s());
     let mut n = 0u64;
     while start.elapsed() < min_wall {
         batch(n);
         n += per_batch;
     }
-    out.push(report(1, n, start.elapsed()));
+    out.push(report(1, n, start.elapsed(), thread_cpu_s() - cpu0));
 
     let threads = rayon::current_num_threads();
     let round = (n.max(per_batch) * threads as u64).div_ceil(per_batch);
-    let start = Instant::now();
+    let (start, cpu0) = (Instant::now(), own_cpu_s());
     let mut total = 0u64;
     while start.elapsed() < min_wall {
         (0..round)
@@ -88,13 +100,16 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
             .for_each(|k| batch(total + k * per_batch));
         total += round * per_batch;
     }
-    out.push(report(threads, total, start.elapsed()));
+    out.push(report(threads, total, start.elapsed(), own_cpu_s() - cpu0));
     out
 }
 
 pub fn table(rows: &[EpisodeBench]) -> String {
-    let mut s = format!(
-        "{:<11} {:<8} {:>5} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12}\n",
+    let mut s = rows
+        .first()
+        .map_or_else(String::new, |r| format!("{}\n", r.machine.line()));
+    s += &format!(
+        "{:<11} {:<8} {:>5} {:>9} {:>9} {:>9} {:>14} {:>14} {:>12} {:>12}\n",
         "law",
         "threads",
         "lanes",
@@ -103,11 +118,12 @@ pub fn table(rows: &[EpisodeBench]) -> String {
         "wall s",
         "episodes/s",
         "real-time x",
-        "us/episode"
+        "us/episode",
+        "cpu us/ep"
     );
     for r in rows {
         s.push_str(&format!(
-            "{:<11} {:<8} {:>5} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1}\n",
+            "{:<11} {:<8} {:>5} {:>9} {:>9} {:>9.2} {:>14.0} {:>14.0} {:>12.1} {:>12.1}\n",
             r.law,
             r.threads,
             r.lanes,
@@ -116,7 +132,8 @@ pub fn table(rows: &[EpisodeBench]) -> String {
             r.wall_s,
             r.episodes_per_s,
             r.real_time_factor,
-            r.us_per_episode
+            r.us_per_episode,
+            r.cpu_us_per_episode
         ));
     }
     s
