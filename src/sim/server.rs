@@ -1,4 +1,4 @@
-//! The simulator's TCP side: one listener per channel port, one thread per client, a paced physics thread.
+//! The simulator's TCP side: one listener per channel port, one acceptor thread for all of them, one thread per client, a paced physics thread.
 //!
 //! The world sits behind one mutex: physics steps and client requests are short, and a
 //! single lock keeps every reply consistent with one instant of simulated time; no lock is
@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, LineWriter, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -52,11 +53,11 @@ const CLIENT_WRITE_TIMEOUT: Duration = Duration::from_millis(500);
 /// over 500 simulator threads, which the default 2 MiB would make needlessly large.
 pub const THREAD_STACK_BYTES: usize = 256 * 1024;
 
-/// An idle listener polls for connections at this interval, doubling up to the maximum:
-/// with one listener per rover, 257 listeners polling every 10 ms cost more CPU than the
-/// whole chain's traffic.
-const ACCEPT_POLL_MIN: Duration = Duration::from_millis(10);
-const ACCEPT_POLL_MAX: Duration = Duration::from_millis(100);
+/// The acceptor waits this long in poll(2) before checking the stop flag again. One thread
+/// waits on every listener at once and wakes the moment a client connects: one listener
+/// thread per rover, each polling with a sleep, woke 257 threads up to ten times a second
+/// in a chain of 256 and made a new client wait up to a sleep for its first reply.
+const ACCEPT_WAIT_MS: libc::c_int = 50;
 /// How long a full channel waits for finished client threads before refusing a client.
 const CAP_GRACE: Duration = Duration::from_millis(100);
 
@@ -180,6 +181,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
     }
     let mut addrs = vec![SocketAddr::new(cfg.simulator.host, 0); cfg.topology.rovers.len()];
     let mut threads = Vec::new();
+    let mut listeners = Vec::new();
     for ((port, _), ids) in groups {
         let want = SocketAddr::new(cfg.simulator.host, port);
         let listener =
@@ -198,12 +200,15 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         for id in &ids {
             addrs[id.0] = local;
         }
+        listeners.push(listener);
+    }
+    {
         let shared = Arc::clone(&shared);
         threads.push(
             std::thread::Builder::new()
-                .name(format!("sim-listen-{}", local.port()))
+                .name("sim-accept".into())
                 .stack_size(THREAD_STACK_BYTES)
-                .spawn(move || accept_loop(listener, shared))
+                .spawn(move || accept_loop(listeners, shared))
                 .map_err(SimError::Thread)?,
         );
     }
@@ -265,54 +270,89 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
     }
 }
 
-fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
-    let mut clients: Vec<JoinHandle<()>> = Vec::new();
+/// Accepts the clients of every channel on one thread: poll(2) on all listeners, then
+/// each ready listener's pending connections, each channel capped at
+/// [`MAX_CLIENTS_PER_CHANNEL`] live clients.
+fn accept_loop(listeners: Vec<TcpListener>, shared: Arc<Shared>) {
+    let mut clients: Vec<Vec<JoinHandle<()>>> = listeners.iter().map(|_| Vec::new()).collect();
+    let mut fds: Vec<libc::pollfd> = listeners
+        .iter()
+        .map(|l| libc::pollfd {
+            fd: l.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
     let mut refusals = LogBudget::default();
-    let mut idle = ACCEPT_POLL_MIN;
     while !shared.stop.load(Ordering::Relaxed) {
-        match listener.accept() {
-            Ok((stream, peer)) => {
-                idle = ACCEPT_POLL_MIN;
-                clients.retain(|h| !h.is_finished());
-                // A burst of connections accepted at once (the listener polls slowly when
-                // idle) holds many that their clients already closed: give those threads a
-                // moment to see the end of their stream before refusing a live client.
-                let grace = Instant::now() + CAP_GRACE;
-                while clients.len() >= MAX_CLIENTS_PER_CHANNEL && Instant::now() < grace {
-                    std::thread::sleep(Duration::from_millis(1));
-                    clients.retain(|h| !h.is_finished());
-                }
-                if clients.len() >= MAX_CLIENTS_PER_CHANNEL {
-                    if let Some(left_out) = refusals.admit(Instant::now()) {
-                        warn!(%peer, max = MAX_CLIENTS_PER_CHANNEL, left_out, "too many clients on this channel; connection closed");
-                    }
-                    drop(stream);
-                    continue;
-                }
-                let shared = Arc::clone(&shared);
-                match std::thread::Builder::new()
-                    .name(format!("sim-client-{}", peer.port()))
-                    .stack_size(THREAD_STACK_BYTES)
-                    .spawn(move || serve_client(stream, peer, shared))
-                {
-                    Ok(h) => clients.push(h),
-                    Err(e) => {
-                        warn!(%peer, error = %e, "cannot start a client thread; dropping client")
-                    }
-                }
-            }
-            Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
-                std::thread::sleep(idle);
-                idle = (idle * 2).min(ACCEPT_POLL_MAX);
-            }
-            Err(e) => {
-                warn!(error = %e, "accept failed");
+        // SAFETY: `fds` is a live, correctly sized array of pollfd, whose descriptors stay
+        // open for as long as `listeners` lives (this whole function).
+        let rc = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ACCEPT_WAIT_MS) };
+        if rc < 0 {
+            let e = io::Error::last_os_error();
+            if e.kind() != io::ErrorKind::Interrupted {
+                warn!(error = %e, "poll on the listeners failed");
                 std::thread::sleep(Duration::from_millis(10));
+            }
+            continue;
+        }
+        for (i, listener) in listeners.iter().enumerate() {
+            if fds[i].revents == 0 {
+                continue;
+            }
+            fds[i].revents = 0;
+            // Every connection waiting on this listener (it is non-blocking).
+            loop {
+                match listener.accept() {
+                    Ok((stream, peer)) => {
+                        admit(stream, peer, &mut clients[i], &mut refusals, &shared)
+                    }
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
+                    Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                    Err(e) => {
+                        warn!(error = %e, "accept failed");
+                        break;
+                    }
+                }
             }
         }
     }
-    for h in clients {
+    for h in clients.into_iter().flatten() {
         let _ = h.join();
+    }
+}
+
+/// Starts a client's thread, unless its channel already serves the most it may.
+fn admit(
+    stream: TcpStream,
+    peer: SocketAddr,
+    clients: &mut Vec<JoinHandle<()>>,
+    refusals: &mut LogBudget,
+    shared: &Arc<Shared>,
+) {
+    clients.retain(|h| !h.is_finished());
+    // A burst of connections accepted at once holds many that their clients already
+    // closed: give those threads a moment to see the end of their stream before refusing
+    // a live client.
+    let grace = Instant::now() + CAP_GRACE;
+    while clients.len() >= MAX_CLIENTS_PER_CHANNEL && Instant::now() < grace {
+        std::thread::sleep(Duration::from_millis(1));
+        clients.retain(|h| !h.is_finished());
+    }
+    if clients.len() >= MAX_CLIENTS_PER_CHANNEL {
+        if let Some(left_out) = refusals.admit(Instant::now()) {
+            warn!(%peer, max = MAX_CLIENTS_PER_CHANNEL, left_out, "too many clients on this channel; connection closed");
+        }
+        return;
+    }
+    let shared = Arc::clone(shared);
+    match std::thread::Builder::new()
+        .name(format!("sim-client-{}", peer.port()))
+        .stack_size(THREAD_STACK_BYTES)
+        .spawn(move || serve_client(stream, peer, shared))
+    {
+        Ok(h) => clients.push(h),
+        Err(e) => warn!(%peer, error = %e, "cannot start a client thread; dropping client"),
     }
 }
 
