@@ -187,6 +187,15 @@ impl Controller {
         }
     }
 
+    /// The speed published on the board for the rover behind: the law's own estimate
+    /// where it has one, else `measured` (the speed over the last tick's fixes).
+    pub fn published_speed(&self, measured: f64) -> f64 {
+        match self {
+            Controller::Seed(_) => measured,
+            Controller::Predictive(law) => law.published_speed(measured),
+        }
+    }
+
     /// Forgets integral and derivative memory, as when the controller starts afresh.
     pub fn reset(&mut self) {
         match self {

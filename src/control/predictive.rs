@@ -205,6 +205,17 @@ impl<R: Real> PredictiveLaw<R> {
         self.intent
     }
 
+    /// The speed this follower publishes for the rover behind: its own estimate, carried
+    /// to the next tick by the rover model and corrected by the GPS (far less noisy than
+    /// fixes differentiated over one tick); `measured` before the first step.
+    pub fn published_speed(&self, measured: R) -> R {
+        if self.own_known {
+            self.speed
+        } else {
+            measured
+        }
+    }
+
     pub fn gains(&self) -> &PredictiveGains {
         &self.g
     }

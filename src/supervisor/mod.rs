@@ -282,7 +282,7 @@ impl Supervisor {
             x,
             z,
             heading_deg,
-            speed: self.motion.speed,
+            speed: self.controller.published_speed(self.motion.speed),
             sampled_ns: now.ns,
             intent_accel: self.controller.intent_accel(),
         };

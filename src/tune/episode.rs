@@ -234,7 +234,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
                 x,
                 z,
                 heading_deg: world.compass(f.id),
-                speed: f.motion.speed,
+                speed: f.law.published_speed(f.motion.speed),
                 intent_accel: f.law.intent_accel(),
             };
         }
