@@ -112,6 +112,9 @@ pub struct Score<R: Real = f64> {
     pub min_distance: R,
     /// Sum of squared spacing errors (distance - optimal), for the RMS.
     spacing_sq_sum: R,
+    /// Largest |distance - optimal| so far (0 before the first tick): the L-infinity
+    /// measure of string stability, beside the RMS.
+    pub max_spacing_error: R,
     pub ticks: u64,
 }
 
@@ -124,6 +127,7 @@ impl<R: Real> Default for Score<R> {
             too_close: zero,
             min_distance: R::splat(f64::INFINITY),
             spacing_sq_sum: zero,
+            max_spacing_error: zero,
             ticks: 0,
         }
     }
@@ -141,6 +145,7 @@ impl<R: Real> Score<R> {
         self.in_band += R::select(close | far, zero, one);
         self.min_distance = self.min_distance.min(distance);
         self.spacing_sq_sum += spacing_error * spacing_error;
+        self.max_spacing_error = self.max_spacing_error.max(spacing_error.abs());
         self.ticks += 1;
         (close, far)
     }

@@ -59,25 +59,25 @@ impl Default for PredictiveGains {
     fn default() -> Self {
         Self {
             k_e: 0.5,
-            k_v: 0.9,
+            k_v: 0.3,
             k_i: 0.05,
             i_max: 2.0,
             t_v: 0.7,
             k_theta: 1.5,
             k_i_theta: 0.2,
             i_theta_max: 3.0,
-            alpha: 0.5,
-            beta: 0.2,
+            alpha: 0.25,
+            beta: 0.15,
             alpha_own: 0.3,
             beta_own: 0.05,
             lookahead_s: 0.2,
             k_a: 1.0,
             w_intent: 1.0,
             a_filter: 1.0,
-            a_filter_head: 0.3,
+            a_filter_head: 0.15,
             headway_s: 0.8,
             headway_v_ref: 2.45,
-            headway_max: 0.75,
+            headway_max: 0.55,
         }
     }
 }
@@ -285,10 +285,15 @@ impl<R: Real> PredictiveLaw<R> {
             obs.leader_x,
             obs.leader_z,
         );
-        let e = distance - c(self.optimal);
-        let apart = distance.gt(c(1e-9));
-        let ux = R::select(apart, (obs.leader_x - obs.follower_x) / distance, hs);
-        let uz = R::select(apart, (obs.leader_z - obs.follower_z) / distance, hc);
+        // The law acts on the filtered positions: the follower's own estimate and the
+        // leader's tracked position at its last fix (the same instant as that fix), so the
+        // GPS noise of neither reaches the command undamped.
+        let (dxf, dzf) = (self.leader.x - self.own.0, self.leader.z - self.own.1);
+        let d_filt = (dxf * dxf + dzf * dzf).sqrt();
+        let e = d_filt - c(self.optimal);
+        let apart = d_filt.gt(c(1e-9));
+        let ux = R::select(apart, dxf / d_filt, hs);
+        let uz = R::select(apart, dzf / d_filt, hc);
         let mut v_lead_los = self.leader.vx * ux + self.leader.vz * uz;
         if obs.leader_is_follower {
             // A follower's pose on the board carries its compass heading and its speed over
@@ -363,7 +368,7 @@ impl<R: Real> PredictiveLaw<R> {
                 leader_follower_z: view_z,
                 theta_rad: pursuit.theta_rad,
                 distance,
-                linear_error: e,
+                linear_error: distance - c(self.optimal),
                 v_without_angle: v_des,
                 v: self.speed,
                 omega: omega_dps,

@@ -104,6 +104,8 @@ pub struct Figures {
     /// Infinite before the first tick.
     pub min_distance: f64,
     pub spacing_rms: f64,
+    /// Largest |distance - optimal|, 0 before the first tick.
+    pub max_spacing_error: f64,
 }
 
 /// One follower's control loop state.
@@ -428,6 +430,7 @@ impl Supervisor {
             tally: self.score.tally(0),
             min_distance: self.score.min_distance,
             spacing_rms: self.score.spacing_rms(0),
+            max_spacing_error: self.score.max_spacing_error,
         }
     }
 

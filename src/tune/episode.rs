@@ -26,6 +26,8 @@ pub struct FollowerResult {
     pub min_distance: f64,
     /// Root mean square of (distance - optimal).
     pub spacing_rms: f64,
+    /// Largest |distance - optimal| of the episode.
+    pub max_spacing_error: f64,
     pub ticks: u64,
 }
 
@@ -100,7 +102,14 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
             .iter()
             .map(|(id, _, sup)| {
                 let f = sup.figures();
-                result_of(cfg, *id, &f.tally, f.min_distance, f.spacing_rms)
+                result_of(
+                    cfg,
+                    *id,
+                    &f.tally,
+                    f.min_distance,
+                    f.spacing_rms,
+                    f.max_spacing_error,
+                )
             })
             .collect(),
     }
@@ -114,6 +123,7 @@ fn result_of(
     tally: &Tally,
     min_distance: f64,
     spacing_rms: f64,
+    max_spacing_error: f64,
 ) -> FollowerResult {
     let total = tally.ticks().max(1) as f64;
     FollowerResult {
@@ -124,6 +134,7 @@ fn result_of(
         too_close: tally.too_close as f64 / total,
         min_distance,
         spacing_rms,
+        max_spacing_error,
         ticks: tally.ticks(),
     }
 }
@@ -267,6 +278,7 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
                         &f.score.tally(lane),
                         f.score.min_distance.lane(lane),
                         f.score.spacing_rms(lane),
+                        f.score.max_spacing_error.lane(lane),
                     )
                 })
                 .collect(),

@@ -16,6 +16,8 @@ pub struct FollowerSummary {
     pub too_close_pct: Describe,
     pub min_distance: Describe,
     pub spacing_rms: Describe,
+    /// Largest |distance - optimal| of each episode.
+    pub max_spacing_error: Describe,
     /// Episodes with any tick too close.
     pub episodes_too_close: usize,
     /// 5th percentile of the in-band percentage.
@@ -78,6 +80,7 @@ pub fn summarize(
                 too_close_pct: Describe::of(&col(&|f| 100.0 * f.too_close)).unwrap_or(empty),
                 min_distance: Describe::of(&col(&|f| f.min_distance)).unwrap_or(empty),
                 spacing_rms: Describe::of(&col(&|f| f.spacing_rms)).unwrap_or(empty),
+                max_spacing_error: Describe::of(&col(&|f| f.max_spacing_error)).unwrap_or(empty),
                 episodes_too_close: results
                     .iter()
                     .filter(|r| r.followers.get(i).is_some_and(|f| f.too_close > 0.0))
@@ -121,6 +124,7 @@ pub fn table(e: &Evaluation) -> String {
             ("too close %", &f.too_close_pct),
             ("min dist", &f.min_distance),
             ("spacing rms", &f.spacing_rms),
+            ("max |error|", &f.max_spacing_error),
         ]
         .into_iter()
         .enumerate()
