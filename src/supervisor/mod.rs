@@ -73,6 +73,8 @@ pub struct Figures {
     /// Infinite before the first tick.
     pub min_distance: f64,
     pub spacing_rms: f64,
+    /// Largest |distance - optimal|, 0 before the first tick.
+    pub max_spacing_error: f64,
 }
 
 /// One follower's control loop state.
@@ -251,7 +253,7 @@ impl Supervisor {
             x,
             z,
             heading_deg,
-            speed: self.motion.speed,
+            speed: self.controller.published_speed(self.motion.speed),
             sampled_ns: now.ns,
             intent_accel: self.controller.intent_accel(),
         };
@@ -397,6 +399,7 @@ impl Supervisor {
             tally: self.score.tally(0),
             min_distance: self.score.min_distance,
             spacing_rms: self.score.spacing_rms(0),
+            max_spacing_error: self.score.max_spacing_error,
         }
     }
 
