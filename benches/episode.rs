@@ -15,7 +15,7 @@ use convoy::plant::RoverParams;
 use convoy::real::Real;
 use convoy::sim::{World, PHYSICS_STEP_S};
 use convoy::tune::episode::BatchLanes;
-use convoy::tune::{run_batch, run_episode, Plant, LANES};
+use convoy::tune::{run_batch, run_episode, LANES};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn pair(law: LawConfig, duration_s: f64) -> Config {
@@ -64,9 +64,8 @@ fn benches(c: &mut Criterion) {
             black_box(w.state(RoverId(1)).x.lane(0))
         })
     });
-    let jobs: Vec<(Config, Plant)> = cfgs.iter().map(|c| (c.clone(), Plant::default())).collect();
     c.bench_function("episodes 60 s in lanes, predictive law", |b| {
-        b.iter(|| black_box(run_batch(black_box(&jobs))))
+        b.iter(|| black_box(run_batch(black_box(&cfgs))))
     });
     for (name, law) in [
         ("predictive", predictive),
@@ -74,12 +73,12 @@ fn benches(c: &mut Criterion) {
     ] {
         let long = pair(law, 60.0);
         c.bench_function(&format!("episode 60 s, {name} law"), |b| {
-            b.iter(|| black_box(run_episode(black_box(&long), &Plant::default())))
+            b.iter(|| black_box(run_episode(black_box(&long))))
         });
     }
     let short = pair(predictive, 0.1);
     c.bench_function("episode set-up", |b| {
-        b.iter(|| black_box(run_episode(black_box(&short), &Plant::default())))
+        b.iter(|| black_box(run_episode(black_box(&short))))
     });
 }
 

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use convoy::tune::{run_episode, Plant};
+use convoy::tune::run_episode;
 
 #[test]
 fn episode_matches_lockstep_tcp_run() {
@@ -27,7 +27,7 @@ fn episode_matches_lockstep_tcp_run() {
         let (h, rows) = read_csv(&out.join("summary.csv"));
 
         let cfg = convoy::config::parse(&text, "inline").unwrap();
-        let episode = run_episode(&cfg, &Plant::default());
+        let episode = run_episode(&cfg);
         assert_eq!(rows.len(), episode.followers.len());
         for (row, f) in rows.iter().zip(&episode.followers) {
             assert_eq!(row[col(&h, "rover")], f.rover);

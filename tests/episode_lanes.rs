@@ -1,17 +1,17 @@
 //! Episodes run side by side in SIMD lanes give, bit for bit, what each gives alone: on
-//! a pair (a few and a full batch), a chain of 8, perturbed plants with GPS noise, and a
-//! scripted Leader; rovers in lanes match rovers alone step by step under brakes and odd
+//! a pair (a few and a full batch), a chain of 8, the perturbed world (every rover of every
+//! lane on its own plant, noisy GPS and compasses, a jittered Leader GPS), and scripted
+//! Leaders; rovers in lanes match rovers alone step by step under brakes and odd
 //! plants. And jobs that cannot share lanes (the seed law, two laws) still get their own
 //! results.
 use std::path::Path;
 
-use convoy::config::{self, Config};
+use convoy::config::{self, Config, WorldSpread};
 use convoy::plant::RoverParams;
 use convoy::real::{Real, Wide};
+use convoy::sim::plants::rover_plant;
 use convoy::sim::rover::{DiffDrive, RoverState, Wheels};
-use convoy::tune::{
-    lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, Plant, LANES,
-};
+use convoy::tune::{lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, LANES};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -24,13 +24,13 @@ fn load(name: &str) -> Config {
     .unwrap()
 }
 
-fn jobs(cfg: &Config, seeds: &[u64], plant: impl Fn(u64) -> Plant) -> Vec<(Config, Plant)> {
+fn jobs(cfg: &Config, seeds: &[u64]) -> Vec<Config> {
     seeds
         .iter()
         .map(|&s| {
             let mut c = cfg.clone();
             c.run.seed = s;
-            (c, plant(s))
+            c
         })
         .collect()
 }
@@ -56,9 +56,9 @@ fn assert_same(batch: &[EpisodeResult], alone: &[EpisodeResult]) {
     );
 }
 
-fn check(jobs: &[(Config, Plant)]) {
+fn check(jobs: &[Config]) {
     assert!(lanes_can_share(jobs), "these jobs must run in lanes");
-    let alone: Vec<EpisodeResult> = jobs.iter().map(|(c, p)| run_episode(c, p)).collect();
+    let alone: Vec<EpisodeResult> = jobs.iter().map(run_episode).collect();
     assert_same(&run_batch(jobs), &alone);
 }
 
@@ -66,9 +66,9 @@ fn check(jobs: &[(Config, Plant)]) {
 fn a_few_pairs_in_lanes_are_each_pair_alone() {
     let mut cfg = load("pair.toml");
     cfg.run.duration_s = Some(30.0);
-    check(&jobs(&cfg, &[1, 2, 3, 4], |_| Plant::default()));
+    check(&jobs(&cfg, &[1, 2, 3, 4]));
     // Fewer jobs than lanes.
-    check(&jobs(&cfg, &[7, 8], |_| Plant::default()));
+    check(&jobs(&cfg, &[7, 8]));
 }
 
 #[test]
@@ -77,12 +77,12 @@ fn a_full_batch_is_each_pair_alone() {
     cfg.run.duration_s = Some(20.0);
     let seeds: Vec<u64> = (100..100 + LANES as u64).collect();
     // Every lane its own episode: every SIMD block carries distinct data.
-    check(&jobs(&cfg, &seeds, |_| Plant::default()));
+    check(&jobs(&cfg, &seeds));
     // And through run_episodes, which cuts a longer list into batches of LANES.
     let seeds: Vec<u64> = (200..200 + 2 * LANES as u64 + 3).collect();
-    let many = jobs(&cfg, &seeds, |_| Plant::default());
+    let many = jobs(&cfg, &seeds);
     assert!(lanes_can_share(&many[..LANES]));
-    let alone: Vec<EpisodeResult> = many.iter().map(|(c, p)| run_episode(c, p)).collect();
+    let alone: Vec<EpisodeResult> = many.iter().map(run_episode).collect();
     assert_same(&run_episodes(&many), &alone);
 }
 
@@ -172,30 +172,46 @@ fn a_chain_of_eight_in_lanes() {
     .unwrap();
     cfg.topology = chain.topology;
     cfg.run.duration_s = Some(20.0);
-    check(&jobs(&cfg, &[11, 12, 13, 14], |_| Plant::default()));
+    check(&jobs(&cfg, &[11, 12, 13, 14]));
 }
 
 #[test]
-fn perturbed_plants_and_noisy_gps_in_lanes() {
-    let mut cfg = load("pair.toml");
+fn the_perturbed_world_in_lanes() {
+    let mut cfg = load("convoy.toml");
+    cfg.simulator.world = WorldSpread::PERTURBED;
     cfg.run.duration_s = Some(30.0);
-    // Dead times of 0.1 to 0.2 s: the lanes' commands take effect at different steps.
-    let jobs = jobs(&cfg, &[21, 22, 23, 24], convoy::tune::perturb::plant);
-    let dead: Vec<f64> = jobs
-        .iter()
-        .map(|(_, p)| p.params.unwrap().dead_time_s)
-        .collect();
-    assert!(dead.windows(2).any(|w| w[0] != w[1]), "{dead:?}");
-    check(&jobs);
+    let seeds = [21, 22, 23, 24];
+    // Dead times of 0.1 to 0.2 s, per rover and per lane: commands take effect at
+    // different steps in every lane and down the chain.
+    let dead = |seed: u64, rover: usize| {
+        rover_plant(&RoverParams::UNITY, &cfg.simulator.world, seed, rover).dead_time_s
+    };
+    let lanes: Vec<f64> = seeds.iter().map(|&s| dead(s, 1)).collect();
+    assert!(lanes.windows(2).all(|w| w[0] != w[1]), "{lanes:?}");
+    let chain: Vec<f64> = (1..cfg.topology.rovers.len()).map(|r| dead(21, r)).collect();
+    assert!(chain.windows(2).all(|w| w[0] != w[1]), "{chain:?}");
+    check(&jobs(&cfg, &seeds));
+    // Each sensor alone: the Leader's GPS refreshes at different steps in each lane.
+    for keys in ["leader_gps_jitter_s = 0.04", "compass_noise_sd_deg = 0.5"] {
+        let mut c = load("pair.toml");
+        c.simulator.world = config::parse(&format!("[simulator]\n{keys}\n"), "t")
+            .unwrap()
+            .simulator
+            .world;
+        c.run.duration_s = Some(30.0);
+        check(&jobs(&c, &[41, 42, 43, 44, 45]));
+    }
 }
 
 #[test]
 fn a_scripted_leader_in_lanes() {
     let mut cfg = load("pair.toml");
     let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/pair.toml");
-    cfg.scenario = Some(config::load_scenario("zigzag", Some(&base)).unwrap());
-    cfg.run.duration_s = Some(30.0);
-    check(&jobs(&cfg, &[31, 32, 33, 34], |_| Plant::default()));
+    for name in ["zigzag", "sinusoid", "emergency-stop"] {
+        cfg.scenario = Some(config::load_scenario(name, Some(&base)).unwrap());
+        cfg.run.duration_s = Some(40.0);
+        check(&jobs(&cfg, &[31, 32, 33, 34]));
+    }
 }
 
 #[test]
@@ -206,10 +222,10 @@ fn jobs_that_cannot_share_lanes_run_alone() {
     pair.run.duration_s = Some(10.0);
     // The first batch mixes the laws and runs one by one; the second is all predictive and
     // shares lanes: both come back in the jobs' order, each with its own result.
-    let mut mixed = jobs(&seed_law, &[1, 2], |_| Plant::default());
+    let mut mixed = jobs(&seed_law, &[1, 2]);
     let seeds: Vec<u64> = (3..3 + LANES as u64 + 4).collect();
-    mixed.extend(jobs(&pair, &seeds, |_| Plant::default()));
-    let alone: Vec<EpisodeResult> = mixed.iter().map(|(c, p)| run_episode(c, p)).collect();
+    mixed.extend(jobs(&pair, &seeds));
+    let alone: Vec<EpisodeResult> = mixed.iter().map(run_episode).collect();
     assert!(!lanes_can_share(&mixed[..2]), "the seed law has no lanes");
     assert!(
         !lanes_can_share(&mixed[1..3]),

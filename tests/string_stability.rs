@@ -4,7 +4,6 @@
 use convoy::config::{self, Config};
 use convoy::control::LawConfig;
 use convoy::tune::eval::{evaluate, summarize};
-use convoy::tune::Plant;
 
 fn chain_of_8(headway_s: Option<f64>) -> Config {
     let text = std::fs::read_to_string("config/convoy.toml")
@@ -19,8 +18,8 @@ fn chain_of_8(headway_s: Option<f64>) -> Config {
 
 /// Spacing-error RMS per follower (mean over the episodes), head first.
 fn rms_down_the_chain(cfg: &Config, seeds: (u64, u64)) -> (Vec<f64>, Vec<f64>) {
-    let results = evaluate(cfg, seeds, &|_| Plant::default());
-    let e = summarize(cfg, seeds, &results, false);
+    let results = evaluate(cfg, seeds, 0.0);
+    let e = summarize(cfg, seeds, &results, 0.0);
     assert_eq!(e.followers.len(), 8);
     (
         e.followers.iter().map(|f| f.spacing_rms.mean).collect(),

@@ -143,9 +143,14 @@ pub struct EvalArgs {
     /// Replace the topology with a chain of N followers.
     #[arg(long, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
     pub followers: Option<usize>,
-    /// Perturb the plant per episode and add GPS noise (the robustness check).
+    /// Run in the `perturbed` world: every follower on a plant of its own, noisy GPS and
+    /// compasses, a jittered Leader GPS (`[simulator] world = "perturbed"`; the robustness
+    /// check).
     #[arg(long)]
     pub perturb: bool,
+    /// Draw each episode's Leader drive within +-F of the config's `[leader]` (0 <= F < 1).
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    pub leader_spread: Option<f64>,
     /// Seconds per episode (default: the config's duration, or 60).
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
@@ -181,7 +186,7 @@ pub struct TuneArgs {
     /// Replace the topology with a chain of N followers.
     #[arg(long, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
     pub followers: Option<usize>,
-    /// Also tune on a perturbed plant with noisy GPS (one episode per seed).
+    /// Also tune on a pair in the `perturbed` world (one episode per seed).
     #[arg(long)]
     pub perturb: bool,
     /// Write the best gains as a config snippet that `convoy run` accepts.

@@ -16,9 +16,10 @@ const MAX_BUDGET: usize = 1_000_000;
 
 /// `convoy eval`, validated.
 pub struct EvalJob {
+    /// In the world the episodes run in (`--perturb` applied).
     cfg: Config,
     seeds: (u64, u64),
-    perturb: bool,
+    leader_spread: f64,
     json: bool,
 }
 
@@ -35,25 +36,27 @@ impl EvalJob {
             let d = validate::positive("--duration", d, config::MAX_DURATION_S, " s")?;
             cfg.run.duration_s = Some(d);
         }
+        if a.perturb {
+            cfg = tune::perturb::perturbed(&cfg);
+        }
+        let leader_spread = a.leader_spread.unwrap_or(0.0);
+        // Written as containment so that NaN fails.
+        if !(0.0..1.0).contains(&leader_spread) {
+            return Err(bad(format!(
+                "--leader-spread {leader_spread}: must be at least 0 and less than 1 (a fraction of each fitted [leader] value)"
+            )));
+        }
         Ok(Self {
             cfg,
             seeds: a.seeds,
-            perturb: a.perturb,
+            leader_spread,
             json: a.json,
         })
     }
 
     pub fn run(self) -> Result<(), Failure> {
-        let perturb = self.perturb;
-        let plant = |seed: u64| {
-            if perturb {
-                tune::perturb::plant(seed)
-            } else {
-                tune::Plant::default()
-            }
-        };
-        let results = tune::eval::evaluate(&self.cfg, self.seeds, &plant);
-        let e = tune::eval::summarize(&self.cfg, self.seeds, &results, perturb);
+        let results = tune::eval::evaluate(&self.cfg, self.seeds, self.leader_spread);
+        let e = tune::eval::summarize(&self.cfg, self.seeds, &results, self.leader_spread);
         print_out(self.json, &e, || tune::eval::table(&e))
     }
 }

@@ -511,11 +511,84 @@ mod tests {
         );
         assert_eq!(
             s.segments,
-            vec![Segment {
-                speed: 2.0,
-                turn_rate_dps: -3.0,
-                duration_s: 5.0
-            }]
+            vec![Segment::steady(2.0, -3.0, 5.0)]
+        );
+    }
+
+    #[test]
+    fn named_speeds_rates_and_swings() {
+        let c = parse(
+            "[[scenario.segment]]\nspeed = \"median\"\nswing_hz = 0.1\nduration_s = 5\n[[scenario.segment]]\nspeed = 0\naccel = \"brake\"\nduration_s = 5\n[[scenario.segment]]\nspeed = \"max\"\naccel = 0.5\nduration_s = 5\n",
+            "t",
+        )
+        .unwrap();
+        let s = c.scenario.unwrap().segments;
+        assert_eq!((s[0].speed, s[0].swing_hz), (SpeedTarget::Median, Some(0.1)));
+        assert_eq!((s[1].speed, s[1].accel), (SpeedTarget::Units(0.0), SpeedRate::RoverBrake));
+        assert_eq!((s[2].speed, s[2].accel), (SpeedTarget::Max, SpeedRate::Units(0.5)));
+        assert_eq!(
+            err("[[scenario.segment]]\nspeed = \"fast\"\nduration_s = 3\n"),
+            "test.toml: scenario.segment[0].speed = \"fast\": must be a number of units/s or \"min\", \"median\" or \"max\" (the Leader's)"
+        );
+        assert_eq!(
+            err("[[scenario.segment]]\nspeed = 1\naccel = \"hard\"\nduration_s = 3\n"),
+            "test.toml: scenario.segment[0].accel = \"hard\": must be a number of units/s^2 or \"brake\""
+        );
+        assert_eq!(
+            err("[[scenario.segment]]\nspeed = 1\nswing_hz = 0\nduration_s = 3\n"),
+            "test.toml: scenario.segment[0].swing_hz = 0: must be a finite number greater than 0"
+        );
+    }
+
+    #[test]
+    fn world_presets_and_overrides() {
+        assert_eq!(default_config().simulator.world, WorldSpread::CALIBRATED);
+        let p = parse("[simulator]\nworld = \"perturbed\"\n", "t").unwrap();
+        assert_eq!(p.simulator.world, WorldSpread::PERTURBED);
+        let o = parse(
+            "[simulator]\nworld = \"perturbed\"\ngps_noise_sd = 0\ndead_time_s = [0.2, 0.3]\n",
+            "t",
+        )
+        .unwrap();
+        assert_eq!(
+            o.simulator.world,
+            WorldSpread {
+                gps_noise_sd: 0.0,
+                dead_time_s: Some((0.2, 0.3)),
+                ..WorldSpread::PERTURBED
+            }
+        );
+        let one = parse("[simulator]\ncompass_noise_sd_deg = 1\n", "t").unwrap();
+        assert_eq!(
+            one.simulator.world,
+            WorldSpread {
+                compass_noise_sd_deg: 1.0,
+                ..WorldSpread::CALIBRATED
+            }
+        );
+        assert_eq!(
+            err("[simulator]\nworld = \"harsh\"\n"),
+            "test.toml: simulator.world = \"harsh\": must be \"calibrated\" or \"perturbed\""
+        );
+        assert_eq!(
+            err("[simulator]\nlag_spread = 1\n"),
+            "test.toml: simulator.lag_spread = 1: must be at least 0 and less than 1 (a fraction of the calibrated value)"
+        );
+        assert_eq!(
+            err("[simulator]\nyaw_gain_spread = nan\n"),
+            "test.toml: simulator.yaw_gain_spread = NaN: must be at least 0 and less than 1 (a fraction of the calibrated value)"
+        );
+        assert_eq!(
+            err("[simulator]\ndead_time_s = [0.3, 0.2]\n"),
+            "test.toml: simulator.dead_time_s = [0.3, 0.2]: must be [low, high] with 0 <= low <= high <= 2 (s)"
+        );
+        assert_eq!(
+            err("[simulator]\ngps_noise_sd = -0.1\n"),
+            "test.toml: simulator.gps_noise_sd = -0.1: must be a finite number, 0 or more"
+        );
+        assert_eq!(
+            err("[simulator]\nleader_gps_jitter_s = 0.125\n"),
+            "test.toml: simulator.leader_gps_jitter_s = 0.125: must be less than half the Leader's GPS period (0.125 s at leader.gps_hz = 4)"
         );
     }
 
@@ -559,6 +632,8 @@ mod tests {
             "brake-and-go",
             "zigzag",
             "slalom-slow",
+            "sinusoid",
+            "emergency-stop",
         ] {
             let s = load_scenario(name, Some(Path::new("config/convoy.toml"))).unwrap();
             assert_eq!(s.name, name);

@@ -3,8 +3,8 @@ use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::time::Duration;
 
-use super::check::{finite, non_negative, positive};
-use super::raw::RawConfig;
+use super::check::{at_most, finite, non_negative, positive};
+use super::raw::{NumberOrName, RawConfig};
 use super::topology::Topology;
 use super::Invalid;
 use super::{section, topology};
@@ -40,6 +40,81 @@ pub struct SimulatorConfig {
     pub min_message_gap: Duration,
     /// The world advances only when the daemon says `World,step(n)` (our simulator only).
     pub lockstep: bool,
+    /// How far our simulator departs from the calibrated world (all off by default).
+    pub world: WorldSpread,
+}
+
+/// How far the simulated world departs from the calibrated one: every follower's own plant,
+/// drawn around the calibrated rover model (seeded from `run.seed` and the rover), and the
+/// sensors' noise. All zero, the default, is the calibrated world exactly.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct WorldSpread {
+    /// Speed lags (`tau_up_s`, `tau_down_s`) each scaled by 1 + U(-f, f).
+    pub lag_spread: f64,
+    /// `top_speed` scaled by 1 + U(-f, f).
+    pub top_speed_spread: f64,
+    /// `yaw_gain_dps` scaled by 1 + U(-f, f).
+    pub yaw_gain_spread: f64,
+    /// `power_deadband` scaled by 1 + U(-f, f).
+    pub deadband_spread: f64,
+    /// `dead_time_s` drawn from U(low, high), s; `None` keeps the calibrated one.
+    pub dead_time_s: Option<(f64, f64)>,
+    /// Standard deviation of Gaussian noise on every GPS fix, units.
+    pub gps_noise_sd: f64,
+    /// Standard deviation of Gaussian noise on the followers' compasses, degrees.
+    pub compass_noise_sd_deg: f64,
+    /// Each refresh of the Leader's GPS comes U(-j, j) s off its `gps_hz` schedule.
+    pub leader_gps_jitter_s: f64,
+}
+
+impl WorldSpread {
+    /// `world = "calibrated"`: the rover model as fitted, exact sensors.
+    pub const CALIBRATED: WorldSpread = WorldSpread {
+        lag_spread: 0.0,
+        top_speed_spread: 0.0,
+        yaw_gain_spread: 0.0,
+        deadband_spread: 0.0,
+        dead_time_s: None,
+        gps_noise_sd: 0.0,
+        compass_noise_sd_deg: 0.0,
+        leader_gps_jitter_s: 0.0,
+    };
+
+    /// `world = "perturbed"` (and `eval --perturb`): speed lags +-20 %, top speed +-5 %,
+    /// yaw gain +-15 %, dead band +-25 %, dead time 0.1-0.2 s, GPS noise 0.1 units, compass
+    /// noise 0.5 degrees, the Leader's GPS refreshes up to 0.04 s (two physics steps) off
+    /// its schedule. The first five are `--perturb`'s ranges of old; the dead band, compass
+    /// and jitter sizes are not fitted to anything, only chosen to be felt and not to
+    /// dominate (a dead band of 5.9-9.9 of 100; the jitter is a sixth of the 0.25 s period).
+    pub const PERTURBED: WorldSpread = WorldSpread {
+        lag_spread: 0.2,
+        top_speed_spread: 0.05,
+        yaw_gain_spread: 0.15,
+        deadband_spread: 0.25,
+        dead_time_s: Some((0.1, 0.2)),
+        gps_noise_sd: 0.1,
+        compass_noise_sd_deg: 0.5,
+        leader_gps_jitter_s: 0.04,
+    };
+
+    /// True when every follower runs on the calibrated plant.
+    pub fn plants_are_calibrated(&self) -> bool {
+        self.lag_spread == 0.0
+            && self.top_speed_spread == 0.0
+            && self.yaw_gain_spread == 0.0
+            && self.deadband_spread == 0.0
+            && self.dead_time_s.is_none()
+    }
+
+    /// True when the sensors read the true state (the Leader's GPS at its exact rate).
+    pub fn sensors_are_exact(&self) -> bool {
+        self.gps_noise_sd == 0.0 && self.compass_noise_sd_deg == 0.0 && self.leader_gps_jitter_s == 0.0
+    }
+
+    /// True for the calibrated world.
+    pub fn is_calibrated(&self) -> bool {
+        self.plants_are_calibrated() && self.sensors_are_exact()
+    }
 }
 
 /// Parameters of the simulated Leader's random drive.
@@ -116,11 +191,64 @@ pub struct RunConfig {
 /// One piece of a scripted Leader's drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {
-    /// Speed target, units/s; the Leader gets there as fast as `[leader] max_accel` allows.
-    pub speed: f64,
+    /// Speed target; the Leader gets there at `accel`.
+    pub speed: SpeedTarget,
     /// Turn rate, degrees/s, clockwise positive; clamped to `[leader] max_turn_rate_dps`.
     pub turn_rate_dps: f64,
     pub duration_s: f64,
+    /// How fast the Leader changes speed in this segment, either way.
+    pub accel: SpeedRate,
+    /// The speed target swings as `speed + A sin(2 pi f t)` at this frequency f (t from the
+    /// scenario's start), A = `accel` / (2 pi f): as hard as the Leader can follow. The
+    /// target is then clamped to the Leader's speed range.
+    pub swing_hz: Option<f64>,
+}
+
+impl Segment {
+    /// A segment of constant speed target, reached at `[leader] max_accel`.
+    pub fn steady(speed: f64, turn_rate_dps: f64, duration_s: f64) -> Segment {
+        Segment {
+            speed: SpeedTarget::Units(speed),
+            turn_rate_dps,
+            duration_s,
+            accel: SpeedRate::LeaderMax,
+            swing_hz: None,
+        }
+    }
+}
+
+/// A segment's speed target: units/s, or one of the Leader's own speeds (`"min"`,
+/// `"median"`, `"max"`), so a scenario keeps its meaning when `[leader]` changes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedTarget {
+    Units(f64),
+    /// `[leader] min_speed`.
+    Min,
+    /// The middle of `[leader] min_speed` and `max_speed`.
+    Median,
+    /// `[leader] max_speed`.
+    Max,
+}
+
+impl SpeedTarget {
+    pub fn resolve(&self, leader: &LeaderConfig) -> f64 {
+        match self {
+            SpeedTarget::Units(v) => *v,
+            SpeedTarget::Min => leader.min_speed,
+            SpeedTarget::Median => 0.5 * (leader.min_speed + leader.max_speed),
+            SpeedTarget::Max => leader.max_speed,
+        }
+    }
+}
+
+/// How fast a scripted Leader changes speed, units/s^2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedRate {
+    /// `[leader] max_accel` (the default).
+    LeaderMax,
+    /// `"brake"`: as hard as a rover brakes (the rover model's `brake_decel`, `break(100)`).
+    RoverBrake,
+    Units(f64),
 }
 
 /// A scripted Leader: `None` in `Config::scenario` means the random drive.
@@ -150,9 +278,30 @@ impl Scenario {
         let mut segments = Vec::with_capacity(segments_raw.len());
         for (i, s) in segments_raw.into_iter().enumerate() {
             let key = |k: &str| format!("scenario.segment[{i}].{k}");
-            let speed = s.speed.ok_or_else(|| {
-                Invalid::new(key("speed"), "(missing)", "every segment needs a speed")
-            })?;
+            let speed = match s.speed {
+                None => {
+                    return Err(Invalid::new(
+                        key("speed"),
+                        "(missing)",
+                        "every segment needs a speed",
+                    ))
+                }
+                Some(NumberOrName::Number(v)) => {
+                    SpeedTarget::Units(non_negative(&key("speed"), Some(v), 0.0)?)
+                }
+                Some(NumberOrName::Name(n)) => match n.as_str() {
+                    "min" => SpeedTarget::Min,
+                    "median" => SpeedTarget::Median,
+                    "max" => SpeedTarget::Max,
+                    _ => {
+                        return Err(Invalid::new(
+                            key("speed"),
+                            format!("{n:?}"),
+                            "must be a number of units/s or \"min\", \"median\" or \"max\" (the Leader's)",
+                        ))
+                    }
+                },
+            };
             let duration = s.duration_s.ok_or_else(|| {
                 Invalid::new(
                     key("duration_s"),
@@ -160,10 +309,40 @@ impl Scenario {
                     "every segment needs a duration_s",
                 )
             })?;
+            let accel = match s.accel {
+                None => SpeedRate::LeaderMax,
+                Some(NumberOrName::Number(v)) => SpeedRate::Units(at_most(
+                    &key("accel"),
+                    positive(&key("accel"), Some(v), 1.0)?,
+                    100.0,
+                    " (units/s^2)",
+                )?),
+                Some(NumberOrName::Name(n)) if n == "brake" => SpeedRate::RoverBrake,
+                Some(NumberOrName::Name(n)) => {
+                    return Err(Invalid::new(
+                        key("accel"),
+                        format!("{n:?}"),
+                        "must be a number of units/s^2 or \"brake\"",
+                    ))
+                }
+            };
+            let swing_hz = s
+                .swing_hz
+                .map(|f| {
+                    at_most(
+                        &key("swing_hz"),
+                        positive(&key("swing_hz"), Some(f), 1.0)?,
+                        10.0,
+                        " (Hz)",
+                    )
+                })
+                .transpose()?;
             segments.push(Segment {
-                speed: non_negative(&key("speed"), Some(speed), 0.0)?,
+                speed,
                 turn_rate_dps: finite(&key("turn_rate_dps"), s.turn_rate_dps, 0.0)?,
                 duration_s: positive(&key("duration_s"), Some(duration), 1.0)?,
+                accel,
+                swing_hz,
             });
         }
         let jitter = raw.jitter.unwrap_or(0.05);
@@ -215,6 +394,19 @@ impl Config {
         let control = section::control(raw.control, simulator.lockstep)?;
         let daemon = section::daemon(raw.daemon, control.period_s * 1000.0)?;
         let run = section::run(raw.run)?;
+        // Refreshes must stay in order: each within half a period of its slot.
+        let half_period = 0.5 / leader.gps_hz;
+        let jitter = simulator.world.leader_gps_jitter_s;
+        if jitter >= half_period {
+            return Err(Invalid::new(
+                "simulator.leader_gps_jitter_s",
+                jitter,
+                format!(
+                    "must be less than half the Leader's GPS period ({half_period} s at leader.gps_hz = {})",
+                    leader.gps_hz
+                ),
+            ));
+        }
         let topology = topology::topology(
             raw.convoy,
             raw.rover,

@@ -30,9 +30,19 @@ pub struct RawScenario {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSegment {
-    pub speed: Option<f64>,
+    pub speed: Option<NumberOrName>,
     pub turn_rate_dps: Option<f64>,
     pub duration_s: Option<f64>,
+    pub accel: Option<NumberOrName>,
+    pub swing_hz: Option<f64>,
+}
+
+/// A value given as a number or as a name (`speed = "max"`); `model.rs` says which names.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+pub enum NumberOrName {
+    Number(f64),
+    Name(String),
 }
 
 /// A scenario file: only a `[scenario]` section.
@@ -52,6 +62,16 @@ pub struct RawSimulator {
     pub time_scale: Option<f64>,
     pub min_message_gap_ms: Option<f64>,
     pub lockstep: Option<bool>,
+    /// `"calibrated"` or `"perturbed"`: a preset of the keys below, which override it.
+    pub world: Option<String>,
+    pub lag_spread: Option<f64>,
+    pub top_speed_spread: Option<f64>,
+    pub yaw_gain_spread: Option<f64>,
+    pub deadband_spread: Option<f64>,
+    pub dead_time_s: Option<Vec<f64>>,
+    pub gps_noise_sd: Option<f64>,
+    pub compass_noise_sd_deg: Option<f64>,
+    pub leader_gps_jitter_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -9,6 +9,7 @@ use super::check::{
 };
 use super::model::{
     ControlConfig, DaemonConfig, LeaderConfig, RunConfig, SimMode, SimulatorConfig, Threading,
+    WorldSpread,
     DEFAULT_BASE_PORT, MAX_DURATION_S, MIN_PERIOD_MS,
 };
 use super::raw::{
@@ -22,6 +23,7 @@ use crate::control::{LawConfig, PredictiveGains, SeedGains};
 /// `[simulator]`, and the first port of the default layout.
 pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u16), Invalid> {
     let s = raw.unwrap_or_default();
+    let world = world(&s)?;
     let mode = match s.mode.as_deref() {
         None | Some("embedded") => SimMode::Embedded,
         Some("external") => SimMode::External,
@@ -60,8 +62,94 @@ pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u
             )? / 1000.0,
         ),
         lockstep: s.lockstep.unwrap_or(false),
+        world,
     };
     Ok((simulator, base_port))
+}
+
+/// `simulator.world` and the keys that override its preset. A spread is a fraction below
+/// 1, so every constant it scales stays positive.
+fn world(s: &RawSimulator) -> Result<WorldSpread, Invalid> {
+    let preset = match s.world.as_deref() {
+        None | Some("calibrated") => WorldSpread::CALIBRATED,
+        Some("perturbed") => WorldSpread::PERTURBED,
+        Some(other) => {
+            return Err(Invalid::new(
+                "simulator.world",
+                format!("{other:?}"),
+                "must be \"calibrated\" or \"perturbed\"",
+            ))
+        }
+    };
+    let spread = |key: &str, v: Option<f64>, default: f64| -> Result<f64, Invalid> {
+        let v = v.unwrap_or(default);
+        if (0.0..1.0).contains(&v) {
+            Ok(v)
+        } else {
+            Err(Invalid::new(
+                key,
+                v,
+                "must be at least 0 and less than 1 (a fraction of the calibrated value)",
+            ))
+        }
+    };
+    let dead_time_s = match &s.dead_time_s {
+        None => preset.dead_time_s,
+        Some(range) => {
+            let shown = format!("{range:?}");
+            match range.as_slice() {
+                [lo, hi] if (0.0..=*hi).contains(lo) && *hi <= 2.0 => Some((*lo, *hi)),
+                _ => {
+                    return Err(Invalid::new(
+                        "simulator.dead_time_s",
+                        shown,
+                        "must be [low, high] with 0 <= low <= high <= 2 (s)",
+                    ))
+                }
+            }
+        }
+    };
+    Ok(WorldSpread {
+        lag_spread: spread("simulator.lag_spread", s.lag_spread, preset.lag_spread)?,
+        top_speed_spread: spread(
+            "simulator.top_speed_spread",
+            s.top_speed_spread,
+            preset.top_speed_spread,
+        )?,
+        yaw_gain_spread: spread(
+            "simulator.yaw_gain_spread",
+            s.yaw_gain_spread,
+            preset.yaw_gain_spread,
+        )?,
+        deadband_spread: spread(
+            "simulator.deadband_spread",
+            s.deadband_spread,
+            preset.deadband_spread,
+        )?,
+        dead_time_s,
+        gps_noise_sd: at_most(
+            "simulator.gps_noise_sd",
+            non_negative("simulator.gps_noise_sd", s.gps_noise_sd, preset.gps_noise_sd)?,
+            10.0,
+            " (units)",
+        )?,
+        compass_noise_sd_deg: at_most(
+            "simulator.compass_noise_sd_deg",
+            non_negative(
+                "simulator.compass_noise_sd_deg",
+                s.compass_noise_sd_deg,
+                preset.compass_noise_sd_deg,
+            )?,
+            90.0,
+            " (degrees)",
+        )?,
+        // At most half the GPS period: Config::from_raw checks it against [leader] gps_hz.
+        leader_gps_jitter_s: non_negative(
+            "simulator.leader_gps_jitter_s",
+            s.leader_gps_jitter_s,
+            preset.leader_gps_jitter_s,
+        )?,
+    })
 }
 
 /// `[leader]`: the random drive's ranges, each low end at most its high end.

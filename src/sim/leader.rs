@@ -1,5 +1,5 @@
 //! The Leader's seeded random drive: speeds up, slows down, turns left, right or goes straight.
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Geometric};
 
@@ -263,6 +263,46 @@ impl<R: Real> LeaderDrive<R> {
     }
 }
 
+/// Keeps the drive-spread generator apart from the drive's own (seeded from the same seed).
+const SPREAD_SALT: u64 = 0x3c6e_f372_fe94_f82b;
+
+/// The Leader's drive of one episode: the fitted parameters of `cfg` (speeds,
+/// accelerations, turn rates, straight share, segment lengths, trend flips; not `gps_hz`
+/// or `ramp_accel`, which describe the simulator) each scaled by 1 + U(-f, f), seeded by
+/// `seed`. Each range is kept in order (its ends swap if they cross) and the straight
+/// share within 0..1. `f` is checked by the caller to be in 0..1; 0 gives `cfg`.
+pub fn spread_drive(cfg: &LeaderConfig, f: f64, seed: u64) -> LeaderConfig {
+    if f == 0.0 {
+        return cfg.clone();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ SPREAD_SALT);
+    let mut scaled = |x: f64| -> f64 {
+        let u: f64 = rng.gen();
+        x * (1.0 + f * (2.0 * u - 1.0))
+    };
+    let ordered = |a: f64, b: f64| if a <= b { (a, b) } else { (b, a) };
+    let (min_speed, max_speed) = ordered(scaled(cfg.min_speed), scaled(cfg.max_speed));
+    let (min_accel, max_accel) = ordered(scaled(cfg.min_accel), scaled(cfg.max_accel));
+    let (min_turn_rate_dps, max_turn_rate_dps) =
+        ordered(scaled(cfg.min_turn_rate_dps), scaled(cfg.max_turn_rate_dps));
+    let straight_share = scaled(cfg.straight_share).clamp(0.0, 1.0);
+    let (segment_min_s, segment_max_s) =
+        ordered(scaled(cfg.segment_min_s), scaled(cfg.segment_max_s));
+    LeaderConfig {
+        min_speed,
+        max_speed,
+        min_accel,
+        max_accel,
+        min_turn_rate_dps,
+        max_turn_rate_dps,
+        straight_share,
+        segment_min_s,
+        segment_max_s,
+        trend_flips_per_min: scaled(cfg.trend_flips_per_min),
+        ..cfg.clone()
+    }
+}
+
 /// `v` with lane `i` set to `x`.
 fn set_lane<R: Real>(v: R, i: usize, x: f64) -> R {
     R::from_fn(|k| if k == i { x } else { v.lane(k) })
@@ -310,6 +350,36 @@ mod tests {
                 "{rate}: {}",
                 d.flip_in
             );
+        }
+    }
+
+    #[test]
+    fn a_spread_drive_stays_within_its_spread_and_in_order() {
+        let c = LeaderConfig::default();
+        assert_eq!(spread_drive(&c, 0.0, 3), c);
+        let mut moved = 0;
+        for seed in 0..500 {
+            let s = spread_drive(&c, 0.6, seed);
+            assert_eq!(s, spread_drive(&c, 0.6, seed));
+            assert!(s.min_speed <= s.max_speed && s.min_accel <= s.max_accel);
+            assert!(s.min_turn_rate_dps <= s.max_turn_rate_dps);
+            assert!(s.segment_min_s <= s.segment_max_s);
+            assert!((0.0..=1.0).contains(&s.straight_share));
+            // Each end within +-60 % of a fitted end (the ends may have swapped).
+            let near = |x: f64, a: f64, b: f64| {
+                [a, b].iter().any(|e| (x / e - 1.0).abs() <= 0.6 + 1e-12)
+            };
+            assert!(near(s.min_speed, c.min_speed, c.max_speed));
+            assert!(near(s.max_speed, c.min_speed, c.max_speed));
+            assert!((s.trend_flips_per_min / c.trend_flips_per_min - 1.0).abs() <= 0.6 + 1e-12);
+            assert_eq!((s.gps_hz, s.ramp_accel), (c.gps_hz, c.ramp_accel));
+            moved += usize::from(s.max_speed > c.max_speed * 1.3);
+        }
+        assert!(moved > 10, "{moved}");
+        // And the drive runs on it.
+        let mut d = LeaderDrive::new(spread_drive(&c, 0.6, 9), ChaCha8Rng::seed_from_u64(9));
+        for _ in 0..3000 {
+            assert!(d.step(0.02).speed.is_finite());
         }
     }
 

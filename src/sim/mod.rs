@@ -1,5 +1,6 @@
 //! The headless simulator: world model, rover dynamics, Leader behaviour, and its TCP server.
 pub mod leader;
+pub mod plants;
 pub mod rover;
 pub mod script;
 pub mod server;

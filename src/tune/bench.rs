@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::episode::{run_batch, Plant, LANES};
+use super::episode::{run_batch, LANES};
 use crate::config::Config;
 
 #[derive(Debug, Clone, Serialize)]
@@ -32,12 +32,12 @@ pub fn bench_episodes(cfg: &Config, min_wall: Duration) -> Vec<EpisodeBench> {
     let mut cfg = cfg.clone();
     cfg.run.duration_s = Some(60.0);
     let followers = cfg.topology.rovers.len() - 1;
-    let jobs = |first: u64| -> Vec<(Config, Plant)> {
+    let jobs = |first: u64| -> Vec<Config> {
         (first..first + LANES as u64)
             .map(|seed| {
                 let mut c = cfg.clone();
                 c.run.seed = seed;
-                (c, Plant::default())
+                c
             })
             .collect()
     };

@@ -35,16 +35,9 @@ pub struct EpisodeResult {
     pub followers: Vec<FollowerResult>,
 }
 
-/// The plant an episode runs on, when it is not the calibrated default.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Plant {
-    pub params: Option<RoverParams>,
-    /// Standard deviation of Gaussian noise on every GPS fix, units.
-    pub gps_noise_sd: f64,
-}
-
-/// Runs one episode of `cfg.run.duration_s` (60 s if the config runs until a signal).
-pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
+/// Runs one episode of `cfg.run.duration_s` (60 s if the config runs until a signal), in
+/// the world its `[simulator]` keys describe (plants and sensor noise included).
+pub fn run_episode(cfg: &Config) -> EpisodeResult {
     let duration = cfg.run.duration_s.unwrap_or(60.0);
     let n = cfg.topology.rovers.len();
     let (board, writers) = Board::new(n);
@@ -65,13 +58,7 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
             )
         })
         .collect();
-    let mut world = match plant.params {
-        Some(p) => World::with_params(cfg, p),
-        None => World::new(cfg),
-    };
-    if plant.gps_noise_sd > 0.0 {
-        world.set_gps_noise(plant.gps_noise_sd, &[cfg.run.seed]);
-    }
+    let mut world = World::new(cfg);
     world.start_leader();
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
     loop {
@@ -136,32 +123,32 @@ pub type BatchLanes = crate::real::Wide<4>;
 
 /// Runs `jobs` on all cores, [`LANES`] at a time where they can share lanes; the results
 /// come in the jobs' order. An episode's result does not depend on the others it ran with.
-pub fn run_episodes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
+pub fn run_episodes(jobs: &[Config]) -> Vec<EpisodeResult> {
     jobs.par_chunks(LANES).flat_map_iter(run_batch).collect()
 }
 
-/// Runs up to [`LANES`] episodes: side by side when they differ only in seed and plant and
-/// run the predictive law, one by one otherwise. Each result is the one [`run_episode`]
-/// gives for the same job (tests/episode_lanes.rs).
-pub fn run_batch(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
+/// Runs up to [`LANES`] episodes: side by side when they differ only in seed and run the
+/// predictive law, one by one otherwise. Each result is the one [`run_episode`] gives for
+/// the same job (tests/episode_lanes.rs).
+pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
     if jobs.len() > 1 && jobs.len() <= LANES && lanes_can_share(jobs) {
         run_lanes(jobs)
     } else {
-        jobs.iter().map(|(c, p)| run_episode(c, p)).collect()
+        jobs.iter().map(run_episode).collect()
     }
 }
 
-/// True when the jobs differ only in their seeds and rover constants, and run a law that
-/// is written over lanes.
-pub fn lanes_can_share(jobs: &[(Config, Plant)]) -> bool {
-    let (first, plant) = &jobs[0];
+/// True when the jobs differ only in their seeds (so in their plants and noise, which the
+/// seed draws), and run a law that is written over lanes.
+pub fn lanes_can_share(jobs: &[Config]) -> bool {
+    let first = &jobs[0];
     if !matches!(first.control.law, LawConfig::Predictive(_)) {
         return false;
     }
     let mut base = first.clone();
-    jobs.iter().all(|(c, p)| {
+    jobs.iter().all(|c| {
         base.run.seed = c.run.seed;
-        *c == base && p.gps_noise_sd == plant.gps_noise_sd
+        *c == base
     })
 }
 
@@ -178,23 +165,14 @@ struct LaneFollower {
 /// estimate and band, on lanes. The board and the watchdog are left out: in an episode
 /// every pose is fresh at every tick, so the watchdog never stops a follower, and what a
 /// Supervisor publishes is read by the one behind within the same tick.
-fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
-    let cfg = &jobs[0].0;
+fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
+    let cfg = &jobs[0];
     let LawConfig::Predictive(gains) = cfg.control.law else {
         unreachable!("lanes_can_share checked the law");
     };
-    let cfgs: Vec<&Config> = jobs.iter().map(|(c, _)| c).collect();
-    let params: Vec<RoverParams> = jobs
-        .iter()
-        .map(|(_, p)| p.params.unwrap_or(RoverParams::UNITY))
-        .collect();
+    let cfgs: Vec<&Config> = jobs.iter().collect();
     let duration = cfg.run.duration_s.unwrap_or(60.0);
-    let mut world = World::<BatchLanes>::lanes(&cfgs, &params);
-    let sd = jobs[0].1.gps_noise_sd;
-    if sd > 0.0 {
-        let seeds: Vec<u64> = cfgs.iter().map(|c| c.run.seed).collect();
-        world.set_gps_noise(sd, &seeds);
-    }
+    let mut world = World::<BatchLanes>::lanes(&cfgs, &[RoverParams::UNITY]);
     world.start_leader();
     let zero = BatchLanes::splat(0.0);
     let optimal = cfg.band.optimal();

@@ -1,8 +1,9 @@
 //! Evaluation over many seeds: episodes on all cores, described per follower.
 use serde::Serialize;
 
-use super::episode::{run_episodes, EpisodeResult, Plant};
-use crate::config::Config;
+use super::episode::{run_episodes, EpisodeResult};
+use crate::config::{Config, WorldSpread};
+use crate::sim::leader::spread_drive;
 use crate::stats::{cell, Describe};
 
 /// Per follower, over all episodes.
@@ -28,22 +29,28 @@ pub struct Evaluation {
     pub episodes: usize,
     pub duration_s: f64,
     pub scenario: Option<String>,
+    /// True when the world is not the calibrated one.
     pub perturbed: bool,
+    /// The world's spreads and noise, when it is not the calibrated one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub world: Option<WorldSpread>,
+    /// `--leader-spread`, when given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub leader_spread: Option<f64>,
     pub followers: Vec<FollowerSummary>,
 }
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
-/// law allows; `plant` gives each seed's plant.
-pub fn evaluate(
-    cfg: &Config,
-    seeds: (u64, u64),
-    plant: &(dyn Fn(u64) -> Plant + Sync),
-) -> Vec<EpisodeResult> {
-    let jobs: Vec<(Config, Plant)> = (seeds.0..=seeds.1)
+/// law allows, in the world `cfg` describes. A `leader_spread` above 0 draws each episode's
+/// Leader drive within +-that fraction of `cfg`'s ([`spread_drive`], seeded by the episode);
+/// such episodes differ in more than their seed and run one by one.
+pub fn evaluate(cfg: &Config, seeds: (u64, u64), leader_spread: f64) -> Vec<EpisodeResult> {
+    let jobs: Vec<Config> = (seeds.0..=seeds.1)
         .map(|seed| {
             let mut c = cfg.clone();
             c.run.seed = seed;
-            (c, plant(seed))
+            c.leader = spread_drive(&cfg.leader, leader_spread, seed);
+            c
         })
         .collect();
     run_episodes(&jobs)
@@ -53,8 +60,9 @@ pub fn summarize(
     cfg: &Config,
     seeds: (u64, u64),
     results: &[EpisodeResult],
-    perturbed: bool,
+    leader_spread: f64,
 ) -> Evaluation {
+    let world = cfg.simulator.world;
     let n = results.first().map_or(0, |r| r.followers.len());
     let followers = (0..n)
         .map(|i| {
@@ -91,7 +99,9 @@ pub fn summarize(
         episodes: results.len(),
         duration_s: cfg.run.duration_s.unwrap_or(60.0),
         scenario: cfg.scenario.as_ref().map(|s| s.name.clone()),
-        perturbed,
+        perturbed: !world.is_calibrated(),
+        world: (!world.is_calibrated()).then_some(world),
+        leader_spread: (leader_spread > 0.0).then_some(leader_spread),
         followers,
     }
 }
@@ -99,7 +109,7 @@ pub fn summarize(
 /// The table of the original report's Figures 3 and 4, per follower.
 pub fn table(e: &Evaluation) -> String {
     let mut s = format!(
-        "{} episodes of {} s, seeds {}..{}{}{}\n",
+        "{} episodes of {} s, seeds {}..{}{}{}{}\n",
         e.episodes,
         e.duration_s,
         e.seeds.0,
@@ -108,7 +118,14 @@ pub fn table(e: &Evaluation) -> String {
             .as_ref()
             .map(|n| format!(", scenario {n}"))
             .unwrap_or_default(),
-        if e.perturbed { ", perturbed plant" } else { "" }
+        if e.perturbed {
+            ", perturbed world (per-rover plants, sensor noise)"
+        } else {
+            ""
+        },
+        e.leader_spread
+            .map(|f| format!(", Leader drive spread +-{:.0} %", 100.0 * f))
+            .unwrap_or_default()
     );
     s.push_str(&format!(
         "{:<11} {:<12} {:>6} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}\n",

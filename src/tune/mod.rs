@@ -7,7 +7,6 @@ pub mod report;
 pub mod search;
 
 pub use episode::{
-    lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, FollowerResult, Plant,
-    LANES,
+    lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, FollowerResult, LANES,
 };
 pub use report::TuneReport;

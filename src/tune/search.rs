@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::episode::{run_episodes, EpisodeResult, Plant};
+use super::episode::{run_episodes, EpisodeResult};
 use crate::config::{Config, Scenario};
 use crate::control::{LawConfig, PredictiveGains, SeedGains};
 
@@ -134,8 +134,8 @@ pub struct Workload {
     pub seeds: (u64, u64),
     /// `None` is the random Leader; each scenario adds one episode per seed.
     pub drives: Vec<Option<Scenario>>,
-    /// Adds, per seed, a random-Leader episode of the Leader and its first follower on a
-    /// perturbed plant with noisy GPS (the robustness check is made on a pair).
+    /// Adds, per seed, a random-Leader episode of the Leader and its first follower in the
+    /// `perturbed` world (the robustness check is made on a pair).
     pub perturb: bool,
 }
 
@@ -273,7 +273,7 @@ pub fn score(results: &[(Group, EpisodeResult)]) -> Score {
 /// that runs of one drive share SIMD lanes.
 pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<(Group, EpisodeResult)> {
     let seeds = w.seeds.0..=w.seeds.1;
-    let mut jobs: Vec<(Group, (Config, Plant))> = Vec::new();
+    let mut jobs: Vec<(Group, Config)> = Vec::new();
     for drive in &w.drives {
         for seed in seeds.clone() {
             let mut c = cfg.clone();
@@ -285,7 +285,7 @@ pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<(Group, Epis
             } else {
                 Group::Random
             };
-            jobs.push((group, (c, Plant::default())));
+            jobs.push((group, c));
         }
     }
     if w.perturb {
@@ -295,10 +295,10 @@ pub fn episodes(cfg: &Config, law: &LawConfig, w: &Workload) -> Vec<(Group, Epis
             c.control.law = *law;
             c.scenario = None;
             c.topology.rovers.truncate(2);
-            jobs.push((Group::Perturbed, (c, super::perturb::plant(seed))));
+            jobs.push((Group::Perturbed, super::perturb::perturbed(&c)));
         }
     }
-    let (groups, jobs): (Vec<Group>, Vec<(Config, Plant)>) = jobs.into_iter().unzip();
+    let (groups, jobs): (Vec<Group>, Vec<Config>) = jobs.into_iter().unzip();
     groups.into_iter().zip(run_episodes(&jobs)).collect()
 }
 
