@@ -1,18 +1,23 @@
 //! An in-process episode and a lockstep TCP run of the same config and seed agree: the
 //! same ticks, the same band shares (to the 0.1 % summary.csv prints, where one tick of 600
-//! is 0.17 %), the same minimum distance and spacing RMS (to 1e-9).
+//! is 0.17 %), the same minimum distance and spacing RMS (to 1e-9). In the calibrated world
+//! and in the perturbed one, where every follower runs on its own plant and the sensors are
+//! noisy: the embedded simulator and the episode build one World from the config.
 mod common;
 
 use common::*;
 use convoy::tune::run_episode;
 
-#[test]
-fn episode_matches_lockstep_tcp_run() {
+/// Runs `convoy run --lockstep` on `[simulator] extra`, a chain of `followers` and each
+/// seed, and compares its summary with the in-process episode's. Returns the episodes'
+/// spacing-error RMS, follower by follower.
+fn agree(extra: &str, followers: usize, seeds: &[u64]) -> Vec<f64> {
     let dir = tempfile::tempdir().unwrap();
-    for seed in [3u64, 4, 5] {
+    let mut rms = Vec::new();
+    for &seed in seeds {
         let text = format!(
-            "[simulator]\nbase_port = 0\n[run]\nduration_s = 60\nseed = {seed}\n{}",
-            chain_rovers(2, None)
+            "[simulator]\nbase_port = 0\n{extra}\n[run]\nduration_s = 60\nseed = {seed}\n{}",
+            chain_rovers(followers, None)
         );
         let path = write(dir.path(), &format!("c{seed}.toml"), &text);
         let out = dir.path().join(format!("o{seed}"));
@@ -56,6 +61,25 @@ fn episode_matches_lockstep_tcp_run() {
                 f.rover,
                 100.0 * f.in_band
             );
+            rms.push(f.spacing_rms);
         }
     }
+    rms
+}
+
+#[test]
+fn episode_matches_lockstep_tcp_run() {
+    agree("", 2, &[3, 4, 5]);
+}
+
+#[test]
+fn episode_matches_lockstep_tcp_run_in_the_perturbed_world() {
+    let perturbed = agree("world = \"perturbed\"", 3, &[6, 7]);
+    // The world really is another: the same seeds in the calibrated world differ.
+    let calibrated = agree("", 3, &[6, 7]);
+    assert_eq!(perturbed.len(), calibrated.len());
+    assert!(
+        perturbed.iter().zip(&calibrated).all(|(p, c)| p != c),
+        "{perturbed:?} vs {calibrated:?}"
+    );
 }

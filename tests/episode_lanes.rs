@@ -207,7 +207,12 @@ fn the_perturbed_world_in_lanes() {
 fn a_scripted_leader_in_lanes() {
     let mut cfg = load("pair.toml");
     let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/pair.toml");
-    for name in ["zigzag", "sinusoid", "emergency-stop"] {
+    cfg.scenario = Some(config::load_scenario("zigzag", Some(&base)).unwrap());
+    cfg.run.duration_s = Some(30.0);
+    check(&jobs(&cfg, &[31, 32, 33, 34]));
+    // Plexe's tests have no jitter: their lanes differ only in the perturbed world.
+    cfg.simulator.world = WorldSpread::PERTURBED;
+    for name in ["sinusoid", "emergency-stop"] {
         cfg.scenario = Some(config::load_scenario(name, Some(&base)).unwrap());
         cfg.run.duration_s = Some(40.0);
         check(&jobs(&cfg, &[31, 32, 33, 34]));

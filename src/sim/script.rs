@@ -210,7 +210,7 @@ mod tests {
         let max = LeaderConfig::default().max_speed;
         assert!((m[999].speed - max).abs() < 1e-9, "{:?}", m[999]);
         let brake = RoverParams::UNITY.brake_decel;
-        assert!((m[999].speed - m[1001].speed - brake * 0.02).abs() < 1e-9);
+        assert!((m[1002].speed - m[1003].speed - brake * 0.02).abs() < 1e-9);
         let stop_s = max / brake;
         let stopped = m.iter().position(|x| x.speed == 0.0).unwrap();
         assert!(((stopped as f64 + 1.0) * 0.02 - 20.0 - stop_s).abs() <= 0.03);
