@@ -180,6 +180,8 @@ fn unknown_scenario_lists_the_valid_names() {
         "brake-and-go",
         "zigzag",
         "slalom-slow",
+        "sinusoid",
+        "emergency-stop",
     ] {
         assert!(err.contains(name), "{err}");
     }
@@ -401,6 +403,41 @@ fn negative_numbers_get_our_message() {
         "{}",
         stderr(&out)
     );
+}
+
+#[test]
+fn eval_leader_spread_is_checked_and_changes_the_drive() {
+    for bad in ["-0.1", "1", "NaN", "1e300"] {
+        let out = convoy()
+            .args(["eval", "config/pair.toml", "--seeds", "1", "--leader-spread", bad])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        assert!(
+            stderr(&out).contains("must be at least 0 and less than 1"),
+            "{bad}: {}",
+            stderr(&out)
+        );
+    }
+    let eval = |extra: &[&str]| -> serde_json::Value {
+        let out = convoy()
+            .args(["eval", "config/pair.toml", "--seeds", "1..4", "--duration", "20"])
+            .args(extra)
+            .args(["--json"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let plain = eval(&[]);
+    assert!(plain.get("leader_spread").is_none() && plain.get("world").is_none());
+    let spread = eval(&["--leader-spread", "0.3"]);
+    assert_eq!(spread["leader_spread"], 0.3);
+    assert_ne!(plain["followers"], spread["followers"]);
+    assert_eq!(spread, eval(&["--leader-spread", "0.3"]));
+    let perturbed = eval(&["--perturb"]);
+    assert_eq!(perturbed["perturbed"], true);
+    assert_eq!(perturbed["world"]["lag_spread"], 0.2);
 }
 
 #[test]
