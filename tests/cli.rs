@@ -409,7 +409,14 @@ fn negative_numbers_get_our_message() {
 fn eval_leader_spread_is_checked_and_changes_the_drive() {
     for bad in ["-0.1", "1", "NaN", "1e300"] {
         let out = convoy()
-            .args(["eval", "config/pair.toml", "--seeds", "1", "--leader-spread", bad])
+            .args([
+                "eval",
+                "config/pair.toml",
+                "--seeds",
+                "1",
+                "--leader-spread",
+                bad,
+            ])
             .output()
             .unwrap();
         assert_eq!(out.status.code(), Some(2), "{bad}");
@@ -421,7 +428,14 @@ fn eval_leader_spread_is_checked_and_changes_the_drive() {
     }
     let eval = |extra: &[&str]| -> serde_json::Value {
         let out = convoy()
-            .args(["eval", "config/pair.toml", "--seeds", "1..4", "--duration", "20"])
+            .args([
+                "eval",
+                "config/pair.toml",
+                "--seeds",
+                "1..4",
+                "--duration",
+                "20",
+            ])
             .args(extra)
             .args(["--json"])
             .output()

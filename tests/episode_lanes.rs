@@ -188,7 +188,9 @@ fn the_perturbed_world_in_lanes() {
     };
     let lanes: Vec<f64> = seeds.iter().map(|&s| dead(s, 1)).collect();
     assert!(lanes.windows(2).all(|w| w[0] != w[1]), "{lanes:?}");
-    let chain: Vec<f64> = (1..cfg.topology.rovers.len()).map(|r| dead(21, r)).collect();
+    let chain: Vec<f64> = (1..cfg.topology.rovers.len())
+        .map(|r| dead(21, r))
+        .collect();
     assert!(chain.windows(2).all(|w| w[0] != w[1]), "{chain:?}");
     check(&jobs(&cfg, &seeds));
     // Each sensor alone: the Leader's GPS refreshes at different steps in each lane.

@@ -509,10 +509,7 @@ mod tests {
             (s.name.as_str(), s.repeat, s.jitter),
             ("inline", false, 0.05)
         );
-        assert_eq!(
-            s.segments,
-            vec![Segment::steady(2.0, -3.0, 5.0)]
-        );
+        assert_eq!(s.segments, vec![Segment::steady(2.0, -3.0, 5.0)]);
     }
 
     #[test]
@@ -523,9 +520,18 @@ mod tests {
         )
         .unwrap();
         let s = c.scenario.unwrap().segments;
-        assert_eq!((s[0].speed, s[0].swing_hz), (SpeedTarget::Median, Some(0.1)));
-        assert_eq!((s[1].speed, s[1].accel), (SpeedTarget::Units(0.0), SpeedRate::RoverBrake));
-        assert_eq!((s[2].speed, s[2].accel), (SpeedTarget::Max, SpeedRate::Units(0.5)));
+        assert_eq!(
+            (s[0].speed, s[0].swing_hz),
+            (SpeedTarget::Median, Some(0.1))
+        );
+        assert_eq!(
+            (s[1].speed, s[1].accel),
+            (SpeedTarget::Units(0.0), SpeedRate::RoverBrake)
+        );
+        assert_eq!(
+            (s[2].speed, s[2].accel),
+            (SpeedTarget::Max, SpeedRate::Units(0.5))
+        );
         assert_eq!(
             err("[[scenario.segment]]\nspeed = \"fast\"\nduration_s = 3\n"),
             "test.toml: scenario.segment[0].speed = \"fast\": must be a number of units/s or \"min\", \"median\" or \"max\" (the Leader's)"

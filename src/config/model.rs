@@ -108,7 +108,9 @@ impl WorldSpread {
 
     /// True when the sensors read the true state (the Leader's GPS at its exact rate).
     pub fn sensors_are_exact(&self) -> bool {
-        self.gps_noise_sd == 0.0 && self.compass_noise_sd_deg == 0.0 && self.leader_gps_jitter_s == 0.0
+        self.gps_noise_sd == 0.0
+            && self.compass_noise_sd_deg == 0.0
+            && self.leader_gps_jitter_s == 0.0
     }
 
     /// True for the calibrated world.

@@ -9,8 +9,7 @@ use super::check::{
 };
 use super::model::{
     ControlConfig, DaemonConfig, LeaderConfig, RunConfig, SimMode, SimulatorConfig, Threading,
-    WorldSpread,
-    DEFAULT_BASE_PORT, MAX_DURATION_S, MIN_PERIOD_MS,
+    WorldSpread, DEFAULT_BASE_PORT, MAX_DURATION_S, MIN_PERIOD_MS,
 };
 use super::raw::{
     RawBand, RawControl, RawDaemon, RawLeader, RawPredictiveGains, RawRun, RawSeedGains,
@@ -129,7 +128,11 @@ fn world(s: &RawSimulator) -> Result<WorldSpread, Invalid> {
         dead_time_s,
         gps_noise_sd: at_most(
             "simulator.gps_noise_sd",
-            non_negative("simulator.gps_noise_sd", s.gps_noise_sd, preset.gps_noise_sd)?,
+            non_negative(
+                "simulator.gps_noise_sd",
+                s.gps_noise_sd,
+                preset.gps_noise_sd,
+            )?,
             10.0,
             " (units)",
         )?,

@@ -366,9 +366,8 @@ mod tests {
             assert!(s.segment_min_s <= s.segment_max_s);
             assert!((0.0..=1.0).contains(&s.straight_share));
             // Each end within +-60 % of a fitted end (the ends may have swapped).
-            let near = |x: f64, a: f64, b: f64| {
-                [a, b].iter().any(|e| (x / e - 1.0).abs() <= 0.6 + 1e-12)
-            };
+            let near =
+                |x: f64, a: f64, b: f64| [a, b].iter().any(|e| (x / e - 1.0).abs() <= 0.6 + 1e-12);
             assert!(near(s.min_speed, c.min_speed, c.max_speed));
             assert!(near(s.max_speed, c.min_speed, c.max_speed));
             assert!((s.trend_flips_per_min / c.trend_flips_per_min - 1.0).abs() <= 0.6 + 1e-12);

@@ -15,7 +15,12 @@ const PLANT_SALT: u64 = 0xbb67_ae85_84ca_a73b;
 /// range. Each rover draws from a ChaCha stream of its own, and every constant is drawn
 /// whether its spread is on or not, so one key changes one constant and adding rovers
 /// changes no other rover's plant. All spreads off gives `base` exactly.
-pub fn rover_plant(base: &RoverParams, spread: &WorldSpread, seed: u64, rover: usize) -> RoverParams {
+pub fn rover_plant(
+    base: &RoverParams,
+    spread: &WorldSpread,
+    seed: u64,
+    rover: usize,
+) -> RoverParams {
     if spread.plants_are_calibrated() {
         return *base;
     }

@@ -495,7 +495,10 @@ mod tests {
         let sd = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
         assert!((sd - 0.5).abs() < 0.03, "{sd}");
         assert!(errs.iter().any(|e| *e < 0.0) && errs.iter().any(|e| *e > 0.0));
-        assert_eq!(w.compass(RoverId::LEADER), w.state(RoverId::LEADER).heading_deg);
+        assert_eq!(
+            w.compass(RoverId::LEADER),
+            w.state(RoverId::LEADER).heading_deg
+        );
     }
 
     /// Times at which the Leader's GPS changed over `steps` steps.
@@ -528,7 +531,10 @@ mod tests {
         let g = gaps(&jittered);
         // 0.25 s +- twice 0.04 s, in whole steps; and some of each.
         assert!(g.iter().all(|g| (8..=17).contains(g)), "{g:?}");
-        assert!(g.iter().any(|g| *g <= 10) && g.iter().any(|g| *g >= 15), "{g:?}");
+        assert!(
+            g.iter().any(|g| *g <= 10) && g.iter().any(|g| *g >= 15),
+            "{g:?}"
+        );
         // The slots stay on the 4 Hz schedule: as many refreshes in a minute.
         assert!((exact.len() as i64 - jittered.len() as i64).abs() <= 1);
         for (k, t) in jittered.iter().enumerate().skip(1) {
@@ -555,7 +561,10 @@ mod tests {
             (1..4).map(|i| w.state(RoverId(i)).speed).collect()
         };
         let calibrated = speeds("", 1);
-        assert!(calibrated.windows(2).all(|w| w[0] == w[1]), "{calibrated:?}");
+        assert!(
+            calibrated.windows(2).all(|w| w[0] == w[1]),
+            "{calibrated:?}"
+        );
         let own = speeds("world = \"perturbed\"", 1);
         assert!(own.windows(2).all(|w| w[0] != w[1]), "{own:?}");
         assert_eq!(own, speeds("world = \"perturbed\"", 1));
