@@ -147,6 +147,8 @@ fn every_shipped_scenario_runs() {
         "brake-and-go",
         "zigzag",
         "slalom-slow",
+        "sinusoid",
+        "emergency-stop",
     ] {
         let out = run(dir.path(), name, &cfg, &["--scenario", name]);
         let (h, rows) = read_csv(&out.join("records/Rover.csv"));
@@ -159,7 +161,9 @@ fn every_shipped_scenario_runs() {
             .iter()
             .any(|h| (h - headings[0]).abs() > 5.0 && (h - headings[0]).abs() < 355.0);
         match name {
-            "straight" | "brake-and-go" => assert!(!turned, "{name} turned"),
+            "straight" | "brake-and-go" | "sinusoid" | "emergency-stop" => {
+                assert!(!turned, "{name} turned")
+            }
             _ => assert!(turned, "{name} never turned"),
         }
         if name == "brake-and-go" {
@@ -169,9 +173,39 @@ fn every_shipped_scenario_runs() {
                 .fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(*s), b.max(*s)));
             assert!(lo < 2.0 && hi > 3.0, "brake-and-go speeds {lo}..{hi}");
         }
+        let range = |from: usize, to: usize| {
+            speeds[from..to]
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(*s), b.max(*s)))
+        };
+        // `leader_speed` is the daemon's estimate from the Leader's 4 Hz GPS, biased by the
+        // fixes' sawtooth: the checks take the Leader's mean speed from its GPS positions.
+        let (lx, lz) = (col(&h, "leader_world_cs_x"), col(&h, "leader_world_cs_z"));
+        let at = |k: usize| -> (f64, f64) {
+            (rows[k][lx].parse().unwrap(), rows[k][lz].parse().unwrap())
+        };
+        let mean = |from: usize, to: usize| {
+            let ((x0, z0), (x1, z1)) = (at(from), at(to));
+            (x1 - x0).hypot(z1 - z0) / ((to - from) as f64 * 0.1)
+        };
+        if name == "sinusoid" {
+            // Past the ramp, two whole periods: 2.51 units/s on average (the default
+            // Leader's median), swinging by 0.48.
+            let m = mean(150, 350);
+            let (lo, hi) = range(150, 350);
+            assert!((m - 2.51).abs() < 0.02, "sinusoid mean speed {m}");
+            assert!(lo < 2.2 && hi > 2.8, "sinusoid speeds {lo}..{hi}");
+        }
+        if name == "emergency-stop" {
+            // At top speed by 20 s, a standstill from about 21.7 to 26.7 s, then on again.
+            let top = mean(150, 200);
+            assert!((top - 3.335).abs() < 0.02, "emergency-stop top {top}");
+            assert_eq!(mean(225, 265), 0.0);
+            assert!(mean(380, 399) > 2.0, "emergency-stop drove on");
+        }
         summaries.push(std::fs::read(out.join("summary.csv")).unwrap());
     }
-    // Five different Leaders give five different runs.
+    // Seven different Leaders give seven different runs.
     for i in 0..summaries.len() {
         for j in 0..i {
             assert_ne!(summaries[i], summaries[j]);
@@ -184,5 +218,5 @@ fn every_shipped_scenario_runs() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--scenario loop-the-loop: no such scenario; the scenarios are brake-and-go, sharp-turns"), "{err}");
+    assert!(err.contains("--scenario loop-the-loop: no such scenario; the scenarios are brake-and-go, emergency-stop, sharp-turns"), "{err}");
 }
