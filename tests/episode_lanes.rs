@@ -9,6 +9,7 @@ use std::path::Path;
 use convoy::config::{self, Config, WorldSpread};
 use convoy::plant::RoverParams;
 use convoy::real::{Real, Wide};
+use convoy::sim::leader::spread_drive;
 use convoy::sim::plants::rover_plant;
 use convoy::sim::rover::{DiffDrive, RoverState, Wheels};
 use convoy::tune::{lanes_can_share, run_batch, run_episode, run_episodes, EpisodeResult, LANES};
@@ -203,6 +204,32 @@ fn the_perturbed_world_in_lanes() {
         c.run.duration_s = Some(30.0);
         check(&jobs(&c, &[41, 42, 43, 44, 45]));
     }
+}
+
+#[test]
+fn leaders_of_their_own_in_lanes() {
+    // `eval --leader-spread`: every lane's Leader on a drive of its own, random or scripted.
+    let mut cfg = load("convoy.toml");
+    cfg.run.duration_s = Some(30.0);
+    let spread = |cfg: &Config, seeds: &[u64]| -> Vec<Config> {
+        jobs(cfg, seeds)
+            .into_iter()
+            .map(|mut c| {
+                c.leader = spread_drive(&cfg.leader, 0.5, c.run.seed);
+                c
+            })
+            .collect()
+    };
+    let random = spread(&cfg, &[51, 52, 53, 54, 55]);
+    assert!(random.windows(2).all(|w| w[0].leader != w[1].leader));
+    check(&random);
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/pair.toml");
+    cfg.scenario = Some(config::load_scenario("sinusoid", Some(&base)).unwrap());
+    check(&spread(&cfg, &[56, 57, 58]));
+    // A Leader GPS of another rate is another world: those run alone.
+    let mut other = spread(&cfg, &[59, 60]);
+    other[1].leader.gps_hz = 5.0;
+    assert!(!lanes_can_share(&other));
 }
 
 #[test]

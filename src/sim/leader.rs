@@ -23,8 +23,13 @@ pub struct LeaderMotion {
 /// alone.
 #[derive(Debug, Clone)]
 pub struct LeaderDrive<R: Real = f64> {
-    cfg: LeaderConfig,
+    /// One per lane (the lanes' episodes may draw their drives apart, `spread_drive`).
+    cfgs: Vec<LeaderConfig>,
     rngs: Vec<ChaCha8Rng>,
+    /// The lanes' speed limits and ramp, as lanes.
+    min_speed: R,
+    max_speed: R,
+    ramp_accel: R,
     speed: R,
     turn_rate_dps: R,
     /// Signed acceleration of the current speed trend, units/s^2.
@@ -36,8 +41,10 @@ pub struct LeaderDrive<R: Real = f64> {
     /// Steps left until the next trend flip (a flip happens in each step with probability
     /// `trend_flips_per_min * dt / 60`, so the wait is geometric and drawn once per flip).
     flip_in: R,
-    /// The waiting-time law of flips, for the step length it was made for (`None`: never).
-    flips: Option<(f64, Option<Geometric>)>,
+    /// The step length the waiting-time laws of flips were made for (`None`: not yet).
+    flips_for_dt: Option<f64>,
+    /// Each lane's waiting-time law of flips (`None`: never).
+    flips: Vec<Option<Geometric>>,
 }
 
 impl LeaderDrive {
@@ -64,15 +71,30 @@ impl LeaderDrive {
 
 impl<R: Real> LeaderDrive<R> {
     /// Lane i driven by `rngs[i]` (the last one's seed repeated if there are fewer).
-    pub fn lanes(cfg: LeaderConfig, mut rngs: Vec<ChaCha8Rng>) -> Self {
+    pub fn lanes(cfg: LeaderConfig, rngs: Vec<ChaCha8Rng>) -> Self {
+        Self::lanes_of(vec![cfg], rngs)
+    }
+
+    /// Lane i on the drive `cfgs[i]`, driven by `rngs[i]` (the last of either repeated if
+    /// there are fewer).
+    pub fn lanes_of(mut cfgs: Vec<LeaderConfig>, mut rngs: Vec<ChaCha8Rng>) -> Self {
         while rngs.len() < R::LANES {
             let last = rngs[rngs.len() - 1].clone();
             rngs.push(last);
         }
         rngs.truncate(R::LANES);
+        while cfgs.len() < R::LANES {
+            let last = cfgs[cfgs.len() - 1].clone();
+            cfgs.push(last);
+        }
+        cfgs.truncate(R::LANES);
         let zero = R::splat(0.0);
+        let lanes = |f: fn(&LeaderConfig) -> f64| R::from_fn(|i| f(&cfgs[i]));
         Self {
-            cfg,
+            min_speed: lanes(|c| c.min_speed),
+            max_speed: lanes(|c| c.max_speed),
+            ramp_accel: lanes(|c| c.ramp_accel),
+            cfgs,
             rngs,
             speed: zero,
             turn_rate_dps: zero,
@@ -80,7 +102,8 @@ impl<R: Real> LeaderDrive<R> {
             segment_left_s: zero,
             ramping: zero.eq(zero),
             flip_in: zero,
-            flips: None,
+            flips_for_dt: None,
+            flips: vec![None; R::LANES],
         }
     }
 
@@ -125,39 +148,36 @@ impl<R: Real> LeaderDrive<R> {
     /// Advances every lane by `dt` seconds; returns the speeds and turn rates to apply.
     #[inline(always)]
     pub fn step_lanes(&mut self, dt: f64) -> (R, R) {
-        let law = match self.flips {
-            Some((for_dt, law)) if for_dt == dt => law,
-            before => {
-                let p = self.cfg.trend_flips_per_min / 60.0 * dt;
+        if self.flips_for_dt != Some(dt) {
+            for (law, cfg) in self.flips.iter_mut().zip(&self.cfgs) {
+                let p = cfg.trend_flips_per_min / 60.0 * dt;
                 let p = if p.is_nan() { 0.0 } else { p.clamp(0.0, 1.0) };
                 // Rarer than once in 1e12 steps is never (rand_distr's Geometric does not
                 // end for a p whose 1 - p rounds to 1).
-                let law = (p >= MIN_FLIP_CHANCE)
+                *law = (p >= MIN_FLIP_CHANCE)
                     .then(|| Geometric::new(p).ok())
                     .flatten();
-                self.flips = Some((dt, law));
-                if before.is_some() {
-                    // A new step length: the waits drawn for the old one no longer hold.
-                    let mut wait = self.flip_in;
-                    for (i, rng) in self.rngs.iter_mut().enumerate() {
-                        if !self.ramping.lane(i) {
-                            wait = set_lane(wait, i, Self::flip_wait(law, rng));
-                        }
-                    }
-                    self.flip_in = wait;
-                }
-                law
             }
-        };
+            if self.flips_for_dt.is_some() {
+                // A new step length: the waits drawn for the old one no longer hold.
+                let mut wait = self.flip_in;
+                for (i, rng) in self.rngs.iter_mut().enumerate() {
+                    if !self.ramping.lane(i) {
+                        wait = set_lane(wait, i, Self::flip_wait(self.flips[i], rng));
+                    }
+                }
+                self.flip_in = wait;
+            }
+            self.flips_for_dt = Some(dt);
+        }
         let c = R::splat;
         let dt_r = c(dt);
-        let cfg = &self.cfg;
         if self.ramping.any() {
             // Ramping lanes speed up until the minimum speed; then their first trend and
             // segment, and their first wait for a flip.
-            let ramped = self.speed + c(cfg.ramp_accel) * dt_r;
+            let ramped = self.speed + self.ramp_accel * dt_r;
             self.speed = R::select(self.ramping, ramped, self.speed);
-            let done = self.ramping & self.speed.ge(c(cfg.min_speed));
+            let done = self.ramping & self.speed.ge(self.min_speed);
             if done.any() {
                 let (mut accel, mut left, mut turn, mut wait) = (
                     self.accel,
@@ -169,9 +189,10 @@ impl<R: Real> LeaderDrive<R> {
                     if !done.lane(i) {
                         continue;
                     }
+                    let cfg = &self.cfgs[i];
                     let a = Self::new_trend(cfg, rng, true);
                     let (l, t) = Self::new_segment(cfg, rng);
-                    let w = Self::flip_wait(law, rng);
+                    let w = Self::flip_wait(self.flips[i], rng);
                     accel = set_lane(accel, i, a);
                     left = set_lane(left, i, l);
                     turn = set_lane(turn, i, t);
@@ -190,16 +211,15 @@ impl<R: Real> LeaderDrive<R> {
             if was_ramping.all() {
                 return (self.speed, self.turn_rate_dps);
             }
-            return self.drive(dt_r, law, !was_ramping);
+            return self.drive(dt_r, !was_ramping);
         }
-        self.drive(dt_r, law, c(0.0).eq(c(0.0)))
+        self.drive(dt_r, c(0.0).eq(c(0.0)))
     }
 
     /// One step of the lanes in `driving` past their ramp.
     #[inline(always)]
-    fn drive(&mut self, dt: R, law: Option<Geometric>, driving: R::Mask) -> (R, R) {
+    fn drive(&mut self, dt: R, driving: R::Mask) -> (R, R) {
         let c = R::splat;
-        let cfg = &self.cfg;
         if driving.all() {
             // Most steps of most lanes have no event: a flip, a speed limit, a segment's end.
             let wait = self.flip_in - c(1.0);
@@ -207,8 +227,8 @@ impl<R: Real> LeaderDrive<R> {
             let moved = self.speed + self.accel * dt;
             let event = wait.le(c(0.0))
                 | left.le(c(0.0))
-                | moved.ge(c(cfg.max_speed))
-                | moved.le(c(cfg.min_speed));
+                | moved.ge(self.max_speed)
+                | moved.le(self.min_speed);
             if !event.any() {
                 (self.flip_in, self.segment_left_s, self.speed) = (wait, left, moved);
                 return (self.speed, self.turn_rate_dps);
@@ -223,14 +243,14 @@ impl<R: Real> LeaderDrive<R> {
             for (i, rng) in self.rngs.iter_mut().enumerate() {
                 if flip.lane(i) {
                     let up = accel.lane(i) < 0.0;
-                    wait = set_lane(wait, i, Self::flip_wait(law, rng));
-                    accel = set_lane(accel, i, Self::new_trend(cfg, rng, up));
+                    wait = set_lane(wait, i, Self::flip_wait(self.flips[i], rng));
+                    accel = set_lane(accel, i, Self::new_trend(&self.cfgs[i], rng, up));
                 }
             }
             (self.accel, self.flip_in) = (accel, wait);
         }
         let moved = self.speed + self.accel * dt;
-        let (min, max) = (c(cfg.min_speed), c(cfg.max_speed));
+        let (min, max) = (self.min_speed, self.max_speed);
         let at_max = moved.ge(max);
         let at_min = !at_max & moved.le(min);
         let speed = R::select(at_max, max, R::select(at_min, min, moved));
@@ -240,7 +260,8 @@ impl<R: Real> LeaderDrive<R> {
             let mut accel = self.accel;
             for (i, rng) in self.rngs.iter_mut().enumerate() {
                 if limited.lane(i) {
-                    accel = set_lane(accel, i, Self::new_trend(cfg, rng, at_min.lane(i)));
+                    let up = at_min.lane(i);
+                    accel = set_lane(accel, i, Self::new_trend(&self.cfgs[i], rng, up));
                 }
             }
             self.accel = accel;
@@ -252,7 +273,7 @@ impl<R: Real> LeaderDrive<R> {
             let (mut left, mut turn) = (self.segment_left_s, self.turn_rate_dps);
             for (i, rng) in self.rngs.iter_mut().enumerate() {
                 if ended.lane(i) {
-                    let (l, t) = Self::new_segment(cfg, rng);
+                    let (l, t) = Self::new_segment(&self.cfgs[i], rng);
                     left = set_lane(left, i, l);
                     turn = set_lane(turn, i, t);
                 }

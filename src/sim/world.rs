@@ -192,9 +192,10 @@ impl World {
 
 impl<R: Real> World<R> {
     /// Lane i from `cfgs[i]` around the plant `params[i]` (the last of either repeated if
-    /// there are fewer than lanes). The configs must share a topology, a Leader config, a
-    /// scenario and `[simulator]`, as configs that differ only in `run.seed` do; each lane's
-    /// Leader drive, followers' plants and sensor noise are seeded from its config.
+    /// there are fewer than lanes). The configs must share a topology, a scenario,
+    /// `[simulator]` and `leader.gps_hz`, as configs that differ only in `run.seed` and the
+    /// Leader's drive do; each lane's Leader drives on its own `[leader]`, and its drive,
+    /// followers' plants and sensor noise are seeded from its config.
     pub fn lanes(cfgs: &[&Config], params: &[RoverParams]) -> World<R> {
         const { assert!(R::LANES <= MAX_LANES) };
         let cfg = cfgs[0];
@@ -225,15 +226,16 @@ impl<R: Real> World<R> {
             .collect();
         let lead = rovers[0].state;
         let rng = |i: usize| ChaCha8Rng::seed_from_u64(lane_cfg(i).run.seed);
+        let drive = |i: usize| lane_cfg(i).leader.clone();
         let leader = match &cfg.scenario {
-            None => Drive::Random(LeaderDrive::lanes(
-                cfg.leader.clone(),
+            None => Drive::Random(LeaderDrive::lanes_of(
+                (0..R::LANES).map(drive).collect(),
                 (0..R::LANES).map(rng).collect(),
             )),
             // Every lane drives the first config's scenario (the lanes share one).
             Some(s) => Drive::Script(
                 (0..R::LANES)
-                    .map(|i| ScriptDrive::new(s.clone(), cfg.leader.clone(), rng(i)))
+                    .map(|i| ScriptDrive::new(s.clone(), drive(i), rng(i)))
                     .collect(),
             ),
         };

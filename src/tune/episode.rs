@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use crate::band::{Score, Tally};
 use crate::board::Board;
 use crate::clock::{Clock, StepClock};
-use crate::config::{Config, RoverId};
+use crate::config::{Config, LeaderConfig, RoverId};
 use crate::control::LawConfig;
 use crate::control::{Observation, PredictiveLaw, Seen};
 use crate::motion::MotionEstimate;
@@ -139,7 +139,8 @@ pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
 }
 
 /// True when the jobs differ only in their seeds (so in their plants and noise, which the
-/// seed draws), and run a law that is written over lanes.
+/// seed draws) and their Leader's drive (`eval --leader-spread`) but not its GPS rate, and
+/// run a law that is written over lanes.
 pub fn lanes_can_share(jobs: &[Config]) -> bool {
     let first = &jobs[0];
     if !matches!(first.control.law, LawConfig::Predictive(_)) {
@@ -148,6 +149,10 @@ pub fn lanes_can_share(jobs: &[Config]) -> bool {
     let mut base = first.clone();
     jobs.iter().all(|c| {
         base.run.seed = c.run.seed;
+        base.leader = LeaderConfig {
+            gps_hz: first.leader.gps_hz,
+            ..c.leader.clone()
+        };
         *c == base
     })
 }

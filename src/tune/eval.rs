@@ -42,8 +42,7 @@ pub struct Evaluation {
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
 /// law allows, in the world `cfg` describes. A `leader_spread` above 0 draws each episode's
-/// Leader drive within +-that fraction of `cfg`'s ([`spread_drive`], seeded by the episode);
-/// such episodes differ in more than their seed and run one by one.
+/// Leader drive within +-that fraction of `cfg`'s ([`spread_drive`], seeded by the episode).
 pub fn evaluate(cfg: &Config, seeds: (u64, u64), leader_spread: f64) -> Vec<EpisodeResult> {
     let jobs: Vec<Config> = (seeds.0..=seeds.1)
         .map(|seed| {
