@@ -127,8 +127,8 @@ pub fn run_episodes(jobs: &[Config]) -> Vec<EpisodeResult> {
     jobs.par_chunks(LANES).flat_map_iter(run_batch).collect()
 }
 
-/// Runs up to [`LANES`] episodes: side by side when they differ only in seed and run the
-/// predictive law, one by one otherwise. Each result is the one [`run_episode`] gives for
+/// Runs up to [`LANES`] episodes: side by side when [`lanes_can_share`] says so (seed and
+/// Leader drive apart), one by one otherwise. Each result is the one [`run_episode`] gives for
 /// the same job (tests/episode_lanes.rs).
 pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
     if jobs.len() > 1 && jobs.len() <= LANES && lanes_can_share(jobs) {
