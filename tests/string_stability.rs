@@ -5,7 +5,6 @@
 use convoy::config::{self, Config};
 use convoy::control::LawConfig;
 use convoy::tune::eval::{evaluate, summarize};
-use convoy::tune::Plant;
 
 fn chain_of_8(headway_s: Option<f64>) -> Config {
     let text = std::fs::read_to_string("config/convoy.toml")
@@ -21,8 +20,8 @@ fn chain_of_8(headway_s: Option<f64>) -> Config {
 /// Spacing-error RMS per follower (mean over the episodes), head first, and the in-band
 /// percentage and largest |spacing error| (means over the episodes).
 fn rms_down_the_chain(cfg: &Config, seeds: (u64, u64)) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let results = evaluate(cfg, seeds, &|_| Plant::default());
-    let e = summarize(cfg, seeds, &results, false);
+    let results = evaluate(cfg, seeds, 0.0);
+    let e = summarize(cfg, seeds, &results, 0.0);
     assert_eq!(e.followers.len(), 8);
     (
         e.followers.iter().map(|f| f.spacing_rms.mean).collect(),
@@ -68,10 +67,10 @@ fn without_the_time_gap_the_chain_is_not_string_stable() {
 /// the time. With the law's own speed estimate on the board every follower holds the band.
 #[test]
 fn gps_noise_does_not_break_the_chain_behind_the_first_follower() {
-    let cfg = chain_of_8(None);
+    let cfg = convoy::tune::perturb::perturbed(&chain_of_8(None));
     let seeds = (10001, 10040);
-    let results = evaluate(&cfg, seeds, &convoy::tune::perturb::plant);
-    let e = summarize(&cfg, seeds, &results, true);
+    let results = evaluate(&cfg, seeds, 0.0);
+    let e = summarize(&cfg, seeds, &results, 0.0);
     for f in &e.followers[1..] {
         assert!(
             f.in_band_pct.mean >= 99.0 && f.min_distance.min > 10.0,
