@@ -86,6 +86,20 @@ fn initial_state(p: &Prepared, k: usize) -> RoverState {
     }
 }
 
+/// The first row whose command a replay from row `k` queues before it starts: every command
+/// sent within `history_s` (still waiting out the dead time), and always row k - 1's, the
+/// command in effect at the start. `DiffDrive::new` starts with the wheels at rest, so with
+/// ticks longer than `history_s` (0.18 s: every convoy record, pair `delta_time` 0.25 and 1)
+/// dropping it ran the first dead time of every replay at zero power.
+fn first_queued_row(p: &Prepared, k: usize, history_s: f64) -> usize {
+    let t0 = p.ticks.time_s(k);
+    let mut i = k - 1;
+    while i > 0 && t0 - p.ticks.time_s(i - 1) <= history_s {
+        i -= 1;
+    }
+    i
+}
+
 fn wheels(r: &super::record::Row) -> Wheels {
     Wheels {
         left: r.left,
@@ -103,7 +117,8 @@ pub fn replay(p: &Prepared, params: &RoverParams, stride: usize) -> Vec<StartErr
         .iter()
         .map(|h| (h / PHYSICS_STEP_S).round() as i64)
         .collect();
-    // Commands older than this cannot still be waiting out the dead time.
+    // Commands older than this cannot still be waiting out the dead time; the last one sent
+    // before the start is queued whatever its age (see `first_queued_row`).
     let history_s = params.dead_time_s + 2.0 * PHYSICS_STEP_S;
     let mut out = Vec::new();
     let mut k = 2;
@@ -133,11 +148,7 @@ pub fn replay(p: &Prepared, params: &RoverParams, stride: usize) -> Vec<StartErr
             continue;
         };
         let mut rover = DiffDrive::new(*params, initial_state(p, k));
-        let t0 = p.ticks.time_s(k);
-        let mut i = k;
-        while i > 0 && t0 - p.ticks.time_s(i - 1) <= history_s {
-            i -= 1;
-        }
+        let i = first_queued_row(p, k, history_s);
         for (j, row) in rows.iter().enumerate().take(k).skip(i) {
             rover.command(p.ticks.time_s(j), wheels(row));
         }
@@ -225,23 +236,24 @@ mod tests {
         assert!((heading_diff_deg(1.0, 359.0) - 2.0).abs() < 1e-12);
     }
 
-    /// A record made by the model itself replays with no error at all.
-    #[test]
-    fn a_record_of_the_model_replays_exactly() {
+    /// A record of the model itself driving commands that change every `period` ticks,
+    /// each tick `steps_per_tick(k)` physics steps long.
+    fn model_record(
+        rows_n: usize,
+        delta_time: f64,
+        steps_per_tick: impl Fn(usize) -> i64,
+        command: impl Fn(usize) -> (f64, f64),
+    ) -> Prepared {
         let params = RoverParams::UNITY;
         let mut rover = DiffDrive::new(params, RoverState::default());
         let mut rows = Vec::new();
         let mut s = 0i64;
         let mut steps = Vec::new();
-        for k in 0..120 {
+        for k in 0..rows_n {
             let st = rover.state;
-            let (l, r) = if k % 40 < 20 {
-                (80.0, 60.0)
-            } else {
-                (40.0, 70.0)
-            };
+            let (l, r) = command(k);
             rows.push(Row {
-                nominal_time: k as f64 * 0.1,
+                nominal_time: k as f64 * delta_time,
                 follower_x: st.x,
                 follower_z: st.z,
                 follower_heading_deg: st.heading_deg,
@@ -259,8 +271,7 @@ mod tests {
                     brake: 0.0,
                 },
             );
-            let n = if k % 3 == 0 { 6 } else { 7 };
-            for _ in 0..n {
+            for _ in 0..steps_per_tick(k) {
                 rover.step(s as f64 * PHYSICS_STEP_S, PHYSICS_STEP_S);
                 s += 1;
             }
@@ -268,17 +279,52 @@ mod tests {
         let record = Record {
             path: PathBuf::from("m.csv"),
             name: "m.csv".into(),
-            delta_time: 0.1,
+            delta_time,
             rows,
             skipped_rows: 0,
         };
         let mut p = Prepared::new(record);
         p.ticks.steps = steps;
-        let errs = replay(&p, &params, 1);
+        p
+    }
+
+    /// A record made by the model itself replays with no error at all.
+    #[test]
+    fn a_record_of_the_model_replays_exactly() {
+        let p = model_record(
+            120,
+            0.1,
+            |k| if k % 3 == 0 { 6 } else { 7 },
+            |k| {
+                if k % 40 < 20 {
+                    (80.0, 60.0)
+                } else {
+                    (40.0, 70.0)
+                }
+            },
+        );
+        let errs = replay(&p, &RoverParams::UNITY, 1);
         let sum = ErrorSummary::of(&errs);
         assert!(sum.starts > 50);
         // The initial speed is estimated from the past poses, so not exactly zero.
         assert!(sum.position_1s_median < 0.02, "{sum:?}");
         assert!(sum.position_5s_median < 0.2, "{sum:?}");
+    }
+
+    /// Regression: with ticks longer than the dead time plus two steps (the convoy records'
+    /// 0.36 s), the command sent at the row before the start is older than the queued
+    /// history, and was dropped: the replay ran its first dead time at zero power and lost
+    /// speed it should have held. Holding a steady full-power command, the model's own
+    /// record must replay as well as with short ticks.
+    #[test]
+    fn replay_keeps_the_command_in_effect_at_a_start_with_long_ticks() {
+        let p = model_record(60, 0.1, |_| 18, |_| (100.0, 100.0));
+        let queued = first_queued_row(&p, 10, RoverParams::UNITY.dead_time_s + 0.04);
+        assert_eq!(queued, 9, "the command in effect at row 10 is row 9's");
+        let sum = ErrorSummary::of(&replay(&p, &RoverParams::UNITY, 1));
+        assert!(sum.starts > 40, "{sum:?}");
+        // Dropping row k-1's command lost 0.065 units at 1 s and 0.22 at 5 s here.
+        assert!(sum.position_1s_median < 0.02, "{sum:?}");
+        assert!(sum.position_5s_median < 0.1, "{sum:?}");
     }
 }
