@@ -66,6 +66,30 @@ impl RoverParams {
         brake_decel: 2.0,
     };
 
+    /// The 4-follower convoy scene's rovers: fitted by `convoy calibrate --set convoy --fit
+    /// --from unity` on that scene's odd-numbered records with `delta_time` <= 0.1, checked
+    /// on its even-numbered ones and its `delta_time` 0.25 runs (`docs/calibration.md`).
+    /// Slower than the pair scene's rover at every power (about 0.85 x its steady speed),
+    /// with a weaker, later answer to the steering that scene's loop reverses every tick
+    /// (`max_yaw_dps` ends at its bound: the records do not determine it).
+    pub const UNITY_CONVOY: RoverParams = RoverParams {
+        top_speed: 3.5783,
+        speed_exponent: 0.4873,
+        power_deadband: 0.0001,
+        tau_up_s: 5.2395,
+        tau_down_s: 5.1764,
+        max_accel: 2.1566,
+        max_decel: 0.3243,
+        yaw_gain_dps: 0.0676,
+        yaw_gain_per_speed: -0.1400,
+        max_yaw_dps: 79.9998,
+        spin_yaw_dps: 7.9794,
+        yaw_blend_speed: 1.0,
+        yaw_tau_s: 0.0988,
+        dead_time_s: 0.30,
+        brake_decel: 2.0,
+    };
+
     /// Where `convoy calibrate --fit` starts: the first estimates of
     /// `../shared/unity-records/README.md` (and the foundation's model), so that rerunning
     /// the fit reproduces `UNITY`.
@@ -116,6 +140,50 @@ impl RoverParams {
     /// Target yaw rate for a power difference at a speed, deg/s.
     pub fn target_yaw_dps(&self, diff: f64, speed: f64) -> f64 {
         ParamLanes::splat(self).target_yaw_dps(diff, speed)
+    }
+}
+
+/// A rover model a config can name (`[simulator] rover`): which Unity scene's rovers our
+/// simulator's rovers move like.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RoverPreset {
+    /// The pair scene's rover, [`RoverParams::UNITY`].
+    #[default]
+    Unity,
+    /// The 4-follower convoy scene's rovers, [`RoverParams::UNITY_CONVOY`].
+    UnityConvoy,
+}
+
+impl RoverPreset {
+    pub const ALL: [RoverPreset; 2] = [RoverPreset::Unity, RoverPreset::UnityConvoy];
+
+    /// The name a config or the command line writes.
+    pub fn name(self) -> &'static str {
+        match self {
+            RoverPreset::Unity => "unity",
+            RoverPreset::UnityConvoy => "unity-convoy",
+        }
+    }
+
+    pub fn params(self) -> RoverParams {
+        match self {
+            RoverPreset::Unity => RoverParams::UNITY,
+            RoverPreset::UnityConvoy => RoverParams::UNITY_CONVOY,
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<RoverPreset> {
+        Self::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// The names, for error messages: `"unity" or "unity-convoy"`.
+    pub fn names() -> String {
+        Self::ALL
+            .iter()
+            .map(|p| format!("{:?}", p.name()))
+            .collect::<Vec<_>>()
+            .join(" or ")
     }
 }
 

@@ -1,11 +1,12 @@
 //! Fits the rover model's constants to the records: Nelder-Mead over the continuous
 //! constants inside a search over the dead time (whole physics steps, because commands take
-//! effect on step boundaries), trained on odd-numbered runs and checked on even ones.
+//! effect on step boundaries), trained on odd-numbered runs and checked on even ones and on
+//! the longer-sleep runs (see [`Role`]), set by set.
 use std::fmt::Write;
 
-use super::record::run_number;
 use super::replay::{self, ErrorSummary, Prepared, StartError};
-use super::report::{par_map, FAST_DELTA_TIME};
+use super::report::{par_map, Role, CHECK_DELTA_TIME, FAST_DELTA_TIME};
+use super::RecordSet;
 use crate::plant::RoverParams;
 use crate::sim::PHYSICS_STEP_S;
 
@@ -19,8 +20,10 @@ pub const FIRST_EVALS: usize = 600;
 pub const DEAD_TIME_EVALS: usize = 150;
 pub const POLISH_EVALS: usize = 600;
 pub const RESTARTS: usize = 3;
-/// Dead times tried, in physics steps.
-pub const DEAD_TIME_STEPS: std::ops::RangeInclusive<u32> = 0..=10;
+/// Dead times tried, in physics steps: 0 to 0.3 s. The convoy scene's loss falls on past
+/// 0.3 s only by trading the yaw lag for dead time (0.4 s: `yaw_tau_s` 0.05, training loss
+/// 2 % lower, held-out medians within 0.003 units and 0.03 deg): the search keeps a lag a lag.
+pub const DEAD_TIME_STEPS: std::ops::RangeInclusive<u32> = 0..=15;
 
 /// Error scales of the loss: the targets, so each horizon weighs the same.
 const SCALE_POSITION_1S: f64 = 0.15;
@@ -215,17 +218,31 @@ pub fn fit_continuous(
 
 /// The records a fit trains on (odd run numbers) and is checked on (even), fast ones only.
 pub fn split(prepared: &[Prepared]) -> (Vec<Prepared>, Vec<Prepared>) {
-    let fast = prepared
-        .iter()
-        .filter(|p| p.record.delta_time <= FAST_DELTA_TIME + 1e-9);
     let (mut train, mut test) = (Vec::new(), Vec::new());
-    for p in fast {
-        match run_number(&p.record.name) {
-            Some(n) if n % 2 == 1 => train.push(p.clone()),
-            _ => test.push(p.clone()),
+    for p in prepared {
+        match Role::of(p) {
+            Role::Train => train.push(p.clone()),
+            Role::HeldOut => test.push(p.clone()),
+            Role::Check | Role::Slow => {}
         }
     }
     (train, test)
+}
+
+/// One set's figures before and after a fit.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SetOutcome {
+    pub name: String,
+    pub train_files: usize,
+    pub test_files: usize,
+    pub check_files: usize,
+    pub train_before: ErrorSummary,
+    pub train_after: ErrorSummary,
+    pub test_before: ErrorSummary,
+    pub test_after: ErrorSummary,
+    /// The records with 0.1 < delta_time <= 0.25, fitted by nothing.
+    pub check_before: ErrorSummary,
+    pub check_after: ErrorSummary,
 }
 
 /// What `convoy calibrate --fit` reports.
@@ -233,12 +250,9 @@ pub fn split(prepared: &[Prepared]) -> (Vec<Prepared>, Vec<Prepared>) {
 pub struct FitOutcome {
     pub start: RoverParams,
     pub fitted: RoverParams,
+    /// Training records of every set, pooled into one fit.
     pub train_files: usize,
-    pub test_files: usize,
-    pub train_before: ErrorSummary,
-    pub train_after: ErrorSummary,
-    pub test_before: ErrorSummary,
-    pub test_after: ErrorSummary,
+    pub sets: Vec<SetOutcome>,
     /// Loss at each dead time tried (s, loss).
     pub dead_time_search: Vec<(f64, f64)>,
 }
@@ -251,10 +265,11 @@ fn summary(records: &[Prepared], p: &RoverParams) -> ErrorSummary {
     ErrorSummary::of(&errs)
 }
 
-/// Fits from `start`: Nelder-Mead at the starting dead time, then a short one at each dead
-/// time of `DEAD_TIME_STEPS`, then a long polish at the best.
-pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
-    let (train, test) = split(prepared);
+/// Fits from `start` on the training records of every set pooled: Nelder-Mead at the
+/// starting dead time, then a short one at each dead time of `DEAD_TIME_STEPS`, then a long
+/// polish at the best.
+pub fn run(sets: &[RecordSet], start: &RoverParams) -> FitOutcome {
+    let train: Vec<Prepared> = sets.iter().flat_map(|s| split(&s.records).0).collect();
     let (mut first, mut l) = (*start, f64::INFINITY);
     for _ in 0..RESTARTS {
         (first, l) = fit_continuous(&train, &first, SEARCH_STRIDE, FIRST_EVALS);
@@ -283,15 +298,35 @@ pub fn run(prepared: &[Prepared], start: &RoverParams) -> FitOutcome {
         "polished at dead time {:.2} s: loss {l:.5}",
         fitted.dead_time_s
     );
+    let outcomes = sets
+        .iter()
+        .map(|set| {
+            let (tr, te) = split(&set.records);
+            let check: Vec<Prepared> = set
+                .records
+                .iter()
+                .filter(|p| Role::of(p) == Role::Check)
+                .cloned()
+                .collect();
+            SetOutcome {
+                name: set.name.clone(),
+                train_files: tr.len(),
+                test_files: te.len(),
+                check_files: check.len(),
+                train_before: summary(&tr, start),
+                train_after: summary(&tr, &fitted),
+                test_before: summary(&te, start),
+                test_after: summary(&te, &fitted),
+                check_before: summary(&check, start),
+                check_after: summary(&check, &fitted),
+            }
+        })
+        .collect();
     FitOutcome {
         start: *start,
         fitted,
         train_files: train.len(),
-        test_files: test.len(),
-        train_before: summary(&train, start),
-        train_after: summary(&train, &fitted),
-        test_before: summary(&test, start),
-        test_after: summary(&test, &fitted),
+        sets: outcomes,
         dead_time_search: search,
     }
 }
@@ -300,6 +335,9 @@ impl FitOutcome {
     pub fn text(&self) -> String {
         let mut s = String::new();
         let row = |s: &mut String, name: &str, e: &ErrorSummary| {
+            if e.starts == 0 {
+                return;
+            }
             let _ = writeln!(
                 s,
                 "  {name:<14} starts {:>6}  p1 med {:.3} p90 {:.3}  h1 med {:.2} p90 {:.2}  p5 med {:.3} p90 {:.3}",
@@ -312,20 +350,31 @@ impl FitOutcome {
                 e.position_5s_p90
             );
         };
+        let names: Vec<&str> = self.sets.iter().map(|s| s.name.as_str()).collect();
         let _ = writeln!(
             s,
-            "fit on {} odd-numbered records, checked on {} even-numbered (delta_time <= {FAST_DELTA_TIME}):",
-            self.train_files, self.test_files
+            "fit on {} odd-numbered records of {} (delta_time <= {FAST_DELTA_TIME}), checked on the even-numbered ones and on those with {FAST_DELTA_TIME} < delta_time <= {CHECK_DELTA_TIME}:",
+            self.train_files,
+            names.join(" + ")
         );
-        row(&mut s, "train before", &self.train_before);
-        row(&mut s, "train after", &self.train_after);
-        row(&mut s, "test before", &self.test_before);
-        row(&mut s, "test after", &self.test_after);
+        for set in &self.sets {
+            let _ = writeln!(
+                s,
+                "{}: {} train, {} test, {} check files",
+                set.name, set.train_files, set.test_files, set.check_files
+            );
+            row(&mut s, "train before", &set.train_before);
+            row(&mut s, "train after", &set.train_after);
+            row(&mut s, "test before", &set.test_before);
+            row(&mut s, "test after", &set.test_after);
+            row(&mut s, "check before", &set.check_before);
+            row(&mut s, "check after", &set.check_after);
+        }
         let _ = writeln!(s, "dead time search (s, loss):");
         for (d, l) in &self.dead_time_search {
             let _ = writeln!(s, "  {d:.2} {l:.5}");
         }
-        let _ = writeln!(s, "\nfitted constants, ready for src/sim/rover.rs:\n");
+        let _ = writeln!(s, "\nfitted constants, ready for src/plant.rs:\n");
         s.push_str(&rust_literal(&self.fitted));
         s
     }
@@ -333,7 +382,7 @@ impl FitOutcome {
 
 /// `RoverParams` as Rust source.
 pub fn rust_literal(p: &RoverParams) -> String {
-    let mut s = String::from("pub const UNITY: RoverParams = RoverParams {\n");
+    let mut s = String::from("pub const FITTED: RoverParams = RoverParams {\n");
     for (name, v) in p.fields() {
         let _ = writeln!(s, "    {name}: {v:.4},");
     }

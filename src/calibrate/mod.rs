@@ -7,7 +7,10 @@
 //! - [`leader_stats`]: the Leader's speed, turning and trend statistics.
 //! - [`fit`]: Nelder-Mead over the rover constants, trained on odd runs, checked on even ones.
 //! - [`leader_fit`]: the `[leader]` settings that match the records' Leader statistics.
-//! - [`report`]: per-file and overall figures, as text or JSON.
+//! - [`report`]: per-file, per-set and overall figures, as text or JSON.
+//!
+//! Records come in sets, one per Unity scene ([`SCENES`]: the pair's and the 4-follower
+//! convoy's), each replayed with its own rover model.
 pub mod fit;
 pub mod leader_fit;
 pub mod leader_stats;
@@ -20,12 +23,44 @@ use std::path::PathBuf;
 
 use tracing::warn;
 
+use crate::plant::{RoverParams, RoverPreset};
+
 pub use record::{Record, RecordError};
 pub use replay::{ErrorSummary, Prepared};
 pub use report::Report;
 
-/// Where `calibrate` looks when given no paths (relative to the working directory).
-pub const DEFAULT_RECORDS: &str = "../shared/unity-records/master";
+/// A Unity scene whose records `calibrate` reads when given no paths: the folder (relative
+/// to the working directory) and the rover model fitted to it.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene {
+    pub name: &'static str,
+    pub dir: &'static str,
+    pub rover: RoverPreset,
+}
+
+/// The pair scene (one Leader, one follower) and the 4-follower convoy scene.
+pub const SCENES: [Scene; 2] = [
+    Scene {
+        name: "pair",
+        dir: "../shared/unity-records/master",
+        rover: RoverPreset::Unity,
+    },
+    Scene {
+        name: "convoy",
+        dir: "../shared/unity-records/convoy",
+        rover: RoverPreset::UnityConvoy,
+    },
+];
+
+/// Records of one scene and the rover model they are replayed with.
+#[derive(Debug, Clone)]
+pub struct RecordSet {
+    pub name: String,
+    /// The model's name (a [`RoverPreset`]'s, or `first-guess`).
+    pub rover_name: String,
+    pub rover: RoverParams,
+    pub records: Vec<Prepared>,
+}
 
 /// A file that was not used, and why.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

@@ -1,16 +1,57 @@
-//! What `convoy calibrate` prints: per-file and pooled replay errors against the targets, and
-//! the Leader's statistics from the records beside our Leader's.
+//! What `convoy calibrate` prints: per-file, per-set and pooled replay errors, the targets on
+//! the records each model was not fitted on, and the Leader's statistics from the records
+//! beside our Leader's.
 use std::fmt::Write;
 
 use super::leader_stats::{self, LeaderStats};
+use super::record::run_number;
 use super::replay::{self, quantile, ErrorSummary, Prepared, StartError};
-use super::timing::PeriodSource;
-use super::Skipped;
+use super::timing::{PeriodSource, GPS_HZ};
+use super::{RecordSet, Skipped};
 use crate::config::LeaderConfig;
 use crate::plant::RoverParams;
 
-/// Records with a control sleep up to this (s) are the ones the targets are about.
+/// Records with a control sleep up to this (s) are the ones the fits train on (odd run
+/// numbers) and the targets check (even run numbers).
 pub const FAST_DELTA_TIME: f64 = 0.1;
+/// Records with a control sleep above `FAST_DELTA_TIME` and up to this are a second check,
+/// fitted by nothing (a longer sleep makes the 1-s horizon a single tick).
+pub const CHECK_DELTA_TIME: f64 = 0.25;
+/// The targets on records a model was not fitted on: 1-s position, units; 1-s heading,
+/// degrees; 5-s position, units (medians).
+pub const TARGET_POSITION_1S: f64 = 0.05;
+pub const TARGET_HEADING_1S_DEG: f64 = 1.0;
+pub const TARGET_POSITION_5S: f64 = 0.5;
+
+/// Which part of a set a record belongs to, by its control sleep and run number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// `delta_time` <= 0.1, odd run number: what a fit trains on.
+    Train,
+    /// `delta_time` <= 0.1, even run number (or none): held out.
+    HeldOut,
+    /// 0.1 < `delta_time` <= 0.25: fitted by nothing, a second check.
+    Check,
+    /// Longer sleeps: reported only.
+    Slow,
+}
+
+impl Role {
+    pub fn of(p: &Prepared) -> Role {
+        let dt = p.record.delta_time;
+        if dt <= FAST_DELTA_TIME + 1e-9 {
+            match run_number(&p.record.name) {
+                Some(n) if n % 2 == 1 => Role::Train,
+                _ => Role::HeldOut,
+            }
+        } else if dt <= CHECK_DELTA_TIME + 1e-9 {
+            Role::Check
+        } else {
+            Role::Slow
+        }
+    }
+}
 /// Our Leader's statistics must be within this share of the records'.
 pub const LEADER_TOLERANCE: f64 = 0.10;
 /// Seeded runs of our Leader behind its statistics, and their length (s).
@@ -19,7 +60,10 @@ pub const LEADER_RUN_S: f64 = 60.0;
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct FileReport {
+    /// The set (scene) it belongs to.
+    pub set: String,
     pub file: String,
+    pub role: Role,
     pub delta_time: f64,
     pub rows: usize,
     /// The real mean tick period and how it was found.
@@ -31,9 +75,13 @@ pub struct FileReport {
     pub leader: Option<LeaderStats>,
 }
 
-/// One target of the issue: a median error and its limit.
+/// One target of the issue: a median error on records a model was not fitted on, and its
+/// limit.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Target {
+    pub set: String,
+    /// `held_out` or `check` (see [`Role`]).
+    pub records: Role,
     pub name: &'static str,
     pub value: f64,
     pub limit: f64,
@@ -51,15 +99,33 @@ pub struct LeaderRow {
     pub within_tolerance: bool,
 }
 
+/// One set's figures: pooled by role, and its targets.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SetReport {
+    pub name: String,
+    pub rover: String,
+    pub model: RoverParams,
+    pub files: usize,
+    /// Records with delta_time <= 0.1, training and held-out together.
+    pub fast: ErrorSummary,
+    /// Even-numbered records with delta_time <= 0.1.
+    pub held_out: ErrorSummary,
+    /// Records with 0.1 < delta_time <= 0.25.
+    pub check: ErrorSummary,
+    pub targets: Vec<Target>,
+    pub targets_met: bool,
+}
+
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Report {
-    pub model: RoverParams,
+    pub sets: Vec<SetReport>,
     pub files: Vec<FileReport>,
     pub skipped: Vec<Skipped>,
     /// Every start of every usable record.
     pub overall: ErrorSummary,
-    /// Records with delta_time <= 0.1, which the targets are about.
+    /// Records with delta_time <= 0.1.
     pub fast: ErrorSummary,
+    /// Every set's targets.
     pub targets: Vec<Target>,
     pub targets_met: bool,
     /// Mean of (tick period - delta_time) over the records whose period the GPS told, s.
@@ -89,11 +155,14 @@ pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec
     })
 }
 
-/// The Leader's statistics pooled over the fast records, and the records' median period.
+/// The Leader's statistics pooled over the fast records whose ticks are shorter than a GPS
+/// period (so that no fix is missed: not the convoy scene's), and their median period.
 pub fn record_leader_stats(prepared: &[Prepared]) -> (Option<LeaderStats>, f64) {
     let fast: Vec<&Prepared> = prepared
         .iter()
-        .filter(|p| p.record.delta_time <= FAST_DELTA_TIME + 1e-9)
+        .filter(|p| {
+            p.record.delta_time <= FAST_DELTA_TIME + 1e-9 && p.ticks.period_s < 1.0 / GPS_HZ
+        })
         .collect();
     let tracks: Vec<_> = fast.iter().filter_map(|p| leader_track(p)).collect();
     let periods: Vec<f64> = fast.iter().map(|p| p.ticks.period_s).collect();
@@ -152,25 +221,39 @@ pub fn compare_leaders(rec: &LeaderStats, ours: &LeaderStats) -> Vec<LeaderRow> 
         .collect()
 }
 
-fn pooled(errs: &[&[StartError]]) -> ErrorSummary {
-    let all: Vec<StartError> = errs.iter().flat_map(|e| e.iter().copied()).collect();
-    ErrorSummary::of(&all)
-}
-
 impl Report {
-    /// Replays every record with `params` and measures both Leaders.
-    pub fn build(
-        prepared: &[Prepared],
-        skipped: Vec<Skipped>,
-        params: &RoverParams,
-        leader_cfg: &LeaderConfig,
-    ) -> Report {
-        let errors: Vec<Vec<StartError>> = par_map(prepared, |p| replay::replay(p, params, 1));
-        let files: Vec<FileReport> = prepared
-            .iter()
-            .zip(&errors)
-            .map(|(p, e)| FileReport {
+    /// Replays every set's records with its model and measures both Leaders.
+    pub fn build(sets: &[RecordSet], skipped: Vec<Skipped>, leader_cfg: &LeaderConfig) -> Report {
+        let mut files = Vec::new();
+        let mut set_reports = Vec::new();
+        let mut all: Vec<StartError> = Vec::new();
+        let mut fast: Vec<StartError> = Vec::new();
+        for set in sets {
+            let errors: Vec<Vec<StartError>> =
+                par_map(&set.records, |p| replay::replay(p, &set.rover, 1));
+            let by_role = |want: &[Role]| -> Vec<StartError> {
+                set.records
+                    .iter()
+                    .zip(&errors)
+                    .filter(|(p, _)| want.contains(&Role::of(p)))
+                    .flat_map(|(_, e)| e.iter().copied())
+                    .collect()
+            };
+            let set_fast = by_role(&[Role::Train, Role::HeldOut]);
+            let held_out = ErrorSummary::of(&by_role(&[Role::HeldOut]));
+            let check = ErrorSummary::of(&by_role(&[Role::Check]));
+            let mut targets = Vec::new();
+            for (role, e) in [(Role::HeldOut, &held_out), (Role::Check, &check)] {
+                if e.starts > 0 {
+                    targets.extend(targets_of(&set.name, role, e));
+                }
+            }
+            all.extend(errors.iter().flatten().copied());
+            fast.extend(set_fast.iter().copied());
+            files.extend(set.records.iter().zip(&errors).map(|(p, e)| FileReport {
+                set: set.name.clone(),
                 file: p.record.name.clone(),
+                role: Role::of(p),
                 delta_time: p.record.delta_time,
                 rows: p.record.rows.len(),
                 period_s: p.ticks.period_s,
@@ -179,22 +262,29 @@ impl Report {
                     / (p.record.rows.len() - 1) as f64,
                 errors: ErrorSummary::of(e),
                 leader: leader_track(p).and_then(|t| leader_stats::pool(&[t])),
-            })
-            .collect();
-        let all: Vec<&[StartError]> = errors.iter().map(|e| e.as_slice()).collect();
-        let fast: Vec<&[StartError]> = prepared
+            }));
+            set_reports.push(SetReport {
+                name: set.name.clone(),
+                rover: set.rover_name.clone(),
+                model: set.rover,
+                files: set.records.len(),
+                fast: ErrorSummary::of(&set_fast),
+                held_out,
+                check,
+                targets_met: !targets.is_empty() && targets.iter().all(|t| t.met),
+                targets,
+            });
+        }
+        let overall = ErrorSummary::of(&all);
+        let fast = ErrorSummary::of(&fast);
+        let targets: Vec<Target> = set_reports
             .iter()
-            .zip(&errors)
-            .filter(|(p, _)| p.record.delta_time <= FAST_DELTA_TIME + 1e-9)
-            .map(|(_, e)| e.as_slice())
+            .flat_map(|s| s.targets.iter().cloned())
             .collect();
-        let overall = pooled(&all);
-        let fast = pooled(&fast);
-        let targets = vec![
-            target("position_1s_median", fast.position_1s_median, 0.15),
-            target("heading_1s_median_deg", fast.heading_1s_median_deg, 2.0),
-            target("position_5s_median", fast.position_5s_median, 1.0),
-        ];
+        let prepared: Vec<Prepared> = sets
+            .iter()
+            .flat_map(|s| s.records.iter().cloned())
+            .collect();
         let overheads: Vec<f64> = prepared
             .iter()
             .filter(|p| p.ticks.source == PeriodSource::LeaderGps)
@@ -205,7 +295,7 @@ impl Report {
         } else {
             overheads.iter().sum::<f64>() / overheads.len() as f64
         };
-        let (leader_records, period) = record_leader_stats(prepared);
+        let (leader_records, period) = record_leader_stats(&prepared);
         let leader_ours = if period.is_finite() {
             leader_stats::simulated(leader_cfg, LEADER_RUNS, LEADER_RUN_S, period)
         } else {
@@ -216,12 +306,12 @@ impl Report {
             _ => Vec::new(),
         };
         Report {
-            model: *params,
+            sets: set_reports,
             files,
             skipped,
             overall,
             fast,
-            targets_met: targets.iter().all(|t| t.met),
+            targets_met: !targets.is_empty() && targets.iter().all(|t| t.met),
             targets,
             tick_overhead_s,
             leader_records,
@@ -285,6 +375,18 @@ impl Report {
                 &f.errors,
             );
         }
+        for set in &self.sets {
+            for (what, e) in [
+                ("delta_time <= 0.1", &set.fast),
+                ("held out (even, <= 0.1)", &set.held_out),
+                ("check (0.1 < dt <= 0.25)", &set.check),
+            ] {
+                if e.starts > 0 {
+                    let name = format!("{} {what}", set.name);
+                    line(&mut s, &name, "".into(), "".into(), "".into(), e);
+                }
+            }
+        }
         line(
             &mut s,
             "ALL",
@@ -338,17 +440,28 @@ impl Report {
         }
         let _ = writeln!(
             s,
-            "\ntargets (records with delta_time <= {FAST_DELTA_TIME}):"
+            "\ntargets (records the model was not fitted on: held out = even-numbered with delta_time <= {FAST_DELTA_TIME}, check = {FAST_DELTA_TIME} < delta_time <= {CHECK_DELTA_TIME}):"
         );
-        for t in &self.targets {
-            let _ = writeln!(
-                s,
-                "  {:<24} {:>7.3} <= {:<5} {}",
-                t.name,
-                t.value,
-                t.limit,
-                if t.met { "met" } else { "NOT MET" }
-            );
+        for set in &self.sets {
+            let _ = writeln!(s, "  {} (rover {}):", set.name, set.rover);
+            for t in &set.targets {
+                let _ = writeln!(
+                    s,
+                    "    {:<9} {:<24} {:>7.3} <= {:<5} {}",
+                    match t.records {
+                        Role::Check => "check",
+                        _ => "held out",
+                    },
+                    t.name,
+                    t.value,
+                    t.limit,
+                    if t.met {
+                        "met".to_string()
+                    } else {
+                        format!("NOT MET by {:.3}", t.value - t.limit)
+                    }
+                );
+            }
         }
         let _ = writeln!(
             s,
@@ -390,11 +503,33 @@ impl Report {
     }
 }
 
-fn target(name: &'static str, value: f64, limit: f64) -> Target {
-    Target {
+/// The three targets on one group of records.
+fn targets_of(set: &str, records: Role, e: &ErrorSummary) -> Vec<Target> {
+    [
+        (
+            "position_1s_median",
+            e.position_1s_median,
+            TARGET_POSITION_1S,
+        ),
+        (
+            "heading_1s_median_deg",
+            e.heading_1s_median_deg,
+            TARGET_HEADING_1S_DEG,
+        ),
+        (
+            "position_5s_median",
+            e.position_5s_median,
+            TARGET_POSITION_5S,
+        ),
+    ]
+    .into_iter()
+    .map(|(name, value, limit)| Target {
+        set: set.to_string(),
+        records,
         name,
         value,
         limit,
         met: value <= limit,
-    }
+    })
+    .collect()
 }

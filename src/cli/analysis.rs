@@ -2,9 +2,11 @@
 //! model against Unity's records. (`replay` and `report` need no more than a call.)
 use super::args::{CalibrateArgs, RefereeArgs};
 use super::{bad, install_signals, print_out, validate, Failure};
-use crate::calibrate::{self, Prepared};
+use std::path::PathBuf;
+
+use crate::calibrate::{self, Prepared, RecordSet};
 use crate::config::{self, LeaderConfig};
-use crate::plant::RoverParams;
+use crate::plant::{RoverParams, RoverPreset};
 
 /// `convoy referee`.
 pub fn referee(a: RefereeArgs) -> Result<(), Failure> {
@@ -23,11 +25,83 @@ enum Calibration {
 
 /// `convoy calibrate`, validated: the records read, the Leader's settings chosen.
 pub struct CalibrateJob {
-    prepared: Vec<Prepared>,
+    sets: Vec<RecordSet>,
     skipped: Vec<calibrate::Skipped>,
     leader: LeaderConfig,
     what: Calibration,
+    /// Where `--fit` starts.
+    from: RoverParams,
     json: bool,
+}
+
+/// A rover model named on the command line (`first-guess` only where `first_guess`).
+fn rover_named(flag: &str, name: &str, first_guess: bool) -> Result<RoverParams, Failure> {
+    if first_guess && name == "first-guess" {
+        return Ok(RoverParams::FIRST_GUESS);
+    }
+    RoverPreset::from_name(name)
+        .map(RoverPreset::params)
+        .ok_or_else(|| {
+            bad(format!(
+                "{flag} {name:?}: must be {}{}",
+                if first_guess {
+                    "\"first-guess\" or "
+                } else {
+                    ""
+                },
+                RoverPreset::names()
+            ))
+        })
+}
+
+/// The record sets `convoy calibrate` works on: the PATHS as one set, or the scenes' sets.
+fn record_sets(
+    a: &CalibrateArgs,
+) -> Result<Vec<(String, String, RoverParams, Vec<PathBuf>)>, Failure> {
+    if !a.paths.is_empty() {
+        if !a.sets.is_empty() {
+            return Err(bad(
+                "--set chooses among the scenes' record folders; give it or PATHS, not both",
+            ));
+        }
+        let rover = a.rover.as_deref().unwrap_or("unity");
+        let params = rover_named("--rover", rover, false)?;
+        return Ok(vec![(
+            "records".into(),
+            rover.to_string(),
+            params,
+            a.paths.clone(),
+        )]);
+    }
+    if a.rover.is_some() {
+        return Err(bad(
+            "--rover sets the model of PATHS; each scene's set has its own (give PATHS)",
+        ));
+    }
+    for name in &a.sets {
+        if !calibrate::SCENES.iter().any(|s| s.name == name) {
+            return Err(bad(format!(
+                "--set {name:?}: must be {}",
+                calibrate::SCENES
+                    .iter()
+                    .map(|s| format!("{:?}", s.name))
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            )));
+        }
+    }
+    Ok(calibrate::SCENES
+        .iter()
+        .filter(|s| a.sets.is_empty() || a.sets.iter().any(|n| n == s.name))
+        .map(|s| {
+            (
+                s.name.to_string(),
+                s.rover.name().to_string(),
+                s.rover.params(),
+                vec![validate::calibration_records(s.dir)],
+            )
+        })
+        .collect())
 }
 
 impl CalibrateJob {
@@ -36,24 +110,32 @@ impl CalibrateJob {
             Some(p) => validate::load(p)?.leader,
             None => config::LeaderConfig::default(),
         };
-        let paths = if a.paths.is_empty() {
-            vec![validate::calibration_records()]
-        } else {
-            a.paths
-        };
-        let (prepared, skipped) = calibrate::load_all(&paths).map_err(|e| {
-            Failure::BadInput(anyhow::Error::new(e).context("cannot read the records"))
-        })?;
-        if prepared.is_empty() {
-            return Err(bad(format!(
-                "no usable record under {}",
-                paths
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )));
+        let from = rover_named("--from", a.from.as_deref().unwrap_or("first-guess"), true)?;
+        let mut sets = Vec::new();
+        let mut skipped = Vec::new();
+        for (name, rover_name, rover, paths) in record_sets(&a)? {
+            let (records, mut skip) = calibrate::load_all(&paths).map_err(|e| {
+                Failure::BadInput(anyhow::Error::new(e).context("cannot read the records"))
+            })?;
+            if records.is_empty() {
+                return Err(bad(format!(
+                    "no usable record under {}",
+                    paths
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )));
+            }
+            skipped.append(&mut skip);
+            sets.push(RecordSet {
+                name,
+                rover_name,
+                rover,
+                records,
+            });
         }
+        let prepared: Vec<Prepared> = sets.iter().flat_map(|s| s.records.clone()).collect();
         let what = if a.fit_leader {
             Calibration::FitLeader
         } else if a.fit {
@@ -71,10 +153,11 @@ impl CalibrateJob {
             Calibration::Report
         };
         Ok(Self {
-            prepared,
+            sets,
             skipped,
             leader,
             what,
+            from,
             json: a.json,
         })
     }
@@ -82,7 +165,12 @@ impl CalibrateJob {
     pub fn run(self) -> Result<(), Failure> {
         match self.what {
             Calibration::FitLeader => {
-                let (records, period) = calibrate::report::record_leader_stats(&self.prepared);
+                let prepared: Vec<Prepared> = self
+                    .sets
+                    .iter()
+                    .flat_map(|s| s.records.iter().cloned())
+                    .collect();
+                let (records, period) = calibrate::report::record_leader_stats(&prepared);
                 let Some(records) = records else {
                     return Err(bad(
                         "no record with delta_time <= 0.1 to measure the Leader on",
@@ -92,16 +180,11 @@ impl CalibrateJob {
                 print_out(self.json, &out, || out.text())
             }
             Calibration::Fit => {
-                let out = calibrate::fit::run(&self.prepared, &RoverParams::FIRST_GUESS);
+                let out = calibrate::fit::run(&self.sets, &self.from);
                 print_out(self.json, &out, || out.text())
             }
             Calibration::Report => {
-                let report = calibrate::Report::build(
-                    &self.prepared,
-                    self.skipped,
-                    &RoverParams::UNITY,
-                    &self.leader,
-                );
+                let report = calibrate::Report::build(&self.sets, self.skipped, &self.leader);
                 print_out(self.json, &report, || report.text())
             }
         }

@@ -214,15 +214,27 @@ pub struct RefereeArgs {
     pub samples: Option<PathBuf>,
 }
 
-/// `convoy calibrate [FILES or DIR...] [--json] [--fit]`.
+/// `convoy calibrate [FILES or DIR...] [--set NAME] [--rover NAME] [--json] [--fit [--from NAME]]`.
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
-    /// Record files or directories of them [default: ../shared/unity-records/master].
+    /// Record files or directories of them, one set replayed with --rover [default: the
+    /// scenes' sets, pair = ../shared/unity-records/master with rover unity and convoy =
+    /// ../shared/unity-records/convoy with rover unity-convoy].
     pub paths: Vec<PathBuf>,
+    /// Only these scenes' sets (pair, convoy; repeatable) [default: both]; not with PATHS.
+    #[arg(long = "set", value_name = "NAME")]
+    pub sets: Vec<String>,
+    /// The rover model PATHS are replayed with: unity or unity-convoy [default: unity].
+    #[arg(long)]
+    pub rover: Option<String>,
+    /// Where --fit starts: first-guess, unity or unity-convoy [default: first-guess].
+    #[arg(long)]
+    pub from: Option<String>,
     /// Print one JSON object instead of tables.
     #[arg(long)]
     pub json: bool,
-    /// Fit the rover constants on the odd-numbered runs, report on the even ones.
+    /// Fit the rover constants on the odd-numbered runs of every set pooled, report on the
+    /// even ones and the delta_time 0.25 ones, set by set.
     #[arg(long)]
     pub fit: bool,
     /// Fit the [leader] settings to the records' Leader statistics.

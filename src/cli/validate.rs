@@ -218,10 +218,9 @@ pub fn remove_stale_records(out: &Path, cfg: &Config) -> Result<Vec<PathBuf>, Fa
     Ok(removed)
 }
 
-/// The default records of `convoy calibrate`, found from any directory.
-pub fn calibration_records() -> PathBuf {
-    shipped(crate::calibrate::DEFAULT_RECORDS)
-        .unwrap_or_else(|| PathBuf::from(crate::calibrate::DEFAULT_RECORDS))
+/// A scene's records for `convoy calibrate`, found from any directory.
+pub fn calibration_records(dir: &str) -> PathBuf {
+    shipped(dir).unwrap_or_else(|| PathBuf::from(dir))
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@ use super::Invalid;
 use super::{section, topology};
 use crate::band::Band;
 use crate::control::LawConfig;
+use crate::plant::RoverPreset;
 
 /// Where the simulation comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,6 +41,11 @@ pub struct SimulatorConfig {
     pub min_message_gap: Duration,
     /// The world advances only when the daemon says `World,step(n)` (our simulator only).
     pub lockstep: bool,
+    /// Which Unity scene's rovers our simulator's rovers move like.
+    pub rover: RoverPreset,
+    /// Our simulator answers each channel at most once per frame of this length, as
+    /// SimGen's `Update()` does (`src/sim/frame.rs`); zero (the default) answers at once.
+    pub frame: Duration,
 }
 
 /// Parameters of the simulated Leader's random drive.

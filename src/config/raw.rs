@@ -52,6 +52,10 @@ pub struct RawSimulator {
     pub time_scale: Option<f64>,
     pub min_message_gap_ms: Option<f64>,
     pub lockstep: Option<bool>,
+    /// A rover model preset by name (`unity`, `unity-convoy`).
+    pub rover: Option<String>,
+    /// Unity's frame, ms: each channel answers at most one message per frame (0 = off).
+    pub frame_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -18,6 +18,7 @@ use super::raw::{
 use super::Invalid;
 use crate::band::Band;
 use crate::control::{LawConfig, PredictiveGains, SeedGains};
+use crate::plant::RoverPreset;
 
 /// `[simulator]`, and the first port of the default layout.
 pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u16), Invalid> {
@@ -46,6 +47,30 @@ pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u
         s.base_port.unwrap_or(i64::from(DEFAULT_BASE_PORT)),
     )?;
     let shared_port = s.shared_port.unwrap_or(false);
+    let lockstep = s.lockstep.unwrap_or(false);
+    let rover = match s.rover.as_deref() {
+        None => RoverPreset::default(),
+        Some(name) => RoverPreset::from_name(name).ok_or_else(|| {
+            Invalid::new(
+                "simulator.rover",
+                format!("{name:?}"),
+                format!("must be {}", RoverPreset::names()),
+            )
+        })?,
+    };
+    let frame_ms = at_most(
+        "simulator.frame_ms",
+        non_negative("simulator.frame_ms", s.frame_ms, 0.0)?,
+        1000.0,
+        " (ms)",
+    )?;
+    if lockstep && frame_ms > 0.0 {
+        return Err(Invalid::new(
+            "simulator.frame_ms",
+            frame_ms,
+            "must be 0 with simulator.lockstep = true (frames pace the wall clock, lockstep has none)",
+        ));
+    }
     let simulator = SimulatorConfig {
         mode,
         host,
@@ -59,7 +84,9 @@ pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u
                 " (ms)",
             )? / 1000.0,
         ),
-        lockstep: s.lockstep.unwrap_or(false),
+        lockstep,
+        rover,
+        frame: Duration::from_secs_f64(frame_ms / 1000.0),
     };
     Ok((simulator, base_port))
 }

@@ -136,13 +136,18 @@ struct Shared {
     command_log: Option<Mutex<LineWriter<File>>>,
     stop: Arc<AtomicBool>,
     lockstep: bool,
+    /// SimGen's one message per frame per channel, when `[simulator] frame_ms` asks for it.
+    frames: Option<super::frame::Frames>,
 }
 
 /// Binds every channel and starts the physics thread.
 pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
     let time_scale = opts.time_scale.unwrap_or(cfg.simulator.time_scale);
     let lockstep = opts.lockstep.unwrap_or(cfg.simulator.lockstep);
-    let world = Arc::new(Mutex::new(World::new(cfg)));
+    let world = Arc::new(Mutex::new(World::with_params(
+        cfg,
+        cfg.simulator.rover.params(),
+    )));
     let stop = Arc::new(AtomicBool::new(false));
     let command_log = match &opts.command_log {
         None => None,
@@ -163,6 +168,8 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         command_log,
         stop: Arc::clone(&stop),
         lockstep,
+        // Frames pace the wall clock; a lockstep world (from --lockstep) has none.
+        frames: super::frame::Frames::new(cfg.simulator.frame, time_scale).filter(|_| !lockstep),
     });
 
     // Rovers that share a port share a listener; each port-0 rover gets its own ephemeral one
@@ -373,6 +380,7 @@ impl io::Read for ClientReader {
 fn serve_client(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
     debug!(%peer, "client connected");
     let _ = stream.set_nodelay(true);
+    let channel = stream.local_addr().map_or(0, |a| a.port());
     if stream.set_nonblocking(false).is_err()
         || stream.set_read_timeout(Some(CLIENT_READ_WAIT)).is_err()
     {
@@ -436,6 +444,9 @@ fn serve_client(stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>) {
             }
         };
         progress = Instant::now();
+        if let Some(frames) = &shared.frames {
+            frames.wait(channel);
+        }
         if let Some(reply) = session.on_line(&shared, item) {
             if let Err(e) = writer.write_all(reply.as_bytes()) {
                 debug!(%peer, error = %e, "client write failed (not reading its replies?); dropped");
@@ -563,6 +574,7 @@ mod tests {
             command_log: None,
             stop: Arc::new(AtomicBool::new(false)),
             lockstep: true,
+            frames: None,
         }
     }
 
