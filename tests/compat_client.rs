@@ -518,3 +518,55 @@ fn bad_frame_and_rover_keys_are_refused_by_name() {
         assert!(err.contains(says), "{keys}: {err}");
     }
 }
+
+/// The table of docs/calibration.md ("What made Unity's convoy worse"): every loop and gain
+/// set with and without frames and with either rover, `COMPAT_SEEDS` seeds each (10 there).
+/// Minutes long, so run on demand:
+/// `COMPAT_SEEDS=10 cargo test --release --test compat_client fidelity_table -- --ignored --nocapture`.
+#[test]
+#[ignore = "minutes long: prints the fidelity table of docs/calibration.md"]
+fn fidelity_table() {
+    let rows: [(usize, f64, f64, f64, &str); 12] = [
+        (4, 0.1, 0.1, 3.0, ""),
+        (4, 0.1, 0.1, 3.0, "frame_ms = 16"),
+        (4, 0.1, 0.1, 3.0, "rover = \"unity-convoy\""),
+        (4, 0.1, 0.1, 3.0, "frame_ms = 16\nrover = \"unity-convoy\""),
+        (4, 0.1, 0.5, 2.0, ""),
+        (4, 0.1, 0.5, 2.0, "frame_ms = 16"),
+        (4, 0.1, 0.5, 2.0, "frame_ms = 16\nrover = \"unity-convoy\""),
+        (4, 0.25, 0.5, 2.0, ""),
+        (4, 0.25, 0.5, 2.0, "frame_ms = 16"),
+        (4, 0.25, 0.5, 2.0, "frame_ms = 16\nrover = \"unity-convoy\""),
+        (1, 0.1, 0.5, 3.0, ""),
+        (1, 0.1, 0.5, 3.0, "frame_ms = 10"),
+    ];
+    println!("| followers | dt | kI | coeff | [simulator] | period s | in band | too far | l-r flips | Unity in band |");
+    for (followers, delta_time, k_i, coeff, extra) in rows {
+        let lp = Loop {
+            followers,
+            gains: SeedGains {
+                k_i,
+                coeff,
+                ..SeedGains::default()
+            },
+            delta_time,
+        };
+        let runs = if followers == 1 {
+            "master-runs.csv"
+        } else {
+            "convoy-runs.csv"
+        };
+        let (unity, n) = unity_band(runs, k_i, coeff, delta_time);
+        let (m, all) = measure(&lp, extra);
+        println!(
+            "| {followers} | {delta_time} | {k_i} | {coeff} | {} | {:.3} | {:.1} % (+-{:.1}) | {:.1} % | {:.1} % | {:.1} % ({n} runs) |",
+            if extra.is_empty() { "-".to_string() } else { extra.replace('\n', ", ") },
+            m.period_s,
+            100.0 * m.in_band,
+            50.0 * sampling_error(&all),
+            100.0 * m.too_far,
+            100.0 * m.sign_flips,
+            100.0 * unity
+        );
+    }
+}

@@ -54,10 +54,11 @@ fn rover_named(flag: &str, name: &str, first_guess: bool) -> Result<RoverParams,
         })
 }
 
+/// A record set to load: its name, its rover's name and constants, and its paths.
+type SetSpec = (String, String, RoverParams, Vec<PathBuf>);
+
 /// The record sets `convoy calibrate` works on: the PATHS as one set, or the scenes' sets.
-fn record_sets(
-    a: &CalibrateArgs,
-) -> Result<Vec<(String, String, RoverParams, Vec<PathBuf>)>, Failure> {
+fn record_sets(a: &CalibrateArgs) -> Result<Vec<SetSpec>, Failure> {
     if !a.paths.is_empty() {
         if !a.sets.is_empty() {
             return Err(bad(
