@@ -10,6 +10,7 @@ use super::Invalid;
 use super::{section, topology};
 use crate::band::Band;
 use crate::control::LawConfig;
+use crate::plant::RoverPreset;
 
 /// Where the simulation comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,6 +43,11 @@ pub struct SimulatorConfig {
     pub lockstep: bool,
     /// How far our simulator departs from the calibrated world (all off by default).
     pub world: WorldSpread,
+    /// Which Unity scene's rovers our simulator's rovers move like.
+    pub rover: RoverPreset,
+    /// Our simulator answers each channel at most once per frame of this length, as
+    /// SimGen's `Update()` does (`src/sim/frame.rs`); zero (the default) answers at once.
+    pub frame: Duration,
 }
 
 /// How far the simulated world departs from the calibrated one: every follower's own plant,

@@ -72,6 +72,10 @@ pub struct RawSimulator {
     pub gps_noise_sd: Option<f64>,
     pub compass_noise_sd_deg: Option<f64>,
     pub leader_gps_jitter_s: Option<f64>,
+    /// A rover model preset by name (`unity`, `unity-convoy`).
+    pub rover: Option<String>,
+    /// Unity's frame, ms: each channel answers at most one message per frame (0 = off).
+    pub frame_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -180,8 +180,9 @@ impl<R: Real> Sensors<R> {
 }
 
 impl World {
+    /// The world of `cfg`, its rovers the `[simulator] rover` preset's.
     pub fn new(cfg: &Config) -> World {
-        Self::with_params(cfg, RoverParams::UNITY)
+        Self::with_params(cfg, cfg.simulator.rover.params())
     }
 
     /// The world with `params` as the calibrated plant every follower's is drawn around.

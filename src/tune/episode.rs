@@ -9,7 +9,6 @@ use crate::config::{Config, LeaderConfig, RoverId};
 use crate::control::LawConfig;
 use crate::control::{Observation, PredictiveLaw, Seen};
 use crate::motion::MotionEstimate;
-use crate::plant::RoverParams;
 use crate::real::Real;
 use crate::sim::{World, PHYSICS_STEP_S};
 use crate::supervisor::{LeaderObserver, Supervisor};
@@ -188,7 +187,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
     };
     let cfgs: Vec<&Config> = jobs.iter().collect();
     let duration = cfg.run.duration_s.unwrap_or(60.0);
-    let mut world = World::<BatchLanes>::lanes(&cfgs, &[RoverParams::UNITY]);
+    let mut world = World::<BatchLanes>::lanes(&cfgs, &[cfg.simulator.rover.params()]);
     world.start_leader();
     let zero = BatchLanes::splat(0.0);
     let optimal = cfg.band.optimal();
