@@ -1,4 +1,5 @@
 //! The headless simulator: world model, rover dynamics, Leader behaviour, and its TCP server.
+pub mod contact;
 pub mod leader;
 pub mod rover;
 pub mod script;
