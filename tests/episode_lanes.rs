@@ -40,6 +40,7 @@ fn assert_same(batch: &[EpisodeResult], alone: &[EpisodeResult]) {
     assert_eq!(batch.len(), alone.len());
     for (b, a) in batch.iter().zip(alone) {
         assert_eq!(b.seed, a.seed);
+        assert_eq!(b.contacts, a.contacts, "seed {}", b.seed);
         assert_eq!(b.followers.len(), a.followers.len());
         for (fb, fa) in b.followers.iter().zip(&a.followers) {
             assert_eq!(fb, fa, "seed {}", b.seed);
@@ -196,6 +197,30 @@ fn a_scripted_leader_in_lanes() {
     cfg.scenario = Some(config::load_scenario("zigzag", Some(&base)).unwrap());
     cfg.run.duration_s = Some(30.0);
     check(&jobs(&cfg, &[31, 32, 33, 34], |_| Plant::default()));
+}
+
+/// A chain told to keep 1.75 units from GPS point to GPS point, less than a rover's length:
+/// the followers run into one another, and the lanes still match the episodes alone.
+#[test]
+fn a_chain_that_collides_in_lanes() {
+    let mut cfg = load("convoy.toml");
+    cfg.band.too_close = 1.0;
+    cfg.band.too_far = 2.5;
+    cfg.run.duration_s = Some(30.0);
+    let jobs = jobs(&cfg, &(41..41 + LANES as u64).collect::<Vec<_>>(), |_| {
+        Plant::default()
+    });
+    let alone: Vec<EpisodeResult> = jobs.iter().map(|(c, p)| run_episode(c, p)).collect();
+    let touched = alone.iter().filter(|r| r.contacts > 0).count();
+    assert!(
+        touched == alone.len(),
+        "{touched} of {} episodes touched",
+        alone.len()
+    );
+    let counts: Vec<u64> = alone.iter().map(|r| r.contacts).collect();
+    assert!(counts.windows(2).any(|w| w[0] != w[1]), "{counts:?}");
+    eprintln!("contacts per episode: {counts:?}");
+    check(&jobs);
 }
 
 #[test]

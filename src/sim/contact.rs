@@ -165,7 +165,6 @@ pub fn overlap(a: &RoverState, b: &RoverState, fp: &Footprint) -> f64 {
 /// A point where two boxes touch.
 #[derive(Debug, Clone, Copy)]
 struct Point {
-    at: V2,
     /// Offsets of the point from each box's centre.
     ra: V2,
     rb: V2,
@@ -341,7 +340,6 @@ fn point(at: V2, a: &Obb, b: &Obb, normal: V2, fp: &Footprint) -> Point {
         1.0 / (2.0 * inv_m + (ca * ca + cb * cb) * inv_i)
     };
     Point {
-        at,
         ra,
         rb,
         normal_mass: k(normal),

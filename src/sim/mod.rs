@@ -7,4 +7,4 @@ pub mod server;
 pub mod world;
 
 pub use server::{SimHandle, SimOptions};
-pub use world::{World, PHYSICS_STEP_S};
+pub use world::{ContactEvent, World, PHYSICS_STEP_S};

@@ -3,12 +3,15 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
+use tracing::debug;
+
+use super::contact::{self, Footprint};
 use super::leader::LeaderDrive;
 use super::rover::{DiffDrive, RoverState, Wheels};
 use super::script::ScriptDrive;
 use crate::config::{Config, RoverId};
 use crate::plant::RoverParams;
-use crate::real::{Real, MAX_LANES};
+use crate::real::{Mask, Real, MAX_LANES};
 
 /// Fixed physics step of the Unity simulation, s.
 pub const PHYSICS_STEP_S: f64 = 0.02;
@@ -57,6 +60,48 @@ pub struct World<R: Real = f64> {
     /// Optional GPS noise, for robustness episodes: fixes are drawn once per physics step
     /// (followers) or per refresh (the Leader), so repeated reads agree.
     noise: Option<GpsNoise<R>>,
+    /// Every rover's collider and mass.
+    footprint: Footprint,
+    /// Who touches whom, and how often they have.
+    contacts: ContactBook,
+}
+
+/// Contacts between rovers, per lane. A contact is one event from the step two boxes come
+/// within [`contact::TOUCH_MARGIN`] to the step they part (Unity's collision enter).
+#[derive(Debug, Clone)]
+struct ContactBook {
+    lanes: usize,
+    /// Pairs in contact after the last step: (lane, a, b), a < b.
+    touching: Vec<(usize, usize, usize)>,
+    /// Contacts begun, per rover and lane: rover i, lane k at `i * lanes + k`.
+    per_rover: Vec<u64>,
+    /// Contacts begun, per pair (a < b) and lane; only pairs that ever touched.
+    per_pair: std::collections::BTreeMap<(usize, usize), Vec<u64>>,
+    /// The contacts begun in the last step.
+    begun: Vec<ContactEvent>,
+    /// Contacts left to log (debug) in this world: the first few, not thousands of a
+    /// tuning run.
+    log_left: u32,
+}
+
+/// How many contacts a world logs.
+const CONTACTS_LOGGED: u32 = 5;
+
+/// Two rovers that came into contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactEvent {
+    pub lane: usize,
+    pub a: RoverId,
+    pub b: RoverId,
+    /// Simulated time at the end of the step in which they met, s.
+    pub time_s: f64,
+    /// Normal impulse exchanged in that step, kg u/s.
+    pub impulse: f64,
+}
+
+/// `v` with lane `k` set to `x`.
+fn with_lane<R: Real>(v: R, k: usize, x: f64) -> R {
+    R::from_fn(|i| if i == k { x } else { v.lane(i) })
 }
 
 #[derive(Debug, Clone)]
@@ -140,6 +185,15 @@ impl<R: Real> World<R> {
             gps_period_s: 1.0 / cfg.leader.gps_hz,
             next_gps_s: 1.0 / cfg.leader.gps_hz,
             noise: None,
+            footprint: Footprint::UNITY,
+            contacts: ContactBook {
+                lanes: R::LANES,
+                touching: Vec::new(),
+                per_rover: vec![0; topo.rovers.len() * R::LANES],
+                per_pair: Default::default(),
+                begun: Vec::new(),
+                log_left: CONTACTS_LOGGED,
+            },
         }
     }
 
@@ -294,6 +348,7 @@ impl<R: Real> World<R> {
             r.step(t, dt);
         }
         self.time_s += dt;
+        self.collide();
         let refreshed = self.time_s + 1e-9 >= self.next_gps_s;
         if refreshed {
             let s = self.rovers[0].state;
@@ -307,6 +362,132 @@ impl<R: Real> World<R> {
             }
             for (i, r) in self.rovers.iter().enumerate().skip(1) {
                 n.fixes[i] = n.draw(r.state.x, r.state.z);
+            }
+        }
+    }
+}
+
+impl<R: Real> World<R> {
+    /// The rovers' collider and mass.
+    pub fn footprint(&self) -> &Footprint {
+        &self.footprint
+    }
+
+    /// Contacts rover `id` has been in, in lane `lane` (0 on `f64`).
+    pub fn contacts(&self, id: RoverId, lane: usize) -> u64 {
+        self.contacts.per_rover[id.0 * self.contacts.lanes + lane]
+    }
+
+    /// Contacts in lane `lane`, per pair of rovers that ever touched.
+    pub fn pair_contacts(&self, lane: usize) -> Vec<(RoverId, RoverId, u64)> {
+        self.contacts
+            .per_pair
+            .iter()
+            .filter(|(_, c)| c[lane] > 0)
+            .map(|(&(a, b), c)| (RoverId(a), RoverId(b), c[lane]))
+            .collect()
+    }
+
+    /// Every contact in lane `lane` so far.
+    pub fn total_contacts(&self, lane: usize) -> u64 {
+        self.pair_contacts(lane).iter().map(|p| p.2).sum()
+    }
+
+    /// The contacts that began in the last step.
+    pub fn contacts_begun(&self) -> &[ContactEvent] {
+        &self.contacts.begun
+    }
+
+    /// Rigid-body contacts after the rovers moved. The broad phase runs on the lanes, one
+    /// comparison per pair; a lane in which two rovers come near enough to touch is solved
+    /// alone, on its own `f64` values, by [`contact::resolve`]: the same function the world
+    /// run alone calls, so lanes stay bit-equal to it.
+    #[inline(always)]
+    fn collide(&mut self) {
+        self.contacts.begun.clear();
+        let reach = R::splat(self.footprint.broad_phase_sq());
+        let n = self.rovers.len();
+        let mut near_lanes = 0u64;
+        for a in 0..n {
+            let sa = self.rovers[a].state;
+            for b in a + 1..n {
+                let sb = self.rovers[b].state;
+                let (dx, dz) = (sa.x - sb.x, sa.z - sb.z);
+                let near = (dx * dx + dz * dz).lt(reach);
+                if near.any() {
+                    for k in 0..R::LANES {
+                        if near.lane(k) {
+                            near_lanes |= 1 << k;
+                        }
+                    }
+                }
+            }
+        }
+        if near_lanes == 0 {
+            self.contacts.touching.clear();
+            return;
+        }
+        self.collide_lanes(near_lanes);
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn collide_lanes(&mut self, near_lanes: u64) {
+        let fp = self.footprint;
+        let book = &mut self.contacts;
+        for k in 0..R::LANES {
+            let was: Vec<(usize, usize)> = book
+                .touching
+                .iter()
+                .filter(|t| t.0 == k)
+                .map(|t| (t.1, t.2))
+                .collect();
+            book.touching.retain(|t| t.0 != k);
+            if near_lanes & (1 << k) == 0 {
+                continue;
+            }
+            let before: Vec<RoverState> = self.rovers.iter().map(|r| r.state.lane(k)).collect();
+            let mut states = before.clone();
+            let touches = contact::resolve(&mut states, &fp);
+            for (r, (s, b)) in self.rovers.iter_mut().zip(states.iter().zip(&before)) {
+                if s != b {
+                    let st = &mut r.state;
+                    st.x = with_lane(st.x, k, s.x);
+                    st.z = with_lane(st.z, k, s.z);
+                    st.speed = with_lane(st.speed, k, s.speed);
+                    st.yaw_rate_dps = with_lane(st.yaw_rate_dps, k, s.yaw_rate_dps);
+                }
+            }
+            for t in touches {
+                book.touching.push((k, t.a, t.b));
+                if was.contains(&(t.a, t.b)) {
+                    continue;
+                }
+                book.per_rover[t.a * book.lanes + k] += 1;
+                book.per_rover[t.b * book.lanes + k] += 1;
+                book.per_pair
+                    .entry((t.a, t.b))
+                    .or_insert_with(|| vec![0; book.lanes])[k] += 1;
+                let event = ContactEvent {
+                    lane: k,
+                    a: RoverId(t.a),
+                    b: RoverId(t.b),
+                    time_s: self.time_s,
+                    impulse: t.impulse,
+                };
+                if book.log_left > 0 {
+                    book.log_left -= 1;
+                    debug!(
+                        a = %self.names[t.a],
+                        b = %self.names[t.b],
+                        lane = k,
+                        time_s = self.time_s,
+                        impulse = t.impulse,
+                        "contact{}",
+                        if book.log_left == 0 { " (further contacts of this world are not logged)" } else { "" }
+                    );
+                }
+                book.begun.push(event);
             }
         }
     }
@@ -388,5 +569,91 @@ mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5).0, run(6).0);
+    }
+
+    /// A world of the defaults' first two rovers, the Leader standing still, with rover 1
+    /// put at `state` and driving at `power` on both wheels.
+    fn two(state: RoverState) -> World {
+        let cfg = config::default_config();
+        let mut w = World::new(&cfg);
+        w.rovers[1].state = state;
+        w.rovers.truncate(2);
+        w.names.truncate(2);
+        w.parent.truncate(2);
+        w.contacts.per_rover.truncate(2);
+        w.set_power(RoverId(1), 100.0, 100.0);
+        w
+    }
+
+    /// Steps `w` for `seconds`, checking that the boxes never overlap.
+    fn run_apart(w: &mut World, seconds: f64) {
+        for _ in 0..(seconds / PHYSICS_STEP_S).round() as usize {
+            w.step(PHYSICS_STEP_S);
+            let o = contact::overlap(&w.state(RoverId(0)), &w.state(RoverId(1)), &w.footprint);
+            assert!(o <= 0.0, "overlap {o} at {}", w.time_s());
+        }
+    }
+
+    /// Steps until the first contact begins: rover 1 just before and just after.
+    fn until_contact(w: &mut World) -> (RoverState, RoverState) {
+        for _ in 0..500 {
+            let before = w.state(RoverId(1));
+            run_apart(w, PHYSICS_STEP_S);
+            if !w.contacts_begun().is_empty() {
+                return (before, w.state(RoverId(1)));
+            }
+        }
+        panic!("no contact: {:?}", w.state(RoverId(1)));
+    }
+
+    #[test]
+    fn a_rear_end_slows_the_follower_in_line() {
+        let lead = World::new(&config::default_config()).state(RoverId::LEADER);
+        // 3.5 behind the Leader's GPS point, in line, at 3 u/s: 1 u of gap to close.
+        let mut w = two(RoverState {
+            z: lead.z - 3.5,
+            speed: 3.0,
+            ..lead
+        });
+        w.start_leader();
+        let (before, after) = until_contact(&mut w);
+        assert!(w.time_s() > 0.2, "{}", w.time_s());
+        assert_eq!(w.contacts(RoverId(1), 0), 1);
+        assert_eq!(w.contacts(RoverId::LEADER, 0), 1);
+        assert_eq!(w.pair_contacts(0), vec![(RoverId(0), RoverId(1), 1)]);
+        // The Leader barely moves yet: the two share the closing speed.
+        assert!(after.speed < before.speed - 1.0, "{before:?} {after:?}");
+        // Pushing on at full power, it stays one contact, in line.
+        run_apart(&mut w, 2.0);
+        assert_eq!(w.total_contacts(0), 1);
+        let (f, l) = (w.state(RoverId(1)), w.state(RoverId::LEADER));
+        let turned = (f.heading_deg - lead.heading_deg + 180.0).rem_euclid(360.0) - 180.0;
+        assert!(turned.abs() < 1e-9, "{f:?}");
+        assert!(l.z - f.z < 2.5 + 0.05, "still against it: {f:?} {l:?}");
+    }
+
+    #[test]
+    fn a_head_on_off_centre_stops_and_turns_the_follower() {
+        let lead = World::new(&config::default_config()).state(RoverId::LEADER);
+        // Facing the Leader, half a width to its right, 3.0 nose to nose.
+        let start = RoverState {
+            x: lead.x + 0.8,
+            z: lead.z + 2.1 + 3.0,
+            heading_deg: 180.0,
+            speed: 3.0,
+            ..lead
+        };
+        let mut w = two(start);
+        let (before, after) = until_contact(&mut w);
+        assert!(after.speed < before.speed - 1.0, "{before:?} {after:?}");
+        // Struck on its right front: it turns right, to a heading above 180.
+        assert!(after.yaw_rate_dps > 1.0, "{after:?}");
+        run_apart(&mut w, 0.5);
+        assert!(
+            w.state(RoverId(1)).heading_deg > 180.5,
+            "{:?}",
+            w.state(RoverId(1))
+        );
+        assert_eq!(w.total_contacts(0), 1);
     }
 }

@@ -27,12 +27,17 @@ pub struct FollowerResult {
     /// Root mean square of (distance - optimal).
     pub spacing_rms: f64,
     pub ticks: u64,
+    /// Contacts this follower was in (with any rover).
+    pub contacts: u64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeResult {
     pub seed: u64,
     pub followers: Vec<FollowerResult>,
+    /// Contacts between any two rovers (a follower's contact with another follower counts
+    /// once here and once for each of them).
+    pub contacts: u64,
 }
 
 /// The plant an episode runs on, when it is not the calibrated default.
@@ -100,9 +105,11 @@ pub fn run_episode(cfg: &Config, plant: &Plant) -> EpisodeResult {
             .iter()
             .map(|(id, _, sup)| {
                 let f = sup.figures();
-                result_of(cfg, *id, &f.tally, f.min_distance, f.spacing_rms)
+                let contacts = world.contacts(*id, 0);
+                result_of(cfg, *id, &f.tally, f.min_distance, f.spacing_rms, contacts)
             })
             .collect(),
+        contacts: world.total_contacts(0),
     }
 }
 
@@ -114,6 +121,7 @@ fn result_of(
     tally: &Tally,
     min_distance: f64,
     spacing_rms: f64,
+    contacts: u64,
 ) -> FollowerResult {
     let total = tally.ticks().max(1) as f64;
     FollowerResult {
@@ -125,6 +133,7 @@ fn result_of(
         min_distance,
         spacing_rms,
         ticks: tally.ticks(),
+        contacts,
     }
 }
 
@@ -267,9 +276,11 @@ fn run_lanes(jobs: &[(Config, Plant)]) -> Vec<EpisodeResult> {
                         &f.score.tally(lane),
                         f.score.min_distance.lane(lane),
                         f.score.spacing_rms(lane),
+                        world.contacts(f.id, lane),
                     )
                 })
                 .collect(),
+            contacts: world.total_contacts(lane),
         })
         .collect()
 }

@@ -20,6 +20,10 @@ pub struct FollowerSummary {
     pub episodes_too_close: usize,
     /// 5th percentile of the in-band percentage.
     pub in_band_p5: f64,
+    /// Contacts this follower was in, per episode.
+    pub contacts: Describe,
+    /// Episodes in which it touched another rover.
+    pub episodes_with_contact: usize,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -30,6 +34,10 @@ pub struct Evaluation {
     pub scenario: Option<String>,
     pub perturbed: bool,
     pub followers: Vec<FollowerSummary>,
+    /// Episodes in which any two rovers touched.
+    pub episodes_with_contact: usize,
+    /// Contacts between any two rovers, per episode.
+    pub contacts_per_episode: Describe,
 }
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
@@ -83,6 +91,11 @@ pub fn summarize(
                     .filter(|r| r.followers.get(i).is_some_and(|f| f.too_close > 0.0))
                     .count(),
                 in_band_p5: crate::stats::quantile(&sorted, 0.05),
+                contacts: Describe::of(&col(&|f| f.contacts as f64)).unwrap_or(empty),
+                episodes_with_contact: results
+                    .iter()
+                    .filter(|r| r.followers.get(i).is_some_and(|f| f.contacts > 0))
+                    .count(),
             }
         })
         .collect();
@@ -93,6 +106,14 @@ pub fn summarize(
         scenario: cfg.scenario.as_ref().map(|s| s.name.clone()),
         perturbed,
         followers,
+        episodes_with_contact: results.iter().filter(|r| r.contacts > 0).count(),
+        contacts_per_episode: Describe::of(
+            &results
+                .iter()
+                .map(|r| r.contacts as f64)
+                .collect::<Vec<_>>(),
+        )
+        .unwrap_or(Describe::EMPTY),
     }
 }
 
@@ -121,6 +142,7 @@ pub fn table(e: &Evaluation) -> String {
             ("too close %", &f.too_close_pct),
             ("min dist", &f.min_distance),
             ("spacing rms", &f.spacing_rms),
+            ("contacts", &f.contacts),
         ]
         .into_iter()
         .enumerate()
@@ -140,9 +162,16 @@ pub fn table(e: &Evaluation) -> String {
             ));
         }
         s.push_str(&format!(
-            "{:<11} in band 5th percentile {:.2} %, episodes ever too close: {}\n",
-            "", f.in_band_p5, f.episodes_too_close
+            "{:<11} in band 5th percentile {:.2} %, episodes ever too close: {}, with a contact: {}\n",
+            "", f.in_band_p5, f.episodes_too_close, f.episodes_with_contact
         ));
     }
+    s.push_str(&format!(
+        "contacts between rovers: {} of {} episodes had one; {:.2} per episode (max {})\n",
+        e.episodes_with_contact,
+        e.episodes,
+        e.contacts_per_episode.mean,
+        e.contacts_per_episode.max
+    ));
     s
 }
