@@ -60,6 +60,10 @@ pub struct TickRow {
     /// `no_leader_pose`, `leader_stale`); empty when the controller drove it. A stopped
     /// tick commands (0, 0) and leaves what it could not know as NaN.
     pub watchdog: &'static str,
+    /// Contacts with other rovers this follower began since the last tick's sample, as our
+    /// simulator counts them (`contacts()`, docs/protocol.md); empty when the simulator
+    /// is not known to be ours (external, real time) or did not say.
+    pub contacts: Option<u64>,
 }
 
 /// The gains of a law, flattened to the recorder's columns.
@@ -202,6 +206,10 @@ pub struct SummaryRow {
     pub bad_replies: u64,
     pub timeouts: u64,
     pub reconnects: u64,
+    /// Contacts with other rovers during the run, as the simulator counted them (0 when it
+    /// does not count them: see `TickRow::contacts`).
+    #[serde(default)]
+    pub contacts: u64,
 }
 
 /// What went wrong during one follower's run, and how often.
@@ -278,6 +286,7 @@ impl SummaryRow {
             bad_replies: 0,
             timeouts: 0,
             reconnects: 0,
+            contacts: 0,
         }
     }
 
@@ -455,7 +464,7 @@ mod tests {
         assert!(summary_table(&rows).contains("Rover"));
         assert_eq!(read_summary(&path).unwrap(), rows);
         assert!(text.lines().next().unwrap().ends_with(
-            "v_max,commands,deadline_misses,stale_stops,command_interval_p50_ms,command_interval_p99_ms,command_interval_max_ms,leader_pose_age_p50_ms,leader_pose_age_p99_ms,leader_pose_age_max_ms,tick_latency_p50_ms,tick_latency_p99_ms,tick_latency_max_ms,watchdog_stops,stale_ticks,bad_replies,timeouts,reconnects"
+            "v_max,commands,deadline_misses,stale_stops,command_interval_p50_ms,command_interval_p99_ms,command_interval_max_ms,leader_pose_age_p50_ms,leader_pose_age_p99_ms,leader_pose_age_max_ms,tick_latency_p50_ms,tick_latency_p99_ms,tick_latency_max_ms,watchdog_stops,stale_ticks,bad_replies,timeouts,reconnects,contacts"
         ));
         assert!(timing_table(&rows).contains("Rover"));
     }

@@ -72,6 +72,7 @@ impl RowHeader {
             leader_speed: nan,
             leader_pose_age_ms: nan,
             watchdog: "",
+            contacts: None,
         }
     }
 

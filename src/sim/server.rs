@@ -136,6 +136,8 @@ struct Shared {
     command_log: Option<Mutex<LineWriter<File>>>,
     stop: Arc<AtomicBool>,
     lockstep: bool,
+    /// Contact log lines of lockstep steps (the physics thread has its own).
+    contact_log: Mutex<LogBudget>,
 }
 
 /// Binds every channel and starts the physics thread.
@@ -163,6 +165,7 @@ pub fn start(cfg: &Config, opts: &SimOptions) -> Result<SimHandle, SimError> {
         command_log,
         stop: Arc::clone(&stop),
         lockstep,
+        contact_log: Mutex::new(LogBudget::default()),
     });
 
     // Rovers that share a port share a listener; each port-0 rover gets its own ephemeral one
@@ -230,6 +233,7 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
     let step_wall = Duration::from_secs_f64(PHYSICS_STEP_S / time_scale);
     let start = Instant::now();
     let mut steps: u64 = 0;
+    let mut contact_log = LogBudget::default();
     while !stop.load(Ordering::Relaxed) {
         let due = start + step_wall.mul_f64(steps as f64 + 1.0);
         let now = Instant::now();
@@ -248,6 +252,7 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
             let mut w = world.lock();
             for _ in 0..todo {
                 w.step(PHYSICS_STEP_S);
+                log_contacts(&w, &mut contact_log);
             }
         }
         steps += todo;
@@ -478,6 +483,7 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Result<Optio
             }
             vec![w.compass(id)]
         }
+        Action::Contacts => vec![w.contacts(id, 0) as f64],
         Action::Distance => match w.distance(id) {
             Some(d) => vec![d],
             None => return Err(format!("{instance} has no rover to measure a distance to")),
@@ -515,6 +521,7 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Result<Optio
 fn handle_world(shared: &Shared, action: &Action) -> Result<String, String> {
     let t = match action {
         Action::Time => shared.world.lock().time_s(),
+        Action::Contacts => shared.world.lock().total_contacts(0) as f64,
         Action::Step(n) if *n > MAX_STEPS_PER_REQUEST => {
             return Err(format!(
                 "World,step({n}): at most {MAX_STEPS_PER_REQUEST} steps per request"
@@ -522,8 +529,10 @@ fn handle_world(shared: &Shared, action: &Action) -> Result<String, String> {
         }
         Action::Step(n) if shared.lockstep => {
             let mut w = shared.world.lock();
+            let mut budget = shared.contact_log.lock();
             for _ in 0..*n {
                 w.step(PHYSICS_STEP_S);
+                log_contacts(&w, &mut budget);
             }
             w.time_s()
         }
@@ -534,12 +543,29 @@ fn handle_world(shared: &Shared, action: &Action) -> Result<String, String> {
         }
         other => {
             return Err(format!(
-                "the World instance only has step() and time(), not {}()",
+                "the World instance only has step(), time() and contacts(), not {}()",
                 other.name()
             ))
         }
     };
     Ok(Reply::new(WORLD_INSTANCE, vec![t]).to_line())
+}
+
+/// Logs the contacts the last step began, a few a second.
+fn log_contacts(w: &World, budget: &mut LogBudget) {
+    for c in w.contacts_begun() {
+        if let Some(left_out) = budget.admit(Instant::now()) {
+            info!(
+                a = w.name(c.a),
+                b = w.name(c.b),
+                time_s = c.time_s,
+                impulse = c.impulse,
+                contacts_so_far = w.total_contacts(0),
+                left_out,
+                "contact between rovers"
+            );
+        }
+    }
 }
 
 fn log_command(shared: &Shared, t: f64, rover: &str, left: f64, right: f64) {
@@ -563,6 +589,7 @@ mod tests {
             command_log: None,
             stop: Arc::new(AtomicBool::new(false)),
             lockstep: true,
+            contact_log: Mutex::new(LogBudget::default()),
         }
     }
 

@@ -18,7 +18,7 @@ use watchdog::{stale_after_ns, Episode};
 use crate::band::{BandState, Score, Tally};
 use crate::board::{Board, Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
-use crate::config::{Config, RoverId};
+use crate::config::{Config, RoverId, SimMode};
 use crate::control::{Command, Controller, Diagnostics, Observation};
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
@@ -137,6 +137,15 @@ pub struct Supervisor {
     metrics: Option<Arc<FollowerMetrics>>,
     /// When this tick's own pose request went out (run clock ns), for the tick latency.
     tick_started_ns: Option<u64>,
+    /// `contacts()` when the simulator is known to be ours (embedded, or lockstep): Unity
+    /// has no such action and would leave it unanswered.
+    contacts_request: Option<Request>,
+    /// The simulator's count at the last reading.
+    contacts_seen: Option<u64>,
+    /// Contacts begun since the first reading: the run's.
+    contacts_total: u64,
+    /// Contacts begun since the previous reading, for this tick's row.
+    tick_contacts: Option<u64>,
 }
 
 impl Supervisor {
@@ -168,6 +177,12 @@ impl Supervisor {
             compass: Request::call(spec.name.clone(), Action::GetCompass),
             metrics: None,
             tick_started_ns: None,
+            contacts_request: (cfg.simulator.mode == SimMode::Embedded
+                || cfg.simulator.lockstep)
+                .then(|| Request::call(spec.name.clone(), Action::Contacts)),
+            contacts_seen: None,
+            contacts_total: 0,
+            tick_contacts: None,
         }
     }
 
@@ -266,7 +281,41 @@ impl Supervisor {
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
         let [heading] = values::<1>(&compass.values, "getCompass()")?;
         self.feed(x, z, heading, now);
+        self.read_contacts(link);
         Ok(())
+    }
+
+    /// Reads the simulator's contact count, when it is ours. A failure costs this tick's
+    /// `contacts` column (and is counted), never the tick: the pose is what control needs.
+    fn read_contacts(&mut self, link: &mut Link) {
+        self.tick_contacts = None;
+        let Some(req) = &self.contacts_request else {
+            return;
+        };
+        let read = link
+            .request(req)
+            .map_err(TickError::from)
+            .and_then(|r| values::<1>(&r.values, "contacts()"));
+        match read {
+            Ok([n]) if n >= 0.0 => {
+                let n = n as u64;
+                // The first reading is the baseline (a simulator may have run before this
+                // daemon); one restarted under us counts from 0 again.
+                let last = self.contacts_seen.filter(|&l| l <= n).unwrap_or(n);
+                let new = n - last;
+                if new > 0 {
+                    info!(rover = %self.rows.rover, contacts = new, so_far = self.contacts_total + new, "contact with another rover");
+                }
+                self.contacts_total += new;
+                self.tick_contacts = Some(new);
+                self.contacts_seen = Some(n);
+            }
+            Ok(_) => self.health.bad_replies += 1,
+            Err(e) => {
+                debug!(rover = %self.rows.rover, error = %e, "no contact count this tick");
+                count(&mut self.health, link, &Err(e));
+            }
+        }
     }
 
     /// Phase 1 without a socket: observe a sample and publish it to the board.
@@ -309,8 +358,12 @@ impl Supervisor {
                 outcome: decision.tick.map(|d| (d.diag.distance, d.state)),
             });
         }
+        let tick_contacts = self.tick_contacts.take();
         if self.recorder.is_some() {
-            let row = self.row_of(&decision);
+            let row = self.row_of(&decision).map(|r| TickRow {
+                contacts: tick_contacts,
+                ..r
+            });
             if let (Some(row), Some(r)) = (row, self.recorder.as_mut()) {
                 r.write(&row)?;
                 self.rows_since_flush += 1;
@@ -486,6 +539,10 @@ impl Supervisor {
             self.rows.gains,
         )
         .with_health(self.health);
+        let row = SummaryRow {
+            contacts: self.contacts_total,
+            ..row
+        };
         let row = match &self.metrics {
             Some(m) => row.with_timing(&m.snapshot()),
             None => row,

@@ -77,6 +77,9 @@ pub enum Action {
     /// simulated time. Because a connection's lines are handled in order, its reply also
     /// proves that every earlier line on that connection has been applied.
     Time,
+    /// `contacts()`: our extension; replies with how many contacts with other rovers the
+    /// instance has been in since the simulator started (Unity has no such action).
+    Contacts,
 }
 
 impl Action {
@@ -92,6 +95,7 @@ impl Action {
             Action::Break(_) => "break",
             Action::Step(_) => "step",
             Action::Time => "time",
+            Action::Contacts => "contacts",
         }
     }
 
@@ -103,7 +107,8 @@ impl Action {
             | Action::GetCompass
             | Action::Distance
             | Action::Step(_)
-            | Action::Time => true,
+            | Action::Time
+            | Action::Contacts => true,
             Action::SetLrPower { .. }
             | Action::SetForwardPower(_)
             | Action::IncrementPower(_)
@@ -123,6 +128,7 @@ impl Action {
             "break" => ("break", 1),
             "step" => ("step", 1),
             "time" => ("time", 0),
+            "contacts" => ("contacts", 0),
             other => return Err(WireError::UnknownAction(snippet(other))),
         };
         if args.len() != expected {
@@ -144,6 +150,7 @@ impl Action {
             "incrementPower" => Action::IncrementPower(parse_number(args[0])?),
             "break" => Action::Break(parse_number(args[0])?),
             "time" => Action::Time,
+            "contacts" => Action::Contacts,
             _ => Action::Step(parse_step_count(args[0])?),
         };
         Ok(action)
@@ -155,7 +162,11 @@ impl fmt::Display for Action {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let name = self.name();
         match self {
-            Action::Gps | Action::GetCompass | Action::Distance | Action::Time => {
+            Action::Gps
+            | Action::GetCompass
+            | Action::Distance
+            | Action::Time
+            | Action::Contacts => {
                 write!(f, "{name}()")
             }
             Action::SetLrPower { left, right } => {
@@ -399,6 +410,7 @@ mod tests {
         assert_round_trip(call("Rover", Action::Break(30.0)), "Rover,break(30)");
         assert_round_trip(call("World", Action::Step(1)), "World,step(1)");
         assert_round_trip(call("World", Action::Time), "World,time()");
+        assert_round_trip(call("Rover", Action::Contacts), "Rover,contacts()");
         assert_round_trip(
             call("World", Action::Step(u32::MAX)),
             "World,step(4294967295)",
@@ -428,6 +440,7 @@ mod tests {
             (Action::Break(1.0), "break", false),
             (Action::Step(3), "step", true),
             (Action::Time, "time", true),
+            (Action::Contacts, "contacts", true),
         ];
         for (action, name, has_reply) in cases {
             assert_eq!(action.name(), name);
@@ -832,6 +845,7 @@ mod props {
             Just(Action::GetCompass),
             Just(Action::Distance),
             Just(Action::Time),
+            Just(Action::Contacts),
             (finite(), finite()).prop_map(|(left, right)| Action::SetLrPower { left, right }),
             finite().prop_map(Action::SetForwardPower),
             finite().prop_map(Action::IncrementPower),
