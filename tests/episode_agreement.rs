@@ -59,3 +59,46 @@ fn episode_matches_lockstep_tcp_run() {
         }
     }
 }
+
+/// A chain told to keep 1.75 units, less than a rover's length, runs into itself: the
+/// contacts a lockstep run records, tick by tick and in summary.csv, are the ones the
+/// in-process episode counts.
+#[test]
+fn contacts_agree_between_records_summary_and_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "[simulator]\nbase_port = 0\n[band]\ntoo_close = 1.0\ntoo_far = 2.5\n[run]\nduration_s = 30\nseed = 7\n{}",
+        chain_rovers(3, None)
+    );
+    let path = write(dir.path(), "collide.toml", &text);
+    let out = dir.path().join("out");
+    let o = convoy()
+        .arg("run")
+        .arg(&path)
+        .args(["--lockstep", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (h, rows) = read_csv(&out.join("summary.csv"));
+    let cfg = convoy::config::parse(&text, "inline").unwrap();
+    let episode = run_episode(&cfg, &Plant::default());
+    assert!(episode.contacts > 0, "the chain must collide: {episode:?}");
+    for (row, f) in rows.iter().zip(&episode.followers) {
+        let summary: u64 = row[col(&h, "contacts")].parse().unwrap();
+        let (rh, ticks) = read_csv(&out.join("records").join(format!("{}.csv", f.rover)));
+        let per_tick: u64 = ticks
+            .iter()
+            .map(|t| t[col(&rh, "contacts")].parse::<u64>().unwrap())
+            .sum();
+        assert_eq!(per_tick, summary, "{}", f.rover);
+        // The episode also counts the steps after the last tick's reading.
+        assert!(
+            summary <= f.contacts && f.contacts <= summary + 1,
+            "{}: summary {summary}, episode {}",
+            f.rover,
+            f.contacts
+        );
+        eprintln!("{}: {summary} contacts", f.rover);
+    }
+}
