@@ -134,6 +134,10 @@ fn referee_agrees_with_the_daemon_within_two_points() {
         );
     }
     println!("{report}");
+    // The simulator counts contacts, and this chain keeps its distance: none.
+    let contacts = verdict["contacts"].as_array().unwrap();
+    assert_eq!(contacts.len(), FOLLOWERS + 1);
+    assert!(contacts.iter().all(|c| c["contacts"].as_u64() == Some(0)));
     for (row, judged) in rows.iter().zip(followers) {
         let daemon: f64 = row[col(&h, "in_band_pct")].parse().unwrap();
         let outside = judged["in_band_pct"].as_f64().unwrap();
@@ -162,6 +166,73 @@ fn referee_agrees_with_the_daemon_within_two_points() {
             old * 100.0
         );
     }
+}
+
+/// A chain told to keep 1.75 units runs into itself: the referee reads the simulator's
+/// contact counts, which a daemon driving an external simulator in real time does not ask
+/// for (it cannot tell ours from Unity): its records leave the column empty.
+#[test]
+fn referee_reports_the_simulators_contacts() {
+    let dir = tempfile::tempdir().unwrap();
+    let band = "[band]\ntoo_close = 1.0\ntoo_far = 2.5\n";
+    let sim_cfg = write(
+        dir.path(),
+        "sim.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\ntime_scale = 20\n{LEADER_GPS}{band}[run]\nseed = 4\n{}",
+            chain_rovers(FOLLOWERS, None)
+        ),
+    );
+    let sim = SimProcess::start(&sim_cfg, &["--time-scale", "20"]);
+    let cfg = write(
+        dir.path(),
+        "external.toml",
+        &external_config(&sim, &format!("{band}[run]\nduration_s = 30\n")),
+    );
+    let out = dir.path().join("out");
+    let verdict_path = dir.path().join("verdict.json");
+    let referee = convoy()
+        .arg("referee")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&verdict_path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let run = convoy()
+        .arg("run")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .arg("--no-replay")
+        .output()
+        .unwrap();
+    let referee = referee.wait_with_output().unwrap();
+    let table = String::from_utf8_lossy(&referee.stdout).to_string();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        referee.status.success(),
+        "{}",
+        String::from_utf8_lossy(&referee.stderr)
+    );
+    let verdict: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&verdict_path).unwrap()).unwrap();
+    let counts: Vec<u64> = verdict["contacts"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no contact counts: {table}"))
+        .iter()
+        .map(|c| c["contacts"].as_u64().unwrap())
+        .collect();
+    assert_eq!(counts.len(), FOLLOWERS + 1);
+    assert!(counts.iter().sum::<u64>() > 0, "{table}");
+    assert!(table.contains("CONTACTS"), "{table}");
+    let (rh, ticks) = read_csv(&out.join("records").join("Rover.csv"));
+    assert!(ticks.iter().all(|t| t[col(&rh, "contacts")].is_empty()));
 }
 
 #[test]

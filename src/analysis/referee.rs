@@ -216,6 +216,7 @@ impl Scoreboard {
             collision_distance: COLLISION_DISTANCE,
             collision: !collisions.is_empty(),
             collisions,
+            contacts: None,
         }
     }
 }
@@ -269,6 +270,16 @@ pub struct Verdict {
     pub collision_distance: f64,
     pub collision: bool,
     pub collisions: Vec<Collision>,
+    /// Contacts between rovers' bodies during the window, per rover, as the simulator
+    /// counts them (`contacts()`, our simulator's extension); `None` when it does not.
+    pub contacts: Option<Vec<RoverContacts>>,
+}
+
+/// One rover's contacts with others, as the simulator counted them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RoverContacts {
+    pub rover: String,
+    pub contacts: u64,
 }
 
 impl Verdict {
@@ -320,6 +331,23 @@ impl Verdict {
                 "COLLISION: {} and {} closer than {} from t = {:.1} s ({} samples, min {:.2})\n",
                 c.a, c.b, self.collision_distance, c.first_at_s, c.samples, c.min_distance
             ));
+        }
+        match &self.contacts {
+            None => s.push_str("contacts: the simulator does not count them\n"),
+            Some(c) if c.iter().all(|r| r.contacts == 0) => {
+                s.push_str("contacts: none (the simulator's count)\n")
+            }
+            Some(c) => {
+                let list: Vec<String> = c
+                    .iter()
+                    .filter(|r| r.contacts > 0)
+                    .map(|r| format!("{} {}", r.rover, r.contacts))
+                    .collect();
+                s.push_str(&format!(
+                    "CONTACTS (the simulator's count, per rover): {}\n",
+                    list.join(", ")
+                ));
+            }
         }
         s
     }
@@ -377,6 +405,34 @@ impl Channels {
         })
     }
 
+    /// Every rover's contact count (`contacts()`), or `None` when the simulator does not
+    /// answer it (real SimGen): the first rover is asked alone, so such a simulator costs
+    /// one timeout.
+    fn contacts(&mut self) -> Option<Vec<u64>> {
+        let ask: Vec<Request> = self
+            .gps
+            .iter()
+            .map(|g| match g {
+                Request::Call { instance, .. } => Request::call(instance.clone(), Action::Contacts),
+                Request::Ready => Request::Ready,
+            })
+            .collect();
+        let mut out = Vec::with_capacity(ask.len());
+        for (i, req) in ask.iter().enumerate() {
+            match self.links[self.link_of[i]].request(req) {
+                Ok(r) => match r.values[..] {
+                    [n] if n >= 0.0 => out.push(n as u64),
+                    _ => return None,
+                },
+                Err(e) => {
+                    info!(error = %e, "no contact count from the simulator");
+                    return None;
+                }
+            }
+        }
+        Some(out)
+    }
+
     /// Every rover's GPS, in topology order. All requests go out before any reply is read,
     /// so the snapshot spans one round trip rather than one per rover.
     fn poll(&mut self) -> Result<Vec<(f64, f64)>, LinkError> {
@@ -427,6 +483,7 @@ pub fn run(
         board.keep_samples();
     }
     let mut skipped = 0u64;
+    let contacts_before = channels.contacts();
 
     // Wait for the Leader to move: its GPS differs from the first one read.
     let waited = Instant::now();
@@ -510,7 +567,21 @@ pub fn run(
     if board.samples() == 0 {
         return Err(AnalysisError::Runtime("the referee took no sample".into()));
     }
-    let v = board.verdict(opts.rate_hz, time_scale, duration_s, skipped);
+    let mut v = board.verdict(opts.rate_hz, time_scale, duration_s, skipped);
+    v.contacts = contacts_before.and_then(|before| {
+        let after = channels.contacts()?;
+        Some(
+            cfg.topology
+                .rovers
+                .iter()
+                .zip(before.iter().zip(&after))
+                .map(|(r, (b, a))| RoverContacts {
+                    rover: r.name.clone(),
+                    contacts: a.saturating_sub(*b),
+                })
+                .collect(),
+        )
+    });
     Ok((v, board))
 }
 

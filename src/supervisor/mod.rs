@@ -177,8 +177,7 @@ impl Supervisor {
             compass: Request::call(spec.name.clone(), Action::GetCompass),
             metrics: None,
             tick_started_ns: None,
-            contacts_request: (cfg.simulator.mode == SimMode::Embedded
-                || cfg.simulator.lockstep)
+            contacts_request: (cfg.simulator.mode == SimMode::Embedded || cfg.simulator.lockstep)
                 .then(|| Request::call(spec.name.clone(), Action::Contacts)),
             contacts_seen: None,
             contacts_total: 0,
