@@ -46,6 +46,10 @@ struct RoverData {
     dev: Option<Vec<f64>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     band: Option<BandData>,
+    /// Followers only: (time, x, z) of every tick in which it began a contact with
+    /// another rover, from every tick (never thinned).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    contacts: Vec<(f64, f64, f64)>,
 }
 
 /// Millimetre precision is plenty on screen and keeps the page small.
@@ -102,6 +106,15 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
             }
             None => (None, None, None),
         };
+        let contacts = follower
+            .map(|f| {
+                f.ticks
+                    .iter()
+                    .filter(|t| t.contacts > 0)
+                    .map(|t| (mm(t.time), mm(t.x), mm(t.z)))
+                    .collect()
+            })
+            .unwrap_or_default();
         if follower.is_some() && band.is_none() {
             // A follower without a single tick has nothing to show; the summary still lists it.
             continue;
@@ -120,6 +133,7 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
             state,
             dev,
             band,
+            contacts,
         });
     }
     if rovers.len() < 2 {

@@ -35,6 +35,8 @@ pub struct Tick {
     pub band: Band,
     /// `optimal_follower_distance`, or the band's midpoint where that column is missing.
     pub optimal: f64,
+    /// Contacts with other rovers begun this tick (0 where the column is empty or missing).
+    pub contacts: u64,
 }
 
 impl Tick {
@@ -140,6 +142,7 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
     let state = t.optional_column("band_state");
     let optimal = t.optional_column("optimal_follower_distance");
     let watchdog = t.optional_column("watchdog");
+    let contacts = t.optional_column("contacts");
     let mut out = Vec::with_capacity(t.len());
     for r in 0..t.len() {
         // A tick the watchdog stopped was not controlled and has no distance to show: the
@@ -176,6 +179,13 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
                 None => band.optimal(),
             },
             band,
+            contacts: match contacts {
+                Some(c) if !t.text(r, c).is_empty() => t
+                    .text(r, c)
+                    .parse()
+                    .map_err(|_| t.bad(r, c, "not a count of contacts"))?,
+                _ => 0,
+            },
         });
     }
     Ok(out)
