@@ -64,6 +64,13 @@ pub struct World<R: Real = f64> {
     footprint: Footprint,
     /// Who touches whom, and how often they have.
     contacts: ContactBook,
+    /// Until this simulated time no two rovers can come near enough to touch, in any lane:
+    /// the broad phase waits (see [`World::collide`]).
+    quiet_until_s: f64,
+    /// Bounds on any rover's acceleration (|dv/dt|, u/s^2) and on the Leader's speed, for
+    /// that wait.
+    accel_bound: f64,
+    leader_speed_bound: f64,
 }
 
 /// Contacts between rovers, per lane. A contact is one event from the step two boxes come
@@ -194,6 +201,12 @@ impl<R: Real> World<R> {
                 begun: Vec::new(),
                 log_left: CONTACTS_LOGGED,
             },
+            quiet_until_s: 0.0,
+            accel_bound: lane_params
+                .iter()
+                .map(|p| p.max_accel.max(p.max_decel))
+                .fold(cfg.leader.max_accel.max(cfg.leader.ramp_accel), f64::max),
+            leader_speed_bound: cfg.leader.max_speed,
         }
     }
 
@@ -402,18 +415,31 @@ impl<R: Real> World<R> {
     /// comparison per pair; a lane in which two rovers come near enough to touch is solved
     /// alone, on its own `f64` values, by [`contact::resolve`]: the same function the world
     /// run alone calls, so lanes stay bit-equal to it.
+    ///
+    /// When no pair is near, the gap to the nearest one and bounds on speed and acceleration
+    /// say how long none can be: the broad phase skips that time (a physics step costs a
+    /// few tens of ns, and one comparison per pair per step was a tenth of it). The wait is
+    /// a bound, not a guess, so it skips only steps in which every lane's check would have
+    /// found nothing: a lane's world alone, with its own wait, does the same contacts.
     #[inline(always)]
     fn collide(&mut self) {
+        if self.time_s < self.quiet_until_s {
+            return;
+        }
         self.contacts.begun.clear();
-        let reach = R::splat(self.footprint.broad_phase_sq());
+        let reach_sq = self.footprint.broad_phase_sq();
+        let reach = R::splat(reach_sq);
         let n = self.rovers.len();
         let mut near_lanes = 0u64;
+        let mut nearest_sq = R::splat(f64::INFINITY);
         for a in 0..n {
             let sa = self.rovers[a].state;
             for b in a + 1..n {
                 let sb = self.rovers[b].state;
                 let (dx, dz) = (sa.x - sb.x, sa.z - sb.z);
-                let near = (dx * dx + dz * dz).lt(reach);
+                let d2 = dx * dx + dz * dz;
+                nearest_sq = nearest_sq.min(d2);
+                let near = d2.lt(reach);
                 if near.any() {
                     for k in 0..R::LANES {
                         if near.lane(k) {
@@ -425,9 +451,35 @@ impl<R: Real> World<R> {
         }
         if near_lanes == 0 {
             self.contacts.touching.clear();
+            self.quiet_until_s = self.time_s + self.quiet_for(nearest_sq, reach_sq);
             return;
         }
         self.collide_lanes(near_lanes);
+    }
+
+    /// How long, s, no two rovers can come within the broad phase's reach, when the nearest
+    /// two are `nearest_sq` apart (squared, per lane): each moves at most `v T + a T^2 / 2`
+    /// in time T, with v the fastest speed now (or the Leader's limit) and a the largest
+    /// acceleration any plant or the Leader's drive has; half of that time, to spare
+    /// rounding, and at most a second.
+    #[inline(never)]
+    fn quiet_for(&self, nearest_sq: R, reach_sq: f64) -> f64 {
+        let mut nearest = f64::INFINITY;
+        let mut fastest = self.leader_speed_bound;
+        for k in 0..R::LANES {
+            nearest = nearest.min(nearest_sq.lane(k));
+            for r in &self.rovers {
+                fastest = fastest.max(r.state.speed.lane(k).abs());
+            }
+        }
+        let gap = nearest.sqrt() - reach_sq.sqrt();
+        if !(gap > 0.0 && fastest.is_finite()) {
+            return 0.0;
+        }
+        // Two rovers closing: 2 (v T + a T^2 / 2) < gap.
+        let (v, a) = (fastest + 0.5, self.accel_bound * 1.5 + 0.1);
+        let t = ((v * v + a * gap).sqrt() - v) / a;
+        (0.5 * t).min(1.0)
     }
 
     #[cold]
@@ -655,5 +707,69 @@ mod tests {
             w.state(RoverId(1))
         );
         assert_eq!(w.total_contacts(0), 1);
+    }
+
+    /// The broad phase's wait skips only steps in which it would have found nothing: a
+    /// world that checks every step does exactly the same, bit for bit, through contacts.
+    #[test]
+    fn the_quiet_wait_misses_no_contact() {
+        use rand::Rng;
+        let cfg = config::default_config();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut waits = World::new(&cfg);
+        let lead = waits.state(RoverId::LEADER);
+        for i in 1..waits.len() {
+            waits.rovers[i].state = RoverState {
+                x: lead.x + rng.gen_range(-1.0..1.0),
+                z: lead.z - 3.5 * i as f64,
+                ..lead
+            };
+        }
+        waits.start_leader();
+        let mut checks = waits.clone();
+        let mut skipped = 0;
+        for step in 0..6000 {
+            // In turns: every follower chases the Leader, give or take (a pile-up), then
+            // they scatter at random powers (and wait in quiet).
+            let chase = (step / 500) % 2 == 0;
+            if !chase && step % 100 == 0 {
+                for i in 1..waits.len() {
+                    let (l, r) = (rng.gen_range(-100.0..100.0), rng.gen_range(-100.0..100.0));
+                    waits.set_power(RoverId(i), l, r);
+                    checks.set_power(RoverId(i), l, r);
+                }
+            }
+            if chase && step % 5 == 0 {
+                let aim = waits.state(RoverId::LEADER);
+                for i in 1..waits.len() {
+                    let me = waits.state(RoverId(i));
+                    let bearing = (aim.x - me.x).atan2(aim.z - me.z).to_degrees();
+                    let off = (bearing - me.heading_deg + 540.0).rem_euclid(360.0) - 180.0
+                        + rng.gen_range(-30.0..30.0);
+                    let turn = (2.0 * off).clamp(-60.0, 60.0);
+                    let (l, r) = (70.0 + turn, 70.0 - turn);
+                    waits.set_power(RoverId(i), l, r);
+                    checks.set_power(RoverId(i), l, r);
+                }
+            }
+            if waits.time_s < waits.quiet_until_s {
+                skipped += 1;
+            }
+            waits.step(PHYSICS_STEP_S);
+            checks.quiet_until_s = 0.0;
+            checks.step(PHYSICS_STEP_S);
+            for i in 0..waits.len() {
+                let (a, b) = (waits.state(RoverId(i)), checks.state(RoverId(i)));
+                assert_eq!(
+                    [a.x, a.z, a.heading_deg, a.speed].map(f64::to_bits),
+                    [b.x, b.z, b.heading_deg, b.speed].map(f64::to_bits),
+                    "step {step} rover {i}"
+                );
+            }
+        }
+        assert_eq!(waits.pair_contacts(0), checks.pair_contacts(0));
+        eprintln!("contacts {} skipped {skipped}", waits.total_contacts(0));
+        assert!(waits.total_contacts(0) > 3, "{}", waits.total_contacts(0));
+        assert!(skipped > 1000, "the wait never skipped: {skipped}");
     }
 }
