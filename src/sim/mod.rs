@@ -1,4 +1,5 @@
 //! The headless simulator: world model, rover dynamics, Leader behaviour, and its TCP server.
+pub mod contact;
 pub mod frame;
 pub mod leader;
 pub mod plants;
@@ -8,4 +9,4 @@ pub mod server;
 pub mod world;
 
 pub use server::{SimHandle, SimOptions};
-pub use world::{World, PHYSICS_STEP_S};
+pub use world::{ContactEvent, World, PHYSICS_STEP_S};

@@ -3,6 +3,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
+use tracing::debug;
+
+use super::contact::{self, Footprint};
 use super::leader::LeaderDrive;
 use super::plants;
 use super::rover::{DiffDrive, RoverState, Wheels};
@@ -59,6 +62,55 @@ pub struct World<R: Real = f64> {
     /// Noisy sensors and the Leader's GPS jitter, when `[simulator]` asks for them; `None`
     /// is exact sensors and the Leader's GPS on its exact schedule.
     sensors: Option<Box<Sensors<R>>>,
+    /// Every rover's collider and mass.
+    footprint: Footprint,
+    /// Who touches whom, and how often they have.
+    contacts: ContactBook,
+    /// Until this simulated time no two rovers can come near enough to touch, in any lane:
+    /// the broad phase waits (see [`World::collide`]).
+    quiet_until_s: f64,
+    /// Bounds on any rover's acceleration (|dv/dt|, u/s^2) and on the Leader's speed, for
+    /// that wait.
+    accel_bound: f64,
+    leader_speed_bound: f64,
+}
+
+/// Contacts between rovers, per lane. A contact is one event from the step two boxes come
+/// within [`contact::TOUCH_MARGIN`] to the step they part (Unity's collision enter).
+#[derive(Debug, Clone)]
+struct ContactBook {
+    lanes: usize,
+    /// Pairs in contact after the last step: (lane, a, b), a < b.
+    touching: Vec<(usize, usize, usize)>,
+    /// Contacts begun, per rover and lane: rover i, lane k at `i * lanes + k`.
+    per_rover: Vec<u64>,
+    /// Contacts begun, per pair (a < b) and lane; only pairs that ever touched.
+    per_pair: std::collections::BTreeMap<(usize, usize), Vec<u64>>,
+    /// The contacts begun in the last step.
+    begun: Vec<ContactEvent>,
+    /// Contacts left to log (debug) in this world: the first few, not thousands of a
+    /// tuning run.
+    log_left: u32,
+}
+
+/// How many contacts a world logs.
+const CONTACTS_LOGGED: u32 = 5;
+
+/// Two rovers that came into contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactEvent {
+    pub lane: usize,
+    pub a: RoverId,
+    pub b: RoverId,
+    /// Simulated time at the end of the step in which they met, s.
+    pub time_s: f64,
+    /// Normal impulse exchanged in that step, kg u/s.
+    pub impulse: f64,
+}
+
+/// `v` with lane `k` set to `x`.
+fn with_lane<R: Real>(v: R, k: usize, x: f64) -> R {
+    R::from_fn(|i| if i == k { x } else { v.lane(i) })
 }
 
 /// What the sensors read when they are not exact. Noise is drawn once per physics step
@@ -204,25 +256,30 @@ impl<R: Real> World<R> {
         let spread = &cfg.simulator.world;
         let lane_cfg = |i: usize| cfgs[i.min(cfgs.len() - 1)];
         let base = |i: usize| params[i.min(params.len() - 1)];
+        // Every rover's plant in every lane. The Leader is driven kinematically: its plant
+        // is never used.
+        let all_params: Vec<Vec<RoverParams>> = (0..topo.rovers.len())
+            .map(|k| {
+                (0..R::LANES)
+                    .map(|i| match k {
+                        0 => base(i),
+                        _ => plants::rover_plant(&base(i), spread, lane_cfg(i).run.seed, k),
+                    })
+                    .collect()
+            })
+            .collect();
         let rovers: Vec<DiffDrive<R>> = topo
             .rovers
             .iter()
-            .enumerate()
-            .map(|(k, r)| {
+            .zip(&all_params)
+            .map(|(r, lane_params)| {
                 let start = RoverState {
                     x: r.start.x,
                     z: r.start.z,
                     heading_deg: r.start.heading_deg,
                     ..RoverState::default()
                 };
-                // The Leader is driven kinematically: its plant is never used.
-                let lane_params: Vec<RoverParams> = (0..R::LANES)
-                    .map(|i| match k {
-                        0 => base(i),
-                        _ => plants::rover_plant(&base(i), spread, lane_cfg(i).run.seed, k),
-                    })
-                    .collect();
-                DiffDrive::with_lanes(&lane_params, RoverState::lanes(&[start]))
+                DiffDrive::with_lanes(lane_params, RoverState::lanes(&[start]))
             })
             .collect();
         let lead = rovers[0].state;
@@ -254,6 +311,22 @@ impl<R: Real> World<R> {
             gps_period_s,
             next_gps_s: gps_period_s,
             sensors,
+            footprint: Footprint::UNITY,
+            contacts: ContactBook {
+                lanes: R::LANES,
+                touching: Vec::new(),
+                per_rover: vec![0; topo.rovers.len() * R::LANES],
+                per_pair: Default::default(),
+                begun: Vec::new(),
+                log_left: CONTACTS_LOGGED,
+            },
+            quiet_until_s: 0.0,
+            accel_bound: all_params
+                .iter()
+                .flatten()
+                .map(|p| p.max_accel.max(p.max_decel))
+                .fold(cfg.leader.max_accel.max(cfg.leader.ramp_accel), f64::max),
+            leader_speed_bound: cfg.leader.max_speed,
         }
     }
 
@@ -385,6 +458,7 @@ impl<R: Real> World<R> {
             r.step(t, dt);
         }
         self.time_s += dt;
+        self.collide();
         self.sense();
     }
 
@@ -407,6 +481,171 @@ impl<R: Real> World<R> {
             s.refresh_leader(due, self.leader_gps, self.gps_period_s);
         }
         s.sense_followers(&self.rovers);
+    }
+}
+
+impl<R: Real> World<R> {
+    /// The rovers' collider and mass.
+    pub fn footprint(&self) -> &Footprint {
+        &self.footprint
+    }
+
+    /// Contacts rover `id` has been in, in lane `lane` (0 on `f64`).
+    pub fn contacts(&self, id: RoverId, lane: usize) -> u64 {
+        self.contacts.per_rover[id.0 * self.contacts.lanes + lane]
+    }
+
+    /// Contacts in lane `lane`, per pair of rovers that ever touched.
+    pub fn pair_contacts(&self, lane: usize) -> Vec<(RoverId, RoverId, u64)> {
+        self.contacts
+            .per_pair
+            .iter()
+            .filter(|(_, c)| c[lane] > 0)
+            .map(|(&(a, b), c)| (RoverId(a), RoverId(b), c[lane]))
+            .collect()
+    }
+
+    /// Every contact in lane `lane` so far.
+    pub fn total_contacts(&self, lane: usize) -> u64 {
+        self.pair_contacts(lane).iter().map(|p| p.2).sum()
+    }
+
+    /// The contacts that began in the last step.
+    pub fn contacts_begun(&self) -> &[ContactEvent] {
+        &self.contacts.begun
+    }
+
+    /// Rigid-body contacts after the rovers moved. The broad phase runs on the lanes, one
+    /// comparison per pair; a lane in which two rovers come near enough to touch is solved
+    /// alone, on its own `f64` values, by [`contact::resolve`]: the same function the world
+    /// run alone calls, so lanes stay bit-equal to it.
+    ///
+    /// When no pair is near, the gap to the nearest one and bounds on speed and acceleration
+    /// say how long none can be: the broad phase skips that time (a physics step costs a
+    /// few tens of ns, and one comparison per pair per step was a tenth of it). The wait is
+    /// a bound, not a guess, so it skips only steps in which every lane's check would have
+    /// found nothing: a lane's world alone, with its own wait, does the same contacts.
+    #[inline(always)]
+    fn collide(&mut self) {
+        if self.time_s < self.quiet_until_s {
+            return;
+        }
+        self.contacts.begun.clear();
+        let reach_sq = self.footprint.broad_phase_sq();
+        let reach = R::splat(reach_sq);
+        let n = self.rovers.len();
+        let mut near_lanes = 0u64;
+        let mut nearest_sq = R::splat(f64::INFINITY);
+        for a in 0..n {
+            let sa = self.rovers[a].state;
+            for b in a + 1..n {
+                let sb = self.rovers[b].state;
+                let (dx, dz) = (sa.x - sb.x, sa.z - sb.z);
+                let d2 = dx * dx + dz * dz;
+                nearest_sq = nearest_sq.min(d2);
+                let near = d2.lt(reach);
+                if near.any() {
+                    for k in 0..R::LANES {
+                        if near.lane(k) {
+                            near_lanes |= 1 << k;
+                        }
+                    }
+                }
+            }
+        }
+        if near_lanes == 0 {
+            self.contacts.touching.clear();
+            self.quiet_until_s = self.time_s + self.quiet_for(nearest_sq, reach_sq);
+            return;
+        }
+        self.collide_lanes(near_lanes);
+    }
+
+    /// How long, s, no two rovers can come within the broad phase's reach, when the nearest
+    /// two are `nearest_sq` apart (squared, per lane): each moves at most `v T + a T^2 / 2`
+    /// in time T, with v the fastest speed now (or the Leader's limit) and a the largest
+    /// acceleration any plant or the Leader's drive has; half of that time, to spare
+    /// rounding, and at most a second.
+    #[inline(never)]
+    fn quiet_for(&self, nearest_sq: R, reach_sq: f64) -> f64 {
+        let mut nearest = f64::INFINITY;
+        let mut fastest = self.leader_speed_bound;
+        for k in 0..R::LANES {
+            nearest = nearest.min(nearest_sq.lane(k));
+            for r in &self.rovers {
+                fastest = fastest.max(r.state.speed.lane(k).abs());
+            }
+        }
+        let gap = nearest.sqrt() - reach_sq.sqrt();
+        if !(gap > 0.0 && fastest.is_finite()) {
+            return 0.0;
+        }
+        // Two rovers closing: 2 (v T + a T^2 / 2) < gap.
+        let (v, a) = (fastest + 0.5, self.accel_bound * 1.5 + 0.1);
+        let t = ((v * v + a * gap).sqrt() - v) / a;
+        (0.5 * t).min(1.0)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn collide_lanes(&mut self, near_lanes: u64) {
+        let fp = self.footprint;
+        let book = &mut self.contacts;
+        for k in 0..R::LANES {
+            let was: Vec<(usize, usize)> = book
+                .touching
+                .iter()
+                .filter(|t| t.0 == k)
+                .map(|t| (t.1, t.2))
+                .collect();
+            book.touching.retain(|t| t.0 != k);
+            if near_lanes & (1 << k) == 0 {
+                continue;
+            }
+            let before: Vec<RoverState> = self.rovers.iter().map(|r| r.state.lane(k)).collect();
+            let mut states = before.clone();
+            let touches = contact::resolve(&mut states, &fp);
+            for (r, (s, b)) in self.rovers.iter_mut().zip(states.iter().zip(&before)) {
+                if s != b {
+                    let st = &mut r.state;
+                    st.x = with_lane(st.x, k, s.x);
+                    st.z = with_lane(st.z, k, s.z);
+                    st.speed = with_lane(st.speed, k, s.speed);
+                    st.yaw_rate_dps = with_lane(st.yaw_rate_dps, k, s.yaw_rate_dps);
+                }
+            }
+            for t in touches {
+                book.touching.push((k, t.a, t.b));
+                if was.contains(&(t.a, t.b)) {
+                    continue;
+                }
+                book.per_rover[t.a * book.lanes + k] += 1;
+                book.per_rover[t.b * book.lanes + k] += 1;
+                book.per_pair
+                    .entry((t.a, t.b))
+                    .or_insert_with(|| vec![0; book.lanes])[k] += 1;
+                let event = ContactEvent {
+                    lane: k,
+                    a: RoverId(t.a),
+                    b: RoverId(t.b),
+                    time_s: self.time_s,
+                    impulse: t.impulse,
+                };
+                if book.log_left > 0 {
+                    book.log_left -= 1;
+                    debug!(
+                        a = %self.names[t.a],
+                        b = %self.names[t.b],
+                        lane = k,
+                        time_s = self.time_s,
+                        impulse = t.impulse,
+                        "contact{}",
+                        if book.log_left == 0 { " (further contacts of this world are not logged)" } else { "" }
+                    );
+                }
+                book.begun.push(event);
+            }
+        }
     }
 }
 
@@ -558,9 +797,12 @@ mod tests {
             for i in 1..4 {
                 w.set_forward_power(RoverId(i), 60.0);
             }
-            for _ in 0..500 {
+            // 4 s: the first follower stops short of the Leader, which stands still, so no
+            // contact takes a hand in the speeds.
+            for _ in 0..200 {
                 w.step(PHYSICS_STEP_S);
             }
+            assert_eq!(w.contacts(RoverId(1), 0), 0);
             (1..4).map(|i| w.state(RoverId(i)).speed).collect()
         };
         let calibrated = speeds("", 1);
@@ -597,5 +839,155 @@ mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5).0, run(6).0);
+    }
+
+    /// A world of the defaults' first two rovers, the Leader standing still, with rover 1
+    /// put at `state` and driving at `power` on both wheels.
+    fn two(state: RoverState) -> World {
+        let cfg = config::default_config();
+        let mut w = World::new(&cfg);
+        w.rovers[1].state = state;
+        w.rovers.truncate(2);
+        w.names.truncate(2);
+        w.parent.truncate(2);
+        w.contacts.per_rover.truncate(2);
+        w.set_power(RoverId(1), 100.0, 100.0);
+        w
+    }
+
+    /// Steps `w` for `seconds`, checking that the boxes never overlap.
+    fn run_apart(w: &mut World, seconds: f64) {
+        for _ in 0..(seconds / PHYSICS_STEP_S).round() as usize {
+            w.step(PHYSICS_STEP_S);
+            let o = contact::overlap(&w.state(RoverId(0)), &w.state(RoverId(1)), &w.footprint);
+            assert!(o <= 0.0, "overlap {o} at {}", w.time_s());
+        }
+    }
+
+    /// Steps until the first contact begins: rover 1 just before and just after.
+    fn until_contact(w: &mut World) -> (RoverState, RoverState) {
+        for _ in 0..500 {
+            let before = w.state(RoverId(1));
+            run_apart(w, PHYSICS_STEP_S);
+            if !w.contacts_begun().is_empty() {
+                return (before, w.state(RoverId(1)));
+            }
+        }
+        panic!("no contact: {:?}", w.state(RoverId(1)));
+    }
+
+    #[test]
+    fn a_rear_end_slows_the_follower_in_line() {
+        let lead = World::new(&config::default_config()).state(RoverId::LEADER);
+        // 3.5 behind the Leader's GPS point, in line, at 3 u/s: 1 u of gap to close.
+        let mut w = two(RoverState {
+            z: lead.z - 3.5,
+            speed: 3.0,
+            ..lead
+        });
+        w.start_leader();
+        let (before, after) = until_contact(&mut w);
+        assert!(w.time_s() > 0.2, "{}", w.time_s());
+        assert_eq!(w.contacts(RoverId(1), 0), 1);
+        assert_eq!(w.contacts(RoverId::LEADER, 0), 1);
+        assert_eq!(w.pair_contacts(0), vec![(RoverId(0), RoverId(1), 1)]);
+        // The Leader barely moves yet: the two share the closing speed.
+        assert!(after.speed < before.speed - 1.0, "{before:?} {after:?}");
+        // Pushing on at full power, it stays one contact, in line.
+        run_apart(&mut w, 2.0);
+        assert_eq!(w.total_contacts(0), 1);
+        let (f, l) = (w.state(RoverId(1)), w.state(RoverId::LEADER));
+        let turned = (f.heading_deg - lead.heading_deg + 180.0).rem_euclid(360.0) - 180.0;
+        assert!(turned.abs() < 1e-9, "{f:?}");
+        assert!(l.z - f.z < 2.5 + 0.05, "still against it: {f:?} {l:?}");
+    }
+
+    #[test]
+    fn a_head_on_off_centre_stops_and_turns_the_follower() {
+        let lead = World::new(&config::default_config()).state(RoverId::LEADER);
+        // Facing the Leader, half a width to its right, 3.0 nose to nose.
+        let start = RoverState {
+            x: lead.x + 0.8,
+            z: lead.z + 2.1 + 3.0,
+            heading_deg: 180.0,
+            speed: 3.0,
+            ..lead
+        };
+        let mut w = two(start);
+        let (before, after) = until_contact(&mut w);
+        assert!(after.speed < before.speed - 1.0, "{before:?} {after:?}");
+        // Struck on its right front: it turns right, to a heading above 180.
+        assert!(after.yaw_rate_dps > 1.0, "{after:?}");
+        run_apart(&mut w, 0.5);
+        assert!(
+            w.state(RoverId(1)).heading_deg > 180.5,
+            "{:?}",
+            w.state(RoverId(1))
+        );
+        assert_eq!(w.total_contacts(0), 1);
+    }
+
+    /// The broad phase's wait skips only steps in which it would have found nothing: a
+    /// world that checks every step does exactly the same, bit for bit, through contacts.
+    #[test]
+    fn the_quiet_wait_misses_no_contact() {
+        use rand::Rng;
+        let cfg = config::default_config();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut waits = World::new(&cfg);
+        let lead = waits.state(RoverId::LEADER);
+        for i in 1..waits.len() {
+            waits.rovers[i].state = RoverState {
+                x: lead.x + rng.gen_range(-1.0..1.0),
+                z: lead.z - 3.5 * i as f64,
+                ..lead
+            };
+        }
+        waits.start_leader();
+        let mut checks = waits.clone();
+        let mut skipped = 0;
+        for step in 0..6000 {
+            // In turns: every follower chases the Leader, give or take (a pile-up), then
+            // they scatter at random powers (and wait in quiet).
+            let chase = (step / 500) % 2 == 0;
+            if !chase && step % 100 == 0 {
+                for i in 1..waits.len() {
+                    let (l, r) = (rng.gen_range(-100.0..100.0), rng.gen_range(-100.0..100.0));
+                    waits.set_power(RoverId(i), l, r);
+                    checks.set_power(RoverId(i), l, r);
+                }
+            }
+            if chase && step % 5 == 0 {
+                let aim = waits.state(RoverId::LEADER);
+                for i in 1..waits.len() {
+                    let me = waits.state(RoverId(i));
+                    let bearing = (aim.x - me.x).atan2(aim.z - me.z).to_degrees();
+                    let off = (bearing - me.heading_deg + 540.0).rem_euclid(360.0) - 180.0
+                        + rng.gen_range(-30.0..30.0);
+                    let turn = (2.0 * off).clamp(-60.0, 60.0);
+                    let (l, r) = (70.0 + turn, 70.0 - turn);
+                    waits.set_power(RoverId(i), l, r);
+                    checks.set_power(RoverId(i), l, r);
+                }
+            }
+            if waits.time_s < waits.quiet_until_s {
+                skipped += 1;
+            }
+            waits.step(PHYSICS_STEP_S);
+            checks.quiet_until_s = 0.0;
+            checks.step(PHYSICS_STEP_S);
+            for i in 0..waits.len() {
+                let (a, b) = (waits.state(RoverId(i)), checks.state(RoverId(i)));
+                assert_eq!(
+                    [a.x, a.z, a.heading_deg, a.speed].map(f64::to_bits),
+                    [b.x, b.z, b.heading_deg, b.speed].map(f64::to_bits),
+                    "step {step} rover {i}"
+                );
+            }
+        }
+        assert_eq!(waits.pair_contacts(0), checks.pair_contacts(0));
+        eprintln!("contacts {} skipped {skipped}", waits.total_contacts(0));
+        assert!(waits.total_contacts(0) > 3, "{}", waits.total_contacts(0));
+        assert!(skipped > 1000, "the wait never skipped: {skipped}");
     }
 }

@@ -28,12 +28,17 @@ pub struct FollowerResult {
     /// Largest |distance - optimal| of the episode.
     pub max_spacing_error: f64,
     pub ticks: u64,
+    /// Contacts this follower was in (with any rover).
+    pub contacts: u64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeResult {
     pub seed: u64,
     pub followers: Vec<FollowerResult>,
+    /// Contacts between any two rovers (a follower's contact with another follower counts
+    /// once here and once for each of them).
+    pub contacts: u64,
 }
 
 /// Runs one episode of `cfg.run.duration_s` (60 s if the config runs until a signal), in
@@ -88,6 +93,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
             .iter()
             .map(|(id, _, sup)| {
                 let f = sup.figures();
+                let contacts = world.contacts(*id, 0);
                 result_of(
                     cfg,
                     *id,
@@ -95,9 +101,11 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
                     f.min_distance,
                     f.spacing_rms,
                     f.max_spacing_error,
+                    contacts,
                 )
             })
             .collect(),
+        contacts: world.total_contacts(0),
     }
 }
 
@@ -110,6 +118,7 @@ fn result_of(
     min_distance: f64,
     spacing_rms: f64,
     max_spacing_error: f64,
+    contacts: u64,
 ) -> FollowerResult {
     let total = tally.ticks().max(1) as f64;
     FollowerResult {
@@ -122,6 +131,7 @@ fn result_of(
         spacing_rms,
         max_spacing_error,
         ticks: tally.ticks(),
+        contacts,
     }
 }
 
@@ -261,9 +271,11 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                         f.score.min_distance.lane(lane),
                         f.score.spacing_rms(lane),
                         f.score.max_spacing_error.lane(lane),
+                        world.contacts(f.id, lane),
                     )
                 })
                 .collect(),
+            contacts: world.total_contacts(lane),
         })
         .collect()
 }
