@@ -418,22 +418,25 @@ pub fn targets(cases: &[ChainCase], period_ms: f64) -> Vec<Target> {
     // millisecond and their ratio says little, so there the target is the 5 ms bound.
     {
         let gap = 10.0;
-        if let (Some(a), Some(b)) = (
-            find(cases, 2, gap, "threaded"),
-            find(cases, 64, gap, "threaded"),
-        ) {
-            out.push(Target {
-                target: format!(
-                    "threaded p99 leader-pose age flat in N: N=64 within 1.5x of N=2, {gap} ms gap"
-                ),
-                met: b.leader_pose_age_p99_ms <= 1.5 * a.leader_pose_age_p99_ms,
-                detail: format!(
-                    "N=2 {:.2} ms, N=64 {:.2} ms ({:.2}x)",
-                    a.leader_pose_age_p99_ms,
-                    b.leader_pose_age_p99_ms,
-                    ratio(b.leader_pose_age_p99_ms, a.leader_pose_age_p99_ms)
-                ),
-            });
+        // Flat to N=256: each of the long chains that was run against N=2.
+        for n in [64, 128, 256] {
+            if let (Some(a), Some(b)) = (
+                find(cases, 2, gap, "threaded"),
+                find(cases, n, gap, "threaded"),
+            ) {
+                out.push(Target {
+                    target: format!(
+                        "threaded p99 leader-pose age flat in N: N={n} within 1.5x of N=2, {gap} ms gap"
+                    ),
+                    met: b.leader_pose_age_p99_ms <= 1.5 * a.leader_pose_age_p99_ms,
+                    detail: format!(
+                        "N=2 {:.2} ms, N={n} {:.2} ms ({:.2}x)",
+                        a.leader_pose_age_p99_ms,
+                        b.leader_pose_age_p99_ms,
+                        ratio(b.leader_pose_age_p99_ms, a.leader_pose_age_p99_ms)
+                    ),
+                });
+            }
         }
     }
     let gap0 = threaded(0.0);
@@ -697,6 +700,14 @@ mod tests {
             .any(|x| x.target.starts_with("sequential command interval grows") && !x.met));
         assert!(!met("threaded p99 leader-pose age flat"), "35 > 1.5 x 20");
         assert!(met("N=16"));
+        // The long chains are judged against N=2 too, each on its own.
+        let mut long = cases.clone();
+        long.push(case(256, 10.0, "threaded", 104.0, 29.0));
+        let flat256 = targets(&long, 100.0)
+            .into_iter()
+            .find(|x| x.target.contains("N=256 within 1.5x"))
+            .expect("no N=256 target");
+        assert!(flat256.met, "29 <= 1.5 x 20: {flat256:?}");
         let r = ratios(&cases);
         assert_eq!(r.len(), 3);
         assert!((r[1].command_interval_p99 - 500.0 / 105.0).abs() < 1e-9);
