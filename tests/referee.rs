@@ -128,9 +128,18 @@ fn referee_agrees_with_the_daemon_within_two_points() {
         ));
         let min_d: f64 = row[col(&h, "min_distance")].parse().unwrap();
         let min_r = judged["min_distance_to_leader"].as_f64().unwrap();
+        // The daemon measures to the leader's pose on the board, which can be a few ticks
+        // old when a thread was held up (wall ms at time scale 20): the leader travels at
+        // most its top speed (4.2 units/s) meanwhile. A unit, or that much more.
+        let age_max_s: f64 = row[col(&h, "leader_pose_age_max_ms")]
+            .parse::<f64>()
+            .unwrap()
+            / 1000.0
+            * 20.0;
+        let tolerance = 1.0_f64.max(0.5 + 4.2 * age_max_s);
         assert!(
-            (min_d - min_r).abs() < 1.0,
-            "{rover}: min distance daemon {min_d}, referee {min_r}"
+            (min_d - min_r).abs() < tolerance,
+            "{rover}: min distance daemon {min_d}, referee {min_r} (tolerance {tolerance:.2}, leader pose up to {age_max_s:.3} s old)"
         );
     }
     println!("{report}");
