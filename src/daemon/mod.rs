@@ -64,8 +64,12 @@ pub struct RunReport {
 const CONNECT_FOR: Duration = Duration::from_secs(5);
 
 /// In step, a Supervisor waits for its leader's pose of this tick at most this share of a
-/// period past the tick instant, then acts on the latest pose it has.
-pub const IN_STEP_WAIT_SHARE: f64 = 0.2;
+/// period past the tick instant, then acts on the latest pose it has. With 256 followers and
+/// a 10 ms message gap, 512 threads on 2 cores do not all publish within 20 % (the p99
+/// leader-pose age was 125 ms, a tick old, against 21 ms for 2 followers); 30 % keeps it
+/// within 1.23x of 2 followers' with the command interval p99 under 107 ms
+/// (docs/performance.md, "256 followers, 10 ms gap").
+pub const IN_STEP_WAIT_SHARE: f64 = 0.3;
 
 /// Runs the convoy until `cfg.run.duration_s` of simulated time has passed or `shutdown` is set.
 pub fn run(cfg: &Config, shutdown: Arc<AtomicBool>) -> Result<RunReport, DaemonError> {

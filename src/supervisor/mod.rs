@@ -251,7 +251,6 @@ impl Supervisor {
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
         let [heading] = values::<1>(&compass.values, "getCompass()")?;
         self.feed(x, z, heading, now);
-        self.read_contacts(link);
         Ok(())
     }
 
@@ -314,7 +313,8 @@ impl Supervisor {
     pub fn act(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
         let leader = self.board.read(self.leader);
         let decision = self.decide(leader, clock.now());
-        let sent = match link {
+        let mut link = link;
+        let sent = match link.as_deref_mut() {
             Some(l) => l
                 .send(&set_power(&self.rows.rover, decision.command))
                 .map_err(TickError::from),
@@ -327,6 +327,12 @@ impl Supervisor {
                 leader_sampled_ns: decision.tick.map(|d| d.leader.sampled_ns),
                 outcome: decision.tick.map(|d| (d.diag.distance, d.state)),
             });
+        }
+        // The contact count is asked after the command has gone out, so that neither the
+        // command nor the pose the rover behind waits for pays for its round trip.
+        self.tick_contacts = None;
+        if let Some(l) = link {
+            self.read_contacts(l);
         }
         let tick_contacts = self.tick_contacts.take();
         if self.recorder.is_some() {
