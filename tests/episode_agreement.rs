@@ -91,19 +91,10 @@ fn episode_matches_lockstep_tcp_run_in_the_perturbed_world() {
 fn contacts_agree_between_records_summary_and_episode() {
     let dir = tempfile::tempdir().unwrap();
     let text = format!(
-        "[simulator]\nbase_port = 0\n[band]\ntoo_close = 1.0\ntoo_far = 2.5\n[run]\nduration_s = 30\nseed = 7\n{}",
+        "[simulator]\nbase_port = 0\nlockstep = true\n[band]\ntoo_close = 1.0\ntoo_far = 2.5\n[run]\nduration_s = 30\nseed = 7\n{}",
         chain_rovers(3, None)
     );
-    let path = write(dir.path(), "collide.toml", &text);
-    let out = dir.path().join("out");
-    let o = convoy()
-        .arg("run")
-        .arg(&path)
-        .args(["--lockstep", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (out, _) = run_to_end(dir.path(), "collide.toml", &text);
     let (h, rows) = read_csv(&out.join("summary.csv"));
     let cfg = convoy::config::parse(&text, "inline").unwrap();
     let episode = run_episode(&cfg);
