@@ -10,7 +10,7 @@
 //!   socket with deadlines. [`motion`]: speed from successive fixes. [`plant`]: the rover
 //!   model's constants.
 //! - [`control`]: pure control laws, `Controller::step(observation) -> command`, and the
-//!   law configs.
+//!   law configs. [`drive`]: a human at the wheel (keys to wheel powers).
 //! - [`config`]: TOML in, validated model out.
 //! - [`board`]: the lock-free pose board. [`metrics`]: what the daemon measures about
 //!   itself (histograms, Prometheus, JSON). [`referee`]: a judge from outside the daemon.
@@ -33,6 +33,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod drive;
 pub mod link;
 pub mod metrics;
 pub mod motion;

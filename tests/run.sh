@@ -23,11 +23,15 @@ as_root() {
   fi
 }
 
-# tests/replay_browser.rs drives Debian's headless Chromium at /usr/bin/chromium.
-if [ ! -x /usr/bin/chromium ]; then
-  echo "tests/run.sh: installing Debian's chromium for tests/replay_browser.rs"
+# tests/replay_browser.rs drives Debian's headless Chromium at /usr/bin/chromium;
+# tests/drive.rs types into `convoy drive` through tmux.
+missing=()
+[ -x /usr/bin/chromium ] || missing+=(chromium)
+command -v tmux >/dev/null 2>&1 || missing+=(tmux)
+if [ "${#missing[@]}" -gt 0 ]; then
+  echo "tests/run.sh: installing Debian's ${missing[*]} for the browser and terminal tests"
   as_root apt-get update
-  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y chromium
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y "${missing[@]}"
 fi
 
 # rustfmt and clippy come with rustup's default profile; add them where they are missing.

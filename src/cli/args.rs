@@ -67,6 +67,14 @@ pub enum Command {
     },
     /// Print the manual page in roff (`convoy man | man -l -`).
     Man,
+    /// Drive one rover of a running simulator from the terminal: arrow keys (or WASD)
+    /// speed up, slow down and turn, space stops, q quits.
+    Drive {
+        /// The rover to drive, as the config names it.
+        rover: String,
+        /// The config the simulator was started with [default: config/convoy.toml].
+        config: Option<PathBuf>,
+    },
 }
 
 /// Overrides shared by `run` and `sim`.

@@ -14,6 +14,7 @@ pub mod args;
 pub mod bench;
 pub mod daemon;
 pub mod docs;
+pub mod drive;
 pub mod episodes;
 pub mod status;
 pub mod validate;
@@ -121,6 +122,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         },
         Command::Completions { shell } => docs::completions(shell),
         Command::Man => docs::man(),
+        Command::Drive { rover, config } => drive::DriveJob::new(rover, config)?.run(),
     }
 }
 

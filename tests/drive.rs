@@ -1,0 +1,209 @@
+//! `convoy drive` at a real terminal: tmux runs it against a real `convoy sim`, the test
+//! types arrow keys with send-keys and reads the screen with capture-pane.
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use common::{chain_rovers, commands, free_ports, wait_for_commands, write, Cmd, SimProcess};
+
+/// A tmux server of the test's own (its own socket), killed when dropped.
+struct Tmux {
+    socket: String,
+}
+
+impl Tmux {
+    fn new(tag: &str) -> Tmux {
+        let probe = Command::new("tmux").arg("-V").output();
+        assert!(
+            probe.as_ref().is_ok_and(|o| o.status.success()),
+            "tests/drive.rs needs tmux (apt-get install tmux): {probe:?}"
+        );
+        Tmux {
+            socket: format!("convoy-{tag}-{}", std::process::id()),
+        }
+    }
+
+    fn run(&self, args: &[&str]) -> Output {
+        Command::new("tmux")
+            .arg("-L")
+            .arg(&self.socket)
+            .args(args)
+            .output()
+            .unwrap()
+    }
+
+    fn screen(&self) -> String {
+        String::from_utf8_lossy(&self.run(&["capture-pane", "-p", "-t", "drive"]).stdout)
+            .to_string()
+    }
+
+    /// Waits until the screen shows `want`, at most `within`; panics with the screen.
+    fn wait_for(&self, want: &str, within: Duration) -> String {
+        let start = Instant::now();
+        loop {
+            let s = self.screen();
+            if s.contains(want) {
+                return s;
+            }
+            assert!(
+                start.elapsed() < within,
+                "waited {within:?} for {want:?}; screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        for k in keys {
+            let o = self.run(&["send-keys", "-t", "drive", k]);
+            assert!(o.status.success(), "send-keys {k}: {o:?}");
+            // One key per read of the terminal, as a person types.
+            std::thread::sleep(Duration::from_millis(30));
+        }
+    }
+
+    fn alive(&self) -> bool {
+        self.run(&["has-session", "-t", "drive"]).status.success()
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self.run(&["kill-server"]);
+    }
+}
+
+fn last_of(log: &Path, rover: &str) -> Option<Cmd> {
+    commands(log).into_iter().rev().find(|c| c.rover == rover)
+}
+
+#[test]
+fn arrow_keys_drive_the_rover_and_q_leaves_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let ports = free_ports(2);
+    let port = |n: &str| if n == "Leader" { ports[0] } else { ports[1] };
+    let cfg = write(
+        dir.path(),
+        "drive.toml",
+        &format!(
+            "[simulator]\nmode = \"external\"\ntime_scale = 1\n{}",
+            chain_rovers(1, Some(&port))
+        ),
+    );
+    let log = dir.path().join("commands.csv");
+    let _sim = SimProcess::start(&cfg, &["--command-log", log.to_str().unwrap()]);
+
+    let tmux = Tmux::new("drive");
+    let cmd = format!(
+        "RUST_LOG=warn {} drive Rover {}",
+        env!("CARGO_BIN_EXE_convoy"),
+        cfg.display()
+    );
+    let o = tmux.run(&[
+        "new-session",
+        "-d",
+        "-s",
+        "drive",
+        "-x",
+        "100",
+        "-y",
+        "12",
+        &cmd,
+    ]);
+    assert!(o.status.success(), "tmux new-session: {o:?}");
+    tmux.wait_for("convoy drive: Rover", Duration::from_secs(10));
+
+    // Five presses of Up: forward power 50 on both wheels.
+    tmux.keys(&["Up", "Up", "Up", "Up", "Up"]);
+    wait_for_commands(&log, Duration::from_secs(5), |c| {
+        c.iter()
+            .any(|c| c.rover == "Rover" && c.left == 50.0 && c.right == 50.0)
+    });
+    tmux.wait_for("power L 50 R 50", Duration::from_secs(5));
+
+    // Two presses of Right: the left wheel faster, the rover turns clockwise.
+    tmux.keys(&["Right", "Right"]);
+    let screen = tmux.wait_for("power L 60 R 40", Duration::from_secs(5));
+    assert!(screen.contains("nearest rover: Leader at"), "{screen}");
+
+    // It moves: the speed on the screen becomes positive within a few seconds.
+    let start = Instant::now();
+    let moving = loop {
+        let s = tmux.screen();
+        let speed = s
+            .split("speed ")
+            .nth(1)
+            .and_then(|t| t.split(' ').next())
+            .and_then(|v| v.parse::<f64>().ok());
+        if speed.is_some_and(|v| v > 0.5) {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(8),
+            "never moved:\n{s}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let heading_shown = moving.contains(" deg");
+    assert!(heading_shown, "{moving}");
+
+    // Space stops, Up again, then q quits and leaves the rover stopped.
+    tmux.keys(&["Space"]);
+    tmux.wait_for("power L 0 R 0", Duration::from_secs(5));
+    tmux.keys(&["Up"]);
+    tmux.wait_for("power L 10 R 10", Duration::from_secs(5));
+    tmux.keys(&["q"]);
+    let start = Instant::now();
+    while tmux.alive() {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "drive still running after q:\n{}",
+            tmux.screen()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // The rover was driving at 10 when q came: quitting sent it a stop.
+    wait_for_commands(&log, Duration::from_secs(3), |_| {
+        last_of(&log, "Rover").is_some_and(|c| c.is_stop())
+    });
+}
+
+#[test]
+fn drive_refuses_an_unknown_rover_and_a_pipe() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "d.toml",
+        &format!(
+            "[simulator]\nmode = \"external\"\n{}",
+            chain_rovers(
+                1,
+                Some(&|n: &str| if n == "Leader" { 20998 } else { 20999 })
+            )
+        ),
+    );
+    let o = common::convoy()
+        .args(["drive", "Nobody"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no rover named \"Nobody\"") && err.contains("Leader, Rover"),
+        "{err}"
+    );
+    // Not a terminal: refused before it connects anywhere.
+    let o = common::convoy()
+        .args(["drive", "Rover"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{o:?}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("needs a terminal"),
+        "{o:?}"
+    );
+}
