@@ -262,8 +262,17 @@ pub fn describe(cfg: &Config) -> String {
             .follows
             .map(|p| format!(" follows {}", cfg.topology.get(p).name))
             .unwrap_or_else(|| " (leader)".into());
+        let slot = r
+            .slot
+            .map(|s| {
+                format!(
+                    " in slot {{ behind = {}, lateral = {} }}",
+                    s.behind, s.lateral
+                )
+            })
+            .unwrap_or_default();
         s.push_str(&format!(
-            "{indent}{}{follows}  port {}  start ({:.2}, {:.2}) heading {:.1}\n",
+            "{indent}{}{follows}{slot}  port {}  start ({:.2}, {:.2}) heading {:.1}\n",
             r.name, r.port, r.start.x, r.start.z, r.start.heading_deg
         ));
     }

@@ -421,6 +421,7 @@ impl Config {
             base_port,
             simulator.shared_port,
             simulator.mode,
+            band.optimal(),
         )?;
         let scenario = raw
             .scenario

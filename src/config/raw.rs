@@ -185,4 +185,14 @@ pub struct RawRover {
     pub follows: Option<String>,
     pub port: Option<i64>,
     pub start: Option<Vec<f64>>,
+    /// A place in a formation instead of the plain chain distance.
+    pub slot: Option<RawSlot>,
+}
+
+/// `slot = { behind = 13.5, lateral = -6.0 }`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSlot {
+    pub behind: Option<f64>,
+    pub lateral: Option<f64>,
 }

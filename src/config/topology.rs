@@ -1,9 +1,10 @@
 //! Who follows whom: rover ids, specs and the validated tree of the convoy (`[convoy]` or
 //! `[[rover]]`), with the default layout of ports and starting poses.
-use super::check::port;
+use super::check::{at_most, finite, port, positive};
 use super::model::SimMode;
-use super::raw::{RawConvoy, RawRover};
+use super::raw::{RawConvoy, RawRover, RawSlot};
 use super::Invalid;
+use crate::control::Slot;
 
 /// Index of a rover in `Topology::rovers`; the root (the Leader) is always 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -31,6 +32,9 @@ pub struct RoverSpec {
     /// Channel port; 0 asks the embedded simulator for an ephemeral port.
     pub port: u16,
     pub start: StartPose,
+    /// A place in a formation, measured along the leader's path; `None`: the plain chain
+    /// distance (the band's optimal distance behind the leader, wherever it is).
+    pub slot: Option<Slot>,
 }
 
 /// Rovers in an order where every rover comes after the one it follows.
@@ -99,14 +103,116 @@ pub fn chain_names(leader: &str, followers: usize) -> Vec<String> {
     names
 }
 
+/// Slots whose places in a straight formation are closer than this are refused, units:
+/// twice the rover's footprint, 2 x 2.5 (its length, `sim::contact::Footprint::UNITY`;
+/// tests/formation.rs keeps the two in step). Closer than that, two rovers that each
+/// hold their slot to within the band touch.
+pub const SLOT_CLEARANCE: f64 = 5.0;
+/// Longest `behind` of a slot, units: the path history keeps that much of the leader's path.
+pub const MAX_SLOT_BEHIND: f64 = 500.0;
+/// Widest `lateral` of a slot, units.
+pub const MAX_SLOT_LATERAL: f64 = 100.0;
+
+/// `rover[i].slot`: `behind` given, finite and positive; `lateral` finite (0 if absent).
+fn slot(key: &str, raw: &RawSlot) -> Result<Slot, Invalid> {
+    let behind = raw.behind.ok_or_else(|| {
+        Invalid::new(
+            format!("{key}.behind"),
+            "(missing)",
+            "a slot needs `behind`: units of arc length back along the leader's path",
+        )
+    })?;
+    let behind = at_most(
+        &format!("{key}.behind"),
+        positive(&format!("{key}.behind"), Some(behind), 0.0)?,
+        MAX_SLOT_BEHIND,
+        " (units)",
+    )?;
+    let lateral = finite(&format!("{key}.lateral"), raw.lateral, 0.0)?;
+    if lateral.abs() > MAX_SLOT_LATERAL {
+        return Err(Invalid::new(
+            format!("{key}.lateral"),
+            lateral,
+            format!("must be within +-{MAX_SLOT_LATERAL} (units, positive to the right)"),
+        ));
+    }
+    Ok(Slot { behind, lateral })
+}
+
+/// How a rover's place is shown in an error.
+fn place_of(t: &Topology, id: usize, optimal: f64) -> String {
+    let r = &t.rovers[id];
+    match (r.follows, r.slot) {
+        (None, _) => format!("{} (the Leader)", r.name),
+        (Some(p), Some(s)) => format!(
+            "{}'s slot {{ behind = {}, lateral = {} }} of {}",
+            r.name,
+            s.behind,
+            s.lateral,
+            t.rovers[p.0].name
+        ),
+        (Some(p), None) => format!(
+            "{} ({optimal} behind {}, the chain distance)",
+            r.name, t.rovers[p.0].name
+        ),
+    }
+}
+
+/// Refuses slots that put two rovers closer than [`SLOT_CLEARANCE`]: every rover's place
+/// in a straight formation (a follower without a slot at the optimal distance straight
+/// behind its leader), compared over every pair of which at least one has a slot. Pairs
+/// of plain chain followers are left alone, as they always were.
+fn slots_apart(t: &Topology, raw_index: &[usize], optimal: f64) -> Result<(), Invalid> {
+    let mut place: Vec<(f64, f64)> = Vec::with_capacity(t.rovers.len());
+    for r in &t.rovers {
+        place.push(match r.follows {
+            None => (0.0, 0.0),
+            Some(p) => {
+                let (dx, dz) = r.slot.map_or((0.0, -optimal), |s| s.nominal_offset());
+                (place[p.0].0 + dx, place[p.0].1 + dz)
+            }
+        });
+    }
+    for j in 1..t.rovers.len() {
+        for i in 0..j {
+            let (a, b) = (&t.rovers[i], &t.rovers[j]);
+            if a.slot.is_none() && b.slot.is_none() {
+                continue;
+            }
+            let d = (place[i].0 - place[j].0).hypot(place[i].1 - place[j].1);
+            if d < SLOT_CLEARANCE {
+                // Named by the one with a slot (the later one if both have).
+                let k = if b.slot.is_some() { j } else { i };
+                let s = t.rovers[k].slot.unwrap_or(Slot {
+                    behind: 0.0,
+                    lateral: 0.0,
+                });
+                let other = if k == j { i } else { j };
+                return Err(Invalid::new(
+                    format!("rover[{}].slot", raw_index[k]),
+                    format!("{{ behind = {}, lateral = {} }}", s.behind, s.lateral),
+                    format!(
+                        "puts {} {d:.2} units from {} in a straight formation; places must be at least {SLOT_CLEARANCE} units apart (twice the rover's 2.5-unit footprint)",
+                        place_of(t, k, optimal),
+                        place_of(t, other, optimal)
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `[convoy]` or `[[rover]]`: names checked and resolved to ids, one Leader, no cycle,
-/// ports and starting poses laid out.
+/// ports and starting poses laid out, slots checked (each alone, then that no two places
+/// overlap at the band's `optimal` distance).
 pub(super) fn topology(
     convoy: Option<RawConvoy>,
     rovers: Option<Vec<RawRover>>,
     base_port: u16,
     shared_port: bool,
     mode: SimMode,
+    optimal: f64,
 ) -> Result<Topology, Invalid> {
     let raw_rovers: Vec<RawRover> = match (convoy, rovers) {
         (Some(_), Some(_)) => {
@@ -137,6 +243,7 @@ pub(super) fn topology(
                     follows: (i > 0).then(|| names[i - 1].clone()),
                     port: None,
                     start: None,
+                    slot: None,
                 })
                 .collect()
         }
@@ -282,6 +389,17 @@ pub(super) fn topology(
         }
         used_ports.push((p, names[old].clone()));
         let follows = parent[old].map(|o| RoverId(new_id(o)));
+        let slot = match (&r.slot, follows) {
+            (None, _) => None,
+            (Some(_), None) => {
+                return Err(Invalid::new(
+                    format!("rover[{old}].slot"),
+                    format!("{:?}", names[old]),
+                    "the Leader follows nobody, so it has no slot: give `slot` to followers",
+                ))
+            }
+            (Some(s), Some(_)) => Some(slot(&format!("rover[{old}].slot"), s)?),
+        };
         let start = match &r.start {
             Some(v) => {
                 if v.len() != 2 && v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
@@ -303,6 +421,17 @@ pub(super) fn topology(
                     z: 14.96,
                     heading_deg: 0.0,
                 },
+                Some(pid) if slot.is_some() => {
+                    // A slotted rover starts in its slot behind its leader's start.
+                    let ps = specs[pid.0].start;
+                    let (lateral, along) = slot.map_or((0.0, 0.0), |s| s.nominal_offset());
+                    let h = ps.heading_deg.to_radians();
+                    StartPose {
+                        x: ps.x + along * h.sin() + lateral * h.cos(),
+                        z: ps.z + along * h.cos() - lateral * h.sin(),
+                        heading_deg: ps.heading_deg,
+                    }
+                }
                 Some(pid) => {
                     let ps = specs[pid.0].start;
                     let sibling = specs.iter().filter(|s| s.follows == Some(pid)).count();
@@ -324,7 +453,10 @@ pub(super) fn topology(
             follows,
             port: p,
             start,
+            slot,
         });
     }
-    Ok(Topology { rovers: specs })
+    let topology = Topology { rovers: specs };
+    slots_apart(&topology, &order, optimal)?;
+    Ok(topology)
 }

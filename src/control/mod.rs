@@ -1,13 +1,17 @@
 //! Control laws: pure `step(observation) -> command` functions, no I/O and no clocks.
 pub mod frame;
 pub mod law;
+pub mod path;
 pub mod predictive;
 pub mod seed;
+pub mod slot;
 
 pub use frame::{leader_in_follower_frame, FrameView};
 pub use law::{LawConfig, SeedGains};
 pub use predictive::{PredictiveGains, PredictiveLaw};
+pub use path::PathHistory;
 pub use seed::SeedLaw;
+pub use slot::{Slot, SlotError, SlotPoint};
 
 /// What a Supervisor knows at one tick (on [`crate::real::Lanes`]: four episodes' worth,
 /// at one instant and in one topology).

@@ -68,6 +68,36 @@ pub struct TickRow {
     pub contacts: Option<u64>,
 }
 
+/// A slotted follower's columns after a [`TickRow`]'s (only its records have them, so the
+/// records of a convoy without slots are what they always were).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SlotColumns {
+    /// Where the slot was, world coordinates.
+    pub slot_x: f64,
+    pub slot_z: f64,
+    /// Direction of the leader's path at the slot, degrees clockwise from +z.
+    pub slot_heading: f64,
+    /// Distance from the slot, signed by its along-track part (positive: behind the slot,
+    /// too far): what the band applies to.
+    pub slot_error: f64,
+    /// Along the path's direction, positive when behind the slot.
+    pub slot_along: f64,
+    /// Across it, positive when to the right of the slot.
+    pub slot_lateral: f64,
+}
+
+impl SlotColumns {
+    /// A tick without a slot reading (the watchdog stopped it).
+    pub const NONE: SlotColumns = SlotColumns {
+        slot_x: f64::NAN,
+        slot_z: f64::NAN,
+        slot_heading: f64::NAN,
+        slot_error: f64::NAN,
+        slot_along: f64::NAN,
+        slot_lateral: f64::NAN,
+    };
+}
+
 /// The gains of a law, flattened to the recorder's columns.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct GainColumns {
@@ -162,6 +192,16 @@ impl Recorder {
     pub fn write(&mut self, row: &TickRow) -> Result<(), RecordError> {
         self.writer
             .serialize(row)
+            .map_err(|cause| RecordError::Write {
+                path: self.path.clone(),
+                cause,
+            })
+    }
+
+    /// A slotted follower's row: the [`TickRow`] columns, then the slot's.
+    pub fn write_with_slot(&mut self, row: &TickRow, slot: &SlotColumns) -> Result<(), RecordError> {
+        self.writer
+            .serialize((row, slot))
             .map_err(|cause| RecordError::Write {
                 path: self.path.clone(),
                 cause,

@@ -22,12 +22,16 @@ use crate::band::{BandState, Score, Tally};
 use crate::board::{Board, Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
-use crate::control::{Command, Controller, Diagnostics, Observation};
+use crate::control::{
+    leader_in_follower_frame, Command, Controller, Diagnostics, Observation, PathHistory, Slot,
+    SlotError, SlotPoint,
+};
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
 use crate::motion::MotionEstimate;
 use crate::record::{
-    Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SummaryRow, TickRow,
+    Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SlotColumns, SummaryRow,
+    TickRow,
 };
 use crate::wire::{Action, Request};
 
@@ -64,6 +68,16 @@ pub struct TickBasis {
     pub command: Command,
     pub diag: Diagnostics,
     pub state: BandState,
+    /// Where the follower's slot was and how far it was from it, for a follower in a slot
+    /// (whose band state is then that of the slot error).
+    pub slot: Option<SlotTick>,
+}
+
+/// A slot at one tick and the follower's error from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotTick {
+    pub point: SlotPoint,
+    pub error: SlotError,
 }
 
 /// A follower's figures over the ticks so far.
@@ -75,6 +89,9 @@ pub struct Figures {
     pub spacing_rms: f64,
     /// Largest |distance - optimal|, 0 before the first tick.
     pub max_spacing_error: f64,
+    /// The follower has a slot: the spacing figures are then those of the slot error
+    /// (`min_distance` stays the distance to the leader).
+    pub slotted: bool,
 }
 
 /// One follower's control loop state.
@@ -117,6 +134,13 @@ pub struct Supervisor {
     contacts_total: u64,
     /// Contacts begun since the previous reading, for this tick's row.
     tick_contacts: Option<u64>,
+    /// The follower's place in a formation, and the leader's path it is measured on.
+    slot: Option<(Slot, PathHistory)>,
+    /// The band's optimal distance: how far ahead of a slot the law is shown its leader.
+    optimal: f64,
+    /// Closest distance to the leader of the ticks the law drove (for a slotted follower;
+    /// the score's is that of the slot error).
+    min_leader_distance: f64,
 }
 
 impl Supervisor {
@@ -153,7 +177,15 @@ impl Supervisor {
             contacts_seen: None,
             contacts_total: 0,
             tick_contacts: None,
+            slot: spec.slot.map(|s| (s, PathHistory::new(s.behind))),
+            optimal: cfg.band.optimal(),
+            min_leader_distance: f64::INFINITY,
         }
+    }
+
+    /// The follower's slot, if it has one.
+    pub fn slot(&self) -> Option<Slot> {
+        self.slot.as_ref().map(|(s, _)| *s)
     }
 
     /// The rover this Supervisor drives.
@@ -340,8 +372,12 @@ impl Supervisor {
                 contacts: tick_contacts,
                 ..r
             });
+            let slot_columns = self.slot.is_some().then(|| slot_columns(&decision));
             if let (Some(row), Some(r)) = (row, self.recorder.as_mut()) {
-                r.write(&row)?;
+                match &slot_columns {
+                    Some(c) => r.write_with_slot(&row, c)?,
+                    None => r.write(&row)?,
+                }
                 self.rows_since_flush += 1;
                 // The first row of a stop is flushed at once: whatever happens next, the
                 // records up to the trouble are on disk.
@@ -364,6 +400,10 @@ impl Supervisor {
     pub fn decide(&mut self, leader: Option<Pose>, now: Stamp) -> Decision {
         let sampled = self.sampled.take();
         let unread = self.unread.take();
+        // The leader's path grows whenever its pose is known, stopped tick or not.
+        if let (Some((_, path)), Some(l)) = (self.slot.as_mut(), leader) {
+            path.push(l.x, l.z, l.heading_deg);
+        }
         let age_ns = leader.map(|l| now.ns.saturating_sub(l.sampled_ns));
         let cause = match (sampled, age_ns) {
             (None, _) => Some(unread.unwrap_or(StopCause::FollowerUnread)),
@@ -397,16 +437,44 @@ impl Supervisor {
             self.controller.reset();
         }
         let leader_age_ms = age_ns.unwrap_or(0) as f64 / 1e6;
-        let out = self.controller.step(&Observation::of(
+        // A slotted follower's law is shown its slot moved `optimal` ahead as the leader
+        // (docs/control.md, "Formations"); every other follower's, its leader.
+        let slot = self
+            .slot
+            .as_ref()
+            .and_then(|(slot, path)| slot.locate(path))
+            .map(|point| SlotTick {
+                point,
+                error: point.error_of(own.x, own.z),
+            });
+        let seen_leader = match &slot {
+            Some(st) => st.point.as_leader(leader.seen(), self.optimal),
+            None => leader.seen(),
+        };
+        let mut out = self.controller.step(&Observation::of(
             own.seen(),
-            leader.seen(),
+            seen_leader,
             leader_age_ms / 1000.0,
             t,
             self.leader != RoverId::LEADER,
         ));
+        let (band_distance, band_error) = match &slot {
+            Some(st) => {
+                // The records keep the leader itself: where it is and how far.
+                let view =
+                    leader_in_follower_frame(own.x, own.z, own.heading_deg, leader.x, leader.z);
+                out.diag.leader_follower_x = view.x;
+                out.diag.leader_follower_z = view.z;
+                out.diag.distance = view.distance;
+                out.diag.linear_error = st.error.signed;
+                self.min_leader_distance = self.min_leader_distance.min(view.distance);
+                (self.optimal + st.error.signed, st.error.signed)
+            }
+            None => (out.diag.distance, out.diag.linear_error),
+        };
         let state = match self
             .score
-            .add(&self.rows.band, out.diag.distance, out.diag.linear_error)
+            .add(&self.rows.band, band_distance, band_error)
         {
             (true, _) => BandState::TooClose,
             (_, true) => BandState::TooFar,
@@ -422,6 +490,7 @@ impl Supervisor {
                 command: out.command,
                 diag: out.diag,
                 state,
+                slot,
             }),
             stopped: None,
         }
@@ -455,9 +524,19 @@ impl Supervisor {
     pub fn figures(&self) -> Figures {
         Figures {
             tally: self.score.tally(0),
-            min_distance: self.score.min_distance,
+            min_distance: self.min_distance(),
             spacing_rms: self.score.spacing_rms(0),
             max_spacing_error: self.score.max_spacing_error,
+            slotted: self.slot.is_some(),
+        }
+    }
+
+    /// Closest distance to the leader over the ticks the law drove; infinite before one.
+    fn min_distance(&self) -> f64 {
+        if self.slot.is_some() {
+            self.min_leader_distance
+        } else {
+            self.score.min_distance
         }
     }
 
@@ -502,8 +581,8 @@ impl Supervisor {
     /// Flushes the records and returns the run's figures.
     pub fn finish(mut self) -> (SummaryRow, Result<(), RecordError>) {
         let flushed = self.recorder.as_mut().map_or(Ok(()), Recorder::flush);
-        let min = if self.score.min_distance.is_finite() {
-            self.score.min_distance
+        let min = if self.min_distance().is_finite() {
+            self.min_distance()
         } else {
             0.0
         };
@@ -525,6 +604,22 @@ impl Supervisor {
             None => row,
         };
         (row, flushed)
+    }
+}
+
+/// A slotted follower's slot columns: where the slot was and the error from it, NaN on a
+/// tick the watchdog stopped.
+fn slot_columns(decision: &Decision) -> SlotColumns {
+    match decision.tick.and_then(|t| t.slot) {
+        Some(st) => SlotColumns {
+            slot_x: st.point.x,
+            slot_z: st.point.z,
+            slot_heading: st.point.heading_deg,
+            slot_error: st.error.signed,
+            slot_along: st.error.along,
+            slot_lateral: st.error.lateral,
+        },
+        None => SlotColumns::NONE,
     }
 }
 

@@ -30,6 +30,9 @@ pub struct FollowerResult {
     pub ticks: u64,
     /// Contacts this follower was in (with any rover).
     pub contacts: u64,
+    /// The follower has a slot: `spacing_rms`, `max_spacing_error` and the band shares are
+    /// of the slot error, `min_distance` of the distance to its leader.
+    pub slotted: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -39,6 +42,23 @@ pub struct EpisodeResult {
     /// Contacts between any two rovers (a follower's contact with another follower counts
     /// once here and once for each of them).
     pub contacts: u64,
+    /// Closest any two rovers came (GPS points, true positions, every physics step), over
+    /// all pairs, not only each follower and its leader.
+    pub min_pair_distance: f64,
+}
+
+/// Squared distance between the closest two rovers of `world` now, on lanes.
+fn closest_pair_sq<R: Real>(world: &World<R>) -> R {
+    let mut min = R::splat(f64::INFINITY);
+    for j in 1..world.len() {
+        let b = world.state(RoverId(j));
+        for i in 0..j {
+            let a = world.state(RoverId(i));
+            let (dx, dz) = (a.x - b.x, a.z - b.z);
+            min = min.min(dx * dx + dz * dz);
+        }
+    }
+    min
 }
 
 /// Runs one episode of `cfg.run.duration_s` (60 s if the config runs until a signal), in
@@ -67,6 +87,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
     let mut world = World::new(cfg);
     world.start_leader();
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
+    let mut closest_sq = closest_pair_sq(&world);
     loop {
         let t = world.time_s();
         if t >= duration - 1e-9 {
@@ -85,6 +106,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
         }
         for _ in 0..steps {
             world.step(PHYSICS_STEP_S);
+            closest_sq = closest_sq.min(closest_pair_sq(&world));
         }
     }
     EpisodeResult {
@@ -102,10 +124,12 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
                     f.spacing_rms,
                     f.max_spacing_error,
                     contacts,
+                    f.slotted,
                 )
             })
             .collect(),
         contacts: world.total_contacts(0),
+        min_pair_distance: closest_sq.sqrt(),
     }
 }
 
@@ -119,6 +143,7 @@ fn result_of(
     spacing_rms: f64,
     max_spacing_error: f64,
     contacts: u64,
+    slotted: bool,
 ) -> FollowerResult {
     let total = tally.ticks().max(1) as f64;
     FollowerResult {
@@ -132,6 +157,7 @@ fn result_of(
         max_spacing_error,
         ticks: tally.ticks(),
         contacts,
+        slotted,
     }
 }
 
@@ -160,10 +186,14 @@ pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
 
 /// True when the jobs differ only in their seeds (so in their plants and noise, which the
 /// seed draws) and their Leader's drive (`eval --leader-spread`) but not its GPS rate, and
-/// run a law that is written over lanes.
+/// run a law that is written over lanes, with no follower in a slot (the path history a
+/// slot is measured on is written for one episode, `f64`).
 pub fn lanes_can_share(jobs: &[Config]) -> bool {
     let first = &jobs[0];
     if !matches!(first.control.law, LawConfig::Predictive(_)) {
+        return false;
+    }
+    if first.topology.rovers.iter().any(|r| r.slot.is_some()) {
         return false;
     }
     let mut base = first.clone();
@@ -222,6 +252,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
     };
     let mut poses = vec![still; cfg.topology.rovers.len()];
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
+    let mut closest_sq = closest_pair_sq(&world);
     loop {
         let t = world.time_s();
         if t >= duration - 1e-9 {
@@ -256,6 +287,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
         }
         for _ in 0..steps {
             world.step(PHYSICS_STEP_S);
+            closest_sq = closest_sq.min(closest_pair_sq(&world));
         }
     }
     (0..jobs.len())
@@ -272,10 +304,12 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                         f.score.spacing_rms(lane),
                         f.score.max_spacing_error.lane(lane),
                         world.contacts(f.id, lane),
+                        false,
                     )
                 })
                 .collect(),
             contacts: world.total_contacts(lane),
+            min_pair_distance: closest_sq.lane(lane).sqrt(),
         })
         .collect()
 }

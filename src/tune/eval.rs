@@ -27,6 +27,12 @@ pub struct FollowerSummary {
     pub contacts: Describe,
     /// Episodes in which it touched another rover.
     pub episodes_with_contact: usize,
+    /// The follower keeps a slot: its band shares and `spacing_rms` are of the slot error.
+    pub slotted: bool,
+    /// Root mean square of the slot error (distance from the slot), per episode; only for a
+    /// follower in a slot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slot_error_rms: Option<Describe>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -48,6 +54,8 @@ pub struct Evaluation {
     pub episodes_with_contact: usize,
     /// Contacts between any two rovers, per episode.
     pub contacts_per_episode: Describe,
+    /// Closest any two rovers of the convoy came (all pairs, true positions), per episode.
+    pub min_pair_distance: Describe,
 }
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
@@ -87,14 +95,17 @@ pub fn summarize(
             sorted.sort_by(f64::total_cmp);
             let empty = Describe::EMPTY;
             let first = &results[0].followers[i];
+            let spacing_rms = Describe::of(&col(&|f| f.spacing_rms)).unwrap_or(empty);
             FollowerSummary {
+                slotted: first.slotted,
+                slot_error_rms: first.slotted.then_some(spacing_rms),
                 rover: first.rover.clone(),
                 position: first.position,
                 in_band_pct: Describe::of(&in_band).unwrap_or(empty),
                 too_far_pct: Describe::of(&col(&|f| 100.0 * f.too_far)).unwrap_or(empty),
                 too_close_pct: Describe::of(&col(&|f| 100.0 * f.too_close)).unwrap_or(empty),
                 min_distance: Describe::of(&col(&|f| f.min_distance)).unwrap_or(empty),
-                spacing_rms: Describe::of(&col(&|f| f.spacing_rms)).unwrap_or(empty),
+                spacing_rms,
                 max_spacing_error: Describe::of(&col(&|f| f.max_spacing_error)).unwrap_or(empty),
                 episodes_too_close: results
                     .iter()
@@ -123,6 +134,13 @@ pub fn summarize(
             &results
                 .iter()
                 .map(|r| r.contacts as f64)
+                .collect::<Vec<_>>(),
+        )
+        .unwrap_or(Describe::EMPTY),
+        min_pair_distance: Describe::of(
+            &results
+                .iter()
+                .map(|r| r.min_pair_distance)
                 .collect::<Vec<_>>(),
         )
         .unwrap_or(Describe::EMPTY),
@@ -160,7 +178,14 @@ pub fn table(e: &Evaluation) -> String {
             ("too far %", &f.too_far_pct),
             ("too close %", &f.too_close_pct),
             ("min dist", &f.min_distance),
-            ("spacing rms", &f.spacing_rms),
+            (
+                if f.slotted {
+                    "slot err rms"
+                } else {
+                    "spacing rms"
+                },
+                &f.spacing_rms,
+            ),
             ("max |error|", &f.max_spacing_error),
             ("contacts", &f.contacts),
         ]
@@ -192,6 +217,11 @@ pub fn table(e: &Evaluation) -> String {
         e.episodes,
         e.contacts_per_episode.mean,
         e.contacts_per_episode.max
+    ));
+    let p = &e.min_pair_distance;
+    s.push_str(&format!(
+        "closest two rovers (any pair): {:.2} at worst, per episode mean {:.2}, 25% {:.2}, 50% {:.2}\n",
+        p.min, p.mean, p.p25, p.p50
     ));
     s
 }
