@@ -693,6 +693,98 @@ mod tests {
         );
     }
 
+    const WING: &str = "[[rover]]\nname = \"L\"\n[[rover]]\nname = \"A\"\nfollows = \"L\"\n";
+
+    #[test]
+    fn slots_are_parsed_and_start_in_place() {
+        let c = parse(
+            &format!("{WING}slot = {{ behind = 13.5, lateral = -6.0 }}\n[[rover]]\nname = \"B\"\nfollows = \"L\"\nslot = {{ behind = 10 }}\n"),
+            "t",
+        )
+        .unwrap();
+        let a = c.topology.by_name("A").unwrap();
+        assert_eq!(
+            a.slot,
+            Some(crate::control::Slot {
+                behind: 13.5,
+                lateral: -6.0
+            })
+        );
+        // Left of a Leader heading north, 13.5 behind it.
+        let l = c.topology.leader().start;
+        assert!((a.start.x - (l.x - 6.0)).abs() < 1e-9 && (a.start.z - (l.z - 13.5)).abs() < 1e-9);
+        assert_eq!(c.topology.by_name("B").unwrap().slot.unwrap().lateral, 0.0);
+        assert_eq!(
+            default_config()
+                .topology
+                .rovers
+                .iter()
+                .filter(|r| r.slot.is_some())
+                .count(),
+            0
+        );
+    }
+
+    #[test]
+    fn slot_behind_must_be_positive_and_finite() {
+        assert_eq!(
+            err(&format!("{WING}slot = {{ behind = 0, lateral = 2 }}\n")),
+            "test.toml: rover[1].slot.behind = 0: must be a finite number greater than 0"
+        );
+        assert_eq!(
+            err(&format!("{WING}slot = {{ behind = -3 }}\n")),
+            "test.toml: rover[1].slot.behind = -3: must be a finite number greater than 0"
+        );
+        assert_eq!(
+            err(&format!("{WING}slot = {{ behind = nan }}\n")),
+            "test.toml: rover[1].slot.behind = NaN: must be a finite number greater than 0"
+        );
+        assert_eq!(
+            err(&format!(
+                "{WING}slot = {{ behind = 13.5, lateral = inf }}\n"
+            )),
+            "test.toml: rover[1].slot.lateral = inf: must be a finite number"
+        );
+        assert_eq!(
+            err(&format!("{WING}slot = {{ lateral = 2 }}\n")),
+            "test.toml: rover[1].slot.behind = (missing): a slot needs `behind`: units of arc length back along the leader's path"
+        );
+        assert!(
+            err(&format!("{WING}slot = {{ behind = 13.5, side = 2 }}\n"))
+                .contains("rover[1].slot.side: unknown key, expected `behind` or `lateral`")
+        );
+        assert_eq!(
+            err("[[rover]]\nname = \"L\"\nslot = { behind = 5 }\n[[rover]]\nname = \"A\"\nfollows = \"L\"\n"),
+            "test.toml: rover[0].slot = \"L\": the Leader follows nobody, so it has no slot: give `slot` to followers"
+        );
+    }
+
+    #[test]
+    fn overlapping_slots_are_refused_naming_both() {
+        // Two wings 4 apart: closer than twice the footprint.
+        assert_eq!(
+            err(&format!("{WING}slot = {{ behind = 13.5, lateral = -2 }}\n[[rover]]\nname = \"B\"\nfollows = \"L\"\nslot = {{ behind = 13.5, lateral = 2 }}\n")),
+            "test.toml: rover[2].slot = { behind = 13.5, lateral = 2 }: puts B's slot { behind = 13.5, lateral = 2 } of L 4.00 units from A's slot { behind = 13.5, lateral = -2 } of L in a straight formation; places must be at least 5 units apart (twice the rover's 2.5-unit footprint)"
+        );
+        // A slot on a plain chain follower's place.
+        assert_eq!(
+            err(&format!("{WING}[[rover]]\nname = \"B\"\nfollows = \"L\"\nslot = {{ behind = 12, lateral = 1 }}\n")),
+            "test.toml: rover[2].slot = { behind = 12, lateral = 1 }: puts B's slot { behind = 12, lateral = 1 } of L 1.80 units from A (13.5 behind L, the chain distance) in a straight formation; places must be at least 5 units apart (twice the rover's 2.5-unit footprint)"
+        );
+        // Slots of different leaders compared in one formation: B 13.5 behind A's slot
+        // lands on C's, 27 behind L.
+        let e = err(&format!("{WING}slot = {{ behind = 13.5, lateral = 6 }}\n[[rover]]\nname = \"B\"\nfollows = \"A\"\nslot = {{ behind = 13.5 }}\n[[rover]]\nname = \"C\"\nfollows = \"L\"\nslot = {{ behind = 27, lateral = 7 }}\n"));
+        assert!(e.contains("1.00 units from"), "{e}");
+        // A slot on its own leader.
+        assert!(err(&format!("{WING}slot = {{ behind = 2 }}\n")).contains("L (the Leader)"));
+        // Plain siblings are not checked, as before slots.
+        assert!(parse(
+            &format!("{WING}[[rover]]\nname = \"B\"\nfollows = \"L\"\n"),
+            "t"
+        )
+        .is_ok());
+    }
+
     /// Regression: a huge timeout used to panic when it became a `Duration`.
     #[test]
     fn huge_durations_are_errors_not_panics() {

@@ -146,10 +146,7 @@ fn place_of(t: &Topology, id: usize, optimal: f64) -> String {
         (None, _) => format!("{} (the Leader)", r.name),
         (Some(p), Some(s)) => format!(
             "{}'s slot {{ behind = {}, lateral = {} }} of {}",
-            r.name,
-            s.behind,
-            s.lateral,
-            t.rovers[p.0].name
+            r.name, s.behind, s.lateral, t.rovers[p.0].name
         ),
         (Some(p), None) => format!(
             "{} ({optimal} behind {}, the chain distance)",

@@ -8,8 +8,8 @@ pub mod slot;
 
 pub use frame::{leader_in_follower_frame, FrameView};
 pub use law::{LawConfig, SeedGains};
-pub use predictive::{PredictiveGains, PredictiveLaw};
 pub use path::PathHistory;
+pub use predictive::{PredictiveGains, PredictiveLaw};
 pub use seed::SeedLaw;
 pub use slot::{Slot, SlotError, SlotPoint};
 
@@ -37,6 +37,9 @@ pub struct Observation<R = f64> {
     pub leader_is_follower: bool,
     /// The acceleration the leader's own controller last asked for (0 when unknown).
     pub leader_intent_accel: R,
+    /// Where to steer, when not at the leader: a follower in a slot steers toward a point
+    /// of its slot's path a little ahead (`control::slot`); `None` steers at the leader.
+    pub steer: Option<(R, R)>,
 }
 
 /// What the board carries of one rover, as a law reads it.
@@ -72,6 +75,7 @@ impl<R: crate::real::Real> Observation<R> {
             now_s,
             leader_is_follower,
             leader_intent_accel: leader.intent_accel,
+            steer: None,
         }
     }
 }

@@ -53,7 +53,7 @@ fn forward(heading_deg: f64) -> (f64, f64) {
 impl PathHistory {
     /// A history that can answer for any arc length up to `reach` behind the head.
     pub fn new(reach: f64) -> Self {
-        let half_window = 3.0;
+        let half_window = 5.0;
         Self {
             points: VecDeque::new(),
             head: None,
@@ -187,6 +187,15 @@ mod tests {
         }
     }
 
+    fn circumcentre(a: (f64, f64), b: (f64, f64), c: (f64, f64)) -> (f64, f64) {
+        let d = 2.0 * (a.0 * (b.1 - c.1) + b.0 * (c.1 - a.1) + c.0 * (a.1 - b.1));
+        let n = |p: (f64, f64)| p.0 * p.0 + p.1 * p.1;
+        (
+            (n(a) * (b.1 - c.1) + n(b) * (c.1 - a.1) + n(c) * (a.1 - b.1)) / d,
+            (n(a) * (c.0 - b.0) + n(b) * (a.0 - c.0) + n(c) * (b.0 - a.0)) / d,
+        )
+    }
+
     #[test]
     fn on_a_straight_line_behind_is_arc_length_back() {
         let mut h = PathHistory::new(20.0);
@@ -203,18 +212,29 @@ mod tests {
         // 10 deg/s at 2.5 u/s: a circle of radius 2.5 / (10 deg/s) = 14.32 units.
         let mut h = PathHistory::new(20.0);
         drive(&mut h, (0.0, 0.0, 90.0), 2.5, 10.0, 150);
-        let r = 2.5 / 10f64.to_radians();
         let p = h.behind(13.5).unwrap();
-        // The centre of the circle: to the right of the start (heading 90: right is -z).
-        // The discrete drive's circle is centred half a step off; allow for it.
-        let (cx, cz) = (0.0, -r);
+        // The drive's vertices lie on a circle: its centre, through three of them.
+        let mut v = PathHistory::new(1e3);
+        let mut vertices = Vec::new();
+        drive(&mut v, (0.0, 0.0, 90.0), 2.5, 10.0, 150);
+        for k in [0.0, 10.0, 20.0] {
+            let q = v.behind(k).unwrap();
+            vertices.push((q.x, q.z));
+        }
+        let (cx, cz) = circumcentre(vertices[0], vertices[1], vertices[2]);
+        let r = (vertices[0].0 - cx).hypot(vertices[0].1 - cz);
+        assert!((r - 2.5 / 10f64.to_radians()).abs() < 0.05, "radius {r}");
         let off = ((p.x - cx).hypot(p.z - cz) - r).abs();
-        assert!(off < 0.1, "{off} from the circle: {p:?}");
+        assert!(off < 0.02, "{off} from the circle: {p:?}");
         // The tangent there: perpendicular to the radius, clockwise.
         let radial = (p.x - cx).atan2(p.z - cz).to_degrees();
         let tangent = (radial + 90.0).rem_euclid(360.0);
         let diff = (p.heading_deg - tangent + 540.0).rem_euclid(360.0) - 180.0;
-        assert!(diff.abs() < 1.0, "heading {} vs tangent {tangent}", p.heading_deg);
+        assert!(
+            diff.abs() < 1.0,
+            "heading {} vs tangent {tangent}",
+            p.heading_deg
+        );
         assert!((p.curvature - 1.0 / r).abs() < 0.1 / r, "{}", p.curvature);
         // 13.5 units of arc back is 13.5 / r radians of the circle back from the head.
         let (hx, hz) = h.position(h.head_arc().unwrap()).unwrap();
@@ -229,12 +249,18 @@ mod tests {
         let mut h = PathHistory::new(20.0);
         h.push(10.0, 5.0, 90.0);
         let p = h.behind(13.5).unwrap();
-        assert!((p.x + 3.5).abs() < 1e-9 && (p.z - 5.0).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x + 3.5).abs() < 1e-9 && (p.z - 5.0).abs() < 1e-9,
+            "{p:?}"
+        );
         assert!((p.heading_deg - 90.0).abs() < 1e-9);
         // Five units driven: the rest of the way back is the straight line before it.
         drive(&mut h, (10.0, 5.0, 90.0), 2.5, 0.0, 20);
         let p = h.behind(13.5).unwrap();
-        assert!((p.x - 1.5).abs() < 1e-9 && (p.z - 5.0).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x - 1.5).abs() < 1e-9 && (p.z - 5.0).abs() < 1e-9,
+            "{p:?}"
+        );
         assert!(PathHistory::new(5.0).behind(1.0).is_none());
     }
 
@@ -248,7 +274,7 @@ mod tests {
         assert_eq!(h.len(), 1);
         assert!(h.head_arc().unwrap() < 0.5);
         drive(&mut h, (0.0, 0.0, 0.0), 3.0, 5.0, 20_000);
-        assert!(h.len() <= 20 + 6 + 5 + 2, "{} points kept", h.len());
+        assert!(h.len() <= 20 + 10 + 5 + 2, "{} points kept", h.len());
         assert!(h.behind(20.0).is_some());
         // A non-finite pose is ignored, not stored.
         let before = h.head_arc();

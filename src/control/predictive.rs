@@ -275,7 +275,10 @@ impl<R: Real> PredictiveLaw<R> {
         // The leader: tracked from its fixes, pursued slightly ahead of the last one.
         self.leader
             .update(obs.leader_x, obs.leader_z, t, g.alpha, g.beta);
-        let (lx, lz) = self.leader.at(t + g.lookahead_s);
+        let (lx, lz) = match obs.steer {
+            Some(p) => p,
+            None => self.leader.at(t + g.lookahead_s),
+        };
 
         // Spacing on the fix as the band counts it; closing rate from both velocities.
         let (view_x, view_z, distance) = frame::leader_offset(

@@ -4,6 +4,14 @@
 use super::path::{PathHistory, PathSample};
 use super::Seen;
 
+/// How far ahead of its slot, along the slot's path, a slotted follower steers, units. The
+/// leader is 13.5 ahead on its own path, but a point on the slot's path (offset sideways)
+/// needs the path's direction there, which is known without lag only a chord's half width
+/// (5 units) behind the leader's newest pose; 8 ahead of a slot 13.5 back leaves that.
+/// Shorter is quicker to correct a lateral error and noisier (the point's noise over its
+/// distance is the bearing's).
+pub const STEER_AHEAD: f64 = 8.0;
+
 /// A follower's place in a formation, relative to the path its leader drove.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Slot {
@@ -54,6 +62,18 @@ impl Slot {
             heading_deg,
             speed_ratio: (1.0 - self.lateral * curvature).max(0.0),
         })
+    }
+
+    /// Where a follower in this slot steers: the point of the slot's path (the leader's,
+    /// offset by `lateral`) [`STEER_AHEAD`] ahead of the slot, or at the leader's newest
+    /// pose for a slot closer behind than that. Pure pursuit of a point on a circle keeps
+    /// to the circle, so the slot survives a turn without cutting its corner.
+    pub fn steer_point(&self, path: &PathHistory) -> Option<(f64, f64)> {
+        let ahead = Slot {
+            behind: (self.behind - STEER_AHEAD).max(0.0),
+            lateral: self.lateral,
+        };
+        ahead.locate(path).map(|p| (p.x, p.z))
     }
 
     /// Where this slot lies in a straight formation, relative to its leader there (x to the
@@ -123,7 +143,10 @@ mod tests {
             lateral: -6.0,
         };
         let p = slot.locate(&h).unwrap();
-        assert!((p.x + 6.0).abs() < 1e-9 && (p.z - 26.5).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x + 6.0).abs() < 1e-9 && (p.z - 26.5).abs() < 1e-9,
+            "{p:?}"
+        );
         assert!((p.speed_ratio - 1.0).abs() < 1e-12);
         // Heading east: right is south.
         let mut e = PathHistory::new(30.0);
@@ -134,7 +157,10 @@ mod tests {
         }
         .locate(&e)
         .unwrap();
-        assert!((p.x + 10.0).abs() < 1e-9 && (p.z + 2.0).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x + 10.0).abs() < 1e-9 && (p.z + 2.0).abs() < 1e-9,
+            "{p:?}"
+        );
     }
 
     #[test]
@@ -146,7 +172,10 @@ mod tests {
             speed_ratio: 1.0,
         };
         let behind = p.error_of(0.0, -2.0);
-        assert_eq!((behind.signed, behind.along, behind.lateral), (2.0, 2.0, 0.0));
+        assert_eq!(
+            (behind.signed, behind.along, behind.lateral),
+            (2.0, 2.0, 0.0)
+        );
         let ahead_right = p.error_of(4.0, 3.0);
         assert_eq!(
             (ahead_right.signed, ahead_right.along, ahead_right.lateral),

@@ -199,7 +199,11 @@ impl Recorder {
     }
 
     /// A slotted follower's row: the [`TickRow`] columns, then the slot's.
-    pub fn write_with_slot(&mut self, row: &TickRow, slot: &SlotColumns) -> Result<(), RecordError> {
+    pub fn write_with_slot(
+        &mut self,
+        row: &TickRow,
+        slot: &SlotColumns,
+    ) -> Result<(), RecordError> {
         self.writer
             .serialize((row, slot))
             .map_err(|cause| RecordError::Write {

@@ -23,8 +23,8 @@ use crate::board::{Board, Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
 use crate::control::{
-    leader_in_follower_frame, Command, Controller, Diagnostics, Observation, PathHistory, Slot,
-    SlotError, SlotPoint,
+    leader_in_follower_frame, Command, Controller, Diagnostics, LawConfig, Observation,
+    PathHistory, PredictiveGains, Slot, SlotError, SlotPoint,
 };
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
@@ -151,7 +151,11 @@ impl Supervisor {
             leader,
             board: Arc::clone(writer.board()),
             writer,
-            controller: Controller::new(&cfg.control.law, cfg.band.optimal(), cfg.control.period_s),
+            controller: Controller::new(
+                &slot_law(&cfg.control.law, spec.slot.is_some()),
+                cfg.band.optimal(),
+                cfg.control.period_s,
+            ),
             rows: RowHeader {
                 rover: spec.name.clone(),
                 leader: cfg.topology.get(leader).name.clone(),
@@ -451,13 +455,20 @@ impl Supervisor {
             Some(st) => st.point.as_leader(leader.seen(), self.optimal),
             None => leader.seen(),
         };
-        let mut out = self.controller.step(&Observation::of(
+        let mut obs = Observation::of(
             own.seen(),
             seen_leader,
             leader_age_ms / 1000.0,
             t,
             self.leader != RoverId::LEADER,
-        ));
+        );
+        if slot.is_some() {
+            obs.steer = self
+                .slot
+                .as_ref()
+                .and_then(|(slot, path)| slot.steer_point(path));
+        }
+        let mut out = self.controller.step(&obs);
         let (band_distance, band_error) = match &slot {
             Some(st) => {
                 // The records keep the leader itself: where it is and how far.
@@ -472,10 +483,7 @@ impl Supervisor {
             }
             None => (out.diag.distance, out.diag.linear_error),
         };
-        let state = match self
-            .score
-            .add(&self.rows.band, band_distance, band_error)
-        {
+        let state = match self.score.add(&self.rows.band, band_distance, band_error) {
             (true, _) => BandState::TooClose,
             (_, true) => BandState::TooFar,
             _ => BandState::InBand,
@@ -604,6 +612,20 @@ impl Supervisor {
             None => row,
         };
         (row, flushed)
+    }
+}
+
+/// The law a follower runs: the config's, without the predictive law's time gap for a
+/// follower in a slot. The gap moves the spacing kept by up to `headway_max` with speed
+/// (docs/control.md, "String stability"); a slot is a place, and the gap would hold the
+/// follower that far off it whenever the formation is fast or slow.
+fn slot_law(law: &LawConfig, slotted: bool) -> LawConfig {
+    match law {
+        LawConfig::Predictive(g) if slotted => LawConfig::Predictive(PredictiveGains {
+            headway_s: 0.0,
+            ..*g
+        }),
+        other => *other,
     }
 }
 
