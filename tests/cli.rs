@@ -30,6 +30,22 @@ fn shipped_configs_check() {
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("Follower4 follows Follower3"), "{text}");
+    // The formations (run in tests/formation.rs).
+    for (cfg, line) in [
+        (
+            "config/wedge.toml",
+            "Left2 follows Left1 in slot { behind = 13.5, lateral = -6 }",
+        ),
+        (
+            "config/column-of-pairs.toml",
+            "Pair2R follows Leader in slot { behind = 27, lateral = 3 }",
+        ),
+    ] {
+        let out = convoy().args(["check", cfg]).output().unwrap();
+        assert!(out.status.success(), "{cfg}");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains(line), "{cfg}: {text}");
+    }
 }
 
 #[test]

@@ -124,7 +124,6 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
                     f.spacing_rms,
                     f.max_spacing_error,
                     contacts,
-                    f.slotted,
                 )
             })
             .collect(),
@@ -143,7 +142,6 @@ fn result_of(
     spacing_rms: f64,
     max_spacing_error: f64,
     contacts: u64,
-    slotted: bool,
 ) -> FollowerResult {
     let total = tally.ticks().max(1) as f64;
     FollowerResult {
@@ -157,7 +155,7 @@ fn result_of(
         max_spacing_error,
         ticks: tally.ticks(),
         contacts,
-        slotted,
+        slotted: cfg.topology.get(id).slot.is_some(),
     }
 }
 
@@ -304,7 +302,6 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                         f.score.spacing_rms(lane),
                         f.score.max_spacing_error.lane(lane),
                         world.contacts(f.id, lane),
-                        false,
                     )
                 })
                 .collect(),
