@@ -134,6 +134,8 @@ pub struct RawPredictiveGains {
     pub headway_s: Option<f64>,
     pub headway_v_ref: Option<f64>,
     pub headway_max: Option<f64>,
+    pub brake_max: Option<f64>,
+    pub brake_margin: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

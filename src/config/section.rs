@@ -443,6 +443,17 @@ fn predictive_gains(raw: Option<RawPredictiveGains>) -> Result<PredictiveGains, 
             g.headway_max,
             d.headway_max,
         )?,
+        brake_max: at_most(
+            "control.predictive.brake_max",
+            non_negative("control.predictive.brake_max", g.brake_max, d.brake_max)?,
+            100.0,
+            "",
+        )?,
+        brake_margin: non_negative(
+            "control.predictive.brake_margin",
+            g.brake_margin,
+            d.brake_margin,
+        )?,
     })
 }
 

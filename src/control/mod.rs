@@ -72,22 +72,48 @@ impl<R: crate::real::Real> Observation<R> {
     }
 }
 
-/// Wheel powers for `setLRPower`, integers in [-100, 100].
+/// What a follower's wheels are told in one tick: wheel powers for `setLRPower`, integers
+/// in [-100, 100], or, when `brake` is set, SimGen's `break(x)` (power off, brake with
+/// strength x in 0..=100; `break(0)` releases a brake) instead.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Command {
     pub left: i32,
     pub right: i32,
+    /// `Some(x)`: send `break(x)` rather than the powers (which are then 0).
+    pub brake: Option<i32>,
 }
 
 impl Command {
-    pub const STOP: Command = Command { left: 0, right: 0 };
+    pub const STOP: Command = Command::power(0, 0);
+
+    /// Wheel powers, no brake.
+    pub const fn power(left: i32, right: i32) -> Command {
+        Command {
+            left,
+            right,
+            brake: None,
+        }
+    }
 }
 
-/// Wheel powers on lanes: integral values in [-100, 100], as [`Command`] has them.
+/// What a law over lanes tells the wheels: integral powers in [-100, 100], and a brake
+/// strength, as [`Command`] has them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Powers<R> {
     pub left: R,
     pub right: R,
+    /// [`NO_BRAKE`]: `setLRPower`; 0..=100: `break(x)`, the powers then being 0.
+    pub brake: R,
+}
+
+/// [`Powers::brake`] when the powers are sent, not a brake.
+pub const NO_BRAKE: f64 = -1.0;
+
+impl<R: crate::real::Real> Powers<R> {
+    /// The brake strength as the simulator's wheels take it: 0 when not braking.
+    pub fn brake_strength(&self) -> R {
+        self.brake.max(R::splat(0.0))
+    }
 }
 
 impl Powers<f64> {
@@ -96,6 +122,7 @@ impl Powers<f64> {
         Command {
             left: self.left as i32,
             right: self.right as i32,
+            brake: (self.brake >= 0.0).then_some(self.brake as i32),
         }
     }
 }

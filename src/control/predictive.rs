@@ -53,6 +53,12 @@ pub struct PredictiveGains {
     pub headway_v_ref: f64,
     /// Largest departure of the spacing kept from the optimal one, units.
     pub headway_max: f64,
+    /// Largest `break(x)` strength the law sends, 0..=100; 0: it never brakes, it only
+    /// lowers (or reverses) the wheel power.
+    pub brake_max: f64,
+    /// How much harder than the wheel power can slow the rover (units/s^2) the law must
+    /// want to slow before it brakes instead.
+    pub brake_margin: f64,
 }
 
 impl Default for PredictiveGains {
@@ -78,6 +84,8 @@ impl Default for PredictiveGains {
             headway_s: 0.8,
             headway_v_ref: 2.45,
             headway_max: 0.55,
+            brake_max: 100.0,
+            brake_margin: 1.0,
         }
     }
 }
@@ -166,6 +174,8 @@ pub struct PredictiveLaw<R: Real = f64> {
     own_known: bool,
     /// Average wheel power sent in recent ticks, newest last, for the dead-time model.
     power_history: [R; 8],
+    /// The `break` strength sent in those ticks (0: none), beside `power_history`.
+    brake_history: [R; 8],
     /// Where the newest entry of `power_history` is (a ring).
     newest: usize,
     i_e: R,
@@ -188,6 +198,7 @@ impl<R: Real> PredictiveLaw<R> {
             own: (zero, zero),
             own_known: false,
             power_history: [zero; 8],
+            brake_history: [zero; 8],
             newest: 7,
             i_e: zero,
             i_theta: zero,
@@ -229,11 +240,31 @@ impl<R: Real> PredictiveLaw<R> {
         R::select(frac.le(c(0.0)), c(0.0), p)
     }
 
-    /// The power in effect now: the one sent a dead time ago.
-    fn applied_power(&self) -> R {
+    /// Where in the rings the command in effect now is: the one sent a dead time ago.
+    fn applied(&self) -> usize {
         let ticks = (PLANT.dead_time_s / self.dt).round() as usize;
         let n = self.power_history.len();
-        self.power_history[(self.newest + n - ticks.min(n - 1)) % n]
+        (self.newest + n - ticks.min(n - 1)) % n
+    }
+
+    /// The `break` strength for a wanted acceleration `a_des` (0: no brake): only while
+    /// moving forward, and only when the wheel power, cut or reversed, cannot slow the rover
+    /// that hard (the rover model caps any slowing by power at `max_decel`); the strength
+    /// inverts the model's brake on top of coasting.
+    fn brake(&self, a_des: R) -> R {
+        let c = R::splat;
+        if self.g.brake_max <= 0.0 {
+            return c(0.0);
+        }
+        let v = self.speed;
+        let by_power = ((v + c(PLANT.top_speed)) / c(PLANT.tau_down_s)).min(c(PLANT.max_decel));
+        let coasting = (v / c(PLANT.tau_down_s)).min(c(PLANT.max_decel));
+        let want = -a_des;
+        let on = v.gt(c(0.3)) & want.gt(by_power + c(self.g.brake_margin));
+        let x = (c(100.0 / PLANT.brake_decel) * (want - coasting))
+            .clamp(c(1.0), c(self.g.brake_max.max(1.0)))
+            .round_ties_even();
+        R::select(on, x, c(0.0))
     }
 
     #[inline(always)]
@@ -245,7 +276,9 @@ impl<R: Real> PredictiveLaw<R> {
 
         // Own speed: the rover model run on the powers in effect carries the estimate from
         // tick to tick; an alpha-beta filter on the GPS fixes corrects it.
-        let p_now = self.applied_power();
+        let applied = self.applied();
+        let p_now = self.power_history[applied];
+        let brake_now = self.brake_history[applied];
         let target = self.plant.steady_speed(p_now);
         let speeding_up = target.abs().gt(self.speed.abs()) & (target * self.speed).ge(c(0.0));
         let tau = R::select(speeding_up, c(PLANT.tau_up_s), c(PLANT.tau_down_s));
@@ -271,6 +304,17 @@ impl<R: Real> PredictiveLaw<R> {
             self.speed = obs.follower_speed;
         }
         self.speed += ((target - self.speed) * (dt / tau)).clamp(-cap * dt, cap * dt);
+        // A brake in effect slows the rover toward a standstill, never past it.
+        let braking_now = brake_now.gt(c(0.0));
+        if braking_now.any() {
+            let dv = c(PLANT.brake_decel / 100.0) * brake_now * dt;
+            let braked = R::select(
+                self.speed.abs().le(dv),
+                c(0.0),
+                self.speed - dv * self.speed.signum(),
+            );
+            self.speed = R::select(braking_now, braked, self.speed);
+        }
 
         // The leader: tracked from its fixes, pursued slightly ahead of the last one.
         self.leader
@@ -355,12 +399,28 @@ impl<R: Real> PredictiveLaw<R> {
         // Steering first: the common power gives way when a wheel would saturate.
         let room = c(100.0) - diff.abs() / c(2.0);
         let common = power.clamp(-room, room);
-        let powers = Powers {
+        let mut powers = Powers {
             left: power_of(common + diff / c(2.0)),
             right: power_of(common - diff / c(2.0)),
+            brake: c(super::NO_BRAKE),
         };
+        let brake = self.brake(a_des);
+        let released = self.brake_history[self.newest].gt(c(0.0));
+        // `break(x)` when the power cannot slow the rover as hard as wanted; the tick after
+        // a brake, `break(0)` releases it (on SimGen a power command may leave the brake
+        // on), and the powers go out again from the next tick.
+        let braking = brake.gt(c(0.0));
+        let zeroed = braking | released;
+        if zeroed.any() {
+            powers = Powers {
+                left: R::select(zeroed, c(0.0), powers.left),
+                right: R::select(zeroed, c(0.0), powers.right),
+                brake: R::select(zeroed, brake, powers.brake),
+            };
+        }
         self.newest = (self.newest + 1) % self.power_history.len();
         self.power_history[self.newest] = (powers.left + powers.right) / c(2.0);
+        self.brake_history[self.newest] = powers.brake_strength();
         LawOutput {
             powers,
             diag: Diagnostics {
@@ -404,6 +464,62 @@ mod tests {
             c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).powers.command();
         }
         assert!(c.left < 0 && c.right < 0, "{c:?}");
+    }
+
+    /// Both at 3 u/s, 13.5 apart; at 3 s the leader stops dead. Returns the commands.
+    fn leader_stops(g: PredictiveGains) -> Vec<super::super::Command> {
+        let mut law = PredictiveLaw::<f64>::new(g, 13.5, 0.1);
+        (0..60)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                let lead = 13.5 + 3.0 * t.min(3.0);
+                law.step(&obs(3.0 * t, lead, t)).powers.command()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_leader_that_stops_hard_is_braked_for_then_the_brake_is_released() {
+        let cmds = leader_stops(PredictiveGains::default());
+        assert!(cmds[..30].iter().all(|c| c.brake.is_none()), "{cmds:?}");
+        let first = cmds.iter().position(|c| c.brake.is_some_and(|x| x > 0));
+        let first = first.expect("never braked");
+        // Within a second of the stop, and as hard as the rover brakes.
+        assert!(first < 40, "{first}: {cmds:?}");
+        assert!(
+            cmds[first..].iter().any(|c| c.brake == Some(100)),
+            "{cmds:?}"
+        );
+        for c in &cmds {
+            if c.brake.is_some() {
+                assert_eq!((c.left, c.right), (0, 0), "{c:?}");
+            }
+        }
+        // Once the follower (here: its fixes, which keep going) has passed the leader,
+        // the brake is released with break(0), once, and the powers go out again.
+        let released = cmds
+            .windows(2)
+            .position(|w| w[0].brake.is_some_and(|x| x > 0) && w[1].brake == Some(0));
+        let at = released.expect("never released") + 1;
+        assert!(
+            cmds.get(at + 1)
+                .is_some_and(|c| c.brake.is_none() || c.brake > Some(0)),
+            "{cmds:?}"
+        );
+    }
+
+    #[test]
+    fn brake_max_zero_only_lowers_the_power() {
+        let g = PredictiveGains {
+            brake_max: 0.0,
+            ..PredictiveGains::default()
+        };
+        let cmds = leader_stops(g);
+        assert!(cmds.iter().all(|c| c.brake.is_none()), "{cmds:?}");
+        assert!(
+            cmds[35..].iter().any(|c| c.left < 0 && c.right < 0),
+            "{cmds:?}"
+        );
     }
 
     #[test]

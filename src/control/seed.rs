@@ -91,10 +91,7 @@ impl SeedLaw {
 /// `round` rounds half to even).
 pub fn unicycle_to_wheels(v: f64, omega: f64, wheel_radius: f64, axle_length: f64) -> Command {
     let turn = omega * axle_length / (2.0 * wheel_radius);
-    Command {
-        left: to_power(2.0 * v + turn),
-        right: to_power(2.0 * v - turn),
-    }
+    Command::power(to_power(2.0 * v + turn), to_power(2.0 * v - turn))
 }
 
 #[cfg(test)]
@@ -136,29 +133,20 @@ mod tests {
     fn wheels_mix_and_clamp() {
         assert_eq!(
             unicycle_to_wheels(10.0, 0.0, 0.5, 2.8),
-            Command {
-                left: 20,
-                right: 20
-            }
+            Command::power(20, 20)
         );
         // omega 5 -> turn 14: left 34, right 6.
         assert_eq!(
             unicycle_to_wheels(10.0, 5.0, 0.5, 2.8),
-            Command { left: 34, right: 6 }
+            Command::power(34, 6)
         );
         assert_eq!(
             unicycle_to_wheels(80.0, 0.0, 0.5, 2.8),
-            Command {
-                left: 100,
-                right: 100
-            }
+            Command::power(100, 100)
         );
         assert_eq!(
             unicycle_to_wheels(0.0, -1000.0, 0.5, 2.8),
-            Command {
-                left: -100,
-                right: 100
-            }
+            Command::power(-100, 100)
         );
         assert_eq!(to_power(2.5), 2);
         assert_eq!(to_power(3.5), 4);

@@ -446,6 +446,27 @@ impl<R: Real> World<R> {
         );
     }
 
+    /// Wheel powers and a brake strength at once, lane by lane, for the tuner's lanes (one
+    /// episode's follower may brake while another's drives): a lane with `brake` > 0 is
+    /// `break(brake)` (its powers are 0 then), one with 0 is `setLRPower(left, right)`.
+    pub fn set_wheels(&mut self, id: RoverId, left: R, right: R, brake: R) {
+        if id.0 == 0 {
+            return;
+        }
+        let t = self.time_s;
+        let zero = R::splat(0.0);
+        let brake = R::select(brake.is_finite(), brake, zero);
+        let braking = brake.gt(zero);
+        self.rovers[id.0].command(
+            t,
+            Wheels {
+                left: R::select(braking, zero, left),
+                right: R::select(braking, zero, right),
+                brake,
+            },
+        );
+    }
+
     /// Advances the world by one physics step of `dt` seconds.
     #[inline(always)]
     pub fn step(&mut self, dt: f64) {

@@ -50,12 +50,35 @@ pub(super) fn count(health: &mut Health, link: &mut Link, result: &Result<(), Ti
     }
 }
 
+/// The request that carries a command: `setLRPower(l,r)`, or `break(x)` when the law brakes.
 pub fn set_power(name: &str, c: Command) -> Request {
-    Request::call(
-        name.to_string(),
-        Action::SetLrPower {
+    let action = match c.brake {
+        Some(x) => Action::Break(f64::from(x)),
+        None => Action::SetLrPower {
             left: f64::from(c.left),
             right: f64::from(c.right),
         },
-    )
+    };
+    Request::call(name.to_string(), action)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_brake_goes_out_as_break_and_powers_as_set_lr_power() {
+        let power = set_power("Rover", Command::power(40, -3)).to_string();
+        assert_eq!(power, "Rover,setLRPower(40,-3)");
+        let brake = Command {
+            brake: Some(73),
+            ..Command::STOP
+        };
+        assert_eq!(set_power("Rover", brake).to_string(), "Rover,break(73)");
+        let release = Command {
+            brake: Some(0),
+            ..Command::STOP
+        };
+        assert_eq!(set_power("Rover", release).to_string(), "Rover,break(0)");
+    }
 }

@@ -81,7 +81,10 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
         }
         for (id, leader, sup) in sups.iter_mut() {
             let d = sup.decide(board.read(*leader), now);
-            world.set_power(*id, f64::from(d.command.left), f64::from(d.command.right));
+            match d.command.brake {
+                Some(x) => world.brake(*id, f64::from(x)),
+                None => world.set_power(*id, f64::from(d.command.left), f64::from(d.command.right)),
+            }
         }
         for _ in 0..steps {
             world.step(PHYSICS_STEP_S);
@@ -252,7 +255,8 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
             ));
             f.score
                 .add(&cfg.band, out.diag.distance, out.diag.linear_error);
-            world.set_power(f.id, out.powers.left, out.powers.right);
+            let p = out.powers;
+            world.set_wheels(f.id, p.left, p.right, p.brake_strength());
         }
         for _ in 0..steps {
             world.step(PHYSICS_STEP_S);

@@ -94,6 +94,8 @@ fn predictive_field<'a>(g: &'a mut PredictiveGains, name: &str) -> Option<&'a mu
         "headway_s" => &mut g.headway_s,
         "headway_v_ref" => &mut g.headway_v_ref,
         "headway_max" => &mut g.headway_max,
+        "brake_max" => &mut g.brake_max,
+        "brake_margin" => &mut g.brake_margin,
         _ => return None,
     })
 }
@@ -494,6 +496,8 @@ pub fn snippet(law: &LawConfig, header: &str) -> String {
                 ("headway_s", g.headway_s),
                 ("headway_v_ref", g.headway_v_ref),
                 ("headway_max", g.headway_max),
+                ("brake_max", g.brake_max),
+                ("brake_margin", g.brake_margin),
             ] {
                 s.push_str(&format!("{k} = {v}\n"));
             }
