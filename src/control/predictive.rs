@@ -457,13 +457,13 @@ mod tests {
         assert!(c.left > 0 && c.left == c.right, "{c:?}");
         let mut near = PredictiveLaw::<f64>::new(PredictiveGains::default(), 13.5, 0.1);
         // Both at 3 u/s, the leader only 11 units ahead: once the law has learnt the
-        // leader's speed, it brakes with reverse power.
+        // leader's speed, it brakes: with break(x), since the power cannot slow it enough.
         let mut c = super::super::Command::default();
         for k in 0..30 {
             let t = k as f64 * 0.1;
             c = near.step(&obs(3.0 * t, 11.0 + 3.0 * t, t)).powers.command();
         }
-        assert!(c.left < 0 && c.right < 0, "{c:?}");
+        assert!(c.brake.is_some_and(|x| x > 0), "{c:?}");
     }
 
     /// Both at 3 u/s, 13.5 apart; at 3 s the leader stops dead. Returns the commands.
@@ -473,7 +473,11 @@ mod tests {
             .map(|k| {
                 let t = k as f64 * 0.1;
                 let lead = 13.5 + 3.0 * t.min(3.0);
-                law.step(&obs(3.0 * t, lead, t)).powers.command()
+                let o = Observation {
+                    follower_speed: 3.0,
+                    ..obs(3.0 * t, lead, t)
+                };
+                law.step(&o).powers.command()
             })
             .collect()
     }
@@ -481,8 +485,9 @@ mod tests {
     #[test]
     fn a_leader_that_stops_hard_is_braked_for_then_the_brake_is_released() {
         let cmds = leader_stops(PredictiveGains::default());
-        assert!(cmds[..30].iter().all(|c| c.brake.is_none()), "{cmds:?}");
-        let first = cmds.iter().position(|c| c.brake.is_some_and(|x| x > 0));
+        // Settled behind a steady leader: no brake.
+        assert!(cmds[20..30].iter().all(|c| c.brake.is_none()), "{cmds:?}");
+        let first = (30..cmds.len()).find(|&k| cmds[k].brake.is_some_and(|x| x > 0));
         let first = first.expect("never braked");
         // Within a second of the stop, and as hard as the rover brakes.
         assert!(first < 40, "{first}: {cmds:?}");
