@@ -72,10 +72,7 @@ impl Stick {
             l += under;
             r += under;
         }
-        Command {
-            left: l.clamp(-100, 100),
-            right: r.clamp(-100, 100),
-        }
+        Command::power(l.clamp(-100, 100), r.clamp(-100, 100))
     }
 }
 
@@ -150,13 +147,7 @@ mod tests {
     #[test]
     fn up_drives_straight_and_space_stops() {
         let s = after(&[Key::Faster, Key::Faster, Key::Faster]);
-        assert_eq!(
-            s.command(),
-            Command {
-                left: 30,
-                right: 30
-            }
-        );
+        assert_eq!(s.command(), Command::power(30, 30));
         let s = after(&[Key::Faster, Key::Right, Key::Stop]);
         assert_eq!(s.command(), Command::STOP);
     }
@@ -174,22 +165,10 @@ mod tests {
         let mut keys = vec![Key::Faster; 15];
         keys.extend([Key::Right; 3]);
         let c = after(&keys).command();
-        assert_eq!(
-            c,
-            Command {
-                left: 100,
-                right: 70
-            }
-        );
+        assert_eq!(c, Command::power(100, 70));
         let mut keys = vec![Key::Slower; 15];
         keys.extend([Key::Left; 30]);
-        assert_eq!(
-            after(&keys).command(),
-            Command {
-                left: -100,
-                right: 0
-            }
-        );
+        assert_eq!(after(&keys).command(), Command::power(-100, 0));
     }
 
     #[test]
@@ -214,10 +193,7 @@ mod tests {
             rover: "Rover".into(),
             speed: Some(1.234),
             heading_deg: None,
-            command: Command {
-                left: 20,
-                right: 10,
-            },
+            command: Command::power(20, 10),
             nearest: Some(("Leader".into(), 12.34)),
             trouble: None,
         };
