@@ -48,6 +48,8 @@ pub struct SimulatorConfig {
     /// Our simulator answers each channel at most once per frame of this length, as
     /// SimGen's `Update()` does (`src/sim/frame.rs`); zero (the default) answers at once.
     pub frame: Duration,
+    /// Standard deviation of the noise on each `scan()` range, units (0, the default: exact).
+    pub scan_noise_sd: f64,
 }
 
 /// How far the simulated world departs from the calibrated one: every follower's own plant,
@@ -381,6 +383,8 @@ pub struct Config {
     pub topology: Topology,
     /// A scripted Leader instead of the random drive.
     pub scenario: Option<Scenario>,
+    /// Rocks, terrain and intruders (`src/config/scene.rs`); empty by default.
+    pub scene: super::scene::Scene,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -426,7 +430,15 @@ impl Config {
             .scenario
             .map(|s| Scenario::from_raw(s, "inline"))
             .transpose()?;
+        let scene = super::scene::scene(
+            raw.obstacle,
+            raw.obstacles,
+            raw.terrain,
+            raw.intruder,
+            &topology,
+        )?;
         Ok(Config {
+            scene,
             scenario,
             simulator,
             leader,

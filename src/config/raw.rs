@@ -15,6 +15,10 @@ pub struct RawConfig {
     pub convoy: Option<RawConvoy>,
     pub rover: Option<Vec<RawRover>>,
     pub scenario: Option<RawScenario>,
+    pub obstacle: Option<Vec<super::scene::RawObstacle>>,
+    pub obstacles: Option<super::scene::RawObstacleField>,
+    pub terrain: Option<Vec<super::scene::RawTerrain>>,
+    pub intruder: Option<Vec<super::scene::RawIntruder>>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.
@@ -76,6 +80,8 @@ pub struct RawSimulator {
     pub rover: Option<String>,
     /// Unity's frame, ms: each channel answers at most one message per frame (0 = off).
     pub frame_ms: Option<f64>,
+    /// Standard deviation of the noise on each `scan()` range, units (0 = exact).
+    pub scan_noise_sd: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -89,6 +89,12 @@ pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u
         world,
         rover,
         frame: Duration::from_secs_f64(frame_ms / 1000.0),
+        scan_noise_sd: at_most(
+            "simulator.scan_noise_sd",
+            non_negative("simulator.scan_noise_sd", s.scan_noise_sd, 0.0)?,
+            10.0,
+            " (units)",
+        )?,
     };
     Ok((simulator, base_port))
 }

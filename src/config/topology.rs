@@ -77,7 +77,7 @@ const START_SPACING: f64 = 14.03;
 /// Lateral spacing between siblings of a tree at the start.
 const SIBLING_SPACING: f64 = 6.0;
 
-fn rover_name_ok(name: &str) -> bool {
+pub(super) fn rover_name_ok(name: &str) -> bool {
     !name.is_empty()
         && name.len() <= 64
         && name

@@ -1,6 +1,7 @@
-//! Rigid-body contacts between rovers: oriented boxes with the Unity rover's footprint,
-//! found by separating axes, resolved by sequential impulses (no restitution, Coulomb
-//! friction) and a positional correction that leaves no two boxes overlapping.
+//! Rigid-body contacts between rovers, and between rovers and rocks: oriented boxes with the
+//! Unity rover's footprint, found by separating axes (a rock is a static circle of infinite
+//! mass), resolved by sequential impulses (no restitution, Coulomb friction) and a positional
+//! correction that leaves no two bodies overlapping.
 //!
 //! Why a solver of our own and not a physics crate: the World runs on [`crate::real::Real`],
 //! sixteen episodes side by side in SIMD lanes, each bit-equal to the episode alone; a crate
@@ -15,6 +16,7 @@
 //! wheels' sideways grip takes it, as the kinematic model has no sideways slip. Drag and
 //! angular drag (0.2 and 0.05 in Unity) are in the fitted drive model already.
 use super::rover::RoverState;
+use crate::config::Circle;
 
 /// A rover's collider and mass, from SimGen's `Rover.prefab` (BoxCollider, Rigidbody).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -268,10 +270,42 @@ pub struct Touch {
 /// the pairs in contact, `a < b`, in order. The states come back as the drive model carries
 /// them on: speed along the heading, yaw rate, and the corrected position.
 pub fn resolve(states: &mut [RoverState], fp: &Footprint) -> Vec<Touch> {
+    resolve_with(states, fp, &[]).0
+}
+
+/// A rover against a rock this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RockTouch {
+    pub rover: usize,
+    /// Index into the rocks given to [`resolve_with`].
+    pub rock: usize,
+    /// Normal impulse the rock gave, kg u/s.
+    pub impulse: f64,
+}
+
+/// A rover's point against a rock.
+#[derive(Debug, Clone)]
+struct RockContact {
+    rover: usize,
+    rock: usize,
+    /// From the rover's box to the rock.
+    normal: V2,
+    point: Point,
+}
+
+/// [`resolve`] among `states` and against the static `rocks`: rover-rover and rover-rock
+/// contacts solved together (a rover pinned between a rock and another rover is pushed by
+/// both). With no rocks it is [`resolve`], step for step and bit for bit.
+pub fn resolve_with(
+    states: &mut [RoverState],
+    fp: &Footprint,
+    rocks: &[Circle],
+) -> (Vec<Touch>, Vec<RockTouch>) {
     let n = states.len();
     let pairs = near_pairs(states, fp);
-    if pairs.is_empty() {
-        return Vec::new();
+    let rock_pairs = near_rocks(states, fp, rocks);
+    if pairs.is_empty() && rock_pairs.is_empty() {
+        return (Vec::new(), Vec::new());
     }
     let boxes: Vec<Obb> = states.iter().map(|s| Obb::of(s, fp)).collect();
     let mut contacts: Vec<(usize, usize, V2, Vec<Point>)> = Vec::new();
@@ -288,11 +322,23 @@ pub fn resolve(states: &mut [RoverState], fp: &Footprint) -> Vec<Touch> {
             ));
         }
     }
-    if contacts.is_empty() {
-        return Vec::new();
+    let mut rock_contacts: Vec<RockContact> = Vec::new();
+    for &(i, j) in &rock_pairs {
+        let (normal, depth, at) = box_circle(&boxes[i], &rocks[j], fp);
+        if depth > -TOUCH_MARGIN {
+            rock_contacts.push(RockContact {
+                rover: i,
+                rock: j,
+                normal,
+                point: point_on_rock(at, &boxes[i], normal, fp),
+            });
+        }
+    }
+    if contacts.is_empty() && rock_contacts.is_empty() {
+        return (Vec::new(), Vec::new());
     }
     let mut bodies: Vec<Body> = states.iter().map(|s| Body::of(s, fp)).collect();
-    solve_velocities(&mut bodies, &mut contacts, fp);
+    solve_velocities(&mut bodies, &mut contacts, &mut rock_contacts, fp);
     let touches = contacts
         .iter()
         .map(|(a, b, _, pts)| Touch {
@@ -301,18 +347,100 @@ pub fn resolve(states: &mut [RoverState], fp: &Footprint) -> Vec<Touch> {
             impulse: pts.iter().map(|p| p.pn).sum(),
         })
         .collect();
+    let rock_touches = rock_contacts
+        .iter()
+        .map(|c| RockTouch {
+            rover: c.rover,
+            rock: c.rock,
+            impulse: c.point.pn,
+        })
+        .collect();
     let mut moved = vec![false; n];
     for (a, b, _, _) in &contacts {
         moved[*a] = true;
         moved[*b] = true;
+    }
+    for c in &rock_contacts {
+        moved[c.rover] = true;
     }
     for (i, s) in states.iter_mut().enumerate() {
         if moved[i] {
             carry_back(s, &bodies[i], fp);
         }
     }
-    separate(states, fp);
-    touches
+    separate(states, fp, rocks);
+    (touches, rock_touches)
+}
+
+/// The (rover, rock) pairs whose bounding circles meet, in order.
+fn near_rocks(states: &[RoverState], fp: &Footprint, rocks: &[Circle]) -> Vec<(usize, usize)> {
+    let mut pairs = Vec::new();
+    if rocks.is_empty() {
+        return pairs;
+    }
+    let reach = fp.reach() + TOUCH_MARGIN;
+    for (i, s) in states.iter().enumerate() {
+        for (j, c) in rocks.iter().enumerate() {
+            let r = reach + c.radius;
+            let (dx, dz) = (s.x - c.x, s.z - c.z);
+            if dx * dx + dz * dz < r * r {
+                pairs.push((i, j));
+            }
+        }
+    }
+    pairs
+}
+
+/// How a box meets a circle: the normal from the box to the circle's centre, the overlap
+/// along it (negative: the gap) and the box's point nearest the centre. A centre inside the
+/// box (only after a deep push) leaves through the nearest face.
+fn box_circle(b: &Obb, c: &Circle, fp: &Footprint) -> (V2, f64, V2) {
+    let d = sub((c.x, c.z), b.centre);
+    let (f, r) = (dot(d, b.forward), dot(d, b.right));
+    let (qf, qr) = (
+        f.clamp(-fp.half_length, fp.half_length),
+        r.clamp(-fp.half_width, fp.half_width),
+    );
+    let q = add(b.centre, add(scale(b.forward, qf), scale(b.right, qr)));
+    let v = sub((c.x, c.z), q);
+    let dist = dot(v, v).sqrt();
+    if dist > 1e-12 {
+        return (scale(v, 1.0 / dist), c.radius - dist, q);
+    }
+    // Inside: out through the face the centre is nearest.
+    let (to_end, to_side) = (fp.half_length - f.abs(), fp.half_width - r.abs());
+    if to_end <= to_side {
+        let n = scale(b.forward, if f >= 0.0 { 1.0 } else { -1.0 });
+        (n, c.radius + to_end, add(b.centre, scale(n, fp.half_length)))
+    } else {
+        let n = scale(b.right, if r >= 0.0 { 1.0 } else { -1.0 });
+        (n, c.radius + to_side, add(b.centre, scale(n, fp.half_width)))
+    }
+}
+
+/// The overlap of a rover's box and a rock (negative: the gap between them).
+pub fn rock_overlap(s: &RoverState, c: &Circle, fp: &Footprint) -> f64 {
+    box_circle(&Obb::of(s, fp), c, fp).1
+}
+
+/// A point of a rover against a static body: only the rover's mass and inertia answer.
+fn point_on_rock(at: V2, a: &Obb, normal: V2, fp: &Footprint) -> Point {
+    let ra = sub(at, a.centre);
+    let inv_m = 1.0 / fp.mass_kg;
+    let inv_i = 1.0 / fp.inertia();
+    let tangent = (-normal.1, normal.0);
+    let k = |u: V2| {
+        let ca = cross(ra, u);
+        1.0 / (inv_m + ca * ca * inv_i)
+    };
+    Point {
+        ra,
+        rb: (0.0, 0.0),
+        normal_mass: k(normal),
+        tangent_mass: k(tangent),
+        pn: 0.0,
+        pt: 0.0,
+    }
 }
 
 /// The pairs whose bounding circles meet, `a < b`, in order.
@@ -352,9 +480,13 @@ fn point(at: V2, a: &Obb, b: &Obb, normal: V2, fp: &Footprint) -> Point {
 /// Sequential impulses over every contact point (Box2D-lite's, without bias: positions are
 /// corrected apart). The impulses of a pair are equal and opposite at one point, so the
 /// pair's linear and angular momentum are kept.
+///
+/// Each iteration then takes the rover-rock points: the rock does not move, so only the
+/// rover's velocity changes (the world's momentum is not kept: the ground holds the rock).
 fn solve_velocities(
     bodies: &mut [Body],
     contacts: &mut [(usize, usize, V2, Vec<Point>)],
+    rocks: &mut [RockContact],
     fp: &Footprint,
 ) {
     let inv_m = 1.0 / fp.mass_kg;
@@ -393,6 +525,39 @@ fn solve_velocities(
                 apply(bodies, scale(tangent, dpt));
             }
         }
+        solve_rocks(bodies, rocks, fp);
+    }
+}
+
+/// One pass over the rover-rock points (the rock as body `b`, at rest, immovable).
+fn solve_rocks(bodies: &mut [Body], rocks: &mut [RockContact], fp: &Footprint) {
+    let inv_m = 1.0 / fp.mass_kg;
+    let inv_i = 1.0 / fp.inertia();
+    for c in rocks.iter_mut() {
+        let (a, normal) = (c.rover, c.normal);
+        let tangent = (-normal.1, normal.0);
+        let p = &mut c.point;
+        let apply = |bodies: &mut [Body], impulse: V2| {
+            let ba = bodies[a];
+            bodies[a].velocity = sub(ba.velocity, scale(impulse, inv_m));
+            bodies[a].omega = ba.omega - cross(p.ra, impulse) * inv_i;
+        };
+        // The rock's point is at rest: the relative velocity is the rover's, negated.
+        let relative = |bodies: &[Body]| {
+            let ba = &bodies[a];
+            scale(add(ba.velocity, spin(ba.omega, p.ra)), -1.0)
+        };
+        let vn = dot(relative(bodies), normal);
+        let pn = (p.pn - vn * p.normal_mass).max(0.0);
+        let dpn = pn - p.pn;
+        p.pn = pn;
+        apply(bodies, scale(normal, dpn));
+        let vt = dot(relative(bodies), tangent);
+        let limit = fp.friction * p.pn;
+        let pt = (p.pt - vt * p.tangent_mass).clamp(-limit, limit);
+        let dpt = pt - p.pt;
+        p.pt = pt;
+        apply(bodies, scale(tangent, dpt));
     }
 }
 
@@ -408,9 +573,20 @@ fn carry_back(s: &mut RoverState, body: &Body, fp: &Footprint) {
 /// Pushes overlapping boxes apart along their axis of least overlap, half each, until none
 /// overlaps (or [`POSITION_ITERATIONS`] passes). A push may bring a third rover near, so
 /// each pass looks for pairs afresh.
-fn separate(states: &mut [RoverState], fp: &Footprint) {
+///
+/// A rover into a rock is pushed out the whole way (the rock does not move).
+fn separate(states: &mut [RoverState], fp: &Footprint, rocks: &[Circle]) {
     for _ in 0..POSITION_ITERATIONS {
         let mut any = false;
+        for (i, j) in near_rocks(states, fp, rocks) {
+            let (n, depth, _) = box_circle(&Obb::of(&states[i], fp), &rocks[j], fp);
+            if depth > 0.0 {
+                any = true;
+                let push = scale(n, depth + SKIN);
+                states[i].x -= push.0;
+                states[i].z -= push.1;
+            }
+        }
         for (a, b) in near_pairs(states, fp) {
             let (n, depth, _) =
                 least_overlap(&Obb::of(&states[a], fp), &Obb::of(&states[b], fp), fp);
@@ -498,7 +674,7 @@ mod tests {
             .collect();
         let before = [Body::of(&states[0], &FP), Body::of(&states[1], &FP)];
         let mut after = before;
-        solve_velocities(&mut after, &mut [(0, 1, normal, points)], &FP);
+        solve_velocities(&mut after, &mut [(0, 1, normal, points)], &mut [], &FP);
         Some((before, after))
     }
 
@@ -526,7 +702,110 @@ mod tests {
         proptest::collection::vec(one, 2..=4)
     }
 
+    fn rock(x: f64, z: f64, radius: f64) -> Circle {
+        Circle { x, z, radius }
+    }
+
+    #[test]
+    fn nose_into_a_rock_stops_straight() {
+        // Nose (1.05 ahead of the GPS point) 0.05 into a rock dead ahead, at 3 u/s.
+        let mut s = [rover(0.0, 0.0, 0.0, 3.0)];
+        let rocks = [rock(0.0, 1.05 + 2.0 - 0.05, 2.0)];
+        let (pairs, touches) = resolve_with(&mut s, &FP, &rocks);
+        assert!(pairs.is_empty());
+        assert_eq!(touches.len(), 1);
+        assert_eq!((touches[0].rover, touches[0].rock), (0, 0));
+        // No restitution: stopped, not bounced; head on: not turned.
+        assert!(s[0].speed.abs() < 1e-9, "{:?}", s[0]);
+        assert!(s[0].yaw_rate_dps.abs() < 1e-9, "{:?}", s[0]);
+        assert!(rock_overlap(&s[0], &rocks[0], &FP) <= 0.0);
+        // Reversing away from it: the rock does not hold it back.
+        let mut s = [rover(0.0, 0.0, 0.0, -1.0)];
+        resolve_with(&mut s, &FP, &rocks);
+        assert!((s[0].speed + 1.0).abs() < 1e-12, "{:?}", s[0]);
+    }
+
+    #[test]
+    fn a_glancing_rock_turns_the_rover_away() {
+        // The rock touches the right front corner: that corner is held, the rover turns
+        // towards the rock's side less than it drove into it, and slows.
+        let mut s = [rover(0.0, 0.0, 0.0, 3.0)];
+        let rocks = [rock(0.8 + 1.0, 1.05 + 0.5, 1.2)];
+        let (_, touches) = resolve_with(&mut s, &FP, &rocks);
+        assert_eq!(touches.len(), 1);
+        assert!(s[0].speed < 3.0 && s[0].speed > 0.0, "{:?}", s[0]);
+        assert!(rock_overlap(&s[0], &rocks[0], &FP) <= 0.0);
+    }
+
+    fn rocks() -> impl Strategy<Value = Vec<Circle>> {
+        let one = (-6.0..6.0f64, -6.0..6.0f64, 0.3..4.0f64).prop_map(|(x, z, r)| rock(x, z, r));
+        proptest::collection::vec(one, 1..=3)
+    }
+
+    /// Kinetic energy of a body, J.
+    fn energy(b: &Body) -> f64 {
+        0.5 * FP.mass_kg * dot(b.velocity, b.velocity) + 0.5 * FP.inertia() * b.omega * b.omega
+    }
+
     use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1000, max_global_rejects: 200_000, ..ProptestConfig::default() })]
+
+        /// A rock gives no energy (no restitution, friction only takes) and leaves its
+        /// point of contact not closing.
+        #[test]
+        fn a_rock_contact_takes_energy_and_stops_the_closing(s in states(), c in rocks()) {
+            let b = Obb::of(&s[0], &FP);
+            let (normal, depth, at) = box_circle(&b, &c[0], &FP);
+            if depth > -TOUCH_MARGIN {
+                let before = Body::of(&s[0], &FP);
+                let mut bodies = [before];
+                let mut rc = [RockContact { rover: 0, rock: 0, normal, point: point_on_rock(at, &b, normal, &FP) }];
+                solve_velocities(&mut bodies, &mut [], &mut rc, &FP);
+                let e0 = energy(&before);
+                prop_assert!(energy(&bodies[0]) <= e0 * (1.0 + 1e-9) + 1e-9, "{} > {e0}", energy(&bodies[0]));
+                // Friction at the point shifts its normal speed a little after the normal
+                // impulse (as in Box2D): a few iterations leave a small part of the closing.
+                let closing = |b: &Body| dot(add(b.velocity, spin(b.omega, rc[0].point.ra)), normal);
+                let (c0, c1) = (closing(&before), closing(&bodies[0]));
+                prop_assert!(c1 <= 0.02 * c0.max(0.0) + 1e-9, "closing {c0} before, {c1} after");
+            }
+        }
+
+        /// Rovers among rocks, as one step can leave them (each body at most 0.15 into
+        /// another, rocks at least a rover's length apart): no rover is left in a rock or in
+        /// another rover. (A rover put deep into a gap narrower than itself cannot be pushed
+        /// out sideways; no step of the world puts one there.)
+        #[test]
+        fn nothing_is_left_overlapping_among_rocks(mut s in states(), c in rocks()) {
+            for (i, k) in c.iter().enumerate() {
+                for r in &s {
+                    prop_assume!(rock_overlap(r, k, &FP) <= 0.15);
+                }
+                for l in &c[i + 1..] {
+                    prop_assume!((k.x - l.x).hypot(k.z - l.z) - k.radius - l.radius >= 2.5);
+                }
+            }
+            for a in 0..s.len() {
+                for b in a + 1..s.len() {
+                    prop_assume!(overlap(&s[a], &s[b], &FP) <= 0.15);
+                }
+            }
+            resolve_with(&mut s, &FP, &c);
+            for (i, r) in s.iter().enumerate() {
+                prop_assert!(r.x.is_finite() && r.speed.is_finite() && r.yaw_rate_dps.is_finite());
+                for (j, k) in c.iter().enumerate() {
+                    let o = rock_overlap(r, k, &FP);
+                    prop_assert!(o <= 1e-9, "rover {i} rock {j} overlap {o}: {s:?} {c:?}");
+                }
+                for b in i + 1..s.len() {
+                    let o = overlap(r, &s[b], &FP);
+                    prop_assert!(o <= 1e-9, "{i} {b} overlap {o}: {s:?} {c:?}");
+                }
+            }
+        }
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(2000))]
