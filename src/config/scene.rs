@@ -447,8 +447,10 @@ mod tests {
             err("[[obstacle]]\nx = 1\nradius = 2\n"),
             "t.toml: obstacle[0].z = (missing): is required"
         );
-        assert!(err("[[obstacle]]\nx = 0\nz = 0\nradius = 2\n")
-            .starts_with("t.toml: obstacle[0].radius = 2: the rock at (0, 0) covers Leader's start"));
+        assert_eq!(
+            err("[[obstacle]]\nx = 1\nz = 16\nradius = 2\n"),
+            "t.toml: obstacle[0].radius = 2: the rock at (1, 16) covers Leader's start (1, 14.96): rovers must start clear of rocks"
+        );
         assert_eq!(
             err("[obstacles]\ncount = 0\n"),
             "t.toml: obstacles.count = 0: must be a whole number from 1 to 10000"
@@ -481,13 +483,15 @@ mod tests {
             err("[[intruder]]\nx = 30\nz = 0\nspeed = -1\n"),
             "t.toml: intruder[0].speed = -1: must be a finite number, 0 or more"
         );
-        assert!(err("[[intruder]]\nx = 0.5\nz = 0\n")
-            .starts_with("t.toml: intruder[0].x = 0.5: (0.5, 0) is 0.50 from Leader's start"));
+        assert!(err("[[intruder]]\nx = 1.5\nz = 15\n")
+            .starts_with("t.toml: intruder[0].x = 1.5: (1.5, 15) is 0.50 from Leader's start"));
         assert_eq!(
             err("[simulator]\nscan_noise_sd = -0.1\n"),
             "t.toml: simulator.scan_noise_sd = -0.1: must be a finite number, 0 or more"
         );
-        let e = err("[[terrain]]\nx = 0\nz = 0\nradius = 5\nfriction = 0.5\ngrip = 2\n");
-        assert!(e.contains("terrain: unknown key"), "{e}");
+        assert_eq!(
+            err("[[terrain]]\nx = 0\nz = 0\nradius = 5\nfriction = 0.5\ngrip = 2\n"),
+            "t.toml: line 6, column 1: terrain[0].grip: unknown key, expected one of `x`, `z`, `radius`, `friction`"
+        );
     }
 }
