@@ -4,6 +4,7 @@ pub mod frame;
 pub mod leader;
 pub mod plants;
 pub mod rover;
+pub mod scene;
 pub mod script;
 pub mod server;
 pub mod world;

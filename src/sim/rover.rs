@@ -172,6 +172,9 @@ pub struct DiffDrive<R: Real = f64> {
     yaw: YawResponse<R>,
     lag: Option<LagFactors<R>>,
     trig: HeadingTrig<R>,
+    /// The ground's friction under the rover (`[[terrain]]`), scaling its top speed and
+    /// accelerations; `None` on ordinary ground everywhere, which leaves the step as it was.
+    grip: Option<R>,
 }
 
 impl DiffDrive {
@@ -204,6 +207,7 @@ impl<R: Real> DiffDrive<R> {
             },
             lag: None,
             trig: HeadingTrig::default(),
+            grip: None,
         }
     }
 
@@ -218,6 +222,11 @@ impl<R: Real> DiffDrive<R> {
         let (sin, cos) = self.trig.turn(&mut s.heading_deg, turn_rate_dps * dt);
         s.x += speed * sin * dt;
         s.z += speed * cos * dt;
+    }
+
+    /// The ground's friction under the rover from now on, in (0, 1] (1: ordinary ground).
+    pub fn set_grip(&mut self, grip: R) {
+        self.grip = Some(grip);
     }
 
     /// Queues wheel powers (clamped to [-100, 100]) that arrived at simulated time `now_s`.
@@ -289,15 +298,24 @@ impl<R: Real> DiffDrive<R> {
         };
         let dt_r = R::splat(dt);
         let s = &mut self.state;
-        let target = self.target_speed;
+        let mut target = self.target_speed;
+        if let Some(g) = self.grip {
+            target *= g;
+        }
         let speeding_up = target.abs().gt(s.speed.abs()) & (target * s.speed).ge(zero);
         let k = R::select(speeding_up, lag.up, lag.down);
-        let cap = R::select(speeding_up, p.max_accel, p.max_decel) * dt_r;
+        let mut cap = R::select(speeding_up, p.max_accel, p.max_decel) * dt_r;
+        if let Some(g) = self.grip {
+            cap *= g;
+        }
         let dv = (target - s.speed) * k;
         s.speed += dv.clamp(-cap, cap);
         if self.braking {
             let braking = self.wheels.brake.gt(zero);
-            let dv = p.brake_decel * self.wheels.brake / R::splat(100.0) * dt_r;
+            let mut dv = p.brake_decel * self.wheels.brake / R::splat(100.0) * dt_r;
+            if let Some(g) = self.grip {
+                dv *= g;
+            }
             let braked = R::select(s.speed.abs().le(dv), zero, s.speed - dv * s.speed.signum());
             s.speed = R::select(braking, braked, s.speed);
         }

@@ -518,6 +518,11 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Result<Optio
     let Some(id) = w.id_of(instance) else {
         return Err(format!("unknown instance {instance:?}"));
     };
+    if w.is_intruder(id) && !action.has_reply() {
+        return Err(format!(
+            "{instance} is an intruder: it drives its [[intruder]] script, nobody commands it"
+        ));
+    }
     let values = match action {
         Action::Gps => {
             let (x, z) = w.gps(id);
@@ -530,6 +535,7 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Result<Optio
             vec![w.compass(id)]
         }
         Action::Contacts => vec![w.contacts(id, 0) as f64],
+        Action::Scan => w.scan(id, 0).to_vec(),
         Action::Distance => match w.distance(id) {
             Some(d) => vec![d],
             None => return Err(format!("{instance} has no rover to measure a distance to")),
@@ -567,7 +573,10 @@ fn handle(shared: &Shared, request: &Request, peer: &SocketAddr) -> Result<Optio
 fn handle_world(shared: &Shared, action: &Action) -> Result<String, String> {
     let t = match action {
         Action::Time => shared.world.lock().time_s(),
-        Action::Contacts => shared.world.lock().total_contacts(0) as f64,
+        Action::Contacts => {
+            let w = shared.world.lock();
+            (w.total_contacts(0) + w.total_rock_contacts(0)) as f64
+        }
         Action::Step(n) if *n > MAX_STEPS_PER_REQUEST => {
             return Err(format!(
                 "World,step({n}): at most {MAX_STEPS_PER_REQUEST} steps per request"

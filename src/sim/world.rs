@@ -9,8 +9,9 @@ use super::contact::{self, Footprint};
 use super::leader::LeaderDrive;
 use super::plants;
 use super::rover::{DiffDrive, RoverState, Wheels};
+use super::scene::{self, Hazard, IntruderDrive, LeaderSteer, SCAN_RANGE, SCAN_RAYS};
 use super::script::ScriptDrive;
-use crate::config::{Config, RoverId, WorldSpread};
+use crate::config::{Circle, Config, RoverId, TerrainPatch, WorldSpread};
 use crate::plant::RoverParams;
 use crate::real::{Mask, Real, MAX_LANES};
 
@@ -73,6 +74,56 @@ pub struct World<R: Real = f64> {
     /// that wait.
     accel_bound: f64,
     leader_speed_bound: f64,
+    /// Bodies `0..convoy_len` are the convoy's rovers; the rest are intruders.
+    convoy_len: usize,
+    /// Rocks, terrain and intruders; `None` in the empty world, which leaves every step as
+    /// it was before they existed.
+    scene: Option<Box<SceneState>>,
+    /// `scan()`: noise on each range, and each lane's seed it is drawn from.
+    scan_noise_sd: f64,
+    seeds: Vec<u64>,
+}
+
+/// What the World keeps of its scene (`src/sim/scene.rs`).
+#[derive(Debug, Clone)]
+struct SceneState {
+    /// Each lane's rocks (a drawn field depends on the lane's seed).
+    rocks: Vec<Vec<Circle>>,
+    terrain: Vec<TerrainPatch>,
+    /// The intruders' drives, bodies `convoy_len..` in order (their scripts ignore what
+    /// happens to them, so one drive serves every lane).
+    intruders: Vec<IntruderDrive>,
+    /// Each lane's Leader steering around rocks and intruders, on its terrain.
+    steer: Vec<LeaderSteer>,
+    /// (lane, rover, rock) in contact after the last step.
+    rock_touching: Vec<(usize, usize, usize)>,
+    /// Rock contacts begun, per rover and lane (`rover * lanes + lane`).
+    rock_per_rover: Vec<u64>,
+    rock_begun: Vec<RockContactEvent>,
+    /// Rocks whose edge each rover came within [`scene::MET_WITHIN`] of, per rover and lane.
+    met: Vec<std::collections::BTreeSet<usize>>,
+}
+
+/// A rover that ran into a rock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RockContactEvent {
+    pub lane: usize,
+    pub rover: RoverId,
+    /// Index into [`World::obstacles`].
+    pub rock: usize,
+    pub time_s: f64,
+    pub impulse: f64,
+}
+
+/// Keeps the scan's noise apart from every other generator.
+const SCAN_SALT: u64 = 0x3c6e_f372_fe94_f82b;
+
+/// SplitMix64's finaliser: a seed per (lane seed, rover, step) for the scan's noise, so a
+/// sweep reads the same whoever asks and whenever within its step.
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 /// Contacts between rovers, per lane. A contact is one event from the step two boxes come
@@ -282,6 +333,20 @@ impl<R: Real> World<R> {
                 DiffDrive::with_lanes(lane_params, RoverState::lanes(&[start]))
             })
             .collect();
+        let convoy_len = rovers.len();
+        let mut rovers = rovers;
+        for spec in &cfg.scene.intruders {
+            let start = RoverState {
+                x: spec.x,
+                z: spec.z,
+                heading_deg: spec.heading_deg,
+                ..RoverState::default()
+            };
+            rovers.push(DiffDrive::with_lanes(
+                &[base(0)],
+                RoverState::lanes(&[start]),
+            ));
+        }
         let lead = rovers[0].state;
         let rng = |i: usize| ChaCha8Rng::seed_from_u64(lane_cfg(i).run.seed);
         let drive = |i: usize| lane_cfg(i).leader.clone();
@@ -300,10 +365,49 @@ impl<R: Real> World<R> {
         let gps_period_s = 1.0 / cfg.leader.gps_hz;
         let seeds: Vec<u64> = (0..R::LANES).map(|i| lane_cfg(i).run.seed).collect();
         let sensors = Sensors::new(spread, &seeds, gps_period_s, (lead.x, lead.z), &rovers);
+        let bodies = rovers.len();
+        let scene = (!cfg.scene.is_empty()).then(|| {
+            Box::new(SceneState {
+                rocks: (0..R::LANES)
+                    .map(|i| scene::obstacles(lane_cfg(i)))
+                    .collect(),
+                terrain: cfg.scene.terrain.clone(),
+                intruders: cfg
+                    .scene
+                    .intruders
+                    .iter()
+                    .cloned()
+                    .map(IntruderDrive::new)
+                    .collect(),
+                steer: (0..R::LANES)
+                    .map(|i| {
+                        LeaderSteer::new(
+                            &lane_cfg(i).leader,
+                            cfg.scene.leader_margin,
+                            scene::leader_plan(lane_cfg(i)),
+                        )
+                    })
+                    .collect(),
+                rock_touching: Vec::new(),
+                rock_per_rover: vec![0; bodies * R::LANES],
+                rock_begun: Vec::new(),
+                met: vec![Default::default(); bodies * R::LANES],
+            })
+        });
         World {
             time_s: 0.0,
-            names: topo.rovers.iter().map(|r| r.name.clone()).collect(),
-            parent: topo.rovers.iter().map(|r| r.follows).collect(),
+            names: topo
+                .rovers
+                .iter()
+                .map(|r| r.name.clone())
+                .chain(cfg.scene.intruders.iter().map(|i| i.name.clone()))
+                .collect(),
+            parent: topo
+                .rovers
+                .iter()
+                .map(|r| r.follows)
+                .chain(cfg.scene.intruders.iter().map(|_| None))
+                .collect(),
             rovers,
             leader,
             leader_started: false,
@@ -315,7 +419,7 @@ impl<R: Real> World<R> {
             contacts: ContactBook {
                 lanes: R::LANES,
                 touching: Vec::new(),
-                per_rover: vec![0; topo.rovers.len() * R::LANES],
+                per_rover: vec![0; bodies * R::LANES],
                 per_pair: Default::default(),
                 begun: Vec::new(),
                 log_left: CONTACTS_LOGGED,
@@ -325,8 +429,27 @@ impl<R: Real> World<R> {
                 .iter()
                 .flatten()
                 .map(|p| p.max_accel.max(p.max_decel))
-                .fold(cfg.leader.max_accel.max(cfg.leader.ramp_accel), f64::max),
-            leader_speed_bound: cfg.leader.max_speed,
+                .fold(cfg.leader.max_accel.max(cfg.leader.ramp_accel), f64::max)
+                .max(match cfg.scene.is_empty() {
+                    true => 0.0,
+                    // The Leader braking for a rock, and the intruders' scripts.
+                    false => cfg
+                        .scene
+                        .intruders
+                        .iter()
+                        .map(|i| i.accel)
+                        .fold(scene::AVOID_DECEL, f64::max),
+                }),
+            leader_speed_bound: cfg
+                .scene
+                .intruders
+                .iter()
+                .map(|i| i.speed)
+                .fold(cfg.leader.max_speed, f64::max),
+            convoy_len,
+            scene,
+            scan_noise_sd: cfg.simulator.scan_noise_sd,
+            seeds,
         }
     }
 
@@ -400,7 +523,7 @@ impl<R: Real> World<R> {
 
     /// Wheel powers for a follower; the Leader drives itself and ignores them.
     pub fn set_power(&mut self, id: RoverId, left: R, right: R) {
-        if id.0 == 0 {
+        if id.0 == 0 || id.0 >= self.convoy_len {
             return;
         }
         let t = self.time_s;
@@ -421,7 +544,7 @@ impl<R: Real> World<R> {
 
     /// `incrementPower(p)`: both wheels p more than last commanded.
     pub fn increment_power(&mut self, id: RoverId, delta: R) {
-        if id.0 == 0 {
+        if id.0 == 0 || id.0 >= self.convoy_len {
             return;
         }
         let w = self.rovers[id.0].last_commanded();
@@ -430,7 +553,7 @@ impl<R: Real> World<R> {
 
     /// `break(x)`: cut power and brake with strength x (0..100); NaN brakes not at all.
     pub fn brake(&mut self, id: RoverId, strength: R) {
-        if id.0 == 0 {
+        if id.0 == 0 || id.0 >= self.convoy_len {
             return;
         }
         let t = self.time_s;
@@ -449,6 +572,9 @@ impl<R: Real> World<R> {
     /// Advances the world by one physics step of `dt` seconds.
     #[inline(always)]
     pub fn step(&mut self, dt: f64) {
+        if self.scene.is_some() {
+            return self.step_scene(dt);
+        }
         if self.leader_started {
             let (speed, turn) = self.leader.step(dt);
             self.rovers[0].drive_kinematic(speed, turn, dt);
@@ -460,6 +586,84 @@ impl<R: Real> World<R> {
         self.time_s += dt;
         self.collide();
         self.sense();
+    }
+
+    /// [`World::step`] in a world with a scene: the Leader steers round rocks and
+    /// intruders, the ground's friction holds rovers back, the intruders drive their
+    /// scripts, and rocks take part in the contacts.
+    #[inline(never)]
+    fn step_scene(&mut self, dt: f64) {
+        let Some(sc) = self.scene.as_deref_mut() else {
+            return;
+        };
+        let t = self.time_s;
+        if self.leader_started {
+            let (speed, turn) = self.leader.step(dt);
+            let mut out = [(0.0, 0.0); MAX_LANES];
+            for (k, steer) in sc.steer.iter_mut().enumerate() {
+                let lead = self.rovers[0].state.lane(k);
+                let mut hazards: Vec<Hazard> = sc.rocks[k]
+                    .iter()
+                    .map(|c| Hazard {
+                        x: c.x,
+                        z: c.z,
+                        radius: c.radius,
+                        velocity: (0.0, 0.0),
+                    })
+                    .collect();
+                for r in &self.rovers[self.convoy_len..] {
+                    let s = r.state.lane(k);
+                    let (sin, cos) = s.heading_deg.to_radians().sin_cos();
+                    hazards.push(Hazard {
+                        x: s.x,
+                        z: s.z,
+                        radius: scene::BODY_RADIUS,
+                        velocity: (s.speed * sin, s.speed * cos),
+                    });
+                }
+                let grip = scene::friction_at(&sc.terrain, lead.x, lead.z);
+                out[k] = steer.step(&lead, (speed.lane(k), turn.lane(k)), &hazards, grip, dt);
+            }
+            let (speed, turn) = (R::from_fn(|k| out[k].0), R::from_fn(|k| out[k].1));
+            self.rovers[0].drive_kinematic(speed, turn, dt);
+        }
+        for r in self.rovers[1..self.convoy_len].iter_mut() {
+            if !sc.terrain.is_empty() {
+                let s = r.state;
+                r.set_grip(R::from_fn(|k| {
+                    scene::friction_at(&sc.terrain, s.x.lane(k), s.z.lane(k))
+                }));
+            }
+            r.step(t, dt);
+        }
+        for (drive, r) in sc.intruders.iter_mut().zip(&mut self.rovers[self.convoy_len..]) {
+            let (speed, turn) = drive.step(t, dt);
+            r.drive_kinematic(R::splat(speed), R::splat(turn), dt);
+        }
+        self.time_s += dt;
+        self.collide();
+        self.meet_rocks();
+        self.sense();
+    }
+
+    /// Notes the rocks each convoy rover comes near (for the figures, not the physics).
+    fn meet_rocks(&mut self) {
+        let Some(sc) = self.scene.as_deref_mut() else {
+            return;
+        };
+        for (k, rocks) in sc.rocks.iter().enumerate() {
+            for i in 0..self.convoy_len {
+                let s = self.rovers[i].state;
+                let (x, z) = (s.x.lane(k), s.z.lane(k));
+                for (j, c) in rocks.iter().enumerate() {
+                    let (dx, dz) = (c.x - x, c.z - z);
+                    let near = c.radius + scene::MET_WITHIN;
+                    if dx * dx + dz * dz <= near * near {
+                        sc.met[i * R::LANES + k].insert(j);
+                    }
+                }
+            }
+        }
     }
 
     /// The sensors after a step: the Leader's GPS if its refresh is due, and the noise.
@@ -515,6 +719,85 @@ impl<R: Real> World<R> {
         &self.contacts.begun
     }
 
+    /// Contacts rover `id` has been in with rocks, in lane `lane` (also counted in
+    /// [`World::contacts`]).
+    pub fn rock_contacts(&self, id: RoverId, lane: usize) -> u64 {
+        self.scene
+            .as_deref()
+            .map_or(0, |sc| sc.rock_per_rover[id.0 * R::LANES + lane])
+    }
+
+    /// Every rover-rock contact in lane `lane` so far.
+    pub fn total_rock_contacts(&self, lane: usize) -> u64 {
+        (0..self.rovers.len())
+            .map(|i| self.rock_contacts(RoverId(i), lane))
+            .sum()
+    }
+
+    /// The rover-rock contacts that began in the last step.
+    pub fn rock_contacts_begun(&self) -> &[RockContactEvent] {
+        self.scene.as_deref().map_or(&[], |sc| &sc.rock_begun)
+    }
+
+    /// The rocks of lane `lane` (written, then drawn; [`scene::obstacles`] of its config).
+    pub fn obstacles(&self, lane: usize) -> &[Circle] {
+        self.scene.as_deref().map_or(&[], |sc| &sc.rocks[lane])
+    }
+
+    /// How many rocks rover `id` has come within [`scene::MET_WITHIN`] of, in lane `lane`.
+    pub fn rocks_met(&self, id: RoverId, lane: usize) -> usize {
+        self.scene
+            .as_deref()
+            .map_or(0, |sc| sc.met[id.0 * R::LANES + lane].len())
+    }
+
+    /// Whether the Leader of lane `lane` steered or braked for something in the last step.
+    pub fn leader_avoiding(&self, lane: usize) -> bool {
+        self.scene
+            .as_deref()
+            .is_some_and(|sc| sc.steer[lane].avoiding())
+    }
+
+    /// The convoy's rovers are `0..convoy_len()`; intruders follow them.
+    pub fn convoy_len(&self) -> usize {
+        self.convoy_len
+    }
+
+    pub fn is_intruder(&self, id: RoverId) -> bool {
+        id.0 >= self.convoy_len
+    }
+
+    /// `scan()`: [`SCAN_RAYS`] ranges around rover `id` in lane `lane`
+    /// ([`scene::sweep`]), each hit with `[simulator] scan_noise_sd` of noise drawn for
+    /// this rover and this step (so every read within a step agrees), clamped to
+    /// [0, [`SCAN_RANGE`]].
+    pub fn scan(&self, id: RoverId, lane: usize) -> [f64; SCAN_RAYS] {
+        let me = self.rovers[id.0].state.lane(lane);
+        let others: Vec<RoverState> = self
+            .rovers
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != id.0)
+            .map(|(_, r)| r.state.lane(lane))
+            .collect();
+        let mut ranges = scene::sweep(&me, &others, self.obstacles(lane), &self.footprint);
+        if self.scan_noise_sd > 0.0 {
+            if let Ok(n) = Normal::new(0.0, self.scan_noise_sd) {
+                let step = (self.time_s / PHYSICS_STEP_S).round() as u64;
+                let seed = mix(self.seeds[lane] ^ SCAN_SALT)
+                    ^ mix((id.0 as u64) << 32 ^ step);
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                for r in ranges.iter_mut() {
+                    let e = n.sample(&mut rng);
+                    if *r < SCAN_RANGE {
+                        *r = (*r + e).clamp(0.0, SCAN_RANGE);
+                    }
+                }
+            }
+        }
+        ranges
+    }
+
     /// Rigid-body contacts after the rovers moved. The broad phase runs on the lanes, one
     /// comparison per pair; a lane in which two rovers come near enough to touch is solved
     /// alone, on its own `f64` values, by [`contact::resolve`]: the same function the world
@@ -529,6 +812,9 @@ impl<R: Real> World<R> {
     fn collide(&mut self) {
         if self.time_s < self.quiet_until_s {
             return;
+        }
+        if self.scene.is_some() {
+            return self.collide_scene();
         }
         self.contacts.begun.clear();
         let reach_sq = self.footprint.broad_phase_sq();
@@ -577,6 +863,12 @@ impl<R: Real> World<R> {
             }
         }
         let gap = nearest.sqrt() - reach_sq.sqrt();
+        self.quiet_for_gap(gap, fastest)
+    }
+
+    /// How long, s, no gap of `gap` can close with rovers no faster than `fastest` (see
+    /// [`World::quiet_for`]).
+    fn quiet_for_gap(&self, gap: f64, fastest: f64) -> f64 {
         if !(gap > 0.0 && fastest.is_finite()) {
             return 0.0;
         }
@@ -586,10 +878,55 @@ impl<R: Real> World<R> {
         (0.5 * t).min(1.0)
     }
 
+    /// [`World::collide`] with rocks: the broad phase of each lane, scalar (worlds with a
+    /// scene run on `f64`), over rover pairs and rovers against rocks; the quiet wait on
+    /// the nearest of either gap.
+    #[inline(never)]
+    fn collide_scene(&mut self) {
+        self.contacts.begun.clear();
+        let Some(sc) = self.scene.as_deref_mut() else {
+            return;
+        };
+        sc.rock_begun.clear();
+        let pair_reach = self.footprint.broad_phase_sq().sqrt();
+        let rock_reach = self.footprint.reach() + contact::TOUCH_MARGIN;
+        let n = self.rovers.len();
+        let mut near_lanes = 0u64;
+        let mut gap = f64::INFINITY;
+        let mut fastest = self.leader_speed_bound;
+        for k in 0..R::LANES {
+            let states: Vec<RoverState> = self.rovers.iter().map(|r| r.state.lane(k)).collect();
+            let mut lane_gap = f64::INFINITY;
+            for a in 0..n {
+                fastest = fastest.max(states[a].speed.abs());
+                for b in a + 1..n {
+                    let d = (states[a].x - states[b].x).hypot(states[a].z - states[b].z);
+                    lane_gap = lane_gap.min(d - pair_reach);
+                }
+                for c in &sc.rocks[k] {
+                    let d = (states[a].x - c.x).hypot(states[a].z - c.z);
+                    lane_gap = lane_gap.min(d - rock_reach - c.radius);
+                }
+            }
+            if lane_gap < 0.0 {
+                near_lanes |= 1 << k;
+            }
+            gap = gap.min(lane_gap);
+        }
+        if near_lanes == 0 {
+            self.contacts.touching.clear();
+            sc.rock_touching.clear();
+            self.quiet_until_s = self.time_s + self.quiet_for_gap(gap, fastest);
+            return;
+        }
+        self.collide_lanes(near_lanes);
+    }
+
     #[cold]
     #[inline(never)]
     fn collide_lanes(&mut self, near_lanes: u64) {
         let fp = self.footprint;
+        let mut scene = self.scene.as_deref_mut();
         let book = &mut self.contacts;
         for k in 0..R::LANES {
             let was: Vec<(usize, usize)> = book
@@ -599,12 +936,26 @@ impl<R: Real> World<R> {
                 .map(|t| (t.1, t.2))
                 .collect();
             book.touching.retain(|t| t.0 != k);
+            let rocks_were: Vec<(usize, usize)> = match scene.as_deref_mut() {
+                Some(sc) => {
+                    let was = sc
+                        .rock_touching
+                        .iter()
+                        .filter(|t| t.0 == k)
+                        .map(|t| (t.1, t.2))
+                        .collect();
+                    sc.rock_touching.retain(|t| t.0 != k);
+                    was
+                }
+                None => Vec::new(),
+            };
             if near_lanes & (1 << k) == 0 {
                 continue;
             }
             let before: Vec<RoverState> = self.rovers.iter().map(|r| r.state.lane(k)).collect();
             let mut states = before.clone();
-            let touches = contact::resolve(&mut states, &fp);
+            let rocks = scene.as_deref().map_or(&[][..], |sc| &sc.rocks[k][..]);
+            let (touches, rock_touches) = contact::resolve_with(&mut states, &fp, rocks);
             for (r, (s, b)) in self.rovers.iter_mut().zip(states.iter().zip(&before)) {
                 if s != b {
                     let st = &mut r.state;
@@ -644,6 +995,35 @@ impl<R: Real> World<R> {
                     );
                 }
                 book.begun.push(event);
+            }
+            let Some(sc) = scene.as_deref_mut() else {
+                continue;
+            };
+            for t in rock_touches {
+                sc.rock_touching.push((k, t.rover, t.rock));
+                if rocks_were.contains(&(t.rover, t.rock)) {
+                    continue;
+                }
+                book.per_rover[t.rover * book.lanes + k] += 1;
+                sc.rock_per_rover[t.rover * book.lanes + k] += 1;
+                if book.log_left > 0 {
+                    book.log_left -= 1;
+                    debug!(
+                        rover = %self.names[t.rover],
+                        rock = t.rock,
+                        lane = k,
+                        time_s = self.time_s,
+                        impulse = t.impulse,
+                        "rock contact"
+                    );
+                }
+                sc.rock_begun.push(RockContactEvent {
+                    lane: k,
+                    rover: RoverId(t.rover),
+                    rock: t.rock,
+                    time_s: self.time_s,
+                    impulse: t.impulse,
+                });
             }
         }
     }

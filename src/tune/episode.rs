@@ -160,10 +160,11 @@ pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
 
 /// True when the jobs differ only in their seeds (so in their plants and noise, which the
 /// seed draws) and their Leader's drive (`eval --leader-spread`) but not its GPS rate, and
-/// run a law that is written over lanes.
+/// run a law that is written over lanes, in an empty world: a scene (rocks, terrain,
+/// intruders) is stepped lane by lane in scalar code, so it gains nothing from lanes.
 pub fn lanes_can_share(jobs: &[Config]) -> bool {
     let first = &jobs[0];
-    if !matches!(first.control.law, LawConfig::Predictive(_)) {
+    if !matches!(first.control.law, LawConfig::Predictive(_)) || !first.scene.is_empty() {
         return false;
     }
     let mut base = first.clone();

@@ -80,6 +80,10 @@ pub enum Action {
     /// `contacts()`: our extension; replies with how many contacts with other rovers the
     /// instance has been in since the simulator started (Unity has no such action).
     Contacts,
+    /// `scan()`: our extension; replies with 8 ranges at 0, 45, ..., 315 degrees clockwise
+    /// from the rover's heading to the nearest rock or rover, at most 10 units (Unity has
+    /// no such action: a client must work without it).
+    Scan,
 }
 
 impl Action {
@@ -96,6 +100,7 @@ impl Action {
             Action::Step(_) => "step",
             Action::Time => "time",
             Action::Contacts => "contacts",
+            Action::Scan => "scan",
         }
     }
 
@@ -108,7 +113,8 @@ impl Action {
             | Action::Distance
             | Action::Step(_)
             | Action::Time
-            | Action::Contacts => true,
+            | Action::Contacts
+            | Action::Scan => true,
             Action::SetLrPower { .. }
             | Action::SetForwardPower(_)
             | Action::IncrementPower(_)
@@ -129,6 +135,7 @@ impl Action {
             "step" => ("step", 1),
             "time" => ("time", 0),
             "contacts" => ("contacts", 0),
+            "scan" => ("scan", 0),
             other => return Err(WireError::UnknownAction(snippet(other))),
         };
         if args.len() != expected {
@@ -151,6 +158,7 @@ impl Action {
             "break" => Action::Break(parse_number(args[0])?),
             "time" => Action::Time,
             "contacts" => Action::Contacts,
+            "scan" => Action::Scan,
             _ => Action::Step(parse_step_count(args[0])?),
         };
         Ok(action)
@@ -166,7 +174,8 @@ impl fmt::Display for Action {
             | Action::GetCompass
             | Action::Distance
             | Action::Time
-            | Action::Contacts => {
+            | Action::Contacts
+            | Action::Scan => {
                 write!(f, "{name}()")
             }
             Action::SetLrPower { left, right } => {
@@ -411,6 +420,7 @@ mod tests {
         assert_round_trip(call("World", Action::Step(1)), "World,step(1)");
         assert_round_trip(call("World", Action::Time), "World,time()");
         assert_round_trip(call("Rover", Action::Contacts), "Rover,contacts()");
+        assert_round_trip(call("Rover", Action::Scan), "Rover,scan()");
         assert_round_trip(
             call("World", Action::Step(u32::MAX)),
             "World,step(4294967295)",
@@ -441,6 +451,7 @@ mod tests {
             (Action::Step(3), "step", true),
             (Action::Time, "time", true),
             (Action::Contacts, "contacts", true),
+            (Action::Scan, "scan", true),
         ];
         for (action, name, has_reply) in cases {
             assert_eq!(action.name(), name);
@@ -846,6 +857,7 @@ mod props {
             Just(Action::Distance),
             Just(Action::Time),
             Just(Action::Contacts),
+            Just(Action::Scan),
             (finite(), finite()).prop_map(|(left, right)| Action::SetLrPower { left, right }),
             finite().prop_map(Action::SetForwardPower),
             finite().prop_map(Action::IncrementPower),
