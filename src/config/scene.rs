@@ -272,11 +272,7 @@ pub(super) fn scene(
             };
             let keep_clear_of_start = at_most(
                 "obstacles.keep_clear_of_start",
-                non_negative(
-                    "obstacles.keep_clear_of_start",
-                    f.keep_clear_of_start,
-                    5.0,
-                )?,
+                non_negative("obstacles.keep_clear_of_start", f.keep_clear_of_start, 5.0)?,
                 1000.0,
                 " (units)",
             )?;
@@ -336,7 +332,10 @@ pub(super) fn scene(
             ));
         }
         let taken = topology.by_name(&name).is_some()
-            || scene.intruders.iter().any(|o: &IntruderSpec| o.name == name);
+            || scene
+                .intruders
+                .iter()
+                .any(|o: &IntruderSpec| o.name == name);
         if taken {
             return Err(Invalid::new(
                 key("name"),

@@ -411,10 +411,18 @@ fn box_circle(b: &Obb, c: &Circle, fp: &Footprint) -> (V2, f64, V2) {
     let (to_end, to_side) = (fp.half_length - f.abs(), fp.half_width - r.abs());
     if to_end <= to_side {
         let n = scale(b.forward, if f >= 0.0 { 1.0 } else { -1.0 });
-        (n, c.radius + to_end, add(b.centre, scale(n, fp.half_length)))
+        (
+            n,
+            c.radius + to_end,
+            add(b.centre, scale(n, fp.half_length)),
+        )
     } else {
         let n = scale(b.right, if r >= 0.0 { 1.0 } else { -1.0 });
-        (n, c.radius + to_side, add(b.centre, scale(n, fp.half_width)))
+        (
+            n,
+            c.radius + to_side,
+            add(b.centre, scale(n, fp.half_width)),
+        )
     }
 }
 

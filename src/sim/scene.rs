@@ -18,7 +18,7 @@ const FIELD_SALT: u64 = 0xbb67_ae85_84ca_a73b;
 const MIN_ROCK_GAP: f64 = 3.3;
 /// Behind the Leader's start the convoy stands in a line no Leader steered along: drawn
 /// rocks there keep this much clear of the line beyond their radius, units.
-const START_LINE_CLEAR: f64 = 3.0;
+const START_LINE_CLEAR: f64 = 2.5;
 /// A rock "met" by a rover: its edge came this near the rover's GPS point, units.
 pub const MET_WITHIN: f64 = 5.0;
 /// `scan()`: how many rays, how far they see, units.
@@ -111,7 +111,10 @@ impl Polyline {
 
     /// The point at arc length `s` and the unit tangent of its segment.
     fn point(&self, s: f64) -> ((f64, f64), (f64, f64)) {
-        let i = self.at.partition_point(|a| *a <= s).clamp(1, self.at.len() - 1);
+        let i = self
+            .at
+            .partition_point(|a| *a <= s)
+            .clamp(1, self.at.len() - 1);
         let (a, b) = (self.points[i - 1], self.points[i]);
         let len = self.at[i] - self.at[i - 1];
         let k = if len > 0.0 {
@@ -167,6 +170,19 @@ fn draw_field(
     let clear = field
         .keep_clear_of_start
         .max(Footprint::UNITY.reach() + 0.5);
+    // Straight intruders' lines over the route's time: their scripts do not steer, so the
+    // field leaves them clear (a turning intruder's arc is not; it may run into a rock).
+    let seconds = plan_s(cfg);
+    let lines: Vec<((f64, f64), (f64, f64), f64)> = cfg
+        .scene
+        .intruders
+        .iter()
+        .filter(|i| i.turn_rate_dps == 0.0)
+        .map(|i| {
+            let (sin, cos) = i.heading_deg.to_radians().sin_cos();
+            ((i.x, i.z), (sin, cos), i.speed * seconds)
+        })
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed ^ FIELD_SALT);
     let mut rocks: Vec<Circle> = Vec::with_capacity(n);
     let (lo, hi) = field.radius;
@@ -176,10 +192,14 @@ fn draw_field(
             break;
         }
         let s = rng.gen_range(0.0..=length);
-        let off = rng.gen_range(-field.lateral..=field.lateral);
+        let mut off = rng.gen_range(-field.lateral..=field.lateral);
         let radius = if hi > lo { rng.gen_range(lo..=hi) } else { lo };
-        if s < back_len && off.abs() < radius + START_LINE_CLEAR {
-            continue;
+        if s < back_len {
+            // Beside the start line, between START_LINE_CLEAR and MET_WITHIN of it: the
+            // strip's share of the rocks, none in the line's way.
+            let k = off.abs() / field.lateral;
+            let edge = START_LINE_CLEAR + k * (MET_WITHIN - START_LINE_CLEAR);
+            off = off.signum() * (radius + edge);
         }
         let ((px, pz), (tx, tz)) = path.point(s);
         // To the right of the path: (tz, -tx) for a compass heading.
@@ -191,9 +211,18 @@ fn draw_field(
         let near_start = starts
             .iter()
             .any(|&(x, z)| (x - c.x).hypot(z - c.z) - c.radius < clear);
-        let near_rock = rocks.iter().chain(written).any(|o| {
-            (o.x - c.x).hypot(o.z - c.z) - o.radius - c.radius < MIN_ROCK_GAP
+        let on_a_crossing = lines.iter().any(|&((x0, z0), (dx, dz), len)| {
+            let along = ((c.x - x0) * dx + (c.z - z0) * dz).clamp(0.0, len);
+            let (px, pz) = (x0 + dx * along, z0 + dz * along);
+            (c.x - px).hypot(c.z - pz) < c.radius + START_LINE_CLEAR
         });
+        if on_a_crossing {
+            continue;
+        }
+        let near_rock = rocks
+            .iter()
+            .chain(written)
+            .any(|o| (o.x - c.x).hypot(o.z - c.z) - o.radius - c.radius < MIN_ROCK_GAP);
         if !near_start && !near_rock {
             rocks.push(c);
         }
@@ -380,7 +409,11 @@ impl LeaderSteer {
         let near: Vec<Hazard> = hazards
             .iter()
             .filter(|o| {
-                let reach = look + o.radius + BODY_RADIUS + self.margin + o.velocity.0.hypot(o.velocity.1) * HORIZON_S;
+                let reach = look
+                    + o.radius
+                    + BODY_RADIUS
+                    + self.margin
+                    + o.velocity.0.hypot(o.velocity.1) * HORIZON_S;
                 (o.x - pose.x).hypot(o.z - pose.z) < reach
             })
             .copied()
@@ -615,7 +648,16 @@ mod tests {
             assert_eq!(r[k], SCAN_RANGE, "{k}: {r:?}");
         }
         // Out of range: nothing.
-        let far = sweep(&at(0.0, 0.0, 0.0), &[], &[Circle { x: 0.0, z: 13.0, radius: 2.0 }], &FP);
+        let far = sweep(
+            &at(0.0, 0.0, 0.0),
+            &[],
+            &[Circle {
+                x: 0.0,
+                z: 13.0,
+                radius: 2.0,
+            }],
+            &FP,
+        );
         assert_eq!(far, [SCAN_RANGE; SCAN_RAYS]);
     }
 
@@ -664,7 +706,10 @@ mod tests {
             w.step(PHYSICS_STEP_S);
             let s = w.state(rover);
             fastest = fastest.max(s.speed);
-            assert!(rock_overlap(&s, &rock, w.footprint()) <= 0.0, "in the rock: {s:?}");
+            assert!(
+                rock_overlap(&s, &rock, w.footprint()) <= 0.0,
+                "in the rock: {s:?}"
+            );
         }
         let s = w.state(rover);
         assert!(fastest > 1.0, "{fastest}");
@@ -673,7 +718,10 @@ mod tests {
         assert_eq!(w.contacts(rover, 0), 1, "counted with the rover's contacts");
         assert_eq!(w.total_contacts(0), 0, "no rover-rover contact");
         assert!(s.speed.abs() < 0.05, "{s:?}");
-        assert!(rock_overlap(&s, &rock, w.footprint()) > -TOUCH_MARGIN, "{s:?}");
+        assert!(
+            rock_overlap(&s, &rock, w.footprint()) > -TOUCH_MARGIN,
+            "{s:?}"
+        );
         assert_eq!(w.contacts(RoverId::LEADER, 0), 0);
     }
 
@@ -684,7 +732,9 @@ mod tests {
         let mut steered = 0;
         let seeds = 12;
         for seed in 0..seeds {
-            let text = format!("[obstacles]\ndensity = 10\n[convoy]\nfollowers = 1\n[run]\nseed = {seed}\n");
+            let text = format!(
+                "[obstacles]\ndensity = 10\n[convoy]\nfollowers = 1\n[run]\nseed = {seed}\n"
+            );
             let mut w = world(&text);
             assert!(!w.obstacles(0).is_empty());
             w.start_leader();
@@ -699,12 +749,22 @@ mod tests {
                 }
             }
             assert_eq!(w.rock_contacts(RoverId::LEADER, 0), 0, "seed {seed}");
-            assert!(least > 0.5, "seed {seed}: the Leader came {least} from a rock");
-            assert!(w.rocks_met(RoverId::LEADER, 0) >= 3, "seed {seed}: met {}", w.rocks_met(RoverId::LEADER, 0));
+            assert!(
+                least > 0.5,
+                "seed {seed}: the Leader came {least} from a rock"
+            );
+            assert!(
+                w.rocks_met(RoverId::LEADER, 0) >= 3,
+                "seed {seed}: met {}",
+                w.rocks_met(RoverId::LEADER, 0)
+            );
             steered += usize::from(avoided);
         }
         // The field is on its path: most Leaders had to steer for a rock.
-        assert!(steered * 2 > seeds, "only {steered} of {seeds} Leaders steered");
+        assert!(
+            steered * 2 > seeds,
+            "only {steered} of {seeds} Leaders steered"
+        );
     }
 
     #[test]
@@ -732,7 +792,10 @@ mod tests {
         assert!((slow / plain - 0.5).abs() < 0.02, "{slow} vs {plain}");
         // The Leader drives no faster than half its top speed there.
         let max = config::default_config().leader.max_speed;
-        assert!(lead_slow <= 0.5 * max + 1e-9 && lead_plain > 0.5 * max, "{lead_slow} {lead_plain}");
+        assert!(
+            lead_slow <= 0.5 * max + 1e-9 && lead_plain > 0.5 * max,
+            "{lead_slow} {lead_plain}"
+        );
     }
 
     #[test]
@@ -761,7 +824,11 @@ mod tests {
         assert_eq!(w.pair_contacts(0), vec![(RoverId(1), id, struck)]);
         let pushed = w.state(RoverId(1));
         assert!(pushed.x > 0.5, "the Rover was pushed east: {pushed:?}");
-        assert!(w.gps(id).0 > -5.0 && (w.gps(id).1 - 0.93).abs() < 0.5, "{:?}", w.gps(id));
+        assert!(
+            w.gps(id).0 > -5.0 && (w.gps(id).1 - 0.93).abs() < 0.5,
+            "{:?}",
+            w.gps(id)
+        );
     }
 
     #[test]
@@ -774,7 +841,9 @@ mod tests {
         assert!((r[0] - 4.07).abs() < 1e-9, "{r:?}");
         assert_eq!(r[4], SCAN_RANGE);
         let noisy = |seed: u64| {
-            let mut w = world(&format!("{text}[simulator]\nscan_noise_sd = 0.1\n[run]\nseed = {seed}\n"));
+            let mut w = world(&format!(
+                "{text}[simulator]\nscan_noise_sd = 0.1\n[run]\nseed = {seed}\n"
+            ));
             let a = w.scan(RoverId(1), 0);
             assert_eq!(a, w.scan(RoverId(1), 0), "two reads within a step agree");
             w.step(PHYSICS_STEP_S);
@@ -788,12 +857,21 @@ mod tests {
         assert_ne!(noisy(2).0, a);
     }
 
-
     #[test]
     fn friction_is_the_lowest_patch_underfoot() {
         let t = [
-            TerrainPatch { x: 0.0, z: 0.0, radius: 5.0, friction: 0.5 },
-            TerrainPatch { x: 3.0, z: 0.0, radius: 5.0, friction: 0.3 },
+            TerrainPatch {
+                x: 0.0,
+                z: 0.0,
+                radius: 5.0,
+                friction: 0.5,
+            },
+            TerrainPatch {
+                x: 3.0,
+                z: 0.0,
+                radius: 5.0,
+                friction: 0.3,
+            },
         ];
         assert_eq!(friction_at(&t, -4.0, 0.0), 0.5);
         assert_eq!(friction_at(&t, 2.0, 0.0), 0.3);

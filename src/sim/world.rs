@@ -636,7 +636,11 @@ impl<R: Real> World<R> {
             }
             r.step(t, dt);
         }
-        for (drive, r) in sc.intruders.iter_mut().zip(&mut self.rovers[self.convoy_len..]) {
+        for (drive, r) in sc
+            .intruders
+            .iter_mut()
+            .zip(&mut self.rovers[self.convoy_len..])
+        {
             let (speed, turn) = drive.step(t, dt);
             r.drive_kinematic(R::splat(speed), R::splat(turn), dt);
         }
@@ -784,8 +788,7 @@ impl<R: Real> World<R> {
         if self.scan_noise_sd > 0.0 {
             if let Ok(n) = Normal::new(0.0, self.scan_noise_sd) {
                 let step = (self.time_s / PHYSICS_STEP_S).round() as u64;
-                let seed = mix(self.seeds[lane] ^ SCAN_SALT)
-                    ^ mix((id.0 as u64) << 32 ^ step);
+                let seed = mix(self.seeds[lane] ^ SCAN_SALT) ^ mix((id.0 as u64) << 32 ^ step);
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 for r in ranges.iter_mut() {
                     let e = n.sample(&mut rng);

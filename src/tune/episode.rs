@@ -28,8 +28,12 @@ pub struct FollowerResult {
     /// Largest |distance - optimal| of the episode.
     pub max_spacing_error: f64,
     pub ticks: u64,
-    /// Contacts this follower was in (with any rover).
+    /// Contacts this follower was in (with any rover or rock).
     pub contacts: u64,
+    /// Of those, the ones with rocks.
+    pub rock_contacts: u64,
+    /// Rocks whose edge the follower came within 5 units of (`sim::scene::MET_WITHIN`).
+    pub rocks_met: usize,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -39,6 +43,11 @@ pub struct EpisodeResult {
     /// Contacts between any two rovers (a follower's contact with another follower counts
     /// once here and once for each of them).
     pub contacts: u64,
+    /// Contacts between a rover (the Leader, a follower or an intruder) and a rock.
+    pub rock_contacts: u64,
+    /// Rocks the Leader came within 5 units of, and its contacts with rocks.
+    pub leader_rocks_met: usize,
+    pub leader_rock_contacts: u64,
 }
 
 /// Runs one episode of `cfg.run.duration_s` (60 s if the config runs until a signal), in
@@ -94,7 +103,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
             .map(|(id, _, sup)| {
                 let f = sup.figures();
                 let contacts = world.contacts(*id, 0);
-                result_of(
+                let mut r = result_of(
                     cfg,
                     *id,
                     &f.tally,
@@ -102,10 +111,16 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
                     f.spacing_rms,
                     f.max_spacing_error,
                     contacts,
-                )
+                );
+                r.rock_contacts = world.rock_contacts(*id, 0);
+                r.rocks_met = world.rocks_met(*id, 0);
+                r
             })
             .collect(),
         contacts: world.total_contacts(0),
+        rock_contacts: world.total_rock_contacts(0),
+        leader_rocks_met: world.rocks_met(RoverId::LEADER, 0),
+        leader_rock_contacts: world.rock_contacts(RoverId::LEADER, 0),
     }
 }
 
@@ -132,6 +147,8 @@ fn result_of(
         max_spacing_error,
         ticks: tally.ticks(),
         contacts,
+        rock_contacts: 0,
+        rocks_met: 0,
     }
 }
 
@@ -277,6 +294,10 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                 })
                 .collect(),
             contacts: world.total_contacts(lane),
+            // Lanes run only in an empty world (lanes_can_share).
+            rock_contacts: 0,
+            leader_rocks_met: 0,
+            leader_rock_contacts: 0,
         })
         .collect()
 }
