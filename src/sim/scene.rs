@@ -131,6 +131,9 @@ impl Polyline {
     }
 }
 
+/// A straight line: from a point, along a unit direction, for a length.
+type Line = ((f64, f64), (f64, f64), f64);
+
 /// The `[obstacles]` field: centres uniform along the Leader's path (and the convoy's start
 /// line behind it) and across a strip `lateral` wide either side, radii uniform in the
 /// range; none too near a start, another rock (drawn or written) or, behind the Leader's
@@ -173,7 +176,7 @@ fn draw_field(
     // Straight intruders' lines over the route's time: their scripts do not steer, so the
     // field leaves them clear (a turning intruder's arc is not; it may run into a rock).
     let seconds = plan_s(cfg);
-    let lines: Vec<((f64, f64), (f64, f64), f64)> = cfg
+    let lines: Vec<Line> = cfg
         .scene
         .intruders
         .iter()
