@@ -28,11 +28,15 @@ pub struct FollowerResult {
     /// Largest |distance - optimal| of the episode.
     pub max_spacing_error: f64,
     pub ticks: u64,
-    /// Contacts this follower was in (with any rover).
+    /// Contacts this follower was in (with any rover or rock).
     pub contacts: u64,
     /// The follower has a slot: `spacing_rms`, `max_spacing_error` and the band shares are
     /// of the slot error, `min_distance` of the distance to its leader.
     pub slotted: bool,
+    /// Of those, the ones with rocks.
+    pub rock_contacts: u64,
+    /// Rocks whose edge the follower came within 5 units of (`sim::scene::MET_WITHIN`).
+    pub rocks_met: usize,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -45,6 +49,11 @@ pub struct EpisodeResult {
     /// Closest any two rovers came (GPS points, true positions, every physics step), over
     /// all pairs, not only each follower and its leader.
     pub min_pair_distance: f64,
+    /// Contacts between a rover (the Leader, a follower or an intruder) and a rock.
+    pub rock_contacts: u64,
+    /// Rocks the Leader came within 5 units of, and its contacts with rocks.
+    pub leader_rocks_met: usize,
+    pub leader_rock_contacts: u64,
 }
 
 /// Squared distance between the closest two rovers of `world` now, on lanes.
@@ -119,7 +128,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
             .map(|(id, _, sup)| {
                 let f = sup.figures();
                 let contacts = world.contacts(*id, 0);
-                result_of(
+                let mut r = result_of(
                     cfg,
                     *id,
                     &f.tally,
@@ -127,11 +136,17 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
                     f.spacing_rms,
                     f.max_spacing_error,
                     contacts,
-                )
+                );
+                r.rock_contacts = world.rock_contacts(*id, 0);
+                r.rocks_met = world.rocks_met(*id, 0);
+                r
             })
             .collect(),
         contacts: world.total_contacts(0),
         min_pair_distance: closest_sq.sqrt(),
+        rock_contacts: world.total_rock_contacts(0),
+        leader_rocks_met: world.rocks_met(RoverId::LEADER, 0),
+        leader_rock_contacts: world.rock_contacts(RoverId::LEADER, 0),
     }
 }
 
@@ -159,6 +174,8 @@ fn result_of(
         ticks: tally.ticks(),
         contacts,
         slotted: cfg.topology.get(id).slot.is_some(),
+        rock_contacts: 0,
+        rocks_met: 0,
     }
 }
 
@@ -187,11 +204,12 @@ pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
 
 /// True when the jobs differ only in their seeds (so in their plants and noise, which the
 /// seed draws) and their Leader's drive (`eval --leader-spread`) but not its GPS rate, and
-/// run a law that is written over lanes, with no follower in a slot (the path history a
-/// slot is measured on is written for one episode, `f64`).
+/// run a law that is written over lanes, in an empty world (a scene of rocks, terrain and
+/// intruders is stepped lane by lane in scalar code, so it gains nothing from lanes), with no
+/// follower in a slot (the path history a slot is measured on is written for one episode).
 pub fn lanes_can_share(jobs: &[Config]) -> bool {
     let first = &jobs[0];
-    if !matches!(first.control.law, LawConfig::Predictive(_)) {
+    if !matches!(first.control.law, LawConfig::Predictive(_)) || !first.scene.is_empty() {
         return false;
     }
     if first.topology.rovers.iter().any(|r| r.slot.is_some()) {
@@ -311,6 +329,10 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                 .collect(),
             contacts: world.total_contacts(lane),
             min_pair_distance: closest_sq.lane(lane).sqrt(),
+            // Lanes run only in an empty world (lanes_can_share).
+            rock_contacts: 0,
+            leader_rocks_met: 0,
+            leader_rock_contacts: 0,
         })
         .collect()
 }
