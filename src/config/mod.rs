@@ -208,8 +208,12 @@ mod tests {
         // A user's own config that leaves a key out gets what config/convoy.toml says: the
         // predictive law and a chain of four (the built-in defaults once said seed and one).
         let c = default_config();
-        let shipped =
+        let mut shipped =
             load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/convoy.toml")).unwrap();
+        // The one key the file turns on against its default (off, as in SimGen): the
+        // simulator's command timeout, so that a daemon that dies leaves no rover driving.
+        assert_eq!(shipped.simulator.command_timeout_s, Some(1.0));
+        shipped.simulator.command_timeout_s = None;
         assert_eq!(c, shipped);
         assert_eq!(c.control.law.name(), "predictive");
         assert_eq!(c.topology.rovers.len(), 5);

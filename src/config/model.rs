@@ -48,6 +48,10 @@ pub struct SimulatorConfig {
     /// Our simulator answers each channel at most once per frame of this length, as
     /// SimGen's `Update()` does (`src/sim/frame.rs`); zero (the default) answers at once.
     pub frame: Duration,
+    /// Our simulator stops (powers 0) a rover whose last wheel command is older than this,
+    /// in simulated seconds, so that a daemon that dies does not leave rovers driving.
+    /// `None` (the default, as in SimGen) never does.
+    pub command_timeout_s: Option<f64>,
 }
 
 /// How far the simulated world departs from the calibrated one: every follower's own plant,
@@ -186,6 +190,9 @@ pub struct DaemonConfig {
     /// a second of a simulator coming back).
     pub reconnect_min: Duration,
     pub reconnect_max: Duration,
+    /// `convoy serve`: every rover is stopped (latched, as an e-stop) when no operator
+    /// client has called the control API for this long, wall clock; `None`: never.
+    pub deadman: Option<Duration>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -414,6 +421,19 @@ impl Config {
                     leader.gps_hz
                 ),
             ));
+        }
+        if let Some(t) = simulator.command_timeout_s {
+            // A rover commanded every period must never time out between two commands.
+            if t <= control.period_s {
+                return Err(Invalid::new(
+                    "simulator.command_timeout_ms",
+                    t * 1000.0,
+                    format!(
+                        "must be longer than control.period_ms ({}), or 0 for off: a rover is commanded once a period",
+                        control.period_s * 1000.0
+                    ),
+                ));
+            }
         }
         let topology = topology::topology(
             raw.convoy,

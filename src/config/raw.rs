@@ -76,6 +76,8 @@ pub struct RawSimulator {
     pub rover: Option<String>,
     /// Unity's frame, ms: each channel answers at most one message per frame (0 = off).
     pub frame_ms: Option<f64>,
+    /// Stop a rover whose last command is older than this, simulated ms (0 = off).
+    pub command_timeout_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -160,6 +162,8 @@ pub struct RawDaemon {
     pub stale_after_ms: Option<f64>,
     pub reconnect_min_ms: Option<f64>,
     pub reconnect_max_ms: Option<f64>,
+    /// `convoy serve`: stop every rover when no operator called the API for this long.
+    pub deadman_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -89,6 +89,8 @@ pub(super) fn simulator(raw: Option<RawSimulator>) -> Result<(SimulatorConfig, u
         world,
         rover,
         frame: Duration::from_secs_f64(frame_ms / 1000.0),
+        command_timeout_s: off_or_ms("simulator.command_timeout_ms", s.command_timeout_ms)?
+            .map(|ms| ms / 1000.0),
     };
     Ok((simulator, base_port))
 }
@@ -495,6 +497,8 @@ pub(super) fn daemon(raw: Option<RawDaemon>, period_ms: f64) -> Result<DaemonCon
         stale_after_s: stale_after_ms / 1000.0,
         reconnect_min: Duration::from_secs_f64(reconnect_min_ms / 1000.0),
         reconnect_max: Duration::from_secs_f64(reconnect_max_ms / 1000.0),
+        deadman: off_or_ms("daemon.deadman_ms", dm.deadman_ms)?
+            .map(|ms| Duration::from_secs_f64(ms / 1000.0)),
     };
     Ok(daemon)
 }
@@ -517,4 +521,10 @@ pub(super) fn run(raw: Option<RawRun>) -> Result<RunConfig, Invalid> {
         seed,
     };
     Ok(run)
+}
+
+/// A time in ms that 0 (or absence) turns off: `None`, or `Some(ms)` up to an hour.
+fn off_or_ms(key: &str, v: Option<f64>) -> Result<Option<f64>, Invalid> {
+    let ms = at_most(key, non_negative(key, v, 0.0)?, 3_600_000.0, " (ms)")?;
+    Ok((ms > 0.0).then_some(ms))
 }

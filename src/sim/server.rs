@@ -260,6 +260,7 @@ fn physics_loop(world: Arc<Mutex<World>>, stop: Arc<AtomicBool>, time_scale: f64
             for _ in 0..todo {
                 w.step(PHYSICS_STEP_S);
                 log_contacts(&w, &mut contact_log);
+                log_timeouts(&w);
             }
         }
         steps += todo;
@@ -579,6 +580,7 @@ fn handle_world(shared: &Shared, action: &Action) -> Result<String, String> {
             for _ in 0..*n {
                 w.step(PHYSICS_STEP_S);
                 log_contacts(&w, &mut budget);
+                log_timeouts(&w);
             }
             w.time_s()
         }
@@ -611,6 +613,19 @@ fn log_contacts(w: &World, budget: &mut LogBudget) {
                 "contact between rovers"
             );
         }
+    }
+}
+
+/// Says which rovers `[simulator] command_timeout_ms` stopped in the last step (at most
+/// once per rover per silence, so no budget is needed).
+fn log_timeouts(w: &World) {
+    for &(id, last_command_s, stopped_s) in w.timed_out() {
+        warn!(
+            rover = w.name(id),
+            stopped_s,
+            last_command_s,
+            "command timeout: no wheel command for too long; rover stopped (setLRPower(0,0))"
+        );
     }
 }
 

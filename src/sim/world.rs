@@ -73,6 +73,15 @@ pub struct World<R: Real = f64> {
     /// that wait.
     accel_bound: f64,
     leader_speed_bound: f64,
+    /// `[simulator] command_timeout_ms`, simulated seconds: a follower whose last command
+    /// is older is stopped. `None`: never (SimGen's behaviour).
+    command_timeout_s: Option<f64>,
+    /// When each rover was last commanded; `None` once the timeout has stopped it (or
+    /// before its first command, when it has no power to cut).
+    last_command_s: Vec<Option<f64>>,
+    /// The rovers the timeout stopped in the last step: (rover, its last command, the
+    /// instant it was stopped), simulated s.
+    timed_out: Vec<(RoverId, f64, f64)>,
 }
 
 /// Contacts between rovers, per lane. A contact is one event from the step two boxes come
@@ -327,6 +336,9 @@ impl<R: Real> World<R> {
                 .map(|p| p.max_accel.max(p.max_decel))
                 .fold(cfg.leader.max_accel.max(cfg.leader.ramp_accel), f64::max),
             leader_speed_bound: cfg.leader.max_speed,
+            command_timeout_s: cfg.simulator.command_timeout_s,
+            last_command_s: vec![None; topo.rovers.len()],
+            timed_out: Vec::new(),
         }
     }
 
@@ -404,6 +416,7 @@ impl<R: Real> World<R> {
             return;
         }
         let t = self.time_s;
+        self.last_command_s[id.0] = Some(t);
         self.rovers[id.0].command(
             t,
             Wheels {
@@ -434,6 +447,7 @@ impl<R: Real> World<R> {
             return;
         }
         let t = self.time_s;
+        self.last_command_s[id.0] = Some(t);
         let zero = R::splat(0.0);
         let finite = strength.is_finite();
         self.rovers[id.0].command(
@@ -454,12 +468,46 @@ impl<R: Real> World<R> {
             self.rovers[0].drive_kinematic(speed, turn, dt);
         }
         let t = self.time_s;
+        self.time_out_commands(t);
         for r in self.rovers.iter_mut().skip(1) {
             r.step(t, dt);
         }
         self.time_s += dt;
         self.collide();
         self.sense();
+    }
+
+    /// `[simulator] command_timeout_ms`: a follower last commanded longer ago than the
+    /// timeout gets powers 0 now, once, so it is stopped within the timeout plus one step.
+    #[inline(always)]
+    fn time_out_commands(&mut self, t: f64) {
+        self.timed_out.clear();
+        let Some(timeout) = self.command_timeout_s else {
+            return;
+        };
+        for (i, last) in self.last_command_s.iter_mut().enumerate().skip(1) {
+            if let Some(at) = *last {
+                if t - at > timeout + 1e-9 {
+                    let zero = R::splat(0.0);
+                    self.rovers[i].command(
+                        t,
+                        Wheels {
+                            left: zero,
+                            right: zero,
+                            brake: zero,
+                        },
+                    );
+                    *last = None;
+                    self.timed_out.push((RoverId(i), at, t));
+                }
+            }
+        }
+    }
+
+    /// The followers the command timeout stopped in the last step: each with the simulated
+    /// time of its last command and of the stop.
+    pub fn timed_out(&self) -> &[(RoverId, f64, f64)] {
+        &self.timed_out
     }
 
     /// The sensors after a step: the Leader's GPS if its refresh is due, and the noise.
@@ -653,6 +701,58 @@ impl<R: Real> World<R> {
 mod tests {
     use super::*;
     use crate::config;
+
+    #[test]
+    fn the_command_timeout_stops_a_silent_rover_within_a_step() {
+        let cfg = config::parse("[simulator]\ncommand_timeout_ms = 300\n", "t.toml").unwrap();
+        let mut w = World::new(&cfg);
+        let rover = RoverId(1);
+        w.set_power(rover, 80.0, 80.0);
+        let mut stopped_at = None;
+        for _ in 0..50 {
+            w.step(PHYSICS_STEP_S);
+            if let [(id, last, at)] = w.timed_out() {
+                assert_eq!((*id, *last), (rover, 0.0));
+                stopped_at.get_or_insert(*at);
+            }
+        }
+        let at = stopped_at.expect("the timeout never stopped the rover");
+        // Cut at the first step that began past the timeout: 0.3 s plus at most one step.
+        assert!(at > 0.3 && at <= 0.3 + PHYSICS_STEP_S + 1e-9, "{at}");
+        let wheels = w.rovers[1].last_commanded();
+        assert_eq!((wheels.left, wheels.right), (0.0, 0.0));
+        // Off (the default): the same rover keeps its power.
+        let mut w = World::new(&config::default_config());
+        w.set_power(rover, 80.0, 80.0);
+        for _ in 0..50 {
+            w.step(PHYSICS_STEP_S);
+            assert!(w.timed_out().is_empty());
+        }
+        assert_eq!(w.rovers[1].last_commanded().left, 80.0);
+    }
+
+    #[test]
+    fn a_timeout_no_longer_than_the_period_is_refused() {
+        let e = config::parse("[simulator]\ncommand_timeout_ms = 100\n", "t.toml").unwrap_err();
+        assert!(
+            e.to_string().contains(
+                "simulator.command_timeout_ms = 100: must be longer than control.period_ms (100)"
+            ),
+            "{e}"
+        );
+        let e = config::parse("[simulator]\ncommand_timeout_ms = -1\n", "t.toml").unwrap_err();
+        assert!(
+            e.to_string().contains("simulator.command_timeout_ms"),
+            "{e}"
+        );
+        assert!(
+            config::parse("[simulator]\ncommand_timeout_ms = 0\n", "t.toml")
+                .unwrap()
+                .simulator
+                .command_timeout_s
+                .is_none()
+        );
+    }
 
     #[test]
     fn leader_waits_for_ready_and_gps_lags() {
