@@ -28,6 +28,12 @@ pub enum Command {
     Run(RunArgs),
     /// Run only the headless simulator, until SIGINT/SIGTERM.
     Sim(SimArgs),
+    /// Run as a service holding any number of convoys, controlled through `convoy ctl`,
+    /// until SIGINT/SIGTERM; SIGHUP reloads CONFIG.
+    Serve(ServeArgs),
+    /// Talk to a running `convoy serve`: exits 2 on a refused request, 1 when the daemon
+    /// cannot be reached.
+    Ctl(CtlArgs),
     /// Validate a config and print the law and the resolved topology.
     Check {
         /// Config file [default: config/convoy.toml].
@@ -128,6 +134,71 @@ pub struct SimArgs {
     pub command_log: Option<PathBuf>,
     #[command(flatten)]
     pub overrides: Overrides,
+}
+
+/// `convoy serve`.
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// A convoy to start at once (named after the file); its `[daemon] deadman_ms` arms the
+    /// dead man's switch, and SIGHUP reloads it.
+    pub config: Option<PathBuf>,
+    /// The control socket [default: $XDG_RUNTIME_DIR/convoy/control.sock].
+    #[arg(long)]
+    pub socket: Option<PathBuf>,
+    /// Also listen on this loopback TCP address (port 0 picks one), every request with the
+    /// bearer token of --token-file.
+    #[arg(long)]
+    pub tcp: Option<String>,
+    /// Where the TCP listener's token is written, mode 0600 [default: next to the socket].
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+    /// Each convoy's records go to OUT/NAME.
+    #[arg(long, default_value = "out")]
+    pub out: PathBuf,
+}
+
+/// `convoy ctl`.
+#[derive(Debug, clap::Args)]
+pub struct CtlArgs {
+    /// The daemon's control socket [default: $XDG_RUNTIME_DIR/convoy/control.sock].
+    #[arg(long, global = true)]
+    pub socket: Option<PathBuf>,
+    /// Talk over the daemon's loopback TCP address instead, with the token of --token-file.
+    #[arg(long, global = true)]
+    pub tcp: Option<String>,
+    /// The bearer token's file for --tcp [default: $XDG_RUNTIME_DIR/convoy/token].
+    #[arg(long, global = true)]
+    pub token_file: Option<PathBuf>,
+    #[command(subcommand)]
+    pub what: CtlCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum CtlCommand {
+    /// Every convoy the daemon holds.
+    List {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Start the convoy of a config file.
+    Start {
+        config: PathBuf,
+        /// Its name [default: the file's stem].
+        #[arg(long)]
+        name: Option<String>,
+    },
+    /// Stop a convoy: every rover stopped, its records and summary written.
+    Stop { name: String },
+    /// A convoy's state and every follower's live figures.
+    Status {
+        name: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stop every rover of a convoy (or of all), latched until `release`.
+    Estop { name: Option<String> },
+    /// Release a convoy's e-stop (or all); the law starts again from a reset.
+    Release { name: Option<String> },
 }
 
 /// `convoy eval`.

@@ -5,6 +5,7 @@
 //! - [`args`]: the raw flags.
 //! - [`validate`]: checks and defaults shared by several commands.
 //! - [`daemon`]: `run`, `sim`, `check`; [`status`] is the live line of a run on a terminal.
+//! - [`serve`]: `serve`, the service; [`ctl`]: its client.
 //! - [`episodes`]: `eval`, `tune`, `bench episodes`.
 //! - [`bench`]: `bench chain`, `bench sim`.
 //! - [`analysis`]: `replay`, `report`, `referee`, `calibrate`.
@@ -12,9 +13,11 @@
 pub mod analysis;
 pub mod args;
 pub mod bench;
+pub mod ctl;
 pub mod daemon;
 pub mod docs;
 pub mod episodes;
+pub mod serve;
 pub mod status;
 pub mod validate;
 
@@ -99,6 +102,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
     match command {
         Command::Run(a) => daemon::RunJob::new(a)?.run(),
         Command::Sim(a) => daemon::SimJob::new(a)?.run(),
+        Command::Serve(a) => serve::ServeJob::new(a)?.run(),
+        Command::Ctl(a) => ctl::run(a),
         Command::Check { config } => daemon::check(config),
         Command::Eval(a) => episodes::EvalJob::new(a)?.run(),
         Command::Tune(a) => episodes::TuneJob::new(a)?.run(),

@@ -24,7 +24,7 @@ use crate::link::{Link, LinkError};
 use crate::metrics::Registry;
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions};
-use crate::supervisor::{LeaderObserver, Supervisor};
+use crate::supervisor::{EstopFlag, LeaderObserver, Retune, Supervisor};
 use unit::Unit;
 use worker::{Connector, Worker};
 
@@ -83,6 +83,26 @@ pub fn run_observed(
     shutdown: Arc<AtomicBool>,
     on_start: impl FnOnce(&Arc<Registry>),
 ) -> Result<RunReport, DaemonError> {
+    run_latched(cfg, shutdown, None, on_start)
+}
+
+/// What `convoy serve` holds of a running convoy besides its stop flag.
+#[derive(Debug, Clone, Default)]
+pub struct Controls {
+    /// While set, every Supervisor sends STOP; its law starts from a reset on release.
+    pub estop: EstopFlag,
+    /// Gains and band of a reloaded config, taken by every Supervisor at its next tick.
+    pub retune: Arc<Retune>,
+}
+
+/// As [`run_observed`], with the Supervisors under `controls` (a convoy held by
+/// `convoy serve`).
+pub fn run_latched(
+    cfg: &Config,
+    shutdown: Arc<AtomicBool>,
+    controls: Option<Controls>,
+    on_start: impl FnOnce(&Arc<Registry>),
+) -> Result<RunReport, DaemonError> {
     let embedded = match cfg.simulator.mode {
         SimMode::Embedded => Some(sim::server::start(cfg, &SimOptions::default())?),
         SimMode::External => None,
@@ -119,6 +139,10 @@ pub fn run_observed(
     let registry = Arc::new(Registry::new(cfg));
     for ((_, s), m) in supervisors.iter_mut().zip(&registry.followers) {
         s.attach_metrics(Arc::clone(m));
+        if let Some(c) = &controls {
+            s.attach_estop(Arc::clone(&c.estop));
+            s.attach_retune(Arc::clone(&c.retune));
+        }
     }
     // Lives until the run returns; dropping it stops the endpoint.
     let _metrics = start_metrics(cfg, &registry)?;

@@ -4,6 +4,7 @@
 //! The watchdog lives here: a tick without a fresh pose of the leader, or without the
 //! follower's own pose, commands `setLRPower(0,0)` instead of the controller's output, and
 //! the first tick with fresh data again starts from a reset controller.
+mod estop;
 mod exchange;
 mod observer;
 mod watchdog;
@@ -12,6 +13,8 @@ use std::sync::Arc;
 
 use tracing::{debug, info, warn};
 
+pub use estop::{EstopFlag, Retune};
+use estop::{Hold, Latch};
 use exchange::{count, values};
 pub use exchange::{set_power, TickError};
 pub use observer::LeaderObserver;
@@ -117,6 +120,10 @@ pub struct Supervisor {
     contacts_total: u64,
     /// Contacts begun since the previous reading, for this tick's row.
     tick_contacts: Option<u64>,
+    /// The service's e-stop latch of this convoy, when it runs under `convoy serve`.
+    latch: Option<Latch>,
+    /// Gains and band a reload publishes, and the generation taken last.
+    retune: Option<(Arc<Retune>, u64)>,
 }
 
 impl Supervisor {
@@ -153,7 +160,35 @@ impl Supervisor {
             contacts_seen: None,
             contacts_total: 0,
             tick_contacts: None,
+            latch: None,
+            retune: None,
         }
+    }
+
+    /// From now on every command is STOP while `flag` is set (the service's e-stop).
+    pub fn attach_estop(&mut self, flag: EstopFlag) {
+        self.latch = Some(Latch::new(flag));
+    }
+
+    /// From now on gains and band published on `retune` are taken at the next tick.
+    pub fn attach_retune(&mut self, retune: Arc<Retune>) {
+        self.retune = Some((retune, 0));
+    }
+
+    /// New gains and band, if a reload published them: a new law (from rest, as after a
+    /// watchdog stop) and the band its rows are scored and recorded against.
+    fn take_retune(&mut self) {
+        let Some((retune, seen)) = &mut self.retune else {
+            return;
+        };
+        let Some((generation, law, band)) = retune.newer_than(*seen) else {
+            return;
+        };
+        *seen = generation;
+        self.controller = Controller::new(&law, band.optimal(), self.rows.period_s);
+        self.rows.gains = GainColumns::of(&law);
+        self.rows.band = band;
+        info!(rover = %self.rows.rover, law = law.name(), too_close = band.too_close, too_far = band.too_far, "reload: new gains and band in effect");
     }
 
     /// The rover this Supervisor drives.
@@ -311,8 +346,18 @@ impl Supervisor {
     /// Phase 2: read the leader from the board, decide, command the wheels (if there is a
     /// link), record. The command goes out before the row is written.
     pub fn act(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
+        self.take_retune();
+        let hold = self.latch.as_mut().map_or(Hold::Drive, Latch::check);
+        if hold == Hold::Released {
+            info!(rover = %self.rows.rover, "e-stop released: law reset, resuming");
+            self.controller.reset();
+        }
         let leader = self.board.read(self.leader);
         let decision = self.decide(leader, clock.now());
+        let decision = match hold {
+            Hold::Stop => decision.held(),
+            Hold::Drive | Hold::Released => decision,
+        };
         let mut link = link;
         let sent = match link.as_deref_mut() {
             Some(l) => l
@@ -338,6 +383,11 @@ impl Supervisor {
         if self.recorder.is_some() {
             let row = self.row_of(&decision).map(|r| TickRow {
                 contacts: tick_contacts,
+                // A tick the law decided but the latch stopped says so.
+                watchdog: match hold {
+                    Hold::Stop if r.watchdog.is_empty() => "estop",
+                    _ => r.watchdog,
+                },
                 ..r
             });
             if let (Some(row), Some(r)) = (row, self.recorder.as_mut()) {

@@ -1,0 +1,223 @@
+//! `convoy ctl`: one request to a running `convoy serve`, its answer printed. A refused
+//! request (4xx) exits 2 with the daemon's message; a daemon that cannot be reached (or
+//! fails, 5xx) exits 1.
+use std::net::SocketAddr;
+
+use serde_json::{json, Value};
+
+use super::args::{CtlArgs, CtlCommand};
+use super::{bad, emit, Failure};
+use crate::service::client::{self, Endpoint};
+use crate::service::{self, ConvoyInfo};
+
+pub fn run(a: CtlArgs) -> Result<(), Failure> {
+    let endpoint = match &a.tcp {
+        Some(t) => {
+            let addr: SocketAddr = t.parse().map_err(|_| {
+                bad(format!(
+                    "--tcp {t:?}: not an address such as 127.0.0.1:7400"
+                ))
+            })?;
+            let file = a
+                .token_file
+                .clone()
+                .unwrap_or_else(service::default_token_file);
+            Endpoint::tcp(addr, &file).map_err(|e| Failure::Runtime(e.into()))?
+        }
+        None => Endpoint::Unix(a.socket.clone().unwrap_or_else(service::default_socket)),
+    };
+    let ask = |method: &str, path: &str, body: Option<Value>| -> Result<Value, Failure> {
+        let answer = client::call(&endpoint, method, path, body.as_ref())
+            .map_err(|e| Failure::Runtime(e.into()))?;
+        let message = || {
+            answer.body["error"]
+                .as_str()
+                .map_or_else(|| answer.body.to_string(), str::to_string)
+        };
+        match answer.status {
+            200..=299 => Ok(answer.body),
+            400..=499 => Err(bad(message())),
+            s => Err(Failure::Runtime(anyhow::anyhow!(
+                "the daemon failed ({s}): {}",
+                message()
+            ))),
+        }
+    };
+    match a.what {
+        CtlCommand::List { json } => {
+            let body = ask("GET", "/convoys", None)?;
+            if json {
+                return print_json(&body);
+            }
+            let list: Vec<ConvoyInfo> = from(&body["convoys"])?;
+            emit(&list_table(&list));
+        }
+        CtlCommand::Start { config, name } => {
+            // The daemon reads the file: name it as the daemon will find it.
+            let config = std::path::absolute(&config)
+                .map_err(|e| bad(format!("{}: {e}", config.display())))?;
+            let body = ask(
+                "POST",
+                "/convoys",
+                Some(json!({ "config": config, "name": name })),
+            )?;
+            let info: ConvoyInfo = from(&body)?;
+            emit(&format!(
+                "started {} ({} followers, {} law), records in {}\n",
+                info.name,
+                info.followers,
+                info.law,
+                info.out.display()
+            ));
+        }
+        CtlCommand::Stop { name } => {
+            let body = ask("DELETE", &format!("/convoys/{}", segment(&name)?), None)?;
+            let secs = body["sim_seconds"]
+                .as_f64()
+                .map_or(String::new(), |s| format!(" after {s:.1} s simulated"));
+            emit(&format!(
+                "stopped {name}{secs}\n{}",
+                stopped_table(&body["followers"])
+            ));
+        }
+        CtlCommand::Status { name, json } => {
+            let body = ask("GET", &format!("/convoys/{}", segment(&name)?), None)?;
+            if json {
+                return print_json(&body);
+            }
+            emit(&status_text(&body));
+        }
+        CtlCommand::Estop { name } => {
+            let body = ask("POST", "/estop", Some(json!({ "convoy": name })))?;
+            emit(&format!("e-stop latched: {}\n", names(&body)));
+        }
+        CtlCommand::Release { name } => {
+            let body = ask("POST", "/release", Some(json!({ "convoy": name })))?;
+            emit(&format!("released: {}\n", names(&body)));
+        }
+    }
+    Ok(())
+}
+
+/// A convoy name as a URL segment: checked here so that a typo gets the same message as
+/// the daemon would give, and nothing needs escaping.
+fn segment(name: &str) -> Result<&str, Failure> {
+    if service::valid_name(name) {
+        Ok(name)
+    } else {
+        Err(bad(format!(
+            "bad convoy name {name:?}: use 1 to 64 letters, digits, '-' or '_'"
+        )))
+    }
+}
+
+fn from<T: serde::de::DeserializeOwned>(v: &Value) -> Result<T, Failure> {
+    serde_json::from_value(v.clone()).map_err(|e| {
+        Failure::Runtime(anyhow::anyhow!(
+            "the daemon's answer is not what ctl expects: {e}"
+        ))
+    })
+}
+
+fn print_json(v: &Value) -> Result<(), Failure> {
+    super::print_out(true, v, String::new)
+}
+
+fn names(body: &Value) -> String {
+    let list: Vec<&str> = body["convoys"]
+        .as_array()
+        .map(|a| a.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    if list.is_empty() {
+        "(no convoy)".to_string()
+    } else {
+        list.join(", ")
+    }
+}
+
+fn list_table(list: &[ConvoyInfo]) -> String {
+    if list.is_empty() {
+        return "no convoys\n".to_string();
+    }
+    let mut t = format!(
+        "{:<16} {:<10} {:<6} {:>9}  {:<10} config\n",
+        "name", "state", "estop", "followers", "law"
+    );
+    for c in list {
+        t.push_str(&format!(
+            "{:<16} {:<10} {:<6} {:>9}  {:<10} {}\n",
+            c.name,
+            c.state,
+            if c.estop { "ON" } else { "off" },
+            c.followers,
+            c.law,
+            c.config.display()
+        ));
+    }
+    t
+}
+
+/// The summary rows of a stopped convoy (a figure with no value, NaN, comes as null).
+fn stopped_table(rows: &Value) -> String {
+    let mut t = format!(
+        "{:<12} {:<12} {:>8} {:>12} {:>9} {:>9}\n",
+        "rover", "leader", "in band", "min distance", "contacts", "commands"
+    );
+    let num = |v: &Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.2}"));
+    for r in rows.as_array().into_iter().flatten() {
+        t.push_str(&format!(
+            "{:<12} {:<12} {:>7}% {:>12} {:>9} {:>9}\n",
+            r["rover"].as_str().unwrap_or("?"),
+            r["leader"].as_str().unwrap_or("?"),
+            num(&r["in_band_pct"]),
+            num(&r["min_distance"]),
+            r["contacts"],
+            r["commands"],
+        ));
+    }
+    t
+}
+
+fn status_text(body: &Value) -> String {
+    let mut t = format!(
+        "{}: {}, e-stop {}, {} law, config {}\n",
+        body["name"].as_str().unwrap_or("?"),
+        body["state"].as_str().unwrap_or("?"),
+        if body["estop"].as_bool() == Some(true) {
+            "ON (latched)"
+        } else {
+            "off"
+        },
+        body["law"].as_str().unwrap_or("?"),
+        body["config"].as_str().unwrap_or("?"),
+    );
+    let live = &body["live"];
+    if let Some(e) = live["elapsed_s"].as_f64() {
+        t.push_str(&format!(
+            "running {e:.1} s, period {} ms\n",
+            live["period_ms"]
+        ));
+    }
+    let Some(followers) = live["followers"].as_array() else {
+        return t;
+    };
+    t.push_str(&format!(
+        "{:<12} {:<12} {:>9} {:>8} {:>9} {:>12}\n",
+        "rover", "leader", "distance", "in band", "commands", "interval p99"
+    ));
+    for f in followers {
+        let dist = f["distance"]
+            .as_f64()
+            .map_or("-".to_string(), |d| format!("{d:.2}"));
+        t.push_str(&format!(
+            "{:<12} {:<12} {:>9} {:>7.1}% {:>9} {:>9.1} ms\n",
+            f["rover"].as_str().unwrap_or("?"),
+            f["leader"].as_str().unwrap_or("?"),
+            dist,
+            f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0,
+            f["commands"],
+            f["command_interval"]["p99_ms"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    t
+}

@@ -1,0 +1,142 @@
+//! `convoy serve`: the control API's listeners and the service's convoys, until SIGINT or
+//! SIGTERM (every convoy stopped, its records written); SIGHUP reloads the config given.
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use tracing::{error, info};
+
+use super::args::ServeArgs;
+use super::{bad, emit, runtime, validate, Failure};
+use crate::service::{self, http, Service};
+
+/// `convoy serve`, validated.
+pub struct ServeJob {
+    config: Option<PathBuf>,
+    deadman: Option<Duration>,
+    socket: PathBuf,
+    tcp: Option<SocketAddr>,
+    token_file: PathBuf,
+    out: PathBuf,
+}
+
+impl ServeJob {
+    pub fn new(a: ServeArgs) -> Result<Self, Failure> {
+        let deadman = match &a.config {
+            Some(p) => validate::load(p)?.daemon.deadman,
+            None => None,
+        };
+        let tcp = a
+            .tcp
+            .as_deref()
+            .map(|t| {
+                let addr: SocketAddr = t.parse().map_err(|_| {
+                    bad(format!("--tcp {t:?}: not an address such as 127.0.0.1:7400"))
+                })?;
+                if !addr.ip().is_loopback() {
+                    return Err(bad(format!(
+                        "--tcp {addr}: the control API listens on loopback only (127.0.0.1 or ::1): anything on it could drive the rovers"
+                    )));
+                }
+                Ok(addr)
+            })
+            .transpose()?;
+        // Absolute, as `ctl start` sends it: a reload finds the convoys started from it.
+        let config = a
+            .config
+            .map(|p| std::path::absolute(&p).map_err(|e| bad(format!("{}: {e}", p.display()))))
+            .transpose()?;
+        Ok(Self {
+            config,
+            deadman,
+            socket: a.socket.unwrap_or_else(service::default_socket),
+            tcp,
+            token_file: a.token_file.unwrap_or_else(service::default_token_file),
+            out: a.out,
+        })
+    }
+
+    pub fn run(self) -> Result<(), Failure> {
+        let (shutdown, reload) = install_signals()?;
+        let svc = Arc::new(Service::new(self.out.clone(), self.deadman));
+        let unix = http::listen_unix(&self.socket, Arc::clone(&svc))
+            .map_err(runtime("cannot start the control API"))?;
+        emit(&format!("control unix {}\n", unix.at));
+        let tcp = match self.tcp {
+            Some(addr) => {
+                let (l, bound) = http::listen_tcp(addr, &self.token_file, Arc::clone(&svc))
+                    .map_err(runtime("cannot start the control API"))?;
+                emit(&format!(
+                    "control tcp {bound} token {}\n",
+                    self.token_file.display()
+                ));
+                Some(l)
+            }
+            None => None,
+        };
+        if let Some(path) = &self.config {
+            let started = svc.start(path, None);
+            if let Err(e) = started {
+                svc.stop_all();
+                return Err(Failure::Runtime(
+                    anyhow::Error::new(e).context("cannot start the config's convoy"),
+                ));
+            }
+        }
+        info!(deadman = ?self.deadman, "convoy serve ready");
+        while !shutdown.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(20));
+            svc.check_deadman();
+            if reload.swap(false, Ordering::SeqCst) {
+                self.reload(&svc);
+            }
+        }
+        info!("signal received: stopping every convoy");
+        // No new requests while the convoys stop.
+        drop(tcp);
+        drop(unix);
+        svc.stop_all();
+        Ok(())
+    }
+
+    /// SIGHUP: the config file read again; an invalid one is refused with the error logged
+    /// and every convoy left as it was.
+    fn reload(&self, svc: &Service) {
+        let Some(path) = &self.config else {
+            info!("SIGHUP: no config to reload (serve was started without one)");
+            return;
+        };
+        match crate::config::load(path) {
+            Err(e) => {
+                error!(error = %e, "SIGHUP: the config is refused; every convoy runs on unchanged")
+            }
+            Ok(cfg) => match svc.reload(path, &cfg) {
+                Ok(names) => {
+                    info!(convoys = ?names, config = %path.display(), "SIGHUP: gains and band applied")
+                }
+                Err(e) => error!(error = %e, "SIGHUP: not applied; every convoy runs on unchanged"),
+            },
+        }
+    }
+}
+
+/// SIGINT/SIGTERM set the first flag (a second one exits at once with 130); SIGHUP the
+/// second.
+fn install_signals() -> Result<(Arc<AtomicBool>, Arc<AtomicBool>), Failure> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let reload = Arc::new(AtomicBool::new(false));
+    let register = || -> std::io::Result<()> {
+        for sig in [SIGINT, SIGTERM] {
+            // Registered first, so it sees the flag as it was before this signal.
+            signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&shutdown))?;
+            signal_hook::flag::register(sig, Arc::clone(&shutdown))?;
+        }
+        signal_hook::flag::register(SIGHUP, Arc::clone(&reload))?;
+        Ok(())
+    };
+    register().map_err(runtime("cannot install the signal handlers"))?;
+    Ok((shutdown, reload))
+}

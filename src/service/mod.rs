@@ -1,0 +1,439 @@
+//! `convoy serve`'s convoys: every running convoy by name, each a [`daemon::run_latched`] on
+//! its own thread with its stop flag and e-stop latch, and the operations the control API
+//! offers on them (start, stop, list, status, estop, release), with the dead man's switch.
+//!
+//! - [`api`]: the routes, a pure function of a request (what the fuzz tests feed).
+//! - [`http`]: the listeners (a unix socket, a loopback TCP address with a bearer token).
+//! - [`client`]: the small HTTP client `convoy ctl` talks to them with.
+pub mod api;
+pub mod client;
+pub mod http;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use parking_lot::Mutex;
+use serde::{Deserialize, Serialize};
+use tracing::{error, info, warn};
+
+use crate::config::{self, Config, ConfigError};
+use crate::daemon::{self, Controls, DaemonError, RunReport};
+use crate::metrics::{exposition, Registry};
+use crate::record::SummaryRow;
+
+/// How long `start` waits for a convoy's simulator, links and first sample before it
+/// answers (a convoy that fails in that time is refused with its error).
+const START_WAIT: Duration = Duration::from_secs(15);
+
+/// Why the service refused an operation; each names what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error("no convoy named {0:?} (see `convoy ctl list`)")]
+    Unknown(String),
+    #[error("a convoy named {0:?} is already running; stop it or give another --name")]
+    Taken(String),
+    #[error("bad convoy name {0:?}: use 1 to 64 letters, digits, '-' or '_'")]
+    BadName(String),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("convoy {name:?} could not start: {cause}")]
+    Start { name: String, cause: String },
+    #[error("cannot start the thread of convoy {name:?}: {cause}")]
+    Thread { name: String, cause: std::io::Error },
+    #[error("cannot create the output directory {path}: {cause}")]
+    Out {
+        path: PathBuf,
+        cause: std::io::Error,
+    },
+}
+
+impl ServiceError {
+    /// The HTTP status the API answers it with: the caller's mistake (4xx) or ours (500).
+    pub fn status(&self) -> u16 {
+        match self {
+            ServiceError::Unknown(_) => 404,
+            ServiceError::Taken(_) => 409,
+            ServiceError::BadName(_) | ServiceError::Config(_) | ServiceError::Start { .. } => 400,
+            ServiceError::Thread { .. } | ServiceError::Out { .. } => 500,
+        }
+    }
+}
+
+/// One running convoy.
+struct Convoy {
+    config_path: PathBuf,
+    cfg: Config,
+    shutdown: Arc<AtomicBool>,
+    controls: Controls,
+    /// Set by the convoy's thread once its Supervisors have their metrics.
+    registry: Arc<OnceLock<Arc<Registry>>>,
+    thread: Option<JoinHandle<Result<RunReport, DaemonError>>>,
+    /// Why it ended by itself (a lost lockstep simulator, a failed record), once it has.
+    ended: Option<String>,
+}
+
+impl Convoy {
+    /// Collects the thread's result if it ended by itself.
+    fn reap(&mut self) {
+        if !self.thread.as_ref().is_some_and(|t| t.is_finished()) {
+            return;
+        }
+        self.ended = Some(match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(Ok(_))) => "ended".to_string(),
+            Some(Ok(Err(e))) => format!("failed: {e:#}"),
+            Some(Err(_)) | None => "failed: its thread panicked".to_string(),
+        });
+    }
+
+    fn state(&self) -> String {
+        match (&self.ended, self.registry.get()) {
+            (Some(why), _) => why.clone(),
+            (None, Some(_)) => "running".to_string(),
+            (None, None) => "starting".to_string(),
+        }
+    }
+}
+
+/// A convoy as `list` shows it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ConvoyInfo {
+    pub name: String,
+    pub config: PathBuf,
+    pub state: String,
+    pub estop: bool,
+    pub followers: usize,
+    pub law: String,
+    pub out: PathBuf,
+}
+
+/// A convoy's `status`: what `list` says and the live figures of every follower.
+#[derive(Serialize)]
+pub struct ConvoyStatus {
+    #[serde(flatten)]
+    pub info: ConvoyInfo,
+    /// As the metrics endpoint's `/status`; absent while starting.
+    pub live: Option<exposition::Status>,
+}
+
+/// What `stop` hands back: the run's summary rows.
+#[derive(Debug, Serialize)]
+pub struct Stopped {
+    pub name: String,
+    pub state: String,
+    pub sim_seconds: Option<f64>,
+    pub followers: Vec<SummaryRow>,
+}
+
+/// Every convoy of one `convoy serve`.
+pub struct Service {
+    convoys: Mutex<BTreeMap<String, Convoy>>,
+    /// Each convoy's records go to `out_root/NAME`.
+    out_root: PathBuf,
+    /// When an operator client last called the API, for the dead man's switch.
+    last_call: Mutex<Instant>,
+    deadman: Option<Duration>,
+    /// The switch tripped in the current silence (it latches once per silence).
+    deadman_tripped: AtomicBool,
+}
+
+impl Service {
+    pub fn new(out_root: PathBuf, deadman: Option<Duration>) -> Self {
+        Self {
+            convoys: Mutex::new(BTreeMap::new()),
+            out_root,
+            last_call: Mutex::new(Instant::now()),
+            deadman,
+            deadman_tripped: AtomicBool::new(false),
+        }
+    }
+
+    /// An operator client called the API.
+    pub fn touch(&self) {
+        *self.last_call.lock() = Instant::now();
+        self.deadman_tripped.store(false, Ordering::SeqCst);
+    }
+
+    /// The dead man's switch: when no operator called for `[daemon] deadman_ms`, every
+    /// convoy is latched stopped (once per silence; `release` undoes it). Called often.
+    pub fn check_deadman(&self) {
+        let Some(limit) = self.deadman else { return };
+        let silent = self.last_call.lock().elapsed();
+        if silent > limit && !self.deadman_tripped.swap(true, Ordering::SeqCst) {
+            let latched = self.estop(None).unwrap_or_default();
+            warn!(silent_ms = silent.as_millis() as u64, convoys = ?latched, "dead man's switch: no operator called the API in time; every rover stopped (latched until release)");
+        }
+    }
+
+    /// Starts the convoy of the config file at `path` as `name` (default: the file's
+    /// stem), and returns once it drives or has failed to start.
+    pub fn start(&self, path: &Path, name: Option<&str>) -> Result<ConvoyInfo, ServiceError> {
+        let name = match name {
+            Some(n) => n.to_string(),
+            None => path
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_default(),
+        };
+        if !valid_name(&name) {
+            return Err(ServiceError::BadName(name));
+        }
+        if self.convoys.lock().contains_key(&name) {
+            return Err(ServiceError::Taken(name));
+        }
+        let mut cfg = config::load(path)?;
+        // A served convoy runs until it is stopped, into its own directory; its endpoint is
+        // the service's API (two convoys on one metrics address could not both bind it).
+        cfg.run.duration_s = None;
+        cfg.run.out = self.out_root.join(&name);
+        cfg.daemon.metrics_addr = None;
+        std::fs::create_dir_all(cfg.run.out.join("records")).map_err(|cause| {
+            ServiceError::Out {
+                path: cfg.run.out.clone(),
+                cause,
+            }
+        })?;
+        let shutdown = Arc::new(AtomicBool::new(false));
+        let controls = Controls::default();
+        let registry: Arc<OnceLock<Arc<Registry>>> = Arc::default();
+        let thread = {
+            let (cfg, shutdown, controls, registry) = (
+                cfg.clone(),
+                Arc::clone(&shutdown),
+                controls.clone(),
+                Arc::clone(&registry),
+            );
+            crate::thread::spawn_named(format!("convoy-{name}"), move || {
+                daemon::run_latched(&cfg, shutdown, Some(controls), |r| {
+                    let _ = registry.set(Arc::clone(r));
+                })
+            })
+            .map_err(|cause| ServiceError::Thread {
+                name: name.clone(),
+                cause,
+            })?
+        };
+        let mut convoy = Convoy {
+            config_path: path.to_path_buf(),
+            cfg,
+            shutdown,
+            controls,
+            registry,
+            thread: Some(thread),
+            ended: None,
+        };
+        // Wait for its first sample (the registry is handed over before the links are
+        // made; the Leader's `ready` follows at once) or its failure.
+        let deadline = Instant::now() + START_WAIT;
+        while convoy.registry.get().is_none() && Instant::now() < deadline {
+            convoy.reap();
+            if convoy.ended.is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        convoy.reap();
+        if let Some(why) = convoy.ended {
+            return Err(ServiceError::Start {
+                name,
+                cause: why.trim_start_matches("failed: ").to_string(),
+            });
+        }
+        let info = info_of(&name, &convoy);
+        info!(convoy = %name, config = %path.display(), followers = info.followers, "convoy started");
+        let mut convoys = self.convoys.lock();
+        if convoys.contains_key(&name) {
+            // Another start of the same name won the race while this one came up.
+            convoy.shutdown.store(true, Ordering::SeqCst);
+            drop(convoys);
+            if let Some(t) = convoy.thread.take() {
+                let _ = t.join();
+            }
+            return Err(ServiceError::Taken(name));
+        }
+        convoys.insert(name, convoy);
+        Ok(info)
+    }
+
+    /// Stops a convoy: every rover gets `setLRPower(0,0)`, the records and summary are
+    /// written, and the convoy is forgotten.
+    pub fn stop(&self, name: &str) -> Result<Stopped, ServiceError> {
+        let mut convoy = self
+            .convoys
+            .lock()
+            .remove(name)
+            .ok_or_else(|| ServiceError::Unknown(name.to_string()))?;
+        convoy.shutdown.store(true, Ordering::SeqCst);
+        let result = convoy.thread.take().map(JoinHandle::join);
+        let (state, report) = match result {
+            Some(Ok(Ok(r))) => ("stopped".to_string(), Some(r)),
+            Some(Ok(Err(e))) => (format!("failed: {e:#}"), None),
+            Some(Err(_)) => ("failed: its thread panicked".to_string(), None),
+            None => (convoy.ended.clone().unwrap_or_default(), None),
+        };
+        info!(convoy = name, %state, "convoy stopped");
+        Ok(Stopped {
+            name: name.to_string(),
+            state,
+            sim_seconds: report.as_ref().map(|r| r.sim_seconds),
+            followers: report.map(|r| r.rows).unwrap_or_default(),
+        })
+    }
+
+    pub fn list(&self) -> Vec<ConvoyInfo> {
+        let mut convoys = self.convoys.lock();
+        convoys
+            .iter_mut()
+            .map(|(name, c)| {
+                c.reap();
+                info_of(name, c)
+            })
+            .collect()
+    }
+
+    pub fn status(&self, name: &str) -> Result<ConvoyStatus, ServiceError> {
+        let mut convoys = self.convoys.lock();
+        let c = convoys
+            .get_mut(name)
+            .ok_or_else(|| ServiceError::Unknown(name.to_string()))?;
+        c.reap();
+        Ok(ConvoyStatus {
+            info: info_of(name, c),
+            live: c.registry.get().map(|r| exposition::status(r)),
+        })
+    }
+
+    /// Latches one convoy (or all) stopped; returns the names latched.
+    pub fn estop(&self, name: Option<&str>) -> Result<Vec<String>, ServiceError> {
+        self.set_latch(name, true)
+    }
+
+    /// Releases one convoy's latch (or all); their laws start again from a reset.
+    pub fn release(&self, name: Option<&str>) -> Result<Vec<String>, ServiceError> {
+        self.set_latch(name, false)
+    }
+
+    fn set_latch(&self, name: Option<&str>, on: bool) -> Result<Vec<String>, ServiceError> {
+        let convoys = self.convoys.lock();
+        let chosen: Vec<(&String, &Convoy)> = match name {
+            Some(n) => {
+                let (k, c) = convoys
+                    .get_key_value(n)
+                    .ok_or_else(|| ServiceError::Unknown(n.to_string()))?;
+                vec![(k, c)]
+            }
+            None => convoys.iter().collect(),
+        };
+        for (n, c) in &chosen {
+            c.controls.estop.store(on, Ordering::SeqCst);
+            if on {
+                warn!(convoy = %n, "e-stop: every rover stopped, latched until release");
+            } else {
+                info!(convoy = %n, "e-stop released");
+            }
+        }
+        Ok(chosen.into_iter().map(|(n, _)| n.clone()).collect())
+    }
+
+    /// SIGHUP: the gains and band of `cfg` (the file at `path`, read again) applied at
+    /// once to every convoy started from that file; what else changed is named and left
+    /// as it runs (a new topology or period takes a stop and a start). Returns the names.
+    pub fn reload(&self, path: &Path, cfg: &Config) -> Result<Vec<String>, ServiceError> {
+        let mut convoys = self.convoys.lock();
+        let mut names = Vec::new();
+        for (name, c) in convoys.iter_mut().filter(|(_, c)| c.config_path == path) {
+            let mut not_applied = Vec::new();
+            if cfg.topology != c.cfg.topology {
+                not_applied.push("topology");
+            }
+            if cfg.control.period_s != c.cfg.control.period_s {
+                not_applied.push("control.period_ms");
+            }
+            if cfg.simulator != c.cfg.simulator {
+                not_applied.push("[simulator]");
+            }
+            if !not_applied.is_empty() {
+                warn!(convoy = %name, keys = ?not_applied, "reload: these changes take a stop and a start; not applied");
+            }
+            c.controls.retune.publish(cfg.control.law, cfg.band);
+            c.cfg.control.law = cfg.control.law;
+            c.cfg.band = cfg.band;
+            names.push(name.clone());
+        }
+        Ok(names)
+    }
+
+    /// Stops every convoy (at SIGINT/SIGTERM): all are told at once, then each is joined.
+    pub fn stop_all(&self) {
+        let names: Vec<String> = {
+            let convoys = self.convoys.lock();
+            for c in convoys.values() {
+                c.shutdown.store(true, Ordering::SeqCst);
+            }
+            convoys.keys().cloned().collect()
+        };
+        for n in names {
+            if let Err(e) = self.stop(&n) {
+                error!(convoy = %n, error = %e, "cannot stop the convoy");
+            }
+        }
+    }
+}
+
+fn info_of(name: &str, c: &Convoy) -> ConvoyInfo {
+    ConvoyInfo {
+        name: name.to_string(),
+        config: c.config_path.clone(),
+        state: c.state(),
+        estop: c.controls.estop.load(Ordering::SeqCst),
+        followers: c.cfg.topology.rovers.len().saturating_sub(1),
+        law: c.cfg.control.law.name().to_string(),
+        out: c.cfg.run.out.clone(),
+    }
+}
+
+/// A convoy's name: a path component and a URL segment with nothing to escape.
+pub fn valid_name(name: &str) -> bool {
+    (1..=64).contains(&name.len())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+/// Where `serve` and `ctl` meet by default: `$XDG_RUNTIME_DIR/convoy`, else
+/// `/tmp/convoy-UID` (created 0700 by `serve`).
+pub fn runtime_dir() -> PathBuf {
+    match std::env::var_os("XDG_RUNTIME_DIR").filter(|v| !v.is_empty()) {
+        Some(d) => PathBuf::from(d).join("convoy"),
+        // SAFETY: getuid(2) cannot fail and touches no memory.
+        None => PathBuf::from(format!("/tmp/convoy-{}", unsafe { libc::getuid() })),
+    }
+}
+
+/// The default control socket.
+pub fn default_socket() -> PathBuf {
+    runtime_dir().join("control.sock")
+}
+
+/// The default token file of the TCP listener.
+pub fn default_token_file() -> PathBuf {
+    runtime_dir().join("token")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_plain() {
+        for ok in ["a", "convoy-1", "Pair_2", &"x".repeat(64)] {
+            assert!(valid_name(ok), "{ok}");
+        }
+        for bad in ["", "a/b", "..", "a b", "é", &"x".repeat(65)] {
+            assert!(!valid_name(bad), "{bad}");
+        }
+    }
+}
