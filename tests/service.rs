@@ -546,3 +546,30 @@ fn the_dead_mans_switch_stops_every_rover_when_no_operator_calls() {
     assert_eq!(status, 200);
     wait_all(&cmd_log, &rovers, t, |c| !c.is_stop());
 }
+
+#[test]
+fn a_convoy_that_cannot_reach_its_simulator_is_refused_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let port = free_ports(2);
+    let cfg = write(
+        d,
+        "nowhere.toml",
+        &format!(
+            "[simulator]\nmode = \"external\"\n{}",
+            chain_rovers(
+                1,
+                Some(&|n: &str| if n == "Leader" { port[0] } else { port[1] })
+            )
+        ),
+    );
+    let serve = Serve::start(d, None);
+    let (rc, out, err) = serve.ctl(&["start", cfg.to_str().unwrap()]);
+    assert_eq!(rc, 2, "{out}{err}");
+    assert!(
+        err.contains("convoy \"nowhere\" could not start") && err.contains(&port[0].to_string()),
+        "{err}"
+    );
+    let (_, out, _) = serve.ctl(&["list"]);
+    assert_eq!(out.trim(), "no convoys");
+}

@@ -171,8 +171,8 @@ fn stopped_table(rows: &Value) -> String {
             r["leader"].as_str().unwrap_or("?"),
             num(&r["in_band_pct"]),
             num(&r["min_distance"]),
-            r["contacts"],
-            r["commands"],
+            r["contacts"].to_string(),
+            r["commands"].to_string(),
         ));
     }
     t
@@ -215,7 +215,7 @@ fn status_text(body: &Value) -> String {
             f["leader"].as_str().unwrap_or("?"),
             dist,
             f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0,
-            f["commands"],
+            f["commands"].to_string(),
             f["command_interval"]["p99_ms"].as_f64().unwrap_or(f64::NAN),
         ));
     }

@@ -54,7 +54,9 @@ impl ServeJob {
             socket: a.socket.unwrap_or_else(service::default_socket),
             tcp,
             token_file: a.token_file.unwrap_or_else(service::default_token_file),
-            out: a.out,
+            // Absolute, so that the paths `ctl` prints mean the same from anywhere.
+            out: std::path::absolute(&a.out)
+                .map_err(|e| bad(format!("--out {}: {e}", a.out.display())))?,
         })
     }
 

@@ -225,10 +225,16 @@ impl Service {
             thread: Some(thread),
             ended: None,
         };
-        // Wait for its first sample (the registry is handed over before the links are
-        // made; the Leader's `ready` follows at once) or its failure.
+        // Wait until every follower has been commanded once (it drives), or the convoy
+        // failed (no simulator there, a port taken): a start that cannot work is refused
+        // with its reason rather than listed as running.
         let deadline = Instant::now() + START_WAIT;
-        while convoy.registry.get().is_none() && Instant::now() < deadline {
+        let driving = |c: &Convoy| {
+            c.registry
+                .get()
+                .is_some_and(|r| r.followers.iter().all(|f| f.snapshot().commands > 0))
+        };
+        while !driving(&convoy) && Instant::now() < deadline {
             convoy.reap();
             if convoy.ended.is_some() {
                 break;
