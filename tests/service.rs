@@ -395,6 +395,7 @@ fn two_convoys_started_listed_estopped_released_and_stopped() {
     // estop with no name latches every convoy; release with none releases them all.
     let (rc, out, _) = serve.ctl(&["estop"]);
     assert_eq!((rc, out.trim()), (0, "e-stop latched: emb, ext"));
+    std::thread::sleep(Duration::from_millis(500));
     let (rc, out, _) = serve.ctl(&["status", "emb"]);
     assert_eq!(rc, 0);
     assert!(
@@ -430,6 +431,18 @@ fn two_convoys_started_listed_estopped_released_and_stopped() {
     assert!(d.join("out/ext/summary.csv").exists());
     let (rc, _, _) = serve.ctl(&["stop", "emb"]);
     assert_eq!(rc, 0);
+    // The embedded convoy has no command log: its records show the e-stop, every held
+    // tick marked and commanded (0, 0).
+    let (h, rows) = read_csv(&d.join("out/emb/records/Follower2.csv"));
+    let (w, l, r) = (
+        col(&h, "watchdog"),
+        col(&h, "left_wheel_velocity"),
+        col(&h, "right_wheel_velocity"),
+    );
+    let held: Vec<&Vec<String>> = rows.iter().filter(|row| row[w] == "estop").collect();
+    assert!(held.len() >= 3, "{} held ticks", held.len());
+    assert!(held.iter().all(|row| row[l] == "0" && row[r] == "0"));
+    assert!(rows.iter().any(|row| row[w].is_empty() && row[l] != "0"));
     let (_, out, _) = serve.ctl(&["list"]);
     assert_eq!(out.trim(), "no convoys");
 

@@ -103,4 +103,20 @@ mod tests {
         flag.store(false, Ordering::SeqCst);
         assert_eq!((l.check(), l.check()), (Hold::Released, Hold::Drive));
     }
+
+    #[test]
+    fn a_retune_is_taken_once_and_the_latest_wins() {
+        let r = Retune::default();
+        assert!(r.newer_than(0).is_none());
+        let band = |c: f64| Band {
+            too_close: c,
+            too_far: c + 3.0,
+        };
+        let law = crate::config::default_config().control.law;
+        r.publish(law, band(10.0));
+        r.publish(law, band(11.0));
+        let (g, _, b) = r.newer_than(0).unwrap();
+        assert_eq!((g, b), (2, band(11.0)));
+        assert!(r.newer_than(g).is_none());
+    }
 }
