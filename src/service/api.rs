@@ -247,6 +247,10 @@ mod tests {
         assert_eq!((a.status, a.body["convoys"].clone()), (200, json!([])));
     }
 
+    static FUZZED: std::sync::LazyLock<Service> = std::sync::LazyLock::new(|| {
+        Service::new(std::env::temp_dir().join("convoy-api-fuzz-unwritten"), None)
+    });
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(2000))]
 
@@ -277,8 +281,10 @@ mod tests {
                 Just(b"{\"config\": \"\", \"name\": \"x\"}".to_vec()),
             ],
         ) {
-            let (_d, s) = svc();
-            let a = handle(&s, &method, &path, &body);
+            // One service for all cases (a temp dir each made the run slow); none of the
+            // bodies names a config that loads, so nothing is ever written under it.
+            let s = &*FUZZED;
+            let a = handle(s, &method, &path, &body);
             if a.status >= 400 {
                 prop_assert!((400..500).contains(&a.status), "{} {} -> {:?}", method, path, a);
                 prop_assert!(!error_of(&a).is_empty(), "{:?}", a);
