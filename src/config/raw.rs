@@ -82,6 +82,8 @@ pub struct RawSimulator {
     pub frame_ms: Option<f64>,
     /// Standard deviation of the noise on each `scan()` range, units (0 = exact).
     pub scan_noise_sd: Option<f64>,
+    /// Stop a rover whose last command is older than this, simulated ms (0 = off).
+    pub command_timeout_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -168,6 +170,8 @@ pub struct RawDaemon {
     pub stale_after_ms: Option<f64>,
     pub reconnect_min_ms: Option<f64>,
     pub reconnect_max_ms: Option<f64>,
+    /// `convoy serve`: stop every rover when no operator called the API for this long.
+    pub deadman_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]

@@ -82,6 +82,15 @@ pub struct World<R: Real = f64> {
     /// `scan()`: noise on each range, and each lane's seed it is drawn from.
     scan_noise_sd: f64,
     seeds: Vec<u64>,
+    /// `[simulator] command_timeout_ms`, simulated seconds: a follower whose last command
+    /// is older is stopped. `None`: never (SimGen's behaviour).
+    command_timeout_s: Option<f64>,
+    /// When each rover was last commanded; `None` once the timeout has stopped it (or
+    /// before its first command, when it has no power to cut).
+    last_command_s: Vec<Option<f64>>,
+    /// The rovers the timeout stopped in the last step: (rover, its last command, the
+    /// instant it was stopped), simulated s.
+    timed_out: Vec<(RoverId, f64, f64)>,
 }
 
 /// What the World keeps of its scene (`src/sim/scene.rs`).
@@ -450,6 +459,9 @@ impl<R: Real> World<R> {
             scene,
             scan_noise_sd: cfg.simulator.scan_noise_sd,
             seeds,
+            command_timeout_s: cfg.simulator.command_timeout_s,
+            last_command_s: vec![None; topo.rovers.len()],
+            timed_out: Vec::new(),
         }
     }
 
@@ -527,6 +539,7 @@ impl<R: Real> World<R> {
             return;
         }
         let t = self.time_s;
+        self.last_command_s[id.0] = Some(t);
         self.rovers[id.0].command(
             t,
             Wheels {
@@ -557,6 +570,7 @@ impl<R: Real> World<R> {
             return;
         }
         let t = self.time_s;
+        self.last_command_s[id.0] = Some(t);
         let zero = R::splat(0.0);
         let finite = strength.is_finite();
         self.rovers[id.0].command(
@@ -573,10 +587,11 @@ impl<R: Real> World<R> {
     /// episode's follower may brake while another's drives): a lane with `brake` > 0 is
     /// `break(brake)` (its powers are 0 then), one with 0 is `setLRPower(left, right)`.
     pub fn set_wheels(&mut self, id: RoverId, left: R, right: R, brake: R) {
-        if id.0 == 0 {
+        if id.0 == 0 || id.0 >= self.convoy_len {
             return;
         }
         let t = self.time_s;
+        self.last_command_s[id.0] = Some(t);
         let zero = R::splat(0.0);
         let brake = R::select(brake.is_finite(), brake, zero);
         let braking = brake.gt(zero);
@@ -601,6 +616,7 @@ impl<R: Real> World<R> {
             self.rovers[0].drive_kinematic(speed, turn, dt);
         }
         let t = self.time_s;
+        self.time_out_commands(t);
         for r in self.rovers.iter_mut().skip(1) {
             r.step(t, dt);
         }
@@ -614,10 +630,11 @@ impl<R: Real> World<R> {
     /// scripts, and rocks take part in the contacts.
     #[inline(never)]
     fn step_scene(&mut self, dt: f64) {
+        let t = self.time_s;
+        self.time_out_commands(t);
         let Some(sc) = self.scene.as_deref_mut() else {
             return;
         };
-        let t = self.time_s;
         if self.leader_started {
             let (speed, turn) = self.leader.step(dt);
             let mut out = [(0.0, 0.0); MAX_LANES];
@@ -689,6 +706,39 @@ impl<R: Real> World<R> {
                 }
             }
         }
+    }
+
+    /// `[simulator] command_timeout_ms`: a follower last commanded longer ago than the
+    /// timeout gets powers 0 now, once, so it is stopped within the timeout plus one step.
+    #[inline(always)]
+    fn time_out_commands(&mut self, t: f64) {
+        self.timed_out.clear();
+        let Some(timeout) = self.command_timeout_s else {
+            return;
+        };
+        for (i, last) in self.last_command_s.iter_mut().enumerate().skip(1) {
+            if let Some(at) = *last {
+                if t - at > timeout + 1e-9 {
+                    let zero = R::splat(0.0);
+                    self.rovers[i].command(
+                        t,
+                        Wheels {
+                            left: zero,
+                            right: zero,
+                            brake: zero,
+                        },
+                    );
+                    *last = None;
+                    self.timed_out.push((RoverId(i), at, t));
+                }
+            }
+        }
+    }
+
+    /// The followers the command timeout stopped in the last step: each with the simulated
+    /// time of its last command and of the stop.
+    pub fn timed_out(&self) -> &[(RoverId, f64, f64)] {
+        &self.timed_out
     }
 
     /// The sensors after a step: the Leader's GPS if its refresh is due, and the noise.
@@ -1057,6 +1107,58 @@ impl<R: Real> World<R> {
 mod tests {
     use super::*;
     use crate::config;
+
+    #[test]
+    fn the_command_timeout_stops_a_silent_rover_within_a_step() {
+        let cfg = config::parse("[simulator]\ncommand_timeout_ms = 300\n", "t.toml").unwrap();
+        let mut w = World::new(&cfg);
+        let rover = RoverId(1);
+        w.set_power(rover, 80.0, 80.0);
+        let mut stopped_at = None;
+        for _ in 0..50 {
+            w.step(PHYSICS_STEP_S);
+            if let [(id, last, at)] = w.timed_out() {
+                assert_eq!((*id, *last), (rover, 0.0));
+                stopped_at.get_or_insert(*at);
+            }
+        }
+        let at = stopped_at.expect("the timeout never stopped the rover");
+        // Cut at the first step that began past the timeout: 0.3 s plus at most one step.
+        assert!(at > 0.3 && at <= 0.3 + PHYSICS_STEP_S + 1e-9, "{at}");
+        let wheels = w.rovers[1].last_commanded();
+        assert_eq!((wheels.left, wheels.right), (0.0, 0.0));
+        // Off (the default): the same rover keeps its power.
+        let mut w = World::new(&config::default_config());
+        w.set_power(rover, 80.0, 80.0);
+        for _ in 0..50 {
+            w.step(PHYSICS_STEP_S);
+            assert!(w.timed_out().is_empty());
+        }
+        assert_eq!(w.rovers[1].last_commanded().left, 80.0);
+    }
+
+    #[test]
+    fn a_timeout_no_longer_than_the_period_is_refused() {
+        let e = config::parse("[simulator]\ncommand_timeout_ms = 100\n", "t.toml").unwrap_err();
+        assert!(
+            e.to_string().contains(
+                "simulator.command_timeout_ms = 100: must be longer than control.period_ms (100)"
+            ),
+            "{e}"
+        );
+        let e = config::parse("[simulator]\ncommand_timeout_ms = -1\n", "t.toml").unwrap_err();
+        assert!(
+            e.to_string().contains("simulator.command_timeout_ms"),
+            "{e}"
+        );
+        assert!(
+            config::parse("[simulator]\ncommand_timeout_ms = 0\n", "t.toml")
+                .unwrap()
+                .simulator
+                .command_timeout_s
+                .is_none()
+        );
+    }
 
     #[test]
     fn leader_waits_for_ready_and_gps_lags() {
