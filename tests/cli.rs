@@ -13,6 +13,7 @@ fn shipped_configs_check() {
         ("config/convoy.toml", "law: predictive"),
         ("config/pair.toml", "law: predictive"),
         ("config/seed-pair.toml", "law: seed"),
+        ("config/seed-convoy.toml", "law: seed"),
     ] {
         let out = convoy().args(["check", cfg]).output().unwrap();
         assert!(
@@ -30,6 +31,59 @@ fn shipped_configs_check() {
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("Follower4 follows Follower3"), "{text}");
+}
+
+/// `run --threading` overrides `[daemon] threading` either way; another value is refused
+/// with the two it could be.
+#[test]
+fn threading_flag_overrides_the_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "t.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\n[daemon]\nthreading = \"sequential\"\n{}",
+            chain_rovers(2, None)
+        ),
+    );
+    for (flag, says) in [
+        (None, "threading=Sequential"),
+        (Some("threaded"), "threading=Threaded"),
+        (Some("sequential"), "threading=Sequential"),
+    ] {
+        let mut c = convoy();
+        c.env("RUST_LOG", "info")
+            .arg("run")
+            .arg(&cfg)
+            .args([
+                "--lockstep",
+                "--duration",
+                "1",
+                "--no-replay",
+                "--quiet",
+                "--out",
+            ])
+            .arg(dir.path().join("out"));
+        if let Some(f) = flag {
+            c.args(["--threading", f]);
+        }
+        let out = c.output().unwrap();
+        assert!(out.status.success(), "{flag:?}");
+        let log = String::from_utf8_lossy(&out.stderr);
+        assert!(log.contains(says), "{flag:?}: {log}");
+    }
+    let out = convoy()
+        .arg("run")
+        .arg(&cfg)
+        .args(["--threading", "both"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("threaded") && err.contains("sequential"),
+        "{err}"
+    );
 }
 
 #[test]

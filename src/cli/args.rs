@@ -114,8 +114,19 @@ pub struct RunArgs {
     /// No live status line on a terminal.
     #[arg(long)]
     pub quiet: bool,
+    /// How Supervisors are scheduled (overrides `[daemon] threading`): a thread and socket
+    /// each, or all on one in turn as the original convoy did.
+    #[arg(long, value_enum)]
+    pub threading: Option<ThreadingArg>,
     #[command(flatten)]
     pub overrides: Overrides,
+}
+
+/// `--threading`: the values of `[daemon] threading`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ThreadingArg {
+    Threaded,
+    Sequential,
 }
 
 /// `convoy sim`.

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use super::args::{RunArgs, SimArgs};
+use super::args::{RunArgs, SimArgs, ThreadingArg};
 use super::status::{RunShape, StatusLine};
 use super::{bad, emit, install_signals, runtime, validate, Failure};
 use crate::config::{self, Config, SimMode};
@@ -52,6 +52,12 @@ impl RunJob {
         }
         if let Some(out) = a.out {
             cfg.run.out = out;
+        }
+        if let Some(t) = a.threading {
+            cfg.daemon.threading = match t {
+                ThreadingArg::Threaded => config::Threading::Threaded,
+                ThreadingArg::Sequential => config::Threading::Sequential,
+            };
         }
         if let Some(addr) = a.metrics_addr {
             cfg.daemon.metrics_addr = Some(
