@@ -23,7 +23,10 @@ const FOLLOWERS: usize = 4;
 /// cores, README "Over TCP"): with the watchdog at 1000 simulated ms every follower's mean
 /// within 0.2 points of eval and each seed within 2.7 (the first follower: the Leader's
 /// 4 Hz fixes fall on other phases of the daemon's ticks than in the episode); the others
-/// equal on every seed.
+/// equal on every seed. On a machine so loaded that ticks are held up for tens of wall ms
+/// (load 16 on 2 cores) this fails, and rightly: the tick after a late one runs at once,
+/// and the law's leader tracker divides its correction by that interval of a few
+/// simulated ms (README, "Over TCP").
 const TOLERANCE: f64 = 2.0;
 
 /// The watchdog's limit, simulated ms. At time scale 20 the default 300 ms is 15 wall ms,
