@@ -120,7 +120,14 @@ impl<R: Real> Default for Track<R> {
 }
 
 impl<R: Real> Track<R> {
-    fn update(&mut self, fx: R, fz: R, t: f64, alpha: f64, beta: f64) {
+    /// Takes a fix at `t`. `v0` is the velocity to start from on the first fix (the
+    /// leader's published speed along its heading: after a watchdog stop the leader is
+    /// usually moving, and a tracker started at rest would brake the follower hard).
+    /// `min_dt` floors the interval the velocity correction divides by: a tick that comes
+    /// late is followed at once by the next one on the grid, and over those few ms the
+    /// fix's noise alone would read as several units per second.
+    fn update(&mut self, fx: R, fz: R, t: f64, gains: (f64, f64), min_dt: f64, v0: (R, R)) {
+        let (alpha, beta) = gains;
         let t = R::splat(t);
         if !self.started {
             *self = Track {
@@ -129,7 +136,8 @@ impl<R: Real> Track<R> {
                 last_t: t,
                 x: fx,
                 z: fz,
-                ..Track::default()
+                vx: v0.0,
+                vz: v0.1,
             };
             return;
         }
@@ -145,8 +153,9 @@ impl<R: Real> Track<R> {
         let pick = |a: R, b: R| R::select(new, a, b);
         self.x = pick(px + alpha * rx, self.x);
         self.z = pick(pz + alpha * rz, self.z);
-        self.vx = pick(self.vx + beta / dt * rx, self.vx);
-        self.vz = pick(self.vz + beta / dt * rz, self.vz);
+        let gain = beta / dt.max(R::splat(min_dt));
+        self.vx = pick(self.vx + gain * rx, self.vx);
+        self.vz = pick(self.vz + gain * rz, self.vz);
         self.last_fix = (pick(fx, self.last_fix.0), pick(fz, self.last_fix.1));
         self.last_t = pick(t, self.last_t);
     }
@@ -317,8 +326,19 @@ impl<R: Real> PredictiveLaw<R> {
         }
 
         // The leader: tracked from its fixes, pursued slightly ahead of the last one.
-        self.leader
-            .update(obs.leader_x, obs.leader_z, t, g.alpha, g.beta);
+        let v0 = {
+            let (ls, lc) = obs.leader_heading_deg.wrap_degrees().to_radians().sin_cos();
+            let v = R::select(obs.leader_speed.is_finite(), obs.leader_speed, c(0.0));
+            (v * ls, v * lc)
+        };
+        self.leader.update(
+            obs.leader_x,
+            obs.leader_z,
+            t,
+            (g.alpha, g.beta),
+            0.5 * self.dt,
+            v0,
+        );
         let (lx, lz) = match obs.steer {
             Some(p) => p,
             None => self.leader.at(t + g.lookahead_s),
@@ -549,7 +569,7 @@ mod tests {
         let mut tr = Track::<f64>::default();
         for k in 0..40 {
             let t = k as f64 * 0.25;
-            tr.update(2.0 * t, 1.0 + t, t, 0.5, 0.2);
+            tr.update(2.0 * t, 1.0 + t, t, (0.5, 0.2), 0.05, (0.0, 0.0));
         }
         assert!(
             (tr.vx - 2.0).abs() < 0.01 && (tr.vz - 1.0).abs() < 0.01,
