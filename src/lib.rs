@@ -40,6 +40,7 @@ pub mod plant;
 pub mod real;
 pub mod record;
 pub mod referee;
+pub mod safety;
 pub mod sim;
 pub mod stats;
 pub mod supervisor;

@@ -2,6 +2,7 @@
 mod check;
 pub mod model;
 pub mod raw;
+mod safety;
 mod section;
 pub mod topology;
 
@@ -10,6 +11,7 @@ use std::path::Path;
 
 pub use check::{metrics_addr, time_scale};
 pub use model::*;
+pub use safety::{SafetyConfig, MAX_HORIZON_S};
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
 
 /// A value that failed validation: which key, what it was, what would be valid.

@@ -381,6 +381,8 @@ pub struct Config {
     pub topology: Topology,
     /// A scripted Leader instead of the random drive.
     pub scenario: Option<Scenario>,
+    /// The collision-avoidance filter between each follower's law and its wheels.
+    pub safety: super::SafetyConfig,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -426,8 +428,10 @@ impl Config {
             .scenario
             .map(|s| Scenario::from_raw(s, "inline"))
             .transpose()?;
+        let safety = super::safety::safety(raw.safety)?;
         Ok(Config {
             scenario,
+            safety,
             simulator,
             leader,
             band,

@@ -15,6 +15,7 @@ pub struct RawConfig {
     pub convoy: Option<RawConvoy>,
     pub rover: Option<Vec<RawRover>>,
     pub scenario: Option<RawScenario>,
+    pub safety: Option<super::safety::RawSafety>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.

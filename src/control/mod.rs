@@ -196,6 +196,22 @@ impl Controller {
         }
     }
 
+    /// The safety filter sent `sent` instead of this tick's command: the law's integrals
+    /// stay as they were before the tick (no wind-up while it is overridden) and its model
+    /// of the powers in effect takes the ones really sent.
+    pub fn overridden(&mut self, sent: Command) {
+        match self {
+            Controller::Seed(law) => law.overridden(),
+            Controller::Predictive(law) => law.overridden(
+                Powers {
+                    left: f64::from(sent.left),
+                    right: f64::from(sent.right),
+                },
+                true,
+            ),
+        }
+    }
+
     /// Forgets integral and derivative memory, as when the controller starts afresh.
     pub fn reset(&mut self) {
         match self {

@@ -170,6 +170,9 @@ pub struct PredictiveLaw<R: Real = f64> {
     newest: usize,
     i_e: R,
     i_theta: R,
+    /// `i_e` and `i_theta` before this tick's step: what [`PredictiveLaw::overridden`]
+    /// puts back.
+    held: (R, R),
     last_v_lead: Option<R>,
     a_lead: R,
     intent: R,
@@ -191,6 +194,7 @@ impl<R: Real> PredictiveLaw<R> {
             newest: 7,
             i_e: zero,
             i_theta: zero,
+            held: (zero, zero),
             last_v_lead: None,
             a_lead: zero,
             intent: zero,
@@ -214,6 +218,26 @@ impl<R: Real> PredictiveLaw<R> {
         } else {
             measured
         }
+    }
+
+    /// The safety filter sent `sent` instead of this tick's powers (in the lanes of
+    /// `mask`): the dead-time model takes the powers the wheels really got, so the speed
+    /// estimate stays true; the integrals go back to what they were before the tick, so
+    /// nothing winds up while the law is overridden; and the intent published for the rover
+    /// behind is the acceleration the sent powers ask of the rover model.
+    pub fn overridden(&mut self, sent: Powers<R>, mask: R::Mask) {
+        let c = R::splat;
+        let mean = (sent.left + sent.right) / c(2.0);
+        let k = self.newest;
+        self.power_history[k] = R::select(mask, mean, self.power_history[k]);
+        self.i_e = R::select(mask, self.held.0, self.i_e);
+        self.i_theta = R::select(mask, self.held.1, self.i_theta);
+        let target = self.plant.steady_speed(mean);
+        let up = target.abs().gt(self.speed.abs()) & (target * self.speed).ge(c(0.0));
+        let tau = R::select(up, c(PLANT.tau_up_s), c(PLANT.tau_down_s));
+        let cap = R::select(up, c(PLANT.max_accel), c(PLANT.max_decel));
+        let accel = ((target - self.speed) / tau).clamp(-cap, cap);
+        self.intent = R::select(mask, accel, self.intent);
     }
 
     pub fn gains(&self) -> &PredictiveGains {
@@ -318,6 +342,7 @@ impl<R: Real> PredictiveLaw<R> {
         let gap = (c(g.headway_s) * (self.speed - c(g.headway_v_ref)))
             .clamp(c(-g.headway_max), c(g.headway_max));
         let e_pred = e - gap + e_rate * c(PLANT.dead_time_s);
+        self.held = (self.i_e, self.i_theta);
 
         // Speed wanted along the heading; the integral stops growing while it saturates.
         let cos_b = (hs * ux + hc * uz).max(c(0.2));

@@ -34,6 +34,13 @@ impl SeedLaw {
         self.theta_sum = 0.0;
     }
 
+    /// The safety filter sent other powers than this tick's: the bearing integral takes
+    /// back this tick's bearing (`prev_theta`, just added), so it does not wind up while
+    /// the law is overridden.
+    pub fn overridden(&mut self) {
+        self.theta_sum -= self.prev_theta;
+    }
+
     pub fn gains(&self) -> &SeedGains {
         &self.gains
     }
