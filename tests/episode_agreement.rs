@@ -84,14 +84,15 @@ fn episode_matches_lockstep_tcp_run_in_the_perturbed_world() {
     );
 }
 
-/// A chain told to keep 1.75 units, less than a rover's length, runs into itself: the
+/// A chain told to keep 1.75 units, less than a rover's length, runs into itself (the
+/// safety filter, which would stop that, is off): the
 /// contacts a lockstep run records, tick by tick and in summary.csv, are the ones the
 /// in-process episode counts.
 #[test]
 fn contacts_agree_between_records_summary_and_episode() {
     let dir = tempfile::tempdir().unwrap();
     let text = format!(
-        "[simulator]\nbase_port = 0\nlockstep = true\n[band]\ntoo_close = 1.0\ntoo_far = 2.5\n[run]\nduration_s = 30\nseed = 7\n{}",
+        "[simulator]\nbase_port = 0\nlockstep = true\n[band]\ntoo_close = 1.0\ntoo_far = 2.5\n[safety]\nenabled = false\n[run]\nduration_s = 30\nseed = 7\n{}",
         chain_rovers(3, None)
     );
     let (out, _) = run_to_end(dir.path(), "collide.toml", &text);

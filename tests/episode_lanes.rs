@@ -250,10 +250,12 @@ fn a_scripted_leader_in_lanes() {
 }
 
 /// A chain told to keep 1.75 units from GPS point to GPS point, less than a rover's length:
-/// the followers run into one another, and the lanes still match the episodes alone.
+/// the followers run into one another (the safety filter, which would stop that, is off),
+/// and the lanes still match the episodes alone.
 #[test]
 fn a_chain_that_collides_in_lanes() {
     let mut cfg = load("convoy.toml");
+    cfg.safety.enabled = false;
     cfg.band.too_close = 1.0;
     cfg.band.too_far = 2.5;
     cfg.run.duration_s = Some(30.0);

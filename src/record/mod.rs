@@ -66,6 +66,13 @@ pub struct TickRow {
     /// simulator counts them (`contacts()`, docs/protocol.md); empty when the simulator
     /// is not known to be ours (external, real time) or did not say.
     pub contacts: Option<u64>,
+    /// What the safety filter did to the law's command: `none`, `slowing`, `steering` or
+    /// `stopped`; empty on a tick the watchdog stopped (or with `[safety] enabled = false`
+    /// it is `none` throughout).
+    pub avoid: &'static str,
+    /// The least time to collision with any rover or obstacle within the filter's radius,
+    /// if everything kept its velocity, s; empty when nothing is closing.
+    pub ttc: Option<f64>,
 }
 
 /// The gains of a law, flattened to the recorder's columns.

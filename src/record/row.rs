@@ -4,6 +4,7 @@ use super::{GainColumns, TickRow};
 use crate::band::{Band, BandState};
 use crate::board::Pose;
 use crate::control::{Command, Diagnostics};
+use crate::safety::AvoidState;
 
 /// What every row of one follower repeats.
 #[derive(Debug, Clone)]
@@ -26,6 +27,8 @@ pub struct Controlled<'a> {
     pub command: Command,
     pub diag: &'a Diagnostics,
     pub state: BandState,
+    pub avoid: AvoidState,
+    pub ttc_s: Option<f64>,
 }
 
 impl RowHeader {
@@ -73,6 +76,8 @@ impl RowHeader {
             leader_pose_age_ms: nan,
             watchdog: "",
             contacts: None,
+            avoid: "",
+            ttc: None,
         }
     }
 
@@ -99,6 +104,8 @@ impl RowHeader {
             leader_compass_heading: d.leader.heading_deg,
             leader_speed: d.leader.speed,
             leader_pose_age_ms: d.leader_age_ms,
+            avoid: d.avoid.as_str(),
+            ttc: d.ttc_s,
             ..self.base(d.time_s)
         }
     }

@@ -29,6 +29,8 @@ use crate::motion::MotionEstimate;
 use crate::record::{
     Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SummaryRow, TickRow,
 };
+use crate::safety::{AvoidState, Body, Filter, Obstacle};
+use crate::sim::contact::Footprint;
 use crate::wire::{Action, Request};
 
 /// Records are flushed at least this often, so a crash or a kill loses little.
@@ -64,7 +66,14 @@ pub struct TickBasis {
     pub command: Command,
     pub diag: Diagnostics,
     pub state: BandState,
+    /// What the safety filter did to the law's command (`command` is what it sent).
+    pub avoid: AvoidState,
+    /// The filter's least time to collision, s.
+    pub ttc_s: Option<f64>,
 }
+
+/// Time-to-collision bins of the figures: ticks with a time to collision at most this, s.
+pub const TTC_BINS_S: [f64; 3] = [0.5, 1.0, 1.5];
 
 /// A follower's figures over the ticks so far.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,6 +84,20 @@ pub struct Figures {
     pub spacing_rms: f64,
     /// Largest |distance - optimal|, 0 before the first tick.
     pub max_spacing_error: f64,
+    /// Controlled ticks on which the safety filter changed the law's command.
+    pub avoid_ticks: u64,
+    /// Controlled ticks with a time to collision within each of [`TTC_BINS_S`].
+    pub ttc_ticks: [u64; 3],
+}
+
+/// A pose on the board as the safety filter sees a rover.
+fn body_of(p: &Pose) -> Body {
+    Body {
+        x: p.x,
+        z: p.z,
+        heading_deg: p.heading_deg,
+        speed: p.speed,
+    }
 }
 
 /// One follower's control loop state.
@@ -117,6 +140,12 @@ pub struct Supervisor {
     contacts_total: u64,
     /// Contacts begun since the previous reading, for this tick's row.
     tick_contacts: Option<u64>,
+    /// The collision-avoidance filter between the law and the wheels (`None`: off).
+    safety: Option<Filter>,
+    /// The static obstacles the filter keeps clear of.
+    obstacles: Vec<Obstacle>,
+    avoid_ticks: u64,
+    ttc_ticks: [u64; 3],
 }
 
 impl Supervisor {
@@ -153,7 +182,52 @@ impl Supervisor {
             contacts_seen: None,
             contacts_total: 0,
             tick_contacts: None,
+            safety: cfg.safety.enabled.then(|| {
+                Filter::new(
+                    cfg.safety,
+                    cfg.simulator.rover.params(),
+                    Footprint::UNITY,
+                    cfg.control.period_s,
+                )
+            }),
+            obstacles: Vec::new(),
+            avoid_ticks: 0,
+            ttc_ticks: [0; 3],
         }
+    }
+
+    /// The static obstacles the safety filter keeps this follower clear of.
+    pub fn set_obstacles(&mut self, obstacles: Vec<Obstacle>) {
+        self.obstacles = obstacles;
+    }
+
+    /// The safety filter on the law's `command`: every other rover on the board, the
+    /// obstacles. When it sends something else, the law is told, so that its integrals
+    /// stay where they were and its model of the wheels takes what was really sent.
+    fn guard(&mut self, own: &Pose, command: Command) -> (Command, AvoidState, Option<f64>) {
+        let Some(filter) = self.safety.as_mut() else {
+            return (command, AvoidState::None, None);
+        };
+        let me = self.writer.id();
+        let others: Vec<Body> = (0..self.board.len())
+            .map(RoverId)
+            .filter(|&id| id != me)
+            .filter_map(|id| self.board.read(id))
+            .map(|p| body_of(&p))
+            .collect();
+        let v = filter.filter(&body_of(own), command, &others, &self.obstacles);
+        if v.command != command {
+            self.controller.overridden(v.command);
+        }
+        if v.state.is_active() {
+            self.avoid_ticks += 1;
+        }
+        if let Some(t) = v.ttc_s {
+            for (n, bin) in self.ttc_ticks.iter_mut().zip(TTC_BINS_S) {
+                *n += u64::from(t <= bin);
+            }
+        }
+        (v.command, v.state, v.ttc_s)
     }
 
     /// The rover this Supervisor drives.
@@ -374,6 +448,9 @@ impl Supervisor {
         let (Some((own, t)), Some(leader), None) = (sampled, leader, cause) else {
             let cause = cause.unwrap_or(StopCause::FollowerUnread);
             self.stop_tick(cause, now, age_ns);
+            if let Some(f) = self.safety.as_mut() {
+                f.sent(Command::STOP);
+            }
             return Decision {
                 command: Command::STOP,
                 tick: None,
@@ -404,6 +481,7 @@ impl Supervisor {
             t,
             self.leader != RoverId::LEADER,
         ));
+        let (command, avoid, ttc_s) = self.guard(&own, out.command);
         let state = match self
             .score
             .add(&self.rows.band, out.diag.distance, out.diag.linear_error)
@@ -413,15 +491,17 @@ impl Supervisor {
             _ => BandState::InBand,
         };
         Decision {
-            command: out.command,
+            command,
             tick: Some(TickBasis {
                 time_s: t,
                 own,
                 leader,
                 leader_age_ms,
-                command: out.command,
+                command,
                 diag: out.diag,
                 state,
+                avoid,
+                ttc_s,
             }),
             stopped: None,
         }
@@ -439,6 +519,8 @@ impl Supervisor {
                 command: d.command,
                 diag: &d.diag,
                 state: d.state,
+                avoid: d.avoid,
+                ttc_s: d.ttc_s,
             })),
             (None, Some(st)) => Some(h.stopped(
                 st.own,
@@ -458,6 +540,8 @@ impl Supervisor {
             min_distance: self.score.min_distance,
             spacing_rms: self.score.spacing_rms(0),
             max_spacing_error: self.score.max_spacing_error,
+            avoid_ticks: self.avoid_ticks,
+            ttc_ticks: self.ttc_ticks,
         }
     }
 

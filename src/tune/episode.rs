@@ -7,11 +7,13 @@ use crate::board::Board;
 use crate::clock::{Clock, StepClock};
 use crate::config::{Config, LeaderConfig, RoverId};
 use crate::control::LawConfig;
-use crate::control::{Observation, PredictiveLaw, Seen};
+use crate::control::{Command, Observation, Powers, PredictiveLaw, Seen};
 use crate::motion::MotionEstimate;
 use crate::real::Real;
+use crate::safety::{Body, Filter};
+use crate::sim::contact::Footprint;
 use crate::sim::{World, PHYSICS_STEP_S};
-use crate::supervisor::{LeaderObserver, Supervisor};
+use crate::supervisor::{LeaderObserver, Supervisor, TTC_BINS_S};
 
 /// One follower's figures over an episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,6 +32,10 @@ pub struct FollowerResult {
     pub ticks: u64,
     /// Contacts this follower was in (with any rover).
     pub contacts: u64,
+    /// Ticks on which the safety filter changed the law's command.
+    pub avoid_ticks: u64,
+    /// Ticks with a time to collision within each of [`TTC_BINS_S`].
+    pub ttc_ticks: [u64; 3],
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -94,15 +100,19 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
             .map(|(id, _, sup)| {
                 let f = sup.figures();
                 let contacts = world.contacts(*id, 0);
-                result_of(
-                    cfg,
-                    *id,
-                    &f.tally,
-                    f.min_distance,
-                    f.spacing_rms,
-                    f.max_spacing_error,
-                    contacts,
-                )
+                FollowerResult {
+                    avoid_ticks: f.avoid_ticks,
+                    ttc_ticks: f.ttc_ticks,
+                    ..result_of(
+                        cfg,
+                        *id,
+                        &f.tally,
+                        f.min_distance,
+                        f.spacing_rms,
+                        f.max_spacing_error,
+                        contacts,
+                    )
+                }
             })
             .collect(),
         contacts: world.total_contacts(0),
@@ -132,6 +142,8 @@ fn result_of(
         max_spacing_error,
         ticks: tally.ticks(),
         contacts,
+        avoid_ticks: 0,
+        ttc_ticks: [0; 3],
     }
 }
 
@@ -184,6 +196,9 @@ struct LaneFollower {
     law: PredictiveLaw<BatchLanes>,
     motion: MotionEstimate<BatchLanes>,
     score: Score<BatchLanes>,
+    /// One safety filter per lane (scalar: it rarely has anything to do, and then each
+    /// lane's rovers are somewhere else), with its lane's avoidance and TTC counts.
+    safety: Vec<(Filter, u64, [u64; 3])>,
 }
 
 /// [`run_episode`] for 2..=[`LANES`] compatible jobs at once: the same World, law, motion
@@ -210,8 +225,28 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
             law: PredictiveLaw::new(gains, optimal, cfg.control.period_s),
             motion: MotionEstimate::default(),
             score: Score::default(),
+            safety: if cfg.safety.enabled {
+                (0..jobs.len())
+                    .map(|_| {
+                        let f = Filter::new(
+                            cfg.safety,
+                            cfg.simulator.rover.params(),
+                            Footprint::UNITY,
+                            cfg.control.period_s,
+                        );
+                        (f, 0, [0; 3])
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            },
         })
         .collect();
+    // The Leader's pose as its observer puts it on the board, per lane: heading and speed
+    // from its motion, as the filters of a Supervisor see it.
+    let leader_start_deg = cfg.topology.leader().start.heading_deg;
+    let mut leader_motion = vec![MotionEstimate::<f64>::default(); jobs.len()];
+    let mut bodies = vec![Body::default(); cfg.topology.rovers.len()];
     // What the board would carry of each rover for the one behind.
     let still = Seen {
         x: zero,
@@ -230,6 +265,9 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
         // Phase 1: every rover's sample, as the board would hold it.
         let (x, z) = world.gps(RoverId::LEADER);
         poses[0] = Seen { x, z, ..still };
+        for (lane, m) in leader_motion.iter_mut().enumerate() {
+            m.update(x.lane(lane), z.lane(lane), t);
+        }
         for f in followers.iter_mut() {
             let (x, z) = world.gps(f.id);
             f.motion.update(x, z, t);
@@ -252,7 +290,18 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
             ));
             f.score
                 .add(&cfg.band, out.diag.distance, out.diag.linear_error);
-            world.set_power(f.id, out.powers.left, out.powers.right);
+            let mut powers = out.powers;
+            if !f.safety.is_empty() {
+                powers = guard_lanes(
+                    f,
+                    powers,
+                    &poses,
+                    &leader_motion,
+                    leader_start_deg,
+                    &mut bodies,
+                );
+            }
+            world.set_power(f.id, powers.left, powers.right);
         }
         for _ in 0..steps {
             world.step(PHYSICS_STEP_S);
@@ -264,7 +313,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
             followers: followers
                 .iter()
                 .map(|f| {
-                    result_of(
+                    let r = result_of(
                         cfg,
                         f.id,
                         &f.score.tally(lane),
@@ -272,10 +321,100 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                         f.score.spacing_rms(lane),
                         f.score.max_spacing_error.lane(lane),
                         world.contacts(f.id, lane),
-                    )
+                    );
+                    match f.safety.get(lane) {
+                        Some(&(_, avoid_ticks, ttc_ticks)) => FollowerResult {
+                            avoid_ticks,
+                            ttc_ticks,
+                            ..r
+                        },
+                        None => r,
+                    }
                 })
                 .collect(),
             contacts: world.total_contacts(lane),
         })
         .collect()
+}
+
+/// [`Supervisor`]'s safety filter, lane by lane: each lane's follower, every other rover of
+/// that lane as the board would carry it, and the law told of the lanes it was overridden in.
+fn guard_lanes(
+    f: &mut LaneFollower,
+    powers: Powers<BatchLanes>,
+    poses: &[Seen<BatchLanes>],
+    leader_motion: &[MotionEstimate<f64>],
+    leader_start_deg: f64,
+    bodies: &mut [Body],
+) -> Powers<BatchLanes> {
+    let mut left = [0.0; LANES];
+    let mut right = [0.0; LANES];
+    let mut changed = [false; LANES];
+    for (lane, (filter, avoid_ticks, ttc_ticks)) in f.safety.iter_mut().enumerate() {
+        for (i, (b, p)) in bodies.iter_mut().zip(poses).enumerate() {
+            *b = if i == 0 {
+                let m = &leader_motion[lane];
+                Body {
+                    x: p.x.lane(lane),
+                    z: p.z.lane(lane),
+                    heading_deg: m.heading_deg().unwrap_or(leader_start_deg),
+                    speed: m.speed,
+                }
+            } else {
+                Body {
+                    x: p.x.lane(lane),
+                    z: p.z.lane(lane),
+                    heading_deg: p.heading_deg.lane(lane),
+                    speed: p.speed.lane(lane),
+                }
+            };
+        }
+        let law = Command {
+            left: powers.left.lane(lane) as i32,
+            right: powers.right.lane(lane) as i32,
+        };
+        let own = bodies[f.id.0];
+        // Every rover but this one (the filter skips none of the list).
+        bodies.swap(f.id.0, 0);
+        let v = filter.filter(&own, law, &bodies[1..], &[]);
+        bodies.swap(f.id.0, 0);
+        *avoid_ticks += u64::from(v.state.is_active());
+        if let Some(t) = v.ttc_s {
+            for (n, bin) in ttc_ticks.iter_mut().zip(TTC_BINS_S) {
+                *n += u64::from(t <= bin);
+            }
+        }
+        left[lane] = f64::from(v.command.left);
+        right[lane] = f64::from(v.command.right);
+        changed[lane] = v.command != law;
+    }
+    if !changed.iter().any(|&c| c) {
+        return powers;
+    }
+    let sent = Powers {
+        left: BatchLanes::from_fn(|i| {
+            if changed.get(i) == Some(&true) {
+                left[i]
+            } else {
+                powers.left.lane(i)
+            }
+        }),
+        right: BatchLanes::from_fn(|i| {
+            if changed.get(i) == Some(&true) {
+                right[i]
+            } else {
+                powers.right.lane(i)
+            }
+        }),
+    };
+    let flag = |i: usize| {
+        if changed.get(i) == Some(&true) {
+            1.0
+        } else {
+            0.0
+        }
+    };
+    let mask = BatchLanes::from_fn(flag).gt(BatchLanes::splat(0.5));
+    f.law.overridden(sent, mask);
+    sent
 }

@@ -27,6 +27,20 @@ pub struct FollowerSummary {
     pub contacts: Describe,
     /// Episodes in which it touched another rover.
     pub episodes_with_contact: usize,
+    /// Share of each episode's ticks on which the safety filter changed the law's
+    /// command, %.
+    pub avoidance_pct: Describe,
+}
+
+/// Time-to-collision bins over every follower's ticks of every episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct TtcShares {
+    /// Share of ticks with a time to collision at most 0.5, 1.0 and 1.5 s, %.
+    pub le_0_5_s_pct: f64,
+    pub le_1_0_s_pct: f64,
+    pub le_1_5_s_pct: f64,
+    /// Share of ticks on which the safety filter changed the law's command, %.
+    pub avoidance_pct: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -48,6 +62,8 @@ pub struct Evaluation {
     pub episodes_with_contact: usize,
     /// Contacts between any two rovers, per episode.
     pub contacts_per_episode: Describe,
+    /// Time in avoidance and time-to-collision bins, over all followers' ticks.
+    pub safety: TtcShares,
 }
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
@@ -106,6 +122,10 @@ pub fn summarize(
                     .iter()
                     .filter(|r| r.followers.get(i).is_some_and(|f| f.contacts > 0))
                     .count(),
+                avoidance_pct: Describe::of(&col(&|f| {
+                    100.0 * f.avoid_ticks as f64 / f.ticks.max(1) as f64
+                }))
+                .unwrap_or(empty),
             }
         })
         .collect();
@@ -126,6 +146,21 @@ pub fn summarize(
                 .collect::<Vec<_>>(),
         )
         .unwrap_or(Describe::EMPTY),
+        safety: ttc_shares(results),
+    }
+}
+
+fn ttc_shares(results: &[EpisodeResult]) -> TtcShares {
+    let all = results.iter().flat_map(|r| &r.followers);
+    let ticks = all.clone().map(|f| f.ticks).sum::<u64>().max(1) as f64;
+    let pct = |g: &dyn Fn(&super::FollowerResult) -> u64| {
+        100.0 * all.clone().map(g).sum::<u64>() as f64 / ticks
+    };
+    TtcShares {
+        le_0_5_s_pct: pct(&|f| f.ttc_ticks[0]),
+        le_1_0_s_pct: pct(&|f| f.ttc_ticks[1]),
+        le_1_5_s_pct: pct(&|f| f.ttc_ticks[2]),
+        avoidance_pct: pct(&|f| f.avoid_ticks),
     }
 }
 
@@ -192,6 +227,11 @@ pub fn table(e: &Evaluation) -> String {
         e.episodes,
         e.contacts_per_episode.mean,
         e.contacts_per_episode.max
+    ));
+    let t = &e.safety;
+    s.push_str(&format!(
+        "safety filter: in avoidance {:.3} % of ticks; time to collision <= 0.5 s {:.3} %, <= 1.0 s {:.3} %, <= 1.5 s {:.3} %\n",
+        t.avoidance_pct, t.le_0_5_s_pct, t.le_1_0_s_pct, t.le_1_5_s_pct
     ));
     s
 }
