@@ -227,7 +227,7 @@ impl Filter {
         let mut out = Vec::new();
         for o in others {
             let near = (o.x - own.x).hypot(o.z - own.z) <= r;
-            if !near || !(o.x.is_finite() && o.z.is_finite()) {
+            if !(near && o.x.is_finite() && o.z.is_finite()) {
                 continue;
             }
             // A heading or speed that is not a number: the rover is taken as standing.
@@ -257,7 +257,7 @@ impl Filter {
         }
         for o in obstacles {
             let near = (o.x - own.x).hypot(o.z - own.z) - o.radius <= r;
-            if !near || !(o.x.is_finite() && o.z.is_finite() && o.radius.is_finite()) {
+            if !(near && o.x.is_finite() && o.z.is_finite() && o.radius.is_finite()) {
                 continue;
             }
             let touch = self.body_radius + o.radius.max(0.0);
