@@ -1,5 +1,5 @@
 //! The `[safety]` section: the collision-avoidance filter between each follower's law and
-//! its wheels (`crate::safety`), as the file writes it and as it is validated.
+//! its wheels (`src/safety`), as the file writes it and as it is validated.
 use serde::Deserialize;
 
 use super::check::{at_most, non_negative, positive};
