@@ -59,7 +59,7 @@ fn lanes_agree_with_episodes_alone_while_the_filter_acts() {
             .unwrap();
     cfg.band.too_close = 1.0;
     cfg.band.too_far = 2.5;
-    cfg.run.duration_s = Some(5.0);
+    cfg.run.duration_s = Some(12.0);
     let jobs: Vec<_> = (41..41 + LANES as u64)
         .map(|s| {
             let mut c = cfg.clone();
