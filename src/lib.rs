@@ -42,6 +42,7 @@ pub mod real;
 pub mod record;
 pub mod referee;
 pub mod service;
+pub mod safety;
 pub mod sim;
 pub mod stats;
 pub mod supervisor;

@@ -392,6 +392,8 @@ pub struct Config {
     pub scenario: Option<Scenario>,
     /// Rocks, terrain and intruders (`src/config/scene.rs`); empty by default.
     pub scene: super::scene::Scene,
+    /// The collision-avoidance filter between each follower's law and its wheels.
+    pub safety: super::SafetyConfig,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -458,9 +460,11 @@ impl Config {
             raw.intruder,
             &topology,
         )?;
+        let safety = super::safety::safety(raw.safety)?;
         Ok(Config {
             scene,
             scenario,
+            safety,
             simulator,
             leader,
             band,

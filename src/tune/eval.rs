@@ -33,6 +33,20 @@ pub struct FollowerSummary {
     /// follower in a slot.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub slot_error_rms: Option<Describe>,
+    /// Share of each episode's ticks on which the safety filter changed the law's
+    /// command, %.
+    pub avoidance_pct: Describe,
+}
+
+/// Time-to-collision bins over every follower's ticks of every episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct TtcShares {
+    /// Share of ticks with a time to collision at most 0.5, 1.0 and 1.5 s, %.
+    pub le_0_5_s_pct: f64,
+    pub le_1_0_s_pct: f64,
+    pub le_1_5_s_pct: f64,
+    /// Share of ticks on which the safety filter changed the law's command, %.
+    pub avoidance_pct: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -56,6 +70,8 @@ pub struct Evaluation {
     pub contacts_per_episode: Describe,
     /// Closest any two rovers of the convoy came (all pairs, true positions), per episode.
     pub min_pair_distance: Describe,
+    /// Time in avoidance and time-to-collision bins, over all followers' ticks.
+    pub safety: TtcShares,
 }
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
@@ -117,6 +133,10 @@ pub fn summarize(
                     .iter()
                     .filter(|r| r.followers.get(i).is_some_and(|f| f.contacts > 0))
                     .count(),
+                avoidance_pct: Describe::of(&col(&|f| {
+                    100.0 * f.avoid_ticks as f64 / f.ticks.max(1) as f64
+                }))
+                .unwrap_or(empty),
             }
         })
         .collect();
@@ -144,6 +164,21 @@ pub fn summarize(
                 .collect::<Vec<_>>(),
         )
         .unwrap_or(Describe::EMPTY),
+        safety: ttc_shares(results),
+    }
+}
+
+fn ttc_shares(results: &[EpisodeResult]) -> TtcShares {
+    let all = results.iter().flat_map(|r| &r.followers);
+    let ticks = all.clone().map(|f| f.ticks).sum::<u64>().max(1) as f64;
+    let pct = |g: &dyn Fn(&super::FollowerResult) -> u64| {
+        100.0 * all.clone().map(g).sum::<u64>() as f64 / ticks
+    };
+    TtcShares {
+        le_0_5_s_pct: pct(&|f| f.ttc_ticks[0]),
+        le_1_0_s_pct: pct(&|f| f.ttc_ticks[1]),
+        le_1_5_s_pct: pct(&|f| f.ttc_ticks[2]),
+        avoidance_pct: pct(&|f| f.avoid_ticks),
     }
 }
 
@@ -222,6 +257,11 @@ pub fn table(e: &Evaluation) -> String {
     s.push_str(&format!(
         "closest two rovers (any pair): {:.2} at worst, per episode mean {:.2}, 25% {:.2}, 50% {:.2}\n",
         p.min, p.mean, p.p25, p.p50
+    ));
+    let t = &e.safety;
+    s.push_str(&format!(
+        "safety filter: in avoidance {:.3} % of ticks; time to collision <= 0.5 s {:.3} %, <= 1.0 s {:.3} %, <= 1.5 s {:.3} %\n",
+        t.avoidance_pct, t.le_0_5_s_pct, t.le_1_0_s_pct, t.le_1_5_s_pct
     ));
     s
 }
