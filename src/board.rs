@@ -66,6 +66,15 @@ pub struct Board {
     slots: Vec<Slot>,
 }
 
+/// Its slot count only: the poses are what [`Board::read`] is for.
+impl std::fmt::Debug for Board {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Board")
+            .field("slots", &self.slots.len())
+            .finish_non_exhaustive()
+    }
+}
+
 /// The only handle that writes one slot; it is not `Clone`, so each slot has one writer.
 pub struct SlotWriter {
     board: Arc<Board>,

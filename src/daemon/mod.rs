@@ -13,7 +13,7 @@ mod worker;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use tracing::{info, warn};
@@ -93,6 +93,9 @@ pub struct Controls {
     pub estop: EstopFlag,
     /// Gains and band of a reloaded config, taken by every Supervisor at its next tick.
     pub retune: Arc<Retune>,
+    /// The run's pose board, once it exists: what the live view (`/live`) reads the
+    /// rovers' poses from, lock-free, without a word to the Supervisors.
+    pub board: Arc<OnceLock<Arc<Board>>>,
 }
 
 /// As [`run_observed`], with the Supervisors under `controls` (a convoy held by
@@ -122,7 +125,10 @@ pub fn run_latched(
         )
     };
 
-    let (_board, writers) = Board::new(cfg.topology.rovers.len());
+    let (board, writers) = Board::new(cfg.topology.rovers.len());
+    if let Some(c) = &controls {
+        let _ = c.board.set(Arc::clone(&board));
+    }
     let mut writers = writers.into_iter();
     let Some(leader_writer) = writers.next() else {
         unreachable!("a validated topology has a Leader");

@@ -41,6 +41,10 @@ pub struct FollowerState {
     pub reconnects: u64,
     /// The latest distance to the leader; NaN before the first.
     pub distance: f64,
+    /// The band state of the latest tick with both poses (the live view's colour).
+    pub band_state: Option<BandState>,
+    /// Contacts with another rover the simulator has counted since the run began.
+    pub contacts: u64,
     pub tally: Tally,
     last_sent_ns: Option<u64>,
 }
@@ -68,6 +72,9 @@ pub struct FollowerSnapshot {
     pub reconnects: u64,
     /// `None` before the first tick with both poses.
     pub distance: Option<f64>,
+    /// `in_band`, `too_far` or `too_close` at the latest tick with both poses.
+    pub band_state: Option<&'static str>,
+    pub contacts: u64,
     pub in_band_fraction: f64,
     pub command_interval: Quantiles,
     pub leader_pose_age: Quantiles,
@@ -106,10 +113,16 @@ impl FollowerMetrics {
                 s.leader_pose_age
                     .record_ns(c.sent_ns.saturating_sub(sampled));
                 s.distance = distance;
+                s.band_state = Some(state);
                 s.tally.add(state);
             }
             _ => s.stale_stops += 1,
         }
+    }
+
+    /// The simulator counted `new` more contacts of this follower with another rover.
+    pub fn on_contacts(&self, new: u64) {
+        self.state.lock().contacts += new;
     }
 
     pub fn on_reconnect(&self) {
@@ -130,6 +143,8 @@ impl FollowerMetrics {
             stale_stops: s.stale_stops,
             reconnects: s.reconnects,
             distance: s.distance.is_finite().then_some(s.distance),
+            band_state: s.band_state.map(BandState::as_str),
+            contacts: s.contacts,
             in_band_fraction: s.tally.in_band_pct() / 100.0,
             command_interval: s.command_interval.quantiles(),
             leader_pose_age: s.leader_pose_age.quantiles(),

@@ -115,7 +115,7 @@ pub fn listen_tcp(
 }
 
 /// 32 random bytes from the OS, in hex.
-fn new_token() -> String {
+pub(super) fn new_token() -> String {
     let mut bytes = [0u8; 32];
     rand::rngs::OsRng.fill_bytes(&mut bytes);
     bytes.iter().map(|b| format!("{b:02x}")).collect()
@@ -174,6 +174,15 @@ const MAX_IN_FLIGHT: usize = 16;
 
 fn serve(server: &Server, gate: &Gate, svc: &Arc<Service>, stop: &AtomicBool) {
     let in_flight = Arc::new(AtomicUsize::new(0));
+    // The live view's page and streams: threads and a bound of their own, so that a page
+    // left open never takes a control request's place.
+    let live = super::live::Live::new(
+        match gate {
+            Gate::Unix => None,
+            Gate::Token(t) => Some(Arc::clone(t)),
+        },
+        new_token,
+    );
     while !stop.load(Ordering::SeqCst) {
         let request = match server.recv_timeout(Duration::from_millis(100)) {
             Ok(Some(r)) => r,
@@ -184,6 +193,10 @@ fn serve(server: &Server, gate: &Gate, svc: &Arc<Service>, stop: &AtomicBool) {
                 continue;
             }
         };
+        if super::live::wants(request.url()) {
+            live.take(request, svc);
+            continue;
+        }
         // Each request on its own thread: an `estop` must not wait behind a `start` that
         // is bringing a convoy up, or a `stop` that is writing its records.
         if in_flight.fetch_add(1, Ordering::SeqCst) >= MAX_IN_FLIGHT {
@@ -286,7 +299,7 @@ fn too_big() -> Answer {
 }
 
 /// Compares in time that does not depend on where the first difference is.
-fn same(a: &[u8], b: &[u8]) -> bool {
+pub(super) fn same(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 

@@ -5,9 +5,11 @@
 //! - [`api`]: the routes, a pure function of a request (what the fuzz tests feed).
 //! - [`http`]: the listeners (a unix socket, a loopback TCP address with a bearer token).
 //! - [`client`]: the small HTTP client `convoy ctl` talks to them with.
+//! - [`live`]: the live view, `/live` and its server-sent events, on both listeners.
 pub mod api;
 pub mod client;
 pub mod http;
+pub mod live;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

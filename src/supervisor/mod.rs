@@ -348,6 +348,9 @@ impl Supervisor {
                     info!(rover = %self.rows.rover, contacts = new, so_far = self.contacts_total + new, "contact with another rover");
                 }
                 self.contacts_total += new;
+                if let (true, Some(m)) = (new > 0, &self.metrics) {
+                    m.on_contacts(new);
+                }
                 self.tick_contacts = Some(new);
                 self.contacts_seen = Some(n);
             }

@@ -1,0 +1,536 @@
+//! The live view of `convoy serve`: `/live` (one page, `live.html`, the replay's look),
+//! `/live/events` (server-sent events: a snapshot of every convoy [`EVERY`]) and
+//! `/live/snapshot` (one snapshot as JSON), on both listeners of the control API.
+//!
+//! A browser cannot put an `Authorization` header on an `EventSource`, so on the TCP
+//! listener the page is opened once as `/live?token=TOKEN`: that answer sets a cookie
+//! holding a view key (random, made at start, not the token: it opens the live view only,
+//! never the control routes, which take the bearer token alone) and redirects to `/live`,
+//! so the token leaves the address bar. A request whose `Host` is not a loopback name is
+//! refused, so a web page that rebinds its own name to 127.0.0.1 reads nothing. A stream
+//! holds its connection for as long as it is watched: each runs on a thread of its own, at
+//! most [`MAX_LIVE`] at once, and ends when its client goes (the next write fails) or the
+//! listener stops.
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use serde::Serialize;
+use serde_json::json;
+use tiny_http::{Header, Request, Response};
+use tracing::{debug, info, warn};
+
+use super::Service;
+use crate::config::RoverId;
+
+const PAGE: &str = include_str!("live.html");
+
+/// How often a stream sends a snapshot: the default control period, fast enough to look
+/// smooth, and a few kilobytes a second per convoy.
+pub const EVERY: Duration = Duration::from_millis(100);
+
+/// Live requests (pages and streams) being answered at once on one listener; more are
+/// refused with 503 rather than given a thread each.
+pub const MAX_LIVE: usize = 8;
+
+/// Who may watch on one listener.
+#[derive(Clone)]
+enum Access {
+    /// The unix socket: its file mode already decided.
+    Open,
+    /// The TCP listener: the bearer token, or the cookie `/live?token=` set.
+    Token {
+        token: Arc<String>,
+        view_key: Arc<String>,
+        /// Unique per `serve`: cookies do not keep ports apart, and two daemons on one
+        /// host must not overwrite each other's.
+        cookie: Arc<String>,
+    },
+}
+
+/// The live routes of one listener, with its count of requests in flight.
+pub struct Live {
+    access: Access,
+    open: Arc<AtomicUsize>,
+    /// Set when the listener stops: every stream ends at its next snapshot.
+    closed: Arc<AtomicBool>,
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        self.closed.store(true, Ordering::SeqCst);
+    }
+}
+
+/// A live path: everything under `/live` is answered here, not by the control routes.
+pub fn wants(url: &str) -> bool {
+    let path = url.split('?').next().unwrap_or("");
+    path == "/live" || path.starts_with("/live/")
+}
+
+/// Holds one slot of [`MAX_LIVE`] until dropped, however the request ends.
+struct Slot(Arc<AtomicUsize>);
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+impl Live {
+    /// For a listener without a token (`None`: the unix socket) or with one.
+    pub fn new(token: Option<Arc<String>>, new_key: impl Fn() -> String) -> Self {
+        let access = match token {
+            None => Access::Open,
+            Some(token) => {
+                // The cookie's name from a key of its own: the name is no secret.
+                let id = new_key();
+                Access::Token {
+                    cookie: Arc::new(format!("convoy_live_{}", &id[..id.len().min(12)])),
+                    view_key: Arc::new(new_key()),
+                    token,
+                }
+            }
+        };
+        Self {
+            access,
+            open: Arc::new(AtomicUsize::new(0)),
+            closed: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    /// Answers a live request on a thread of its own (a stream lasts as long as it is
+    /// watched, and must not hold up the control routes), or refuses it when
+    /// [`MAX_LIVE`] are in flight already.
+    pub fn take(&self, request: Request, svc: &Arc<Service>) {
+        if self.open.fetch_add(1, Ordering::SeqCst) >= MAX_LIVE {
+            self.open.fetch_sub(1, Ordering::SeqCst);
+            let a = error(
+                503,
+                &format!("{MAX_LIVE} live views are open on this listener already; close one"),
+            );
+            respond(request, a);
+            return;
+        }
+        let slot = Slot(Arc::clone(&self.open));
+        let (access, closed, svc) = (
+            self.access.clone(),
+            Arc::clone(&self.closed),
+            Arc::clone(svc),
+        );
+        let spawned = crate::thread::spawn_named("live".to_string(), move || {
+            let _slot = slot;
+            answer(request, &access, &svc, &closed);
+        });
+        if let Err(e) = spawned {
+            warn!(error = %e, "live view: cannot start a thread");
+        }
+    }
+}
+
+type Answer = Response<std::io::Cursor<Vec<u8>>>;
+
+fn header(name: &str, value: &str) -> Header {
+    // Every name and value here is ASCII made by this file.
+    Header::from_bytes(name, value).unwrap_or_else(|()| unreachable!("bad header {name}"))
+}
+
+fn error(status: u16, message: &str) -> Answer {
+    Response::from_string(format!("{}\n", json!({ "error": message })))
+        .with_status_code(status)
+        .with_header(header("Content-Type", "application/json"))
+}
+
+fn respond(request: Request, a: Answer) {
+    if let Err(e) = request.respond(a) {
+        debug!(error = %e, "live view: the client went away");
+    }
+}
+
+/// The value of `name` in the query `a=1&b=2`.
+fn query_value<'a>(url: &'a str, name: &str) -> Option<&'a str> {
+    let query = url.split_once('?')?.1;
+    query
+        .split('&')
+        .find_map(|kv| kv.strip_prefix(name)?.strip_prefix('='))
+}
+
+fn header_value<'a>(request: &'a Request, name: &'static str) -> Option<&'a str> {
+    request
+        .headers()
+        .iter()
+        .find(|h| h.field.equiv(name))
+        .map(|h| h.value.as_str())
+}
+
+/// `Host: 127.0.0.1:7400`, `localhost:7400`, `[::1]:7400` (any loopback address).
+fn loopback_host(host: &str) -> bool {
+    let name = match host.strip_prefix('[') {
+        Some(rest) => rest.split(']').next().unwrap_or(""),
+        None => host.rsplit_once(':').map_or(host, |(n, _)| n),
+    };
+    name.eq_ignore_ascii_case("localhost")
+        || name
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
+/// The cookie `name` among `Cookie: a=1; b=2`.
+fn cookie_value<'a>(cookies: &'a str, name: &str) -> Option<&'a str> {
+    cookies
+        .split(';')
+        .find_map(|kv| kv.trim().strip_prefix(name)?.strip_prefix('='))
+}
+
+/// What a request on the TCP listener is let do.
+enum Admit {
+    Yes,
+    /// The token in the query: set the cookie and send the browser to `/live`.
+    SetCookie,
+    No(Answer),
+}
+
+fn admit(request: &Request, url: &str, path: &str, access: &Access) -> Admit {
+    let Access::Token {
+        token,
+        view_key,
+        cookie,
+    } = access
+    else {
+        return Admit::Yes;
+    };
+    if !header_value(request, "Host").is_some_and(loopback_host) {
+        return Admit::No(error(
+            403,
+            "the live view answers only a loopback Host (127.0.0.1, [::1] or localhost)",
+        ));
+    }
+    let bearer = header_value(request, "Authorization")
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .is_some_and(|t| super::http::same(t.trim().as_bytes(), token.as_bytes()));
+    let cookie_ok = header_value(request, "Cookie")
+        .and_then(|c| cookie_value(c, cookie))
+        .is_some_and(|v| super::http::same(v.as_bytes(), view_key.as_bytes()));
+    if bearer || cookie_ok {
+        return Admit::Yes;
+    }
+    match query_value(url, "token") {
+        // The page moves the token into its cookie; a stream or a snapshot (curl) just
+        // answers.
+        Some(t) if super::http::same(t.as_bytes(), token.as_bytes()) => {
+            if path == "/live" || path == "/live/" {
+                Admit::SetCookie
+            } else {
+                Admit::Yes
+            }
+        }
+        Some(_) => Admit::No(error(401, "wrong token in /live?token=")),
+        None => Admit::No(error(
+            401,
+            "open /live?token=TOKEN once, with the token from the daemon's token file; the page keeps a cookie for the rest (or send `Authorization: Bearer TOKEN`)",
+        )),
+    }
+}
+
+fn answer(request: Request, access: &Access, svc: &Service, closed: &AtomicBool) {
+    let url = request.url().to_string();
+    // Never log the query: it may hold the token.
+    let path = url.split('?').next().unwrap_or("").to_string();
+    if request.method() != &tiny_http::Method::Get {
+        let m = request.method().as_str().to_string();
+        respond(
+            request,
+            error(
+                405,
+                &format!("{m} is not allowed on {path}; the live view is GET only"),
+            ),
+        );
+        return;
+    }
+    match admit(&request, &url, &path, access) {
+        Admit::No(a) => {
+            info!(%path, status = a.status_code().0, "live view: refused");
+            respond(request, a);
+            return;
+        }
+        Admit::SetCookie => {
+            if let Access::Token {
+                view_key, cookie, ..
+            } = access
+            {
+                let a = Response::from_string("see /live\n")
+                    .with_status_code(303)
+                    .with_header(header("Location", "/live"))
+                    .with_header(header(
+                        "Set-Cookie",
+                        &format!("{cookie}={view_key}; Path=/live; HttpOnly; SameSite=Strict"),
+                    ))
+                    .with_header(header("Cache-Control", "no-store"))
+                    .with_header(header("Referrer-Policy", "no-referrer"));
+                respond(request, a);
+            }
+            return;
+        }
+        Admit::Yes => {}
+    }
+    match path.as_str() {
+        "/live" | "/live/" => {
+            let a = Response::from_string(PAGE)
+                .with_header(header("Content-Type", "text/html; charset=utf-8"))
+                .with_header(header("Cache-Control", "no-store"))
+                .with_header(header("Referrer-Policy", "no-referrer"))
+                // The page needs nothing but its own inline script and style and its
+                // own stream.
+                .with_header(header(
+                    "Content-Security-Policy",
+                    "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; connect-src 'self'; img-src data:",
+                ));
+            respond(request, a);
+        }
+        "/live/snapshot" => {
+            let body = serde_json::to_string(&svc.live_snapshot(0)).unwrap_or_default();
+            respond(
+                request,
+                Response::from_string(body + "\n")
+                    .with_header(header("Content-Type", "application/json"))
+                    .with_header(header("Cache-Control", "no-store")),
+            );
+        }
+        "/live/events" => stream(request, svc, closed),
+        _ => respond(
+            request,
+            error(
+                404,
+                &format!("no live route {path:?}; they are /live, /live/events, /live/snapshot"),
+            ),
+        ),
+    }
+}
+
+/// Sends a snapshot every [`EVERY`] until the client goes or the listener stops.
+fn stream(request: Request, svc: &Service, closed: &AtomicBool) {
+    let mut w = request.into_writer();
+    // Written by hand: tiny_http buffers a response body it encodes in chunks, and an
+    // event must reach the page when it is sent. The body ends when the connection does.
+    let head = "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\nConnection: close\r\n\r\nretry: 1000\n\n";
+    if w.write_all(head.as_bytes())
+        .and_then(|()| w.flush())
+        .is_err()
+    {
+        return;
+    }
+    debug!("live view: a stream opened");
+    let mut seq = 0u64;
+    while !closed.load(Ordering::SeqCst) {
+        seq += 1;
+        let json = match serde_json::to_string(&svc.live_snapshot(seq)) {
+            Ok(j) => j,
+            Err(e) => {
+                warn!(error = %e, "live view: cannot encode a snapshot");
+                break;
+            }
+        };
+        let sent = w
+            .write_all(format!("data: {json}\n\n").as_bytes())
+            .and_then(|()| w.flush());
+        if sent.is_err() {
+            break;
+        }
+        std::thread::sleep(EVERY);
+    }
+    debug!(snapshots = seq, "live view: a stream closed");
+}
+
+/// Every convoy now, as a stream sends it.
+#[derive(Debug, Serialize)]
+pub struct Snapshot {
+    /// Counts the snapshots of one stream (0 for `/live/snapshot`).
+    pub seq: u64,
+    pub unix_ms: u64,
+    pub convoys: Vec<ConvoyNow>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ConvoyNow {
+    pub name: String,
+    pub state: String,
+    pub estop: bool,
+    pub period_ms: f64,
+    pub too_close: f64,
+    pub too_far: f64,
+    pub rovers: Vec<RoverNow>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct RoverNow {
+    pub name: String,
+    /// `None` for the Leader.
+    pub leader: Option<String>,
+    /// `None` until the rover's first pose is on the board.
+    pub pose: Option<PoseNow>,
+    /// Followers: the latest distance to the leader and its band state.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distance: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub band_state: Option<&'static str>,
+    /// Followers: contacts with another rover so far (embedded or lockstep simulator).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<u64>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PoseNow {
+    pub x: f64,
+    pub z: f64,
+    /// Compass degrees, clockwise from +z.
+    pub heading: f64,
+    pub speed: f64,
+    /// How old the pose is, ms.
+    pub age_ms: f64,
+}
+
+/// Millimetres and hundredths of a degree are plenty on screen and keep events small.
+fn round(v: f64, per_unit: f64) -> f64 {
+    (v * per_unit).round() / per_unit
+}
+
+impl Service {
+    /// What the live view shows of every convoy now: read from the pose boards (lock-free)
+    /// and each follower's metrics, never waiting on a Supervisor.
+    pub fn live_snapshot(&self, seq: u64) -> Snapshot {
+        let unix_ms = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64);
+        let mut convoys = self.convoys.lock();
+        let convoys = convoys
+            .iter_mut()
+            .map(|(name, c)| {
+                c.reap();
+                let board = c.controls.board.get();
+                let registry = c.registry.get();
+                let rovers = c
+                    .cfg
+                    .topology
+                    .rovers
+                    .iter()
+                    .map(|spec| {
+                        let pose = board.and_then(|b| {
+                            let p = b.read(spec.id)?;
+                            Some(PoseNow {
+                                x: round(p.x, 1000.0),
+                                z: round(p.z, 1000.0),
+                                heading: round(p.heading_deg, 100.0),
+                                speed: round(p.speed, 1000.0),
+                                age_ms: round(b.age(&p).as_secs_f64() * 1000.0, 10.0),
+                            })
+                        });
+                        let metrics = registry
+                            .and_then(|r| r.followers.iter().find(|m| m.rover == spec.name));
+                        let (distance, band_state, contacts) = match metrics {
+                            Some(m) => m.with_state(|s| {
+                                (
+                                    s.distance.is_finite().then(|| round(s.distance, 1000.0)),
+                                    s.band_state.map(|b| b.as_str()),
+                                    Some(s.contacts),
+                                )
+                            }),
+                            None => (None, None, None),
+                        };
+                        RoverNow {
+                            name: spec.name.clone(),
+                            leader: spec
+                                .follows
+                                .map(|l: RoverId| c.cfg.topology.get(l).name.clone()),
+                            pose,
+                            distance,
+                            band_state,
+                            contacts,
+                        }
+                    })
+                    .collect();
+                ConvoyNow {
+                    name: name.clone(),
+                    state: c.state(),
+                    estop: c.controls.estop.load(Ordering::SeqCst),
+                    period_ms: c.cfg.control.period_s * 1000.0,
+                    too_close: c.cfg.band.too_close,
+                    too_far: c.cfg.band.too_far,
+                    rovers,
+                }
+            })
+            .collect();
+        Snapshot {
+            seq,
+            unix_ms,
+            convoys,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn live_paths_and_nothing_else() {
+        for yes in ["/live", "/live?token=abc", "/live/events", "/live/snapshot"] {
+            assert!(wants(yes), "{yes}");
+        }
+        for no in ["/liver", "/convoys", "/", "/estop?x=/live"] {
+            assert!(!wants(no), "{no}");
+        }
+    }
+
+    #[test]
+    fn only_loopback_hosts() {
+        for yes in [
+            "127.0.0.1:7400",
+            "127.0.0.1",
+            "localhost:1",
+            "LOCALHOST",
+            "[::1]:7400",
+            "127.1.2.3:80",
+        ] {
+            assert!(loopback_host(yes), "{yes}");
+        }
+        for no in [
+            "evil.example:7400",
+            "10.0.0.1:7400",
+            "localhost.evil.example",
+            "[::2]:1",
+            "",
+        ] {
+            assert!(!loopback_host(no), "{no}");
+        }
+    }
+
+    #[test]
+    fn queries_and_cookies() {
+        assert_eq!(query_value("/live?a=1&token=xyz", "token"), Some("xyz"));
+        assert_eq!(query_value("/live?tokens=1", "token"), None);
+        assert_eq!(query_value("/live", "token"), None);
+        assert_eq!(
+            cookie_value("a=1; convoy_live_x=k", "convoy_live_x"),
+            Some("k")
+        );
+        assert_eq!(cookie_value("convoy_live_xy=k", "convoy_live_x"), None);
+    }
+
+    #[test]
+    fn an_empty_service_has_an_empty_snapshot() {
+        let d = tempfile::tempdir().unwrap();
+        let svc = Service::new(d.path().to_path_buf(), None);
+        let s = svc.live_snapshot(3);
+        assert_eq!((s.seq, s.convoys.len()), (3, 0));
+        assert!(s.unix_ms > 0);
+    }
+
+    #[test]
+    fn the_page_is_self_contained() {
+        for banned in ["src=", "href=", "http:", "https:", "@import", "url("] {
+            assert!(!PAGE.contains(banned), "the page refers to {banned}");
+        }
+        assert!(PAGE.contains("new EventSource('/live/events')"));
+    }
+}
