@@ -264,7 +264,9 @@ impl Browser {
                 assert_eq!(state["errors"], json!([]), "{state}");
                 return state;
             }
-            let errors = self.eval("document.documentElement.getAttribute('data-errors')");
+            let errors = self.eval(
+                "(function () { var d = document.documentElement; return d ? d.getAttribute('data-errors') : null; })()",
+            );
             assert!(errors.is_null(), "the page caught errors: {errors}");
             assert!(Instant::now() < deadline, "the page drew nothing: {text}");
             std::thread::sleep(Duration::from_millis(100));
