@@ -163,6 +163,10 @@ pub struct ServeArgs {
     /// Each convoy's records go to OUT/NAME.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+    /// Serve `/metrics` and `/status` of every convoy here, loopback only (port 0 picks
+    /// one) [default: the config's `[daemon] metrics_addr`, else none].
+    #[arg(long)]
+    pub metrics_addr: Option<String>,
 }
 
 /// `convoy ctl`.
@@ -202,6 +206,17 @@ pub enum CtlCommand {
         name: String,
         #[arg(long)]
         json: bool,
+        /// Refresh each second (q or Ctrl-C leaves); not at a terminal, one line a second.
+        #[arg(long, conflicts_with = "json")]
+        watch: bool,
+    },
+    /// New gains of the running law or a new band, taken at the next tick: `band.too_far=16`,
+    /// `control.predictive.k_e=0.6` (or short: `too_far=16`, `k_e=0.6`), validated as the
+    /// config file is.
+    Set {
+        name: String,
+        #[arg(value_name = "KEY=VALUE", required = true, num_args = 1..)]
+        pairs: Vec<String>,
     },
     /// Stop every rover of a convoy (or of all), latched until `release`.
     Estop { name: Option<String> },

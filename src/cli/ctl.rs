@@ -80,12 +80,32 @@ pub fn run(a: CtlArgs) -> Result<(), Failure> {
                 stopped_table(&body["followers"])
             ));
         }
-        CtlCommand::Status { name, json } => {
-            let body = ask("GET", &format!("/convoys/{}", segment(&name)?), None)?;
+        CtlCommand::Status { name, json, watch } => {
+            let path = format!("/convoys/{}", segment(&name)?);
+            if watch {
+                return super::watch::run(|| ask("GET", &path, None), status_text, status_line);
+            }
+            let body = ask("GET", &path, None)?;
             if json {
                 return print_json(&body);
             }
             emit(&status_text(&body));
+        }
+        CtlCommand::Set { name, pairs } => {
+            let path = format!("/convoys/{}/set", segment(&name)?);
+            let body = ask("POST", &path, Some(json!({ "set": pairs })))?;
+            let set: Vec<String> = body["set"]
+                .as_object()
+                .map(|m| {
+                    m.iter()
+                        .map(|(k, v)| format!("{k} = {}", v.as_str().unwrap_or("?")))
+                        .collect()
+                })
+                .unwrap_or_default();
+            emit(&format!(
+                "{name}: {} (taken at the next tick)\n",
+                set.join(", ")
+            ));
         }
         CtlCommand::Estop { name } => {
             let body = ask("POST", "/estop", Some(json!({ "convoy": name })))?;
@@ -173,6 +193,35 @@ fn stopped_table(rows: &Value) -> String {
             num(&r["min_distance"]),
             r["contacts"].to_string(),
             r["commands"].to_string(),
+        ));
+    }
+    t
+}
+
+/// One line of `status --watch` away from a terminal: the time, the state and each
+/// follower's distance and band share.
+fn status_line(body: &Value) -> String {
+    let live = &body["live"];
+    let mut t = format!(
+        "{} {} estop={} t={:.1}s",
+        body["name"].as_str().unwrap_or("?"),
+        body["state"].as_str().unwrap_or("?"),
+        if body["estop"].as_bool() == Some(true) {
+            "on"
+        } else {
+            "off"
+        },
+        live["elapsed_s"].as_f64().unwrap_or(0.0),
+    );
+    for f in live["followers"].as_array().into_iter().flatten() {
+        let dist = f["distance"]
+            .as_f64()
+            .map_or("-".to_string(), |d| format!("{d:.2}"));
+        t.push_str(&format!(
+            " {}={} ({:.1}% in band)",
+            f["rover"].as_str().unwrap_or("?"),
+            dist,
+            f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0
         ));
     }
     t

@@ -126,11 +126,12 @@ fn key_of(k: KeyEvent) -> Option<Key> {
     }
 }
 
-/// The raw-mode alternate screen, restored when dropped (also on an error or a panic).
-struct Screen;
+/// The raw-mode alternate screen, restored when dropped (also on an error or a panic);
+/// `ctl status --watch` draws on it too.
+pub(super) struct Screen;
 
 impl Screen {
-    fn open() -> std::io::Result<Screen> {
+    pub(super) fn open() -> std::io::Result<Screen> {
         terminal::enable_raw_mode()?;
         let mut out = std::io::stdout();
         if let Err(e) =
@@ -142,7 +143,7 @@ impl Screen {
         Ok(Screen)
     }
 
-    fn draw(&self, lines: &[String]) -> std::io::Result<()> {
+    pub(super) fn draw(&self, lines: &[String]) -> std::io::Result<()> {
         let mut out = std::io::stdout().lock();
         queue!(out, terminal::Clear(terminal::ClearType::All))?;
         for (row, line) in lines.iter().enumerate() {

@@ -21,6 +21,7 @@ pub mod episodes;
 pub mod serve;
 pub mod status;
 pub mod validate;
+pub mod watch;
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};

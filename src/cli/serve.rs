@@ -1,15 +1,20 @@
 //! `convoy serve`: the control API's listeners and the service's convoys, until SIGINT or
 //! SIGTERM (every convoy stopped, its records written); SIGHUP reloads the config given.
+//! Under systemd (`Type=notify`) it says READY=1 once it serves, STOPPING=1 when it
+//! stops, and pings the watchdog at half of `WATCHDOG_USEC` while its main loop runs.
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use tracing::{error, info};
+use sd_notify::NotifyState;
+use tracing::{error, info, warn};
 
 use super::args::ServeArgs;
 use super::{bad, emit, runtime, validate, Failure};
+use crate::metrics::http::MetricsServer;
+use crate::service::metrics::ServiceSource;
 use crate::service::{self, http, Service};
 
 /// `convoy serve`, validated.
@@ -20,13 +25,23 @@ pub struct ServeJob {
     tcp: Option<SocketAddr>,
     token_file: PathBuf,
     out: PathBuf,
+    metrics_addr: Option<SocketAddr>,
 }
 
 impl ServeJob {
     pub fn new(a: ServeArgs) -> Result<Self, Failure> {
-        let deadman = match &a.config {
-            Some(p) => validate::load(p)?.daemon.deadman,
-            None => None,
+        let (deadman, config_metrics) = match &a.config {
+            Some(p) => {
+                let d = validate::load(p)?.daemon;
+                (d.deadman, d.metrics_addr)
+            }
+            None => (None, None),
+        };
+        let metrics_addr = match &a.metrics_addr {
+            Some(t) => Some(
+                crate::config::metrics_addr("--metrics-addr", t).map_err(|e| bad(e.to_string()))?,
+            ),
+            None => config_metrics,
         };
         let tcp = a
             .tcp
@@ -57,6 +72,7 @@ impl ServeJob {
             // Absolute, so that the paths `ctl` prints mean the same from anywhere.
             out: std::path::absolute(&a.out)
                 .map_err(|e| bad(format!("--out {}: {e}", a.out.display())))?,
+            metrics_addr,
         })
     }
 
@@ -87,15 +103,37 @@ impl ServeJob {
                 ));
             }
         }
+        // Lives until the service stops; dropping it stops the endpoint.
+        let _metrics = match self.metrics_addr {
+            Some(addr) => {
+                let m = MetricsServer::serve(addr, Arc::new(ServiceSource::new(Arc::clone(&svc))))
+                    .map_err(runtime("cannot start the metrics endpoint"))?;
+                emit(&format!("metrics http://{}/metrics\n", m.addr()));
+                Some(m)
+            }
+            None => None,
+        };
         info!(deadman = ?self.deadman, "convoy serve ready");
+        notify(&[NotifyState::Ready, NotifyState::Status("serving")]);
+        // The watchdog pings come from the main loop: a loop that hangs stops them.
+        let ping_every = sd_notify::watchdog_enabled().map(|w| w / 2);
+        let mut pinged = Instant::now();
         while !shutdown.load(Ordering::SeqCst) {
             std::thread::sleep(Duration::from_millis(20));
+            if ping_every.is_some_and(|every| pinged.elapsed() >= every) {
+                notify(&[NotifyState::Watchdog]);
+                pinged = Instant::now();
+            }
             svc.check_deadman();
             if reload.swap(false, Ordering::SeqCst) {
                 self.reload(&svc);
             }
         }
         info!("signal received: stopping every convoy");
+        notify(&[
+            NotifyState::Stopping,
+            NotifyState::Status("stopping every convoy"),
+        ]);
         // No new requests while the convoys stop.
         drop(tcp);
         drop(unix);
@@ -121,6 +159,14 @@ impl ServeJob {
                 Err(e) => error!(error = %e, "SIGHUP: not applied; every convoy runs on unchanged"),
             },
         }
+    }
+}
+
+/// Tells systemd (when `NOTIFY_SOCKET` is set; nothing otherwise). A failure is logged:
+/// the service runs on, and systemd's own timeout says the rest.
+fn notify(states: &[NotifyState]) {
+    if let Err(e) = sd_notify::notify(states) {
+        warn!(error = %e, "cannot notify systemd (NOTIFY_SOCKET)");
     }
 }
 

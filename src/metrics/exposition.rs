@@ -3,12 +3,14 @@
 use std::sync::Arc;
 
 use prometheus_client::collector::Collector;
-use prometheus_client::encoding::{prometheus_text, text, DescriptorEncoder, NoLabelSet};
+use prometheus_client::encoding::{
+    prometheus_text, text, DescriptorEncoder, EncodeGaugeValue, MetricEncoder, NoLabelSet,
+};
 use prometheus_client::metrics::MetricType;
 use serde::Serialize;
 
 use super::follower::FollowerState;
-use super::{FollowerSnapshot, Latency, Registry};
+use super::{FollowerMetrics, FollowerSnapshot, Latency, Registry};
 use crate::config::Threading;
 
 /// Upper bounds of the histogram buckets, seconds: fine below a period (chain lag, tick
@@ -56,8 +58,13 @@ pub struct Exposition {
 
 impl Exposition {
     pub fn new(reg: Arc<Registry>) -> Self {
+        Self::of(Box::new(RunCollector(reg)))
+    }
+
+    /// The exposition of another collector (`convoy serve`'s, over all its convoys).
+    pub fn of(collector: Box<dyn Collector>) -> Self {
         let mut registry = prometheus_client::registry::Registry::default();
-        registry.register_collector(Box::new(RunCollector(reg)));
+        registry.register_collector(collector);
         Self { registry }
     }
 
@@ -153,59 +160,113 @@ fn buckets(h: &Latency) -> Vec<(f64, u64)> {
 
 impl Collector for RunCollector {
     fn encode(&self, mut encoder: DescriptorEncoder) -> Result<(), std::fmt::Error> {
-        let reg = &self.0;
-        encoder
-            .encode_descriptor(
-                "convoy_run_seconds",
-                "Wall-clock seconds since the run started.",
-                None,
-                MetricType::Gauge,
-            )?
-            .encode_gauge(&reg.started.elapsed().as_secs_f64())?;
-        encoder
-            .encode_descriptor(
-                "convoy_followers",
-                "Followers in the run.",
-                None,
-                MetricType::Gauge,
-            )?
-            .encode_gauge(&(reg.followers.len() as u64))?;
-
-        let labels: Vec<[(&str, &str); 2]> = reg
-            .followers
-            .iter()
-            .map(|m| [("rover", m.rover.as_str()), ("leader", m.leader.as_str())])
-            .collect();
-        for (name, help, value) in GAUGES {
-            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
-            for (m, l) in reg.followers.iter().zip(&labels) {
-                family
-                    .encode_family(l)?
-                    .encode_gauge(&m.with_state(value))?;
-            }
-        }
-        for (name, help, value) in COUNTERS {
-            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
-            for (m, l) in reg.followers.iter().zip(&labels) {
-                family
-                    .encode_family(l)?
-                    .encode_counter::<NoLabelSet, _, u64>(&m.with_state(value), None)?;
-            }
-        }
-        for (name, help, get) in HISTOGRAMS {
-            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Histogram)?;
-            for (m, l) in reg.followers.iter().zip(&labels) {
-                let (sum, count, buckets) = m.with_state(|s| {
-                    let h = get(s);
-                    (h.sum_s(), h.count(), buckets(h))
-                });
-                family
-                    .encode_family(l)?
-                    .encode_histogram::<NoLabelSet>(sum, count, &buckets, None)?;
-            }
-        }
-        Ok(())
+        encode_runs(
+            &mut encoder,
+            &[Run {
+                labels: Vec::new(),
+                registry: &self.0,
+            }],
+        )
     }
+}
+
+/// A run's own gauge: bare for `convoy run` (as its endpoint always was), labelled else.
+fn run_gauge<V: EncodeGaugeValue>(
+    family: &mut MetricEncoder,
+    labels: &Labels,
+    v: &V,
+) -> Result<(), std::fmt::Error> {
+    if labels.is_empty() {
+        family.encode_gauge(v)
+    } else {
+        family.encode_family(labels)?.encode_gauge(v)
+    }
+}
+
+/// A series' labels, in order.
+type Labels<'a> = Vec<(&'a str, &'a str)>;
+
+/// One run's registry and the labels that tell it from the others on one endpoint
+/// (`convoy="NAME"` under `convoy serve`; none for `convoy run`).
+pub struct Run<'a> {
+    pub labels: Labels<'a>,
+    pub registry: &'a Registry,
+}
+
+/// Every family once, with the series of every run under it (a family declared twice is
+/// not valid exposition), each series carrying its run's labels first.
+pub fn encode_runs(
+    encoder: &mut DescriptorEncoder,
+    runs: &[Run<'_>],
+) -> Result<(), std::fmt::Error> {
+    let mut family = encoder.encode_descriptor(
+        "convoy_run_seconds",
+        "Wall-clock seconds since the run started.",
+        None,
+        MetricType::Gauge,
+    )?;
+    for run in runs {
+        run_gauge(
+            &mut family,
+            &run.labels,
+            &run.registry.started.elapsed().as_secs_f64(),
+        )?;
+    }
+    let mut family = encoder.encode_descriptor(
+        "convoy_followers",
+        "Followers in the run.",
+        None,
+        MetricType::Gauge,
+    )?;
+    for run in runs {
+        run_gauge(
+            &mut family,
+            &run.labels,
+            &(run.registry.followers.len() as u64),
+        )?;
+    }
+
+    // Each follower's labels: the run's, then rover and leader.
+    let series: Vec<(&Arc<FollowerMetrics>, Labels)> = runs
+        .iter()
+        .flat_map(|run| {
+            run.registry.followers.iter().map(|m| {
+                let mut l = run.labels.clone();
+                l.push(("rover", m.rover.as_str()));
+                l.push(("leader", m.leader.as_str()));
+                (m, l)
+            })
+        })
+        .collect();
+    for (name, help, value) in GAUGES {
+        let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
+        for (m, l) in &series {
+            family
+                .encode_family(l)?
+                .encode_gauge(&m.with_state(value))?;
+        }
+    }
+    for (name, help, value) in COUNTERS {
+        let mut family = encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
+        for (m, l) in &series {
+            family
+                .encode_family(l)?
+                .encode_counter::<NoLabelSet, _, u64>(&m.with_state(value), None)?;
+        }
+    }
+    for (name, help, get) in HISTOGRAMS {
+        let mut family = encoder.encode_descriptor(name, help, None, MetricType::Histogram)?;
+        for (m, l) in &series {
+            let (sum, count, buckets) = m.with_state(|s| {
+                let h = get(s);
+                (h.sum_s(), h.count(), buckets(h))
+            });
+            family
+                .encode_family(l)?
+                .encode_histogram::<NoLabelSet>(sum, count, &buckets, None)?;
+        }
+    }
+    Ok(())
 }
 
 /// `/status`: what the run is and every follower's figures.

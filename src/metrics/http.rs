@@ -19,6 +19,30 @@ pub enum MetricsError {
     Thread(std::io::Error),
 }
 
+/// What an endpoint serves: `convoy run`'s one registry, or `convoy serve`'s convoys.
+pub trait Source: Send + Sync + 'static {
+    /// `/metrics` in `format`.
+    fn metrics(&self, format: Format) -> String;
+    /// `/status`, pretty JSON.
+    fn status_json(&self) -> Result<String, serde_json::Error>;
+}
+
+/// One run's registry, as `convoy run` serves it.
+struct RunSource {
+    registry: Arc<Registry>,
+    exposition: Exposition,
+}
+
+impl Source for RunSource {
+    fn metrics(&self, format: Format) -> String {
+        self.exposition.text(format)
+    }
+
+    fn status_json(&self) -> Result<String, serde_json::Error> {
+        serde_json::to_string_pretty(&exposition::status(&self.registry))
+    }
+}
+
 /// A running endpoint; dropping it stops the server.
 pub struct MetricsServer {
     addr: SocketAddr,
@@ -29,6 +53,18 @@ pub struct MetricsServer {
 impl MetricsServer {
     /// Binds `addr` (port 0 picks one) and serves `registry` until dropped.
     pub fn start(addr: SocketAddr, registry: Arc<Registry>) -> Result<MetricsServer, MetricsError> {
+        let exposition = Exposition::new(Arc::clone(&registry));
+        Self::serve(
+            addr,
+            Arc::new(RunSource {
+                registry,
+                exposition,
+            }),
+        )
+    }
+
+    /// Binds `addr` (port 0 picks one) and serves `source` until dropped.
+    pub fn serve(addr: SocketAddr, source: Arc<dyn Source>) -> Result<MetricsServer, MetricsError> {
         let server = Server::http(addr).map_err(|e| MetricsError::Bind {
             addr,
             message: e.to_string(),
@@ -37,8 +73,7 @@ impl MetricsServer {
         let stop = Arc::new(AtomicBool::new(false));
         let s = Arc::clone(&stop);
         let thread = crate::thread::spawn_named("metrics-http", move || {
-            let metrics = Exposition::new(Arc::clone(&registry));
-            serve(&server, &registry, &metrics, &s)
+            answer_until_stopped(&server, &*source, &s)
         })
         .map_err(MetricsError::Thread)?;
         info!(addr = %bound, "metrics endpoint: /metrics (Prometheus), /status (JSON)");
@@ -77,7 +112,7 @@ fn accept(request: &tiny_http::Request) -> Option<&str> {
         .map(|h| h.value.as_str())
 }
 
-fn serve(server: &Server, registry: &Registry, metrics: &Exposition, stop: &AtomicBool) {
+fn answer_until_stopped(server: &Server, source: &dyn Source, stop: &AtomicBool) {
     while !stop.load(Ordering::SeqCst) {
         let request = match server.recv_timeout(Duration::from_millis(100)) {
             Ok(Some(r)) => r,
@@ -93,9 +128,9 @@ fn serve(server: &Server, registry: &Registry, metrics: &Exposition, stop: &Atom
         let (code, body, kind) = match path.as_str() {
             "/metrics" => {
                 let format = Format::negotiate(accept(&request));
-                (200, metrics.text(format), format.content_type())
+                (200, source.metrics(format), format.content_type())
             }
-            "/status" => match serde_json::to_string_pretty(&exposition::status(registry)) {
+            "/status" => match source.status_json() {
                 Ok(json) => (200, json, "application/json"),
                 Err(e) => (500, format!("{e}\n"), "text/plain; charset=utf-8"),
             },

@@ -8,6 +8,7 @@
 //! | `POST /convoys` | `{"config": PATH, "name"?: N}` | 201, the new convoy's info |
 //! | `GET /convoys/N` | | its info and live figures |
 //! | `DELETE /convoys/N` | | its summary rows, once stopped |
+//! | `POST /convoys/N/set` | `{"set": ["KEY=VALUE", ...]}` | `{"set": {KEY: VALUE}}` |
 //! | `POST /estop`, `POST /release` | `{"convoy"?: N}` (or empty) | `{"convoys": [names]}` |
 use std::path::PathBuf;
 
@@ -53,13 +54,19 @@ struct StartBody {
     name: Option<String>,
 }
 
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SetBody {
+    set: Vec<String>,
+}
+
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LatchBody {
     convoy: Option<String>,
 }
 
-const ROUTES: &str = "GET /convoys, POST /convoys, GET /convoys/NAME, DELETE /convoys/NAME, POST /estop, POST /release";
+const ROUTES: &str = "GET /convoys, POST /convoys, GET /convoys/NAME, DELETE /convoys/NAME, POST /convoys/NAME/set, POST /estop, POST /release";
 
 /// Parses a JSON object body into `T`, naming the field and the place of what is wrong.
 fn body_of<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, Answer> {
@@ -112,6 +119,22 @@ pub fn handle(svc: &Service, method: &str, url: &str, body: &[u8]) -> Answer {
             Ok(s) => Answer::ok(200, json!(s)),
             Err(e) => e.into(),
         },
+        ("POST", ["convoys", name, "set"]) => {
+            let b: SetBody = match body_of(body) {
+                Ok(b) => b,
+                Err(a) => return a,
+            };
+            match svc.set(name, &b.set) {
+                Ok(applied) => {
+                    let set: serde_json::Map<String, Value> = applied
+                        .into_iter()
+                        .map(|(k, v)| (k, Value::String(v)))
+                        .collect();
+                    Answer::ok(200, json!({ "name": name, "set": set }))
+                }
+                Err(e) => e.into(),
+            }
+        }
         ("POST", [what @ ("estop" | "release")]) => {
             // No body (or a blank one) is every convoy.
             let b: LatchBody = if body.iter().all(u8::is_ascii_whitespace) {
@@ -134,10 +157,12 @@ pub fn handle(svc: &Service, method: &str, url: &str, body: &[u8]) -> Answer {
                 Err(e) => e.into(),
             }
         }
-        (_, ["convoys"] | ["convoys", _] | ["estop"] | ["release"]) => Answer::error(
-            405,
-            format!("{method} is not allowed on {path}; the routes are {ROUTES}"),
-        ),
+        (_, ["convoys"] | ["convoys", _] | ["convoys", _, "set"] | ["estop"] | ["release"]) => {
+            Answer::error(
+                405,
+                format!("{method} is not allowed on {path}; the routes are {ROUTES}"),
+            )
+        }
         _ => Answer::error(
             404,
             format!("no route {method} {path:?}; the routes are {ROUTES}"),
@@ -236,6 +261,21 @@ mod tests {
                 "an object with named fields is expected, not []",
             ),
             ("POST", "/convoys", b"\xff", 400, "the body is not UTF-8"),
+            (
+                "POST",
+                "/convoys/ghost/set",
+                b"{\"set\": [\"k_e=1\"]}",
+                404,
+                "no convoy named \"ghost\"",
+            ),
+            (
+                "POST",
+                "/convoys/ghost/set",
+                b"{\"set\": \"k_e=1\"}",
+                400,
+                "bad JSON body at set: invalid type",
+            ),
+            ("GET", "/convoys/ghost/set", b"", 405, "GET is not allowed"),
         ];
         for (m, p, b, status, says) in cases {
             let a = handle(&s, m, p, b);

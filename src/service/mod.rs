@@ -1,13 +1,18 @@
 //! `convoy serve`'s convoys: every running convoy by name, each a [`daemon::run_latched`] on
 //! its own thread with its stop flag and e-stop latch, and the operations the control API
-//! offers on them (start, stop, list, status, estop, release), with the dead man's switch.
+//! offers on them (start, stop, list, status, set, estop, release), with the dead man's
+//! switch.
 //!
 //! - [`api`]: the routes, a pure function of a request (what the fuzz tests feed).
+//! - [`set`]: `ctl set`'s pairs, validated as the config file validates them.
+//! - [`metrics`]: the service's `/metrics` and `/status`, every series with a `convoy` label.
 //! - [`http`]: the listeners (a unix socket, a loopback TCP address with a bearer token).
 //! - [`client`]: the small HTTP client `convoy ctl` talks to them with.
 pub mod api;
 pub mod client;
 pub mod http;
+pub mod metrics;
+pub mod set;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -40,6 +45,9 @@ pub enum ServiceError {
     BadName(String),
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// A refused `set`, as `NAME: KEY = VALUE: why` (the config's own wording).
+    #[error("{0}")]
+    Set(String),
     #[error("convoy {name:?} could not start: {cause}")]
     Start { name: String, cause: String },
     #[error("cannot start the thread of convoy {name:?}: {cause}")]
@@ -57,7 +65,10 @@ impl ServiceError {
         match self {
             ServiceError::Unknown(_) => 404,
             ServiceError::Taken(_) => 409,
-            ServiceError::BadName(_) | ServiceError::Config(_) | ServiceError::Start { .. } => 400,
+            ServiceError::BadName(_)
+            | ServiceError::Config(_)
+            | ServiceError::Set(_)
+            | ServiceError::Start { .. } => 400,
             ServiceError::Thread { .. } | ServiceError::Out { .. } => 500,
         }
     }
@@ -67,6 +78,9 @@ impl ServiceError {
 struct Convoy {
     config_path: PathBuf,
     cfg: Config,
+    /// The config file's table as it runs (with every `set` applied), which `set`
+    /// validates its pairs against.
+    table: toml::Table,
     shutdown: Arc<AtomicBool>,
     controls: Controls,
     /// Set by the convoy's thread once its Supervisors have their metrics.
@@ -89,6 +103,16 @@ impl Convoy {
         });
     }
 
+    /// The state's kind, one of [`STATES`] (the metrics' state set).
+    fn state_kind(&self) -> &'static str {
+        match (&self.ended, self.registry.get()) {
+            (Some(why), _) if why.starts_with("failed") => "failed",
+            (Some(_), _) => "ended",
+            (None, Some(_)) => "running",
+            (None, None) => "starting",
+        }
+    }
+
     fn state(&self) -> String {
         match (&self.ended, self.registry.get()) {
             (Some(why), _) => why.clone(),
@@ -97,6 +121,9 @@ impl Convoy {
         }
     }
 }
+
+/// What a convoy can be in, as `/metrics` names it.
+pub const STATES: [&str; 4] = ["starting", "running", "ended", "failed"];
 
 /// A convoy as `list` shows it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -184,7 +211,14 @@ impl Service {
         if self.convoys.lock().contains_key(&name) {
             return Err(ServiceError::Taken(name));
         }
-        let mut cfg = config::load(path)?;
+        // Read once: the table `set` works on is the text the config was validated from.
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read {
+            path: shown.clone(),
+            cause,
+        })?;
+        let mut cfg = config::parse(&text, &shown)?;
+        let table: toml::Table = text.parse().unwrap_or_default();
         // A served convoy runs until it is stopped, into its own directory; its endpoint is
         // the service's API (two convoys on one metrics address could not both bind it).
         cfg.run.duration_s = None;
@@ -219,6 +253,7 @@ impl Service {
         let mut convoy = Convoy {
             config_path: path.to_path_buf(),
             cfg,
+            table,
             shutdown,
             controls,
             registry,
@@ -367,9 +402,42 @@ impl Service {
             c.controls.retune.publish(cfg.control.law, cfg.band);
             c.cfg.control.law = cfg.control.law;
             c.cfg.band = cfg.band;
+            // What `set` builds on from now: the file as it is now.
+            if let Some(t) = std::fs::read_to_string(path)
+                .ok()
+                .and_then(|t| t.parse::<toml::Table>().ok())
+            {
+                c.table = t;
+            }
             names.push(name.clone());
         }
         Ok(names)
+    }
+
+    /// `ctl set`: new gains of the running law or a new band, validated as the config
+    /// file validates them, taken by every Supervisor of the convoy at its next tick (the
+    /// Retune path of a reload). Returns the keys set with their values, in full.
+    pub fn set(&self, name: &str, args: &[String]) -> Result<Vec<(String, String)>, ServiceError> {
+        let mut convoys = self.convoys.lock();
+        let c = convoys
+            .get_mut(name)
+            .ok_or_else(|| ServiceError::Unknown(name.to_string()))?;
+        let refused = |e: set::SetError| {
+            ServiceError::Set(match e {
+                // It names the convoy already, as a file's error names the file.
+                set::SetError::Config(_) => e.to_string(),
+                _ => format!("{name}: {e}"),
+            })
+        };
+        let pairs = set::pairs(args, c.cfg.control.law.name()).map_err(refused)?;
+        let (table, next) = set::apply(&c.table, &c.cfg, &pairs, name).map_err(refused)?;
+        c.controls.retune.publish(next.control.law, next.band);
+        c.cfg.control.law = next.control.law;
+        c.cfg.band = next.band;
+        c.table = table;
+        let applied: Vec<(String, String)> = pairs.into_iter().map(|p| (p.key, p.text)).collect();
+        info!(convoy = name, set = ?applied, "set: taken at the next tick");
+        Ok(applied)
     }
 
     /// Stops every convoy (at SIGINT/SIGTERM): all are told at once, then each is joined.
