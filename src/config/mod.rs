@@ -2,6 +2,7 @@
 mod check;
 pub mod model;
 pub mod raw;
+pub mod records;
 pub mod scene;
 mod section;
 pub mod topology;
@@ -11,6 +12,7 @@ use std::path::Path;
 
 pub use check::{metrics_addr, time_scale};
 pub use model::*;
+pub use records::RecordsConfig;
 pub use scene::{Circle, FieldAmount, IntruderSpec, ObstacleField, Scene, TerrainPatch};
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
 

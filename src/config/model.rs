@@ -392,6 +392,8 @@ pub struct Config {
     pub scenario: Option<Scenario>,
     /// Rocks, terrain and intruders (`src/config/scene.rs`); empty by default.
     pub scene: super::scene::Scene,
+    /// Rotation and retention of the per-tick records (`src/config/records.rs`).
+    pub records: super::records::RecordsConfig,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -413,6 +415,7 @@ impl Config {
         let control = section::control(raw.control, simulator.lockstep)?;
         let daemon = section::daemon(raw.daemon, control.period_s * 1000.0)?;
         let run = section::run(raw.run)?;
+        let records = super::records::records(raw.records)?;
         // Refreshes must stay in order: each within half a period of its slot.
         let half_period = 0.5 / leader.gps_hz;
         let jitter = simulator.world.leader_gps_jitter_s;
@@ -468,6 +471,7 @@ impl Config {
             daemon,
             run,
             topology,
+            records,
         })
     }
 }

@@ -19,6 +19,7 @@ pub struct RawConfig {
     pub obstacles: Option<super::scene::RawObstacleField>,
     pub terrain: Option<Vec<super::scene::RawTerrain>>,
     pub intruder: Option<Vec<super::scene::RawIntruder>>,
+    pub records: Option<super::records::RawRecords>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.

@@ -130,11 +130,9 @@ pub fn run_latched(
     let out_dir = cfg.run.out.clone();
     let mut supervisors = Vec::new();
     for (spec, writer) in cfg.topology.followers().zip(writers) {
-        let recorder = Recorder::create(&out_dir, &spec.name)?;
-        supervisors.push((
-            spec.id,
-            Supervisor::new(cfg, spec.id, writer, Some(recorder)),
-        ));
+        // `[records]`: rotated, or none at all (the summary is written either way).
+        let recorder = Recorder::for_config(&out_dir, &spec.name, &cfg.records)?;
+        supervisors.push((spec.id, Supervisor::new(cfg, spec.id, writer, recorder)));
     }
     let registry = Arc::new(Registry::new(cfg));
     for ((_, s), m) in supervisors.iter_mut().zip(&registry.followers) {

@@ -1,14 +1,17 @@
-//! Per-tick CSV records, per-follower band tallies, and the run summary (CSV and table).
+//! Per-tick CSV records, per-follower band tallies, and the run summary (CSV and table);
+//! [`rotate`]: rotation and retention of the per-tick records (`[records]`).
 use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod rotate;
 mod row;
 mod summary;
 
 use crate::band::Tally;
+use crate::config::RecordsConfig;
 use crate::control::LawConfig;
 use crate::metrics::FollowerSnapshot;
 pub use row::{Controlled, RowHeader};
@@ -165,27 +168,49 @@ pub enum RecordError {
     Empty { path: PathBuf },
 }
 
-/// Writes one follower's ticks to `DIR/records/<rover>.csv`.
+/// Writes one follower's ticks to `DIR/records/<rover>.csv`, rotated as `[records]` says.
 pub struct Recorder {
     path: PathBuf,
-    writer: csv::Writer<BufWriter<File>>,
+    writer: csv::Writer<rotate::Counted<BufWriter<File>>>,
+    rotation: Option<rotate::Rotation>,
 }
 
 impl Recorder {
+    /// One growing file, never rotated.
     pub fn create(out_dir: &Path, rover: &str) -> Result<Recorder, RecordError> {
+        Self::with_policy(out_dir, rover, RecordsConfig::UNBOUNDED)
+    }
+
+    /// The follower's recorder as `[records]` says: none when per-tick records are off.
+    pub fn for_config(
+        out_dir: &Path,
+        rover: &str,
+        policy: &RecordsConfig,
+    ) -> Result<Option<Recorder>, RecordError> {
+        if !policy.per_tick {
+            return Ok(None);
+        }
+        Self::with_policy(out_dir, rover, *policy).map(Some)
+    }
+
+    fn with_policy(
+        out_dir: &Path,
+        rover: &str,
+        policy: RecordsConfig,
+    ) -> Result<Recorder, RecordError> {
         let dir = out_dir.join("records");
         std::fs::create_dir_all(&dir).map_err(|cause| RecordError::Create {
             path: dir.clone(),
             cause,
         })?;
         let path = dir.join(format!("{rover}.csv"));
-        let file = File::create(&path).map_err(|cause| RecordError::Create {
-            path: path.clone(),
-            cause,
-        })?;
+        let writer = open(&path)?;
         Ok(Recorder {
+            rotation: policy
+                .rotates()
+                .then(|| rotate::Rotation::new(policy, &dir, rover)),
             path,
-            writer: csv::Writer::from_writer(BufWriter::new(file)),
+            writer,
         })
     }
 
@@ -195,7 +220,8 @@ impl Recorder {
             .map_err(|cause| RecordError::Write {
                 path: self.path.clone(),
                 cause,
-            })
+            })?;
+        self.after(row)
     }
 
     /// A slotted follower's row: the [`TickRow`] columns, then the slot's.
@@ -209,15 +235,60 @@ impl Recorder {
             .map_err(|cause| RecordError::Write {
                 path: self.path.clone(),
                 cause,
-            })
+            })?;
+        self.after(row)
+    }
+
+    /// Counts the row into its segment and rotates the file when it is due.
+    fn after(&mut self, row: &TickRow) -> Result<(), RecordError> {
+        let Some(rotation) = self.rotation.as_mut() else {
+            return Ok(());
+        };
+        rotation.segment.add(row);
+        if !rotation.due(self.writer.get_ref().bytes, row.time) {
+            return Ok(());
+        }
+        self.writer.flush().map_err(|e| RecordError::Write {
+            path: self.path.clone(),
+            cause: e.into(),
+        })?;
+        // Renamed under the open (flushed) writer, then the live name starts afresh with
+        // its own header, and the full file, closed, goes to the compressor.
+        let moved = rotation.move_aside(&self.path)?;
+        self.writer = open(&self.path)?;
+        rotation.compress(moved);
+        Ok(())
     }
 
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.writer.flush().map_err(|e| RecordError::Write {
             path: self.path.clone(),
             cause: e.into(),
-        })
+        })?;
+        if let Some(r) = self.rotation.as_mut() {
+            // The end of a run: the last rotation's compression is done when this returns.
+            r.join();
+        }
+        Ok(())
     }
+}
+
+const CSV_BUFFER_BYTES: usize = 256;
+
+fn open(path: &Path) -> Result<csv::Writer<rotate::Counted<BufWriter<File>>>, RecordError> {
+    let file = File::create(path).map_err(|cause| RecordError::Create {
+        path: path.to_path_buf(),
+        cause,
+    })?;
+    // csv's own buffer small, so that what the counter has seen is the file's size within
+    // a row (rotation by size); the BufWriter below does the buffering. The bytes written
+    // are the same either way.
+    Ok(csv::WriterBuilder::new()
+        .buffer_capacity(CSV_BUFFER_BYTES)
+        .from_writer(rotate::Counted {
+            inner: BufWriter::new(file),
+            bytes: 0,
+        }))
 }
 
 /// One row of `summary.csv`: a follower's whole run.
