@@ -480,3 +480,52 @@ fn status_watch_redraws_each_second_at_a_terminal_and_prints_lines_into_a_pipe()
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "{o:?}");
 }
+
+#[test]
+fn a_served_convoy_at_time_scale_20_rotates_its_records_and_keeps_the_newest() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cfg = write(
+        d,
+        "long.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\ntime_scale = 20\n[records]\nmax_mb = 0.02\nkeep = 2\n{}",
+            chain_rovers(2, None)
+        ),
+    );
+    let serve = Serve::start(d, &[]);
+    let (rc, out, err) = serve.ctl(&["start", cfg.to_str().unwrap()]);
+    assert_eq!(rc, 0, "{out}{err}");
+    let records = d.join("out/long/records");
+    let gz = |rover: &str| -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(&records)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+            .filter(|n| n.starts_with(&format!("{rover}.")) && n.ends_with(".csv.gz"))
+            .collect();
+        v.sort();
+        v
+    };
+    // At 20x a follower writes 200 rows of about 450 bytes a wall second: a 20 kB file
+    // rotates several times a second; the oldest rotations are pruned.
+    let start = Instant::now();
+    while !gz("Follower2")
+        .last()
+        .is_some_and(|n| n.as_str() >= "Follower2.000004.csv.gz")
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "rotations: {:?}",
+            gz("Follower2")
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (rc, out, err) = serve.ctl(&["stop", "long"]);
+    assert_eq!(rc, 0, "{out}{err}");
+    for rover in ["Rover", "Follower2"] {
+        let kept = gz(rover);
+        assert_eq!(kept.len(), 2, "{rover}: {kept:?}");
+        assert!(records.join(format!("{rover}.csv")).exists());
+    }
+    assert!(d.join("out/long/summary.csv").exists());
+}
