@@ -264,12 +264,7 @@ impl Recorder {
         self.writer.flush().map_err(|e| RecordError::Write {
             path: self.path.clone(),
             cause: e.into(),
-        })?;
-        if let Some(r) = self.rotation.as_mut() {
-            // The end of a run: the last rotation's compression is done when this returns.
-            r.join();
-        }
-        Ok(())
+        })
     }
 }
 

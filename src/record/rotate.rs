@@ -106,6 +106,8 @@ fn gains_of(r: &TickRow) -> GainColumns {
 }
 
 const GZIP_STACK_BYTES: usize = 2 * 1024 * 1024;
+/// Compressors of one follower running at once, at most.
+const MAX_COMPRESSORS: usize = 4;
 
 /// One follower's rotation state.
 pub(super) struct Rotation {
@@ -115,8 +117,9 @@ pub(super) struct Rotation {
     rover: String,
     /// The last rotation's number (files are numbered from 1, oldest first).
     serial: u64,
-    /// The compressor of the last rotation, joined before the next starts (one at a time).
-    compressing: Option<JoinHandle<()>>,
+    /// Compressors still running (a tick never waits for one; they are joined when the
+    /// recorder is dropped at the end of the run).
+    compressing: Vec<JoinHandle<()>>,
 }
 
 impl Rotation {
@@ -129,7 +132,7 @@ impl Rotation {
             dir: dir.to_path_buf(),
             rover: rover.to_string(),
             serial,
-            compressing: None,
+            compressing: Vec::new(),
         }
     }
 
@@ -161,7 +164,12 @@ impl Rotation {
 
     /// Gzips a moved file on a thread of its own, then prunes past `keep`.
     pub fn compress(&mut self, moved: PathBuf) {
-        self.join();
+        self.compressing.retain(|t| !t.is_finished());
+        // Threads stay bounded even when rotations come faster than gzip (a tiny max_mb):
+        // then, and only then, a tick waits for the oldest.
+        if self.compressing.len() >= MAX_COMPRESSORS {
+            let _ = self.compressing.remove(0).join();
+        }
         let (dir, rover, keep) = (self.dir.clone(), self.rover.clone(), self.policy.keep);
         // Not `crate::thread`'s small stack: the deflate state overflows 256 KiB in a debug
         // build. The thread lives for one file, at most one per follower at a time.
@@ -175,24 +183,20 @@ impl Rotation {
                 prune(&dir, &rover, keep);
             });
         match spawned {
-            Ok(t) => self.compressing = Some(t),
+            Ok(t) => self.compressing.push(t),
             Err(e) => {
                 warn!(error = %e, "cannot start the records compressor; the rotation stays uncompressed")
             }
         }
     }
-
-    /// Waits for the compressor (at the end of a run, so nothing is half written).
-    pub fn join(&mut self) {
-        if let Some(t) = self.compressing.take() {
-            let _ = t.join();
-        }
-    }
 }
 
 impl Drop for Rotation {
+    /// The end of a run: every rotation compressed and pruned before the run reports.
     fn drop(&mut self) {
-        self.join();
+        for t in self.compressing.drain(..) {
+            let _ = t.join();
+        }
     }
 }
 

@@ -310,6 +310,7 @@ mod tests {
                 Just("/estop".to_string()),
                 Just("/release".to_string()),
                 "/convoys/[a-z./%-]{0,12}",
+                "/convoys/[a-z]{0,6}/set",
                 "/[ -~]{0,30}",
                 "[ -~]{0,30}",
             ],
@@ -318,6 +319,7 @@ mod tests {
                 "[{}\\[\\]\":,a-z0-9 ]{0,60}".prop_map(String::into_bytes),
                 Just(b"{\"config\": \"/nonexistent/x.toml\"}".to_vec()),
                 Just(b"{\"convoy\": \"nobody\"}".to_vec()),
+                Just(b"{\"set\": [\"k_e=1\", \"too_far\"]}".to_vec()),
                 Just(b"{\"config\": \"\", \"name\": \"x\"}".to_vec()),
             ],
         ) {
