@@ -509,10 +509,12 @@ fn a_served_convoy_at_time_scale_20_rotates_its_records_and_keeps_the_newest() {
     // At 20x a follower writes 200 rows of about 450 bytes a wall second: a 20 kB file
     // rotates several times a second; the oldest rotations are pruned.
     let start = Instant::now();
-    while !gz("Follower2")
-        .last()
-        .is_some_and(|n| n.as_str() >= "Follower2.000004.csv.gz")
-    {
+    let rotated_four = || {
+        gz("Follower2")
+            .last()
+            .is_some_and(|n| n.as_str() >= "Follower2.000004.csv.gz")
+    };
+    while !rotated_four() {
         assert!(
             start.elapsed() < Duration::from_secs(20),
             "rotations: {:?}",
