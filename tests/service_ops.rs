@@ -23,6 +23,11 @@ struct Serve {
 
 impl Serve {
     fn start(dir: &Path, extra: &[&str]) -> Serve {
+        Self::start_with(dir, extra, extra.contains(&"--metrics-addr"))
+    }
+
+    /// Waits for the `metrics` line too when `wants_metrics`.
+    fn start_with(dir: &Path, extra: &[&str], wants_metrics: bool) -> Serve {
         let log = dir.join("serve.log");
         let socket = dir.join("run").join("control.sock");
         let mut child = convoy()
@@ -38,7 +43,6 @@ impl Serve {
             .spawn()
             .unwrap();
         let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let wants_metrics = extra.contains(&"--metrics-addr");
         let mut metrics = None;
         let mut unix = false;
         while !unix || (wants_metrics && metrics.is_none()) {
@@ -530,4 +534,26 @@ fn a_served_convoy_at_time_scale_20_rotates_its_records_and_keeps_the_newest() {
         assert!(records.join(format!("{rover}.csv")).exists());
     }
     assert!(d.join("out/long/summary.csv").exists());
+}
+
+#[test]
+fn the_config_given_to_serve_can_name_the_metrics_address() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cfg = write(
+        d,
+        "depot.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\n[daemon]\nmetrics_addr = \"127.0.0.1:0\"\n{}",
+            chain_rovers(1, None)
+        ),
+    );
+    let serve = Serve::start_with(d, &[cfg.to_str().unwrap()], true);
+    // The service's endpoint, with the config's convoy under it (which has none of its own).
+    let text = serve.scrape("/metrics");
+    assert_eq!(
+        sample(&text, "convoy_followers{convoy=\"depot\"}"),
+        Some(1.0),
+        "{text}"
+    );
 }
