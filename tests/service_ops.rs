@@ -173,6 +173,8 @@ fn set_changes_the_band_and_gains_at_the_next_tick_and_refuses_as_the_config_doe
             && out.contains("control.predictive.k_e = 0.45"),
         "{out}"
     );
+    let (_, out, _) = serve.ctl(&["status", "yard"]);
+    assert!(out.contains("band 11.0..16.5"), "{out}");
     // A few ticks with the new band, then stop: every record after the change has it.
     std::thread::sleep(Duration::from_millis(600));
     let (rc, out, err) = serve.ctl(&["stop", "yard"]);

@@ -243,8 +243,8 @@ fn status_text(body: &Value) -> String {
     let live = &body["live"];
     if let Some(e) = live["elapsed_s"].as_f64() {
         t.push_str(&format!(
-            "running {e:.1} s, period {} ms\n",
-            live["period_ms"]
+            "running {e:.1} s, period {} ms, band {}..{}\n",
+            live["period_ms"], body["band"]["too_close"], body["band"]["too_far"]
         ));
     }
     let Some(followers) = live["followers"].as_array() else {

@@ -142,8 +142,17 @@ pub struct ConvoyInfo {
 pub struct ConvoyStatus {
     #[serde(flatten)]
     pub info: ConvoyInfo,
+    /// The band it drives to now (`set` and a reload change it).
+    pub band: BandShown,
     /// As the metrics endpoint's `/status`; absent while starting.
     pub live: Option<exposition::Status>,
+}
+
+/// A band as `/status` shows it.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BandShown {
+    pub too_close: f64,
+    pub too_far: f64,
 }
 
 /// What `stop` hands back: the run's summary rows.
@@ -343,6 +352,10 @@ impl Service {
         c.reap();
         Ok(ConvoyStatus {
             info: info_of(name, c),
+            band: BandShown {
+                too_close: c.cfg.band.too_close,
+                too_far: c.cfg.band.too_far,
+            },
             live: c.registry.get().map(|r| exposition::status(r)),
         })
     }
