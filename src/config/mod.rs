@@ -2,6 +2,7 @@
 mod check;
 pub mod model;
 pub mod raw;
+pub mod records;
 pub mod scene;
 mod safety;
 mod section;
@@ -12,6 +13,7 @@ use std::path::Path;
 
 pub use check::{metrics_addr, time_scale};
 pub use model::*;
+pub use records::RecordsConfig;
 pub use scene::{Circle, FieldAmount, IntruderSpec, ObstacleField, Scene, TerrainPatch};
 pub use safety::{SafetyConfig, MAX_HORIZON_S};
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};

@@ -20,6 +20,7 @@ pub struct RawConfig {
     pub terrain: Option<Vec<super::scene::RawTerrain>>,
     pub intruder: Option<Vec<super::scene::RawIntruder>>,
     pub safety: Option<super::safety::RawSafety>,
+    pub records: Option<super::records::RawRecords>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.
