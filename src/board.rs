@@ -70,6 +70,14 @@ pub struct Board {
 pub struct SlotWriter {
     board: Arc<Board>,
     index: usize,
+    /// Hears every pose after it is on the board (the Zenoh backend sends it to the other
+    /// hosts); `None` in a run on one host, which pays one branch for it.
+    tap: Option<Arc<dyn PoseTap>>,
+}
+
+/// Something told of every pose a writer publishes, after the board has it.
+pub trait PoseTap: Send + Sync {
+    fn published(&self, id: RoverId, pose: &Pose);
 }
 
 impl Board {
@@ -83,6 +91,7 @@ impl Board {
             .map(|index| SlotWriter {
                 board: Arc::clone(&board),
                 index,
+                tap: None,
             })
             .collect();
         (board, writers)
@@ -157,6 +166,12 @@ impl SlotWriter {
         &self.board
     }
 
+    /// From now on every pose this writer publishes is also handed to `tap`.
+    pub fn with_tap(mut self, tap: Arc<dyn PoseTap>) -> Self {
+        self.tap = Some(tap);
+        self
+    }
+
     #[inline]
     pub fn publish(&mut self, pose: Pose) {
         let slot = &self.board.slots[self.index];
@@ -175,6 +190,9 @@ impl SlotWriter {
             cell.store(bits, Ordering::Relaxed);
         }
         slot.seq.store(seq + 2, Ordering::Release);
+        if let Some(t) = &self.tap {
+            t.published(RoverId(self.index), &pose);
+        }
     }
 }
 

@@ -20,7 +20,8 @@
 //! - [`supervisor`]: one Leader/Follower pair, and the Leader's observer. [`analysis`]:
 //!   after a run: replay, plots, the cross-run report. [`bench`](mod@bench): the chain and simulator
 //!   benchmarks.
-//! - [`daemon`]: topology to units and threads, the schedules, clean stop. [`tune`]:
+//! - [`daemon`]: topology to units and threads, the schedules, clean stop. [`netboard`]:
+//!   the board between hosts over Zenoh (`convoy supervise`). [`tune`]:
 //!   in-process episodes, evaluation, benchmarks and the gain search.
 //! - [`cli`]: the `convoy` command line.
 pub mod analysis;
@@ -36,6 +37,7 @@ pub mod daemon;
 pub mod link;
 pub mod metrics;
 pub mod motion;
+pub mod netboard;
 pub mod plant;
 pub mod real;
 pub mod record;

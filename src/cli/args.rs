@@ -28,6 +28,10 @@ pub enum Command {
     Run(RunArgs),
     /// Run only the headless simulator, until SIGINT/SIGTERM.
     Sim(SimArgs),
+    /// Run the Supervisors of the named rovers on this host (the Leader's observer if
+    /// "Leader" is named), against an external simulator; the other rovers' poses come
+    /// over Zenoh (`[zenoh]`) from the hosts that run them.
+    Supervise(SuperviseArgs),
     /// Validate a config and print the law and the resolved topology.
     Check {
         /// Config file [default: config/convoy.toml].
@@ -126,6 +130,24 @@ pub struct SimArgs {
     /// Write every wheel command received to this CSV file.
     #[arg(long)]
     pub command_log: Option<PathBuf>,
+    #[command(flatten)]
+    pub overrides: Overrides,
+}
+
+/// `convoy supervise`.
+#[derive(Debug, clap::Args)]
+pub struct SuperviseArgs {
+    /// Config file: the whole convoy's, the same on every host.
+    pub config: PathBuf,
+    /// A rover this host runs (repeatable, or several after one --rover).
+    #[arg(long = "rover", value_name = "NAME", required = true, num_args = 1..)]
+    pub rovers: Vec<String>,
+    /// Simulated seconds to run; 0 runs until SIGINT/SIGTERM.
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Output directory for this host's records/ and summary.csv.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     #[command(flatten)]
     pub overrides: Overrides,
 }

@@ -5,6 +5,7 @@
 //! - [`args`]: the raw flags.
 //! - [`validate`]: checks and defaults shared by several commands.
 //! - [`daemon`]: `run`, `sim`, `check`; [`status`] is the live line of a run on a terminal.
+//! - [`supervise`]: `supervise`, one host's share of a convoy over Zenoh.
 //! - [`episodes`]: `eval`, `tune`, `bench episodes`.
 //! - [`bench`]: `bench chain`, `bench sim`.
 //! - [`analysis`]: `replay`, `report`, `referee`, `calibrate`.
@@ -16,6 +17,7 @@ pub mod daemon;
 pub mod docs;
 pub mod episodes;
 pub mod status;
+pub mod supervise;
 pub mod validate;
 
 use std::process::ExitCode;
@@ -99,6 +101,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
     match command {
         Command::Run(a) => daemon::RunJob::new(a)?.run(),
         Command::Sim(a) => daemon::SimJob::new(a)?.run(),
+        Command::Supervise(a) => supervise::SuperviseJob::new(a)?.run(),
         Command::Check { config } => daemon::check(config),
         Command::Eval(a) => episodes::EvalJob::new(a)?.run(),
         Command::Tune(a) => episodes::TuneJob::new(a)?.run(),

@@ -4,6 +4,7 @@ pub mod model;
 pub mod raw;
 mod section;
 pub mod topology;
+pub mod zenoh;
 
 use std::fmt;
 use std::path::Path;
@@ -11,6 +12,7 @@ use std::path::Path;
 pub use check::{metrics_addr, time_scale};
 pub use model::*;
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
+pub use zenoh::{ZenohConfig, ZenohMode};
 
 /// A value that failed validation: which key, what it was, what would be valid.
 #[derive(Debug, Clone, PartialEq)]

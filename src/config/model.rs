@@ -381,6 +381,8 @@ pub struct Config {
     pub topology: Topology,
     /// A scripted Leader instead of the random drive.
     pub scenario: Option<Scenario>,
+    /// How `convoy supervise` reaches the other hosts.
+    pub zenoh: super::zenoh::ZenohConfig,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -402,6 +404,7 @@ impl Config {
         let control = section::control(raw.control, simulator.lockstep)?;
         let daemon = section::daemon(raw.daemon, control.period_s * 1000.0)?;
         let run = section::run(raw.run)?;
+        let zenoh = super::zenoh::zenoh(raw.zenoh)?;
         // Refreshes must stay in order: each within half a period of its slot.
         let half_period = 0.5 / leader.gps_hz;
         let jitter = simulator.world.leader_gps_jitter_s;
@@ -435,6 +438,7 @@ impl Config {
             daemon,
             run,
             topology,
+            zenoh,
         })
     }
 }

@@ -15,6 +15,8 @@ pub struct RawConfig {
     pub convoy: Option<RawConvoy>,
     pub rover: Option<Vec<RawRover>>,
     pub scenario: Option<RawScenario>,
+    /// Only `convoy supervise` reads it.
+    pub zenoh: Option<RawZenoh>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.
@@ -185,4 +187,16 @@ pub struct RawRover {
     pub follows: Option<String>,
     pub port: Option<i64>,
     pub start: Option<Vec<f64>>,
+}
+
+/// `[zenoh]`: the network between hosts of `convoy supervise`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawZenoh {
+    pub mode: Option<String>,
+    pub listen: Option<Vec<String>>,
+    pub connect: Option<Vec<String>>,
+    pub convoy: Option<String>,
+    pub lease_ms: Option<f64>,
+    pub clock_tolerance_ms: Option<f64>,
 }

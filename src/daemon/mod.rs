@@ -5,7 +5,9 @@
 //! - `worker`: one thread's units, socket and reconnects.
 //! - `schedule`: real time (in step, or sequential as the original) and lockstep.
 //! - [`doorbell`]: a rover's "my pose of this tick is on the board".
+//! - `hosted`: one host's share of a convoy spread over several ([`run_hosted`]).
 pub mod doorbell;
+mod hosted;
 mod schedule;
 pub mod unit;
 mod worker;
@@ -25,6 +27,7 @@ use crate::metrics::Registry;
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions};
 use crate::supervisor::{LeaderObserver, Supervisor};
+pub use hosted::{run_hosted, BoardNet};
 use unit::Unit;
 use worker::{Connector, Worker};
 
@@ -177,7 +180,8 @@ pub fn run_observed(
     let outcome = if cfg.simulator.lockstep {
         schedule::run_lockstep(cfg, workers, &shutdown, connect(leader_addr)?)
     } else {
-        schedule::run_real_time(cfg, workers, &shutdown).map(|(f, t)| (f, t, None))
+        let bells = Arc::new(doorbell::Doorbells::new(cfg.topology.rovers.len()));
+        schedule::run_real_time(cfg, workers, &shutdown, None, bells).map(|(f, t)| (f, t, None))
     };
     if let Some(h) = embedded {
         h.stop();

@@ -53,11 +53,16 @@ fn join_all(
     }
 }
 
-/// Every thread ticks on one wall-clock schedule until the duration or a signal.
+/// Every thread ticks on one wall-clock schedule until the duration or a signal. The
+/// schedule starts when the priming is over, or at `start` if given (`convoy supervise`
+/// starts every host on the same instants of the wall clock); `bells` are rung by whoever
+/// writes a slot, this host's threads or the network.
 pub(super) fn run_real_time(
     cfg: &Config,
     mut workers: Vec<Worker>,
     shutdown: &AtomicBool,
+    start: Option<Instant>,
+    bells: Arc<Doorbells>,
 ) -> Result<(Vec<Finished>, f64), DaemonError> {
     // One sample of everything first, so that no Supervisor's first tick finds its
     // leader's slot empty only because the threads started in some order. It runs on
@@ -70,14 +75,13 @@ pub(super) fn run_real_time(
         w.forget_motion();
     }
     let clock = RunClock {
-        start: Instant::now(),
+        start: start.unwrap_or_else(Instant::now),
         time_scale: cfg.simulator.time_scale,
         period_s: cfg.control.period_s,
     };
     let stop = Arc::new(AtomicBool::new(false));
     // Threaded Supervisors sample in step; the sequential baseline ticks as the original did.
     let in_step = cfg.daemon.threading == Threading::Threaded;
-    let bells = Arc::new(Doorbells::new(cfg.topology.rovers.len()));
     let mut threads = Vec::new();
     for mut worker in workers {
         let s = Arc::clone(&stop);

@@ -1,0 +1,189 @@
+//! `[zenoh]`: how `convoy supervise` reaches the Supervisors on other hosts (mode, endpoints,
+//! the convoy's key prefix, the lease that says how soon a lost peer is known).
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use super::raw::RawZenoh;
+use super::Invalid;
+
+/// A peer talks to every other peer directly; a client goes through the router it connects to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ZenohMode {
+    Peer,
+    Client,
+}
+
+impl ZenohMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        }
+    }
+}
+
+/// The validated `[zenoh]` section. Only `convoy supervise` opens a session; `convoy run`
+/// never reads it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZenohConfig {
+    pub mode: ZenohMode,
+    /// Where this host listens for its peers: `tcp/IP:PORT` (only TCP is built in).
+    pub listen: Vec<SocketAddr>,
+    /// The peers (or, in client mode, the router) this host connects to.
+    pub connect: Vec<SocketAddr>,
+    /// The convoy's name, the second segment of every key (`convoy/<convoy>/pose/<rover>`).
+    pub convoy: String,
+    /// A peer that has sent nothing for this long is gone: its liveliness tokens vanish.
+    /// Zenoh's default is 10 s; 500 ms lets a follower know within a second.
+    pub lease: Duration,
+    /// A pose stamped further than this ahead of this host's clock is rejected as from the
+    /// future; within it, a pose counts as sampled when it arrived.
+    pub clock_tolerance: Duration,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self {
+            mode: ZenohMode::Peer,
+            listen: vec![SocketAddr::from(([127, 0, 0, 1], 0))],
+            connect: Vec::new(),
+            convoy: "convoy".into(),
+            lease: Duration::from_millis(500),
+            clock_tolerance: Duration::from_millis(100),
+        }
+    }
+}
+
+/// `[zenoh]`; absent keys take the defaults (a peer on loopback, a free port).
+pub(super) fn zenoh(raw: Option<RawZenoh>) -> Result<ZenohConfig, Invalid> {
+    let z = raw.unwrap_or_default();
+    let d = ZenohConfig::default();
+    let mode = match z.mode.as_deref() {
+        None | Some("peer") => ZenohMode::Peer,
+        Some("client") => ZenohMode::Client,
+        Some(other) => {
+            return Err(Invalid::new(
+                "zenoh.mode",
+                format!("{other:?}"),
+                "must be \"peer\" or \"client\"",
+            ))
+        }
+    };
+    let endpoints = |key: &str, list: Option<Vec<String>>, default: Vec<SocketAddr>| {
+        list.map_or(Ok(default), |l| {
+            l.iter()
+                .enumerate()
+                .map(|(i, e)| endpoint(&format!("{key}[{i}]"), e))
+                .collect::<Result<Vec<_>, _>>()
+        })
+    };
+    // A client does not listen: it reaches the router it connects to.
+    let default_listen = match mode {
+        ZenohMode::Peer => d.listen,
+        ZenohMode::Client => Vec::new(),
+    };
+    let listen = endpoints("zenoh.listen", z.listen, default_listen)?;
+    let connect = endpoints("zenoh.connect", z.connect, Vec::new())?;
+    if mode == ZenohMode::Client && connect.is_empty() {
+        return Err(Invalid::new(
+            "zenoh.connect",
+            "[]",
+            "a client needs at least one router to connect to (mode = \"client\")",
+        ));
+    }
+    let convoy = z.convoy.unwrap_or(d.convoy);
+    let key_safe = |c: char| c.is_ascii_alphanumeric() || c == '-' || c == '_';
+    if convoy.is_empty() || convoy.len() > 64 || !convoy.chars().all(key_safe) {
+        return Err(Invalid::new(
+            "zenoh.convoy",
+            format!("{convoy:?}"),
+            "must be 1 to 64 letters, digits, '-' or '_' (it is a segment of every key)",
+        ));
+    }
+    let ms = |key: &str, v: Option<f64>, default: Duration, lo: f64, hi: f64| {
+        let v = v.unwrap_or(default.as_secs_f64() * 1000.0);
+        if (lo..=hi).contains(&v) {
+            Ok(Duration::from_secs_f64(v / 1000.0))
+        } else {
+            Err(Invalid::new(
+                key,
+                v,
+                format!("must be between {lo} and {hi} (ms)"),
+            ))
+        }
+    };
+    Ok(ZenohConfig {
+        mode,
+        listen,
+        connect,
+        convoy,
+        // Below 100 ms a busy 2-core host misses keep-alives and drops healthy peers.
+        lease: ms("zenoh.lease_ms", z.lease_ms, d.lease, 100.0, 60_000.0)?,
+        clock_tolerance: ms(
+            "zenoh.clock_tolerance_ms",
+            z.clock_tolerance_ms,
+            d.clock_tolerance,
+            0.0,
+            10_000.0,
+        )?,
+    })
+}
+
+/// `tcp/IP:PORT`: the only transport this build of Zenoh has.
+fn endpoint(key: &str, text: &str) -> Result<SocketAddr, Invalid> {
+    let addr = text.strip_prefix("tcp/").and_then(|a| a.parse().ok());
+    addr.ok_or_else(|| {
+        Invalid::new(
+            key,
+            format!("{text:?}"),
+            "must be \"tcp/IP:PORT\" such as \"tcp/127.0.0.1:7447\" (only TCP is built in)",
+        )
+    })
+}
+
+/// The Zenoh form of an endpoint.
+pub fn endpoint_text(addr: &SocketAddr) -> String {
+    format!("tcp/{addr}")
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::parse;
+
+    fn err(toml: &str) -> String {
+        parse(toml, "z.toml").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn defaults_are_a_loopback_peer() {
+        let z = parse("", "z.toml").unwrap().zenoh;
+        assert_eq!(z.mode, super::ZenohMode::Peer);
+        assert!(z.listen.iter().all(|a| a.ip().is_loopback()));
+        assert!(z.connect.is_empty());
+        assert_eq!(z.lease.as_millis(), 500);
+    }
+
+    #[test]
+    fn endpoints_and_names_are_checked_naming_the_key() {
+        let z = parse(
+            "[zenoh]\nlisten = [\"tcp/10.0.0.2:7447\"]\nconnect = [\"tcp/10.0.0.3:7447\"]\nconvoy = \"c-1\"\n",
+            "z.toml",
+        )
+        .unwrap()
+        .zenoh;
+        assert_eq!(z.listen[0].port(), 7447);
+        assert_eq!(super::endpoint_text(&z.connect[0]), "tcp/10.0.0.3:7447");
+        let e = err("[zenoh]\nconnect = [\"tcp/1.2.3.4:1\", \"udp/1.2.3.4:1\"]\n");
+        assert!(e.contains("zenoh.connect[1] = \"udp/1.2.3.4:1\""), "{e}");
+        let e = err("[zenoh]\nmode = \"router\"\n");
+        assert!(e.contains("zenoh.mode = \"router\""), "{e}");
+        let e = err("[zenoh]\nmode = \"client\"\n");
+        assert!(e.contains("zenoh.connect"), "{e}");
+        let e = err("[zenoh]\nconvoy = \"a/b\"\n");
+        assert!(e.contains("zenoh.convoy = \"a/b\""), "{e}");
+        let e = err("[zenoh]\nlease_ms = nan\n");
+        assert!(e.contains("zenoh.lease_ms = NaN"), "{e}");
+        let e = err("[zenoh]\nlisten_on = []\n");
+        assert!(e.contains("listen_on"), "{e}");
+    }
+}

@@ -1,0 +1,286 @@
+//! `convoy supervise` on real hosts: three network namespaces joined by veth pairs on a
+//! bridge, each running the Supervisors of a group of rovers against one `convoy sim` in the
+//! root namespace, the poses between them over Zenoh. The chain must drive as the same
+//! chain does in one process, and the cross-host pose latency is measured and printed.
+//!
+//! Needs root and `ip` (iproute2), as CI has; without them the test fails saying so.
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+
+/// Runs `ip ARGS`, panicking with its stderr on failure.
+fn ip(args: &[&str]) {
+    let o = Command::new("ip")
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run `ip` (iproute2 is needed to make hosts): {e}"));
+    assert!(
+        o.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The namespaces, bridge and processes of one test; all removed on drop, even after a panic.
+struct Hosts {
+    tag: String,
+    namespaces: Vec<String>,
+    children: Vec<Child>,
+}
+
+impl Hosts {
+    /// A bridge `cvb<tag>` at `net.1/24` in the root namespace and one namespace per
+    /// address `net.2`, `net.3`, ... on a veth pair into it.
+    fn new(tag: &str, net: &str, n: usize) -> Hosts {
+        // SAFETY: geteuid has no preconditions and touches no memory.
+        let euid = unsafe { libc::geteuid() };
+        assert_eq!(
+            euid, 0,
+            "this test makes network namespaces (ip netns) and needs root; run it as root (CI does)"
+        );
+        let mut hosts = Hosts {
+            tag: tag.to_string(),
+            namespaces: Vec::new(),
+            children: Vec::new(),
+        };
+        let bridge = format!("cvb{tag}");
+        ip(&["link", "add", &bridge, "type", "bridge"]);
+        ip(&["addr", "add", &format!("{net}.1/24"), "dev", &bridge]);
+        ip(&["link", "set", &bridge, "up"]);
+        for i in 0..n {
+            let ns = format!("cv{tag}-{i}");
+            ip(&["netns", "add", &ns]);
+            hosts.namespaces.push(ns.clone());
+            let (outer, inner) = (format!("cv{tag}o{i}"), format!("cv{tag}i{i}"));
+            ip(&[
+                "link", "add", &outer, "type", "veth", "peer", "name", &inner,
+            ]);
+            ip(&["link", "set", &inner, "netns", &ns]);
+            ip(&["link", "set", &outer, "master", &bridge]);
+            ip(&["link", "set", &outer, "up"]);
+            let addr = format!("{net}.{}/24", i + 2);
+            ip(&["-n", &ns, "addr", "add", &addr, "dev", &inner]);
+            ip(&["-n", &ns, "link", "set", &inner, "up"]);
+            ip(&["-n", &ns, "link", "set", "lo", "up"]);
+        }
+        hosts
+    }
+
+    /// `convoy ARGS` inside namespace `i`, stdout and stderr to files in `dir`.
+    fn spawn_in(&mut self, i: usize, dir: &Path, args: &[&str]) -> usize {
+        let ns = &self.namespaces[i];
+        let child = Command::new("ip")
+            .args(["netns", "exec", ns, env!("CARGO_BIN_EXE_convoy")])
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(std::fs::File::create(dir.join(format!("host{i}.out"))).unwrap())
+            .stderr(std::fs::File::create(dir.join(format!("host{i}.err"))).unwrap())
+            .spawn()
+            .unwrap();
+        self.children.push(child);
+        self.children.len() - 1
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for ns in &self.namespaces {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+        // Deleting a namespace deletes its veth ends, and with them their peers.
+        let _ = Command::new("ip")
+            .args(["link", "del", &format!("cvb{}", self.tag)])
+            .status();
+    }
+}
+
+/// In-band percentage of every follower in a summary.csv, by name.
+fn in_band(summary: &Path) -> Vec<(String, f64)> {
+    let (h, rows) = read_csv(summary);
+    rows.iter()
+        .map(|r| {
+            (
+                r[col(&h, "rover")].clone(),
+                r[col(&h, "in_band_pct")].parse().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// `pose latency NAME: N poses, p50 A us, p99 B us, max C us` lines of a supervise's stdout.
+fn latencies(stdout: &str) -> Vec<(String, u64, u64, u64)> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let rest = l.strip_prefix("pose latency ")?;
+            let (name, rest) = rest.split_once(": ")?;
+            let n: Vec<u64> = rest
+                .split(|c: char| !c.is_ascii_digit())
+                .filter(|s| !s.is_empty())
+                .map(|s| s.parse().unwrap())
+                .collect();
+            // n: poses, 50, p50, 99, p99, max
+            Some((name.to_string(), n[0], n[2], n[4]))
+        })
+        .collect()
+}
+
+const FOLLOWERS: usize = 4;
+const SECONDS: f64 = 20.0;
+const TIME_SCALE: f64 = 2.0;
+
+fn config(net: &str, base_port: u16, zenoh: &str) -> String {
+    format!(
+        "[simulator]\nmode = \"external\"\nhost = \"{net}.1\"\nbase_port = {base_port}\ntime_scale = {TIME_SCALE}\n[run]\nseed = 5\nduration_s = {SECONDS}\n{zenoh}{}",
+        chain_rovers(FOLLOWERS, None)
+    )
+}
+
+#[test]
+fn a_chain_over_three_hosts_drives_as_in_one_process() {
+    let tag = format!("{}", std::process::id() % 10_000);
+    // A subnet of this test's own, so that ports need no coordination with anyone.
+    let net = format!("10.213.{}", std::process::id() % 250 + 1);
+    let mut hosts = Hosts::new(&tag, &net, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+
+    // The reference: the same chain in one process, against a simulator of its own.
+    let ref_cfg = write(d, "ref.toml", &config(&net, 41000, ""));
+    let mut ref_sim = SimProcess::start(&ref_cfg, &[]);
+    let ref_out = d.join("ref");
+    let reference = convoy()
+        .arg("run")
+        .arg(&ref_cfg)
+        .arg("--out")
+        .arg(&ref_out)
+        .arg("--no-replay")
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+
+    // The distributed run: host 0 has the Leader and Rover, host 1 Follower2 and
+    // Follower3, host 2 Follower4; two hops cross hosts.
+    let groups: [&[&str]; 3] = [
+        &["Leader", "Rover"],
+        &["Follower2", "Follower3"],
+        &["Follower4"],
+    ];
+    let sim_cfg = write(d, "sim.toml", &config(&net, 42000, ""));
+    let _sim = SimProcess::start(&sim_cfg, &[]);
+    let mut outs: Vec<PathBuf> = Vec::new();
+    for (i, group) in groups.iter().enumerate() {
+        let me = format!("tcp/{net}.{}:7447", i + 2);
+        let others: Vec<String> = (0..3)
+            .filter(|&j| j != i)
+            .map(|j| format!("\"tcp/{net}.{}:7447\"", j + 2))
+            .collect();
+        let zenoh = format!(
+            "[zenoh]\nconvoy = \"t{tag}\"\nlisten = [\"{me}\"]\nconnect = [{}]\n",
+            others.join(", ")
+        );
+        let cfg = write(d, &format!("host{i}.toml"), &config(&net, 42000, &zenoh));
+        let out = d.join(format!("out{i}"));
+        let mut args = vec!["supervise".to_string(), cfg.display().to_string()];
+        args.push("--out".into());
+        args.push(out.display().to_string());
+        args.push("--rover".into());
+        args.extend(group.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        hosts.spawn_in(i, d, &args);
+        outs.push(out);
+    }
+    let wall = Duration::from_secs_f64(SECONDS / TIME_SCALE + 20.0);
+    for (i, child) in hosts.children.iter_mut().enumerate() {
+        let status = wait_exit(child, wall);
+        let err = std::fs::read_to_string(d.join(format!("host{i}.err"))).unwrap_or_default();
+        assert!(status.success(), "host {i} exited {status:?}:\n{err}");
+    }
+    let mut reference = reference;
+    let status = wait_exit(&mut reference, wall);
+    assert!(status.success(), "the reference run exited {status:?}");
+    let _ = ref_sim.child.kill();
+
+    let want: Vec<(String, f64)> = in_band(&ref_out.join("summary.csv"));
+    let mut got = Vec::new();
+    for out in &outs[..2] {
+        got.extend(in_band(&out.join("summary.csv")));
+    }
+    got.extend(in_band(&outs[2].join("summary.csv")));
+    eprintln!("in band, one process: {want:?}\nin band, three hosts: {got:?}");
+    assert_eq!(got.len(), FOLLOWERS, "{got:?}");
+    for (name, pct) in &got {
+        let (_, reference) = want.iter().find(|(n, _)| n == name).unwrap();
+        assert!(
+            (pct - reference).abs() <= 3.0,
+            "{name}: {pct} % in band over three hosts, {reference} % in one process"
+        );
+    }
+
+    // Latency of the two hops that cross hosts: every tick's pose arrived, and none so late
+    // that the watchdog (3 periods) would have had to stop the follower.
+    let ticks = SECONDS / 0.1;
+    let stale_us = (300_000.0 / TIME_SCALE) as u64;
+    for (i, from) in [(1, "Rover"), (2, "Follower3")] {
+        let stdout = std::fs::read_to_string(d.join(format!("host{i}.out"))).unwrap();
+        let l = latencies(&stdout);
+        let Some((_, poses, p50, p99)) = l.iter().find(|(n, ..)| n == from) else {
+            panic!("host {i} printed no latency of {from}:\n{stdout}");
+        };
+        eprintln!(
+            "cross-host pose latency {from} -> host {i}: {poses} poses, p50 {p50} us, p99 {p99} us"
+        );
+        assert!(
+            *poses as f64 >= 0.95 * ticks,
+            "{from}: {poses} poses, {ticks} ticks"
+        );
+        assert!(*p99 < stale_us, "{from}: p99 {p99} us");
+        assert!(stdout.contains("poses refused: 0 "), "{stdout}");
+    }
+}
+
+#[test]
+fn supervise_names_a_bad_rover_and_refuses_lockstep() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(dir.path(), "c.toml", &chain_rovers(2, None));
+    let o = convoy()
+        .args([
+            "supervise",
+            cfg.to_str().unwrap(),
+            "--rover",
+            "Rover",
+            "Mallory",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(
+            "--rover \"Mallory\": not in the topology (its rovers: Leader, Rover, Follower2)"
+        ),
+        "{err}"
+    );
+    let o = convoy()
+        .args([
+            "supervise",
+            cfg.to_str().unwrap(),
+            "--rover",
+            "Rover",
+            "--lockstep",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("supervise runs in real time"), "{err}");
+}
