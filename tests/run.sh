@@ -30,6 +30,13 @@ if [ ! -x /usr/bin/chromium ]; then
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y chromium
 fi
 
+# tests/supervise_netns.rs makes its hosts with `ip netns` (iproute2) and needs root.
+if ! command -v ip >/dev/null 2>&1; then
+  echo "tests/run.sh: installing iproute2 for tests/supervise_netns.rs"
+  as_root apt-get update
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y iproute2
+fi
+
 # rustfmt and clippy come with rustup's default profile; add them where they are missing.
 for tool in rustfmt clippy; do
   if ! cargo "${tool/rustfmt/fmt}" --version >/dev/null 2>&1; then

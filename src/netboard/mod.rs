@@ -157,7 +157,7 @@ impl Shared {
             return;
         };
         let mut inbox = inbox.lock().unwrap_or_else(|p| p.into_inner());
-        if inbox.gone == !alive {
+        if inbox.gone != alive {
             return;
         }
         inbox.gone = !alive;
