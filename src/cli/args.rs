@@ -34,6 +34,10 @@ pub enum Command {
     /// Talk to a running `convoy serve`: exits 2 on a refused request, 1 when the daemon
     /// cannot be reached.
     Ctl(CtlArgs),
+    /// Run the Supervisors of the named rovers on this host (the Leader's observer if
+    /// "Leader" is named), against an external simulator; the other rovers' poses come
+    /// over Zenoh (`[zenoh]`) from the hosts that run them.
+    Supervise(SuperviseArgs),
     /// Validate a config and print the law and the resolved topology.
     Check {
         /// Config file [default: config/convoy.toml].
@@ -233,6 +237,24 @@ pub enum CtlCommand {
     Estop { name: Option<String> },
     /// Release a convoy's e-stop (or all); the law starts again from a reset.
     Release { name: Option<String> },
+}
+
+/// `convoy supervise`.
+#[derive(Debug, clap::Args)]
+pub struct SuperviseArgs {
+    /// Config file: the whole convoy's, the same on every host.
+    pub config: PathBuf,
+    /// A rover this host runs (repeatable, or several after one --rover).
+    #[arg(long = "rover", value_name = "NAME", required = true, num_args = 1..)]
+    pub rovers: Vec<String>,
+    /// Simulated seconds to run; 0 runs until SIGINT/SIGTERM.
+    #[arg(long, allow_negative_numbers = true)]
+    pub duration: Option<f64>,
+    /// Output directory for this host's records/ and summary.csv.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub overrides: Overrides,
 }
 
 /// `convoy eval`.

@@ -6,6 +6,7 @@
 //! - [`validate`]: checks and defaults shared by several commands.
 //! - [`daemon`]: `run`, `sim`, `check`; [`status`] is the live line of a run on a terminal.
 //! - [`serve`]: `serve`, the service; [`ctl`]: its client.
+//! - [`supervise`]: `supervise`, one host's share of a convoy over Zenoh.
 //! - [`episodes`]: `eval`, `tune`, `bench episodes`.
 //! - [`bench`]: `bench chain`, `bench sim`.
 //! - [`analysis`]: `replay`, `report`, `referee`, `calibrate`.
@@ -20,6 +21,7 @@ pub mod drive;
 pub mod episodes;
 pub mod serve;
 pub mod status;
+pub mod supervise;
 pub mod validate;
 pub mod watch;
 
@@ -106,6 +108,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::Sim(a) => daemon::SimJob::new(a)?.run(),
         Command::Serve(a) => serve::ServeJob::new(a)?.run(),
         Command::Ctl(a) => ctl::run(a),
+        Command::Supervise(a) => supervise::SuperviseJob::new(a)?.run(),
         Command::Check { config } => daemon::check(config),
         Command::Eval(a) => episodes::EvalJob::new(a)?.run(),
         Command::Tune(a) => episodes::TuneJob::new(a)?.run(),

@@ -7,6 +7,7 @@ pub mod scene;
 mod safety;
 mod section;
 pub mod topology;
+pub mod zenoh;
 
 use std::fmt;
 use std::path::Path;
@@ -17,6 +18,7 @@ pub use records::RecordsConfig;
 pub use scene::{Circle, FieldAmount, IntruderSpec, ObstacleField, Scene, TerrainPatch};
 pub use safety::{SafetyConfig, MAX_HORIZON_S};
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
+pub use zenoh::{ZenohConfig, ZenohMode};
 
 /// A value that failed validation: which key, what it was, what would be valid.
 #[derive(Debug, Clone, PartialEq)]

@@ -396,6 +396,8 @@ pub struct Config {
     pub safety: super::SafetyConfig,
     /// Rotation and retention of the per-tick records (`src/config/records.rs`).
     pub records: super::records::RecordsConfig,
+    /// How `convoy supervise` reaches the other hosts.
+    pub zenoh: super::zenoh::ZenohConfig,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -418,6 +420,7 @@ impl Config {
         let daemon = section::daemon(raw.daemon, control.period_s * 1000.0)?;
         let run = section::run(raw.run)?;
         let records = super::records::records(raw.records)?;
+        let zenoh = super::zenoh::zenoh(raw.zenoh)?;
         // Refreshes must stay in order: each within half a period of its slot.
         let half_period = 0.5 / leader.gps_hz;
         let jitter = simulator.world.leader_gps_jitter_s;
@@ -476,6 +479,7 @@ impl Config {
             run,
             topology,
             records,
+            zenoh,
         })
     }
 }

@@ -21,6 +21,8 @@ pub struct RawConfig {
     pub intruder: Option<Vec<super::scene::RawIntruder>>,
     pub safety: Option<super::safety::RawSafety>,
     pub records: Option<super::records::RawRecords>,
+    /// Only `convoy supervise` reads it.
+    pub zenoh: Option<RawZenoh>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.
@@ -209,4 +211,16 @@ pub struct RawRover {
 pub struct RawSlot {
     pub behind: Option<f64>,
     pub lateral: Option<f64>,
+}
+
+/// `[zenoh]`: the network between hosts of `convoy supervise`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawZenoh {
+    pub mode: Option<String>,
+    pub listen: Option<Vec<String>>,
+    pub connect: Option<Vec<String>>,
+    pub convoy: Option<String>,
+    pub lease_ms: Option<f64>,
+    pub clock_tolerance_ms: Option<f64>,
 }
