@@ -426,7 +426,10 @@ type Candidate = (Command, AvoidState, Option<Backup>);
 fn candidates(law: Command, lambda: f64, speed: f64) -> [Candidate; 4] {
     let mean = f64::from(law.left + law.right) / 2.0;
     let shift = lambda * (mean + 100.0);
-    let lowered = Command::power(power(f64::from(law.left) - shift), power(f64::from(law.right) - shift));
+    let lowered = Command::power(
+        power(f64::from(law.left) - shift),
+        power(f64::from(law.right) - shift),
+    );
     let slow = if mean - shift > 0.0 {
         AvoidState::Slowing
     } else {
@@ -434,7 +437,10 @@ fn candidates(law: Command, lambda: f64, speed: f64) -> [Candidate; 4] {
     };
     let toward = |b: Backup| {
         let c = b.command(speed);
-        Command::power(power((1.0 - lambda) * f64::from(law.left) + lambda * f64::from(c.left)), power((1.0 - lambda) * f64::from(law.right) + lambda * f64::from(c.right)))
+        Command::power(
+            power((1.0 - lambda) * f64::from(law.left) + lambda * f64::from(c.left)),
+            power((1.0 - lambda) * f64::from(law.right) + lambda * f64::from(c.right)),
+        )
     };
     [
         (lowered, slow, None),

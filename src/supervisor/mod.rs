@@ -268,7 +268,6 @@ impl Supervisor {
         info!(rover = %self.rows.rover, law = law.name(), too_close = band.too_close, too_far = band.too_far, "reload: new gains and band in effect");
     }
 
-
     /// The static obstacles the safety filter keeps this follower clear of.
     pub fn set_obstacles(&mut self, obstacles: Vec<Obstacle>) {
         self.obstacles = obstacles;
