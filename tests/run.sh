@@ -23,22 +23,19 @@ as_root() {
   fi
 }
 
-# tests/replay_browser.rs drives Debian's headless Chromium at /usr/bin/chromium;
-# tests/drive.rs types into `convoy drive` through tmux.
+# What the process-level tests drive, from Debian's packages: headless Chromium
+# (tests/replay_browser.rs, tests/live_browser.rs), tmux (tests/drive.rs, tests/service_ops.rs),
+# `ip netns` (tests/supervise_netns.rs, which also needs root) and systemd-analyze
+# (tests/systemd.rs verifies docs/convoy.service).
 missing=()
 [ -x /usr/bin/chromium ] || missing+=(chromium)
 command -v tmux >/dev/null 2>&1 || missing+=(tmux)
+command -v ip >/dev/null 2>&1 || missing+=(iproute2)
+command -v systemd-analyze >/dev/null 2>&1 || missing+=(systemd)
 if [ "${#missing[@]}" -gt 0 ]; then
-  echo "tests/run.sh: installing Debian's ${missing[*]} for the browser and terminal tests"
+  echo "tests/run.sh: installing Debian's ${missing[*]} for the process-level tests"
   as_root apt-get update
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y "${missing[@]}"
-fi
-
-# tests/supervise_netns.rs makes its hosts with `ip netns` (iproute2) and needs root.
-if ! command -v ip >/dev/null 2>&1; then
-  echo "tests/run.sh: installing iproute2 for tests/supervise_netns.rs"
-  as_root apt-get update
-  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y iproute2
 fi
 
 # rustfmt and clippy come with rustup's default profile; add them where they are missing.
