@@ -2,8 +2,8 @@
 mod check;
 pub mod model;
 pub mod raw;
-pub mod scene;
 mod safety;
+pub mod scene;
 mod section;
 pub mod topology;
 
@@ -12,8 +12,8 @@ use std::path::Path;
 
 pub use check::{metrics_addr, time_scale};
 pub use model::*;
-pub use scene::{Circle, FieldAmount, IntruderSpec, ObstacleField, Scene, TerrainPatch};
 pub use safety::{SafetyConfig, MAX_HORIZON_S};
+pub use scene::{Circle, FieldAmount, IntruderSpec, ObstacleField, Scene, TerrainPatch};
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
 
 /// A value that failed validation: which key, what it was, what would be valid.

@@ -81,6 +81,13 @@ pub struct Verdict {
 /// the rover backwards).
 const STOP_SPEED: f64 = 0.3;
 
+/// SimGen's `break(100)`: power off, the hardest brake.
+const BRAKE: Command = Command {
+    left: 0,
+    right: 0,
+    brake: Some(100),
+};
+
 /// How far toward a backup's command the candidates go, in order: the least change first.
 const BLEND: [f64; 4] = [0.25, 0.5, 0.75, 1.0];
 
@@ -100,15 +107,16 @@ impl Backup {
     /// (see [`side_cost`]: the way out every rover plans for is the same side).
     const PLANNED: [Backup; 2] = [Backup::Brake, Backup::Right];
 
-    /// The backup's command for a rover moving at `speed`: full reverse power (or full
-    /// steering, the inner wheel reversed) while it moves, nothing once it has stopped.
+    /// The backup's command for a rover moving at `speed`: `break(100)` whatever the
+    /// speed (it sheds 2 u/s^2 on top of the wheels' own 0.43, never drives the rover
+    /// backwards, and holds a stopped rover where it is: [`Filter::clear_under_brake`]
+    /// relies on that); or full steering, the inner wheel reversed, while it moves, and
+    /// `break(100)` once it is slow.
     fn command(self, speed: f64) -> Command {
-        if speed.abs() <= STOP_SPEED {
-            return Command::STOP;
-        }
-        let back = if speed > 0.0 { -100 } else { 100 };
         match self {
-            Backup::Brake => Command::power(back, back),
+            Backup::Brake => BRAKE,
+            // Slow enough to stop where it is: the brake holds it there.
+            _ if speed.abs() <= STOP_SPEED => BRAKE,
             // Left above right turns clockwise (to the right).
             Backup::Right => Command::power(100, -100),
             Backup::Left => Command::power(-100, 100),
@@ -132,6 +140,13 @@ struct Hazard {
     /// of it (or one it is reversing toward) when the prediction starts. A rover behind is
     /// the one behind's to avoid; an obstacle is only a danger while driven toward.
     ours: bool,
+}
+
+/// The hazards of one tick: all of them, and those the brake backup's prediction must
+/// look at (the rest it keeps clear of whatever is sent now: [`Filter::clear_under_brake`]).
+struct Hazards<'a> {
+    near: &'a [Hazard],
+    all: &'a [Hazard],
 }
 
 /// The filter of one follower. Stateful only in what the wheels already have: the command
@@ -189,14 +204,32 @@ impl Filter {
         obstacles: &[Obstacle],
     ) -> Verdict {
         let hazards = self.hazards(own, others, obstacles);
-        let verdict = if hazards.is_empty() {
+        let extra = if self.engaged { RELEASE_MARGIN } else { 0.0 };
+        // The hazards that braking might not keep clear of; the others need no prediction
+        // of the brake backup (they are still in its turning one's).
+        let near: Vec<Hazard> = hazards
+            .iter()
+            .filter(|h| !self.clear_under_brake(own, h, extra))
+            .copied()
+            .collect();
+        let verdict = if near.is_empty() {
+            // Whatever is sent now, braking from the next tick on keeps clear of all:
+            // the law's command is safe, and is what a full prediction would pass.
+            self.turn = None;
             Verdict {
                 command: law,
                 state: AvoidState::None,
-                ttc_s: None,
+                ttc_s: ttc(own, self, &hazards),
             }
         } else {
-            self.choose(own, law, &hazards)
+            self.choose(
+                own,
+                law,
+                &Hazards {
+                    near: &near,
+                    all: &hazards,
+                },
+            )
         };
         self.last_sent = verdict.command;
         self.engaged = verdict.state.is_active();
@@ -206,6 +239,68 @@ impl Filter {
     /// Box centre of a rover whose GPS point is at (x, z), heading (sin, cos).
     fn centre(&self, x: f64, z: f64, sin: f64, cos: f64) -> (f64, f64) {
         (x - self.centre_behind * sin, z - self.centre_behind * cos)
+    }
+
+    /// The first rollout step, s, from which the brake backup's command is in effect (a
+    /// step takes the commands due by its start): issued a period after the first
+    /// command, it waits out the dead time.
+    fn backup_in_effect_s(&self) -> f64 {
+        let dt = self.period_s;
+        dt * ((dt + self.plant.dead_time_s) / dt).ceil()
+    }
+
+    /// A conservative bound, with no prediction: whatever command is sent now, and then
+    /// the brake backup, the rover's box centre keeps `keep + extra` from `h`'s for as long
+    /// as the rover moves (once stopped under the brake nothing counts: it neither closes
+    /// in nor moves). Until the backup is in effect the rover's speed can at most grow at
+    /// the larger of its acceleration caps, up to its top speed (or the speed it has);
+    /// from then on the brake takes at least `brake_decel` off it per second. Its centre
+    /// moves at most that path's length plus twice the centre's offset (turning in place
+    /// swings it), and the hazard's distance along the line of sight changes by its
+    /// velocity's component along it: so the distance is at least
+    /// `|r0| + u_r t - S(t) - 2 centre_behind`, and `S(t) - u_r t` is concave in t, at
+    /// its greatest where the speed bound meets `u_r` or at an end.
+    fn clear_under_brake(&self, own: &Body, h: &Hazard, extra: f64) -> bool {
+        let p = &self.plant;
+        let v0 = own.speed.abs();
+        let (hs, hc) = own.heading_deg.to_radians().sin_cos();
+        if !(v0.is_finite() && hs.is_finite()) {
+            return false;
+        }
+        let (cx, cz) = self.centre(own.x, own.z, hs, hc);
+        let (rx, rz) = (h.x - cx, h.z - cz);
+        let d0 = rx.hypot(rz);
+        let room = d0 - h.keep - extra - 2.0 * self.centre_behind;
+        if !(room > 0.0 && d0 > 0.0) {
+            return false;
+        }
+        let u_r = (h.vx * rx + h.vz * rz) / d0;
+        let b = p.brake_decel * f64::from(BRAKE.brake.unwrap_or(0)) / 100.0;
+        let t1 = self.backup_in_effect_s();
+        let a = p.max_accel.max(p.max_decel);
+        let v1 = (v0 + a * t1).min(v0.max(p.top_speed));
+        let horizon = (self.cfg.horizon_s / self.period_s).ceil().max(1.0) * self.period_s;
+        if !(b > 0.0 && v1.is_finite() && u_r.is_finite()) {
+            return false;
+        }
+        let stop = t1 + v1 / b;
+        let end = horizon.min(stop);
+        // Path length bound at t: v1 until t1, then braking at b to a stop.
+        let path = |t: f64| {
+            if t <= t1 {
+                v1 * t
+            } else {
+                let tau = (t - t1).min(v1 / b);
+                v1 * t1 + v1 * tau - 0.5 * b * tau * tau
+            }
+        };
+        let peak = t1 + (v1 - u_r) / b;
+        let worst = [0.0, t1, peak, end]
+            .into_iter()
+            .map(|t| t.clamp(0.0, end))
+            .map(|t| path(t) - u_r * t)
+            .fold(f64::NEG_INFINITY, f64::max);
+        worst < room
     }
 
     /// What lies within the radius, as the predictions need it.
@@ -267,8 +362,8 @@ impl Filter {
 
     /// The law's command if it is safe, else the safe candidate nearest to it, else the
     /// candidate that comes least near.
-    fn choose(&mut self, own: &Body, law: Command, hazards: &[Hazard]) -> Verdict {
-        let ttc_s = ttc(own, self, hazards);
+    fn choose(&mut self, own: &Body, law: Command, hazards: &Hazards) -> Verdict {
+        let ttc_s = ttc(own, self, hazards.all);
         let extra = if self.engaged { RELEASE_MARGIN } else { 0.0 };
         let law_worst = self.worst_for(own, law, hazards, extra);
         let (command, state, turn) = if law_worst >= 0.0 {
@@ -314,7 +409,7 @@ impl Filter {
         &self,
         own: &Body,
         law: Command,
-        hazards: &[Hazard],
+        hazards: &Hazards,
         extra: f64,
     ) -> Option<Candidate> {
         for lambda in BLEND {
@@ -336,7 +431,7 @@ impl Filter {
 
     /// Nothing is safe: the candidate whose prediction comes least near (braking to a stop
     /// on a tie: a rover standing still is never the one at fault).
-    fn least_bad(&self, own: &Body, law: Command, hazards: &[Hazard]) -> Candidate {
+    fn least_bad(&self, own: &Body, law: Command, hazards: &Hazards) -> Candidate {
         let stop = (Backup::Brake.command(own.speed), AvoidState::Stopped, None);
         let mut best = (self.worst_for(own, stop.0, hazards, 0.0), stop);
         for lambda in BLEND {
@@ -353,10 +448,18 @@ impl Filter {
     /// How near `first`, sent now and followed by the best backup, brings the rover to a
     /// hazard it must keep clear of: the least (distance - allowed) while it is the one to
     /// act, units; 0 or more is safe (infinite: never that near).
-    fn worst_for(&self, own: &Body, first: Command, hazards: &[Hazard], extra: f64) -> f64 {
+    fn worst_for(&self, own: &Body, first: Command, hazards: &Hazards, extra: f64) -> f64 {
         let mut best = f64::NEG_INFINITY;
         for b in Backup::PLANNED {
-            best = best.max(self.rollout(own, first, b, hazards, extra));
+            // The brake's prediction leaves out what braking keeps clear of anyway: their
+            // distance stays at or above the allowed one, so the least over the rest has
+            // the same sign, and the same value wherever it is below 0.
+            let list = if b == Backup::Brake {
+                hazards.near
+            } else {
+                hazards.all
+            };
+            best = best.max(self.rollout(own, first, b, list, extra));
             if best >= 0.0 {
                 break;
             }
@@ -390,9 +493,17 @@ impl Filter {
         drive.command(-p.dead_time_s, wheels(last));
         drive.command(0.0, wheels(first));
         let steps = (self.cfg.horizon_s / dt).ceil().max(1.0) as usize;
+        // From this step on only the backup's commands are in effect.
+        let backup_from = self.backup_in_effect_s();
         let mut worst = f64::INFINITY;
         for k in 0..steps {
             let t = k as f64 * dt;
+            // At a standstill under a backup (whose powers all want speed 0, and which
+            // brakes once slow), the rover stays there: nothing it could meet from now on
+            // is its to avoid (it neither closes in nor moves).
+            if t >= backup_from && drive.state.speed == 0.0 {
+                break;
+            }
             if k >= 1 {
                 drive.command(t, wheels(backup.command(drive.state.speed)));
             }
@@ -426,7 +537,10 @@ type Candidate = (Command, AvoidState, Option<Backup>);
 fn candidates(law: Command, lambda: f64, speed: f64) -> [Candidate; 4] {
     let mean = f64::from(law.left + law.right) / 2.0;
     let shift = lambda * (mean + 100.0);
-    let lowered = Command::power(power(f64::from(law.left) - shift), power(f64::from(law.right) - shift));
+    let lowered = Command::power(
+        power(f64::from(law.left) - shift),
+        power(f64::from(law.right) - shift),
+    );
     let slow = if mean - shift > 0.0 {
         AvoidState::Slowing
     } else {
@@ -434,11 +548,20 @@ fn candidates(law: Command, lambda: f64, speed: f64) -> [Candidate; 4] {
     };
     let toward = |b: Backup| {
         let c = b.command(speed);
-        Command::power(power((1.0 - lambda) * f64::from(law.left) + lambda * f64::from(c.left)), power((1.0 - lambda) * f64::from(law.right) + lambda * f64::from(c.right)))
+        Command::power(
+            power((1.0 - lambda) * f64::from(law.left) + lambda * f64::from(c.left)),
+            power((1.0 - lambda) * f64::from(law.right) + lambda * f64::from(c.right)),
+        )
+    };
+    // Toward the brake: `break(x)` of the blend's share of full strength.
+    let brake = Command {
+        left: 0,
+        right: 0,
+        brake: Some(power(100.0 * lambda).max(1)),
     };
     [
         (lowered, slow, None),
-        (toward(Backup::Brake), AvoidState::Stopped, None),
+        (brake, AvoidState::Stopped, None),
         (
             toward(Backup::Right),
             AvoidState::Steering,
@@ -467,18 +590,28 @@ fn side_cost(turn: Option<Backup>) -> u32 {
 
 /// How far a candidate is from the law's command: the wheel powers' change.
 fn cost(law: Command, c: Command) -> u32 {
-    law.left.abs_diff(c.left) + law.right.abs_diff(c.right)
+    // A brake turns the powers off, and costs its strength on top.
+    let brake = c.brake.map_or(0, |x| x.unsigned_abs());
+    law.left.abs_diff(c.left) + law.right.abs_diff(c.right) + brake
 }
 
 fn power(x: f64) -> i32 {
     x.clamp(-100.0, 100.0).round() as i32
 }
 
+/// The wheels a command sets, as the World takes it (`break(x)`: powers off).
 fn wheels(c: Command) -> Wheels {
-    Wheels {
-        left: f64::from(c.left),
-        right: f64::from(c.right),
-        brake: 0.0,
+    match c.brake {
+        Some(x) => Wheels {
+            left: 0.0,
+            right: 0.0,
+            brake: f64::from(x),
+        },
+        None => Wheels {
+            left: f64::from(c.left),
+            right: f64::from(c.right),
+            brake: 0.0,
+        },
     }
 }
 

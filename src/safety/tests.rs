@@ -39,7 +39,7 @@ proptest! {
         rock in 0.5f64..5.0,
     ) {
         let mut f = filter();
-        let law = Command { left, right };
+        let law = Command::power(left, right);
         let cfg = SafetyConfig::default();
         let (s, c) = bearing.to_radians().sin_cos();
         let d = cfg.radius + beyond;
@@ -59,18 +59,9 @@ fn a_convoy_at_its_spacing_is_left_alone() {
     let ahead = body(0.0, 13.5, 0.0, 2.5);
     let behind = body(0.0, -13.5, 0.0, 2.6);
     for law in [
-        Command {
-            left: 60,
-            right: 60,
-        },
-        Command {
-            left: 100,
-            right: 80,
-        },
-        Command {
-            left: -40,
-            right: -40,
-        },
+        Command::power(60, 60),
+        Command::power(100, 80),
+        Command::power(-40, -40),
     ] {
         let v = f.filter(&own, law, &[ahead, behind], &[]);
         assert_eq!((v.command, v.state), (law, AvoidState::None));
@@ -90,10 +81,7 @@ fn charge(standing: &[Body], rocks: &[Obstacle], speed: f64) -> (f64, Vec<AvoidS
             ..RoverState::default()
         },
     );
-    let law = Command {
-        left: 100,
-        right: 100,
-    };
+    let law = Command::power(100, 100);
     let steps = (PERIOD_S / PHYSICS_STEP_S).round() as usize;
     let (mut closest, mut states) = (f64::INFINITY, Vec::new());
     for k in 0..200 {
@@ -158,10 +146,7 @@ fn a_rock_ahead_is_avoided_too() {
 #[test]
 fn ttc_is_that_of_the_circles() {
     let mut f = filter();
-    let law = Command {
-        left: 100,
-        right: 100,
-    };
+    let law = Command::power(100, 100);
     let v = f.filter(
         &body(0.0, 0.0, 0.0, 3.0),
         law,
@@ -189,10 +174,7 @@ fn goal_law(s: &RoverState, goal: (f64, f64)) -> Command {
     let err = (want - s.heading_deg + 540.0).rem_euclid(360.0) - 180.0;
     let diff = (8.0 * err).clamp(-120.0, 120.0);
     let common = 100.0 - diff.abs() / 2.0;
-    Command {
-        left: power(common + diff / 2.0),
-        right: power(common - diff / 2.0),
-    }
+    Command::power(power(common + diff / 2.0), power(common - diff / 2.0))
 }
 
 /// Two rovers whose laws drive them through the same point, each with its own filter,
@@ -274,7 +256,7 @@ fn without_the_filter_they_would_collide() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 8, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
 
     /// Head-on and crossing at any angle, at the convoy's speeds, each rover on a plant of
     /// its own (within the perturbed world's spreads) and each seeing the other from well

@@ -268,7 +268,6 @@ impl Supervisor {
         info!(rover = %self.rows.rover, law = law.name(), too_close = band.too_close, too_far = band.too_far, "reload: new gains and band in effect");
     }
 
-
     /// The static obstacles the safety filter keeps this follower clear of.
     pub fn set_obstacles(&mut self, obstacles: Vec<Obstacle>) {
         self.obstacles = obstacles;
@@ -284,6 +283,8 @@ impl Supervisor {
         // A law that brakes (`break(x)`) is left to: nothing the filter would send instead
         // slows the rover harder.
         if command.brake.is_some() {
+            // Its prediction next tick starts from what the wheels were told.
+            filter.sent(command);
             return (command, AvoidState::None, None);
         }
         let me = self.writer.id();

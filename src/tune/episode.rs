@@ -7,7 +7,7 @@ use crate::board::Board;
 use crate::clock::{Clock, StepClock};
 use crate::config::{Config, LeaderConfig, RoverId};
 use crate::control::LawConfig;
-use crate::control::{Command, Observation, Powers, PredictiveLaw, Seen};
+use crate::control::{Command, Observation, Powers, PredictiveLaw, Seen, NO_BRAKE};
 use crate::motion::MotionEstimate;
 use crate::real::Real;
 use crate::safety::{Body, Filter};
@@ -404,6 +404,7 @@ fn guard_lanes(
 ) -> Powers<BatchLanes> {
     let mut left = [0.0; LANES];
     let mut right = [0.0; LANES];
+    let mut brake = [NO_BRAKE; LANES];
     let mut changed = [false; LANES];
     for (lane, (filter, avoid_ticks, ttc_ticks)) in f.safety.iter_mut().enumerate() {
         for (i, (b, p)) in bodies.iter_mut().zip(poses).enumerate() {
@@ -427,6 +428,11 @@ fn guard_lanes(
         // A law that brakes (`break(x)`) is left to: nothing the filter would send
         // instead slows the rover harder.
         if powers.brake.lane(lane) >= 0.0 {
+            filter.sent(Command {
+                left: 0,
+                right: 0,
+                brake: Some(powers.brake.lane(lane) as i32),
+            });
             continue;
         }
         let law = Command::power(
@@ -446,13 +452,20 @@ fn guard_lanes(
         }
         left[lane] = f64::from(v.command.left);
         right[lane] = f64::from(v.command.right);
+        brake[lane] = v.command.brake.map_or(NO_BRAKE, f64::from);
         changed[lane] = v.command != law;
     }
     if !changed.iter().any(|&c| c) {
         return powers;
     }
     let sent = Powers {
-        brake: powers.brake,
+        brake: BatchLanes::from_fn(|i| {
+            if changed.get(i) == Some(&true) {
+                brake[i]
+            } else {
+                powers.brake.lane(i)
+            }
+        }),
         left: BatchLanes::from_fn(|i| {
             if changed.get(i) == Some(&true) {
                 left[i]
