@@ -175,6 +175,9 @@ pub struct Supervisor {
     safety: Option<Filter>,
     /// The static obstacles the filter keeps clear of.
     obstacles: Vec<Obstacle>,
+    /// Bodies off the board the filter keeps clear of too (the World's intruders in an
+    /// in-process episode), as of this tick.
+    extra_bodies: Vec<Body>,
     avoid_ticks: u64,
     ttc_ticks: [u64; 3],
 }
@@ -231,6 +234,7 @@ impl Supervisor {
                 )
             }),
             obstacles: Vec::new(),
+            extra_bodies: Vec::new(),
             avoid_ticks: 0,
             ttc_ticks: [0; 3],
         }
@@ -273,6 +277,13 @@ impl Supervisor {
         self.obstacles = obstacles;
     }
 
+    /// Bodies not on the board that the safety filter keeps clear of from this tick on
+    /// (an episode's intruders, seen as their observers would see them).
+    pub fn set_extra_bodies(&mut self, bodies: &[Body]) {
+        self.extra_bodies.clear();
+        self.extra_bodies.extend_from_slice(bodies);
+    }
+
     /// The safety filter on the law's `command`: every other rover on the board, the
     /// obstacles. When it sends something else, the law is told, so that its integrals
     /// stay where they were and its model of the wheels takes what was really sent.
@@ -293,6 +304,7 @@ impl Supervisor {
             .filter(|&id| id != me)
             .filter_map(|id| self.board.read(id))
             .map(|p| body_of(&p))
+            .chain(self.extra_bodies.iter().copied())
             .collect();
         let v = filter.filter(&body_of(own), command, &others, &self.obstacles);
         if v.command != command {

@@ -10,9 +10,9 @@ use crate::control::LawConfig;
 use crate::control::{Command, Observation, Powers, PredictiveLaw, Seen, NO_BRAKE};
 use crate::motion::MotionEstimate;
 use crate::real::Real;
-use crate::safety::{Body, Filter};
+use crate::safety::{Body, Filter, Obstacle};
 use crate::sim::contact::Footprint;
-use crate::sim::{World, PHYSICS_STEP_S};
+use crate::sim::{scene, World, PHYSICS_STEP_S};
 use crate::supervisor::{LeaderObserver, Supervisor, TTC_BINS_S};
 
 /// One follower's figures over an episode.
@@ -101,6 +101,28 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
         .collect();
     let mut world = World::new(cfg);
     world.start_leader();
+    // The filters know every rock of the world, and see its intruders as an observer
+    // would: their GPS fixes, heading and speed worked out from their motion.
+    let rocks: Vec<Obstacle> = scene::obstacles(cfg)
+        .iter()
+        .map(|c| Obstacle {
+            x: c.x,
+            z: c.z,
+            radius: c.radius,
+        })
+        .collect();
+    for (_, _, sup) in sups.iter_mut() {
+        sup.set_obstacles(rocks.clone());
+    }
+    let mut intruders: Vec<(RoverId, f64, MotionEstimate<f64>)> = scene::intruders(cfg)
+        .iter()
+        .enumerate()
+        .map(|(i, spec)| {
+            let id = RoverId(world.convoy_len() + i);
+            (id, spec.heading_deg, MotionEstimate::default())
+        })
+        .collect();
+    let mut intruder_bodies = Vec::with_capacity(intruders.len());
     let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
     let mut closest_sq = closest_pair_sq(&world);
     loop {
@@ -111,9 +133,23 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
         let now = StepClock { sim_s: t }.now();
         let (x, z) = world.gps(RoverId::LEADER);
         observer.feed(x, z, now);
+        intruder_bodies.clear();
+        for (id, start_deg, motion) in intruders.iter_mut() {
+            let (x, z) = world.gps(*id);
+            motion.update(x, z, t);
+            intruder_bodies.push(Body {
+                x,
+                z,
+                heading_deg: motion.heading_deg().unwrap_or(*start_deg),
+                speed: motion.speed,
+            });
+        }
         for (id, _, sup) in sups.iter_mut() {
             let (x, z) = world.gps(*id);
             sup.feed(x, z, world.compass(*id), now);
+            if !intruder_bodies.is_empty() {
+                sup.set_extra_bodies(&intruder_bodies);
+            }
         }
         for (id, leader, sup) in sups.iter_mut() {
             let d = sup.decide(board.read(*leader), now);
