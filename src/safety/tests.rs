@@ -256,7 +256,7 @@ fn without_the_filter_they_would_collide() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 8, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
 
     /// Head-on and crossing at any angle, at the convoy's speeds, each rover on a plant of
     /// its own (within the perturbed world's spreads) and each seeing the other from well
