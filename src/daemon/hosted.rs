@@ -68,7 +68,8 @@ pub fn run_hosted(
         }
         let name = &cfg.topology.get(id).name;
         let recorder = Recorder::create(&out_dir, name)?;
-        let sup = Supervisor::new(cfg, id, writer, Some(recorder));
+        let mut sup = Supervisor::new(cfg, id, writer, Some(recorder));
+        sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
         workers.push(Worker::new(
             format!("supervisor-{name}"),
             vec![Box::new(sup) as Box<dyn Unit>],

@@ -144,7 +144,9 @@ pub fn run_latched(
         supervisors.push((spec.id, Supervisor::new(cfg, spec.id, writer, recorder)));
     }
     let registry = Arc::new(Registry::new(cfg));
+    let rocks = crate::supervisor::known_obstacles(cfg);
     for ((_, s), m) in supervisors.iter_mut().zip(&registry.followers) {
+        s.set_obstacles(rocks.clone());
         s.attach_metrics(Arc::clone(m));
         if let Some(c) = &controls {
             s.attach_estop(Arc::clone(&c.estop));

@@ -182,6 +182,20 @@ pub struct Supervisor {
     ttc_ticks: [u64; 3],
 }
 
+/// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
+/// takes them: what a follower knows of the ground before it starts. Against an external
+/// simulator the drawn field is the one of the daemon's own seed, so give both one seed.
+pub fn known_obstacles(cfg: &Config) -> Vec<Obstacle> {
+    crate::sim::scene::obstacles(cfg)
+        .iter()
+        .map(|c| Obstacle {
+            x: c.x,
+            z: c.z,
+            radius: c.radius,
+        })
+        .collect()
+}
+
 impl Supervisor {
     pub fn new(cfg: &Config, id: RoverId, writer: SlotWriter, recorder: Option<Recorder>) -> Self {
         let spec = cfg.topology.get(id);

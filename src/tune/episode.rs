@@ -10,7 +10,7 @@ use crate::control::LawConfig;
 use crate::control::{Command, Observation, Powers, PredictiveLaw, Seen, NO_BRAKE};
 use crate::motion::MotionEstimate;
 use crate::real::Real;
-use crate::safety::{Body, Filter, Obstacle};
+use crate::safety::{Body, Filter};
 use crate::sim::contact::Footprint;
 use crate::sim::{scene, World, PHYSICS_STEP_S};
 use crate::supervisor::{LeaderObserver, Supervisor, TTC_BINS_S};
@@ -103,14 +103,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
     world.start_leader();
     // The filters know every rock of the world, and see its intruders as an observer
     // would: their GPS fixes, heading and speed worked out from their motion.
-    let rocks: Vec<Obstacle> = scene::obstacles(cfg)
-        .iter()
-        .map(|c| Obstacle {
-            x: c.x,
-            z: c.z,
-            radius: c.radius,
-        })
-        .collect();
+    let rocks = crate::supervisor::known_obstacles(cfg);
     for (_, _, sup) in sups.iter_mut() {
         sup.set_obstacles(rocks.clone());
     }
