@@ -950,6 +950,8 @@ mod tests {
             follower_heading_deg: 3.0,
             leader_x: 1.7,
             leader_z: 14.4,
+            // The board's speed: a tracker started afresh starts from it.
+            leader_speed: 2.0,
             ..Observation::default()
         };
         let mut fresh = Controller::new(&cfg.control.law, cfg.band.optimal(), cfg.control.period_s);
