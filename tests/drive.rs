@@ -3,77 +3,10 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+use common::tmux::Tmux;
 use common::{chain_rovers, commands, free_ports, wait_for_commands, write, Cmd, SimProcess};
-
-/// A tmux server of the test's own (its own socket), killed when dropped.
-struct Tmux {
-    socket: String,
-}
-
-impl Tmux {
-    fn new(tag: &str) -> Tmux {
-        let probe = Command::new("tmux").arg("-V").output();
-        assert!(
-            probe.as_ref().is_ok_and(|o| o.status.success()),
-            "tests/drive.rs needs tmux (apt-get install tmux): {probe:?}"
-        );
-        Tmux {
-            socket: format!("convoy-{tag}-{}", std::process::id()),
-        }
-    }
-
-    fn run(&self, args: &[&str]) -> Output {
-        Command::new("tmux")
-            .arg("-L")
-            .arg(&self.socket)
-            .args(args)
-            .output()
-            .unwrap()
-    }
-
-    fn screen(&self) -> String {
-        String::from_utf8_lossy(&self.run(&["capture-pane", "-p", "-t", "drive"]).stdout)
-            .to_string()
-    }
-
-    /// Waits until the screen shows `want`, at most `within`; panics with the screen.
-    fn wait_for(&self, want: &str, within: Duration) -> String {
-        let start = Instant::now();
-        loop {
-            let s = self.screen();
-            if s.contains(want) {
-                return s;
-            }
-            assert!(
-                start.elapsed() < within,
-                "waited {within:?} for {want:?}; screen:\n{s}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    fn keys(&self, keys: &[&str]) {
-        for k in keys {
-            let o = self.run(&["send-keys", "-t", "drive", k]);
-            assert!(o.status.success(), "send-keys {k}: {o:?}");
-            // One key per read of the terminal, as a person types.
-            std::thread::sleep(Duration::from_millis(30));
-        }
-    }
-
-    fn alive(&self) -> bool {
-        self.run(&["has-session", "-t", "drive"]).status.success()
-    }
-}
-
-impl Drop for Tmux {
-    fn drop(&mut self) {
-        let _ = self.run(&["kill-server"]);
-    }
-}
 
 fn last_of(log: &Path, rover: &str) -> Option<Cmd> {
     commands(log).into_iter().rev().find(|c| c.rover == rover)
@@ -95,25 +28,13 @@ fn arrow_keys_drive_the_rover_and_q_leaves_it_stopped() {
     let log = dir.path().join("commands.csv");
     let _sim = SimProcess::start(&cfg, &["--command-log", log.to_str().unwrap()]);
 
-    let tmux = Tmux::new("drive");
     let cmd = format!(
         "RUST_LOG=warn {} drive Rover {}",
         env!("CARGO_BIN_EXE_convoy"),
         cfg.display()
     );
-    let o = tmux.run(&[
-        "new-session",
-        "-d",
-        "-s",
-        "drive",
-        "-x",
-        "100",
-        "-y",
-        "12",
-        &cmd,
-    ]);
-    assert!(o.status.success(), "tmux new-session: {o:?}");
-    tmux.wait_for("convoy drive: Rover", Duration::from_secs(10));
+    let tmux = Tmux::start("drive", 100, 12, &cmd);
+    tmux.wait_for_text("convoy drive: Rover", Duration::from_secs(10));
 
     // Five presses of Up: forward power 50 on both wheels.
     tmux.keys(&["Up", "Up", "Up", "Up", "Up"]);
@@ -121,11 +42,11 @@ fn arrow_keys_drive_the_rover_and_q_leaves_it_stopped() {
         c.iter()
             .any(|c| c.rover == "Rover" && c.left == 50.0 && c.right == 50.0)
     });
-    tmux.wait_for("power L 50 R 50", Duration::from_secs(5));
+    tmux.wait_for_text("power L 50 R 50", Duration::from_secs(5));
 
     // Two presses of Right: the left wheel faster, the rover turns clockwise.
     tmux.keys(&["Right", "Right"]);
-    let screen = tmux.wait_for("power L 60 R 40", Duration::from_secs(5));
+    let screen = tmux.wait_for_text("power L 60 R 40", Duration::from_secs(5));
     assert!(screen.contains("nearest rover: Leader at"), "{screen}");
 
     // It moves: the speed on the screen becomes positive within a few seconds.
@@ -151,19 +72,11 @@ fn arrow_keys_drive_the_rover_and_q_leaves_it_stopped() {
 
     // Space stops, Up again, then q quits and leaves the rover stopped.
     tmux.keys(&["Space"]);
-    tmux.wait_for("power L 0 R 0", Duration::from_secs(5));
+    tmux.wait_for_text("power L 0 R 0", Duration::from_secs(5));
     tmux.keys(&["Up"]);
-    tmux.wait_for("power L 10 R 10", Duration::from_secs(5));
+    tmux.wait_for_text("power L 10 R 10", Duration::from_secs(5));
     tmux.keys(&["q"]);
-    let start = Instant::now();
-    while tmux.alive() {
-        assert!(
-            start.elapsed() < Duration::from_secs(5),
-            "drive still running after q:\n{}",
-            tmux.screen()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    tmux.wait_gone(Duration::from_secs(5));
     // The rover was driving at 10 when q came: quitting sent it a stop.
     wait_for_commands(&log, Duration::from_secs(3), |_| {
         last_of(&log, "Rover").is_some_and(|c| c.is_stop())

@@ -66,16 +66,23 @@ fn the_clearance_is_twice_the_footprint() {
 }
 
 /// Regression (issue 13): `A follows Leader; B follows Leader`, lockstep, seed 1, 60 s,
-/// ended the run 0.00 units apart (1.76 since rovers collide: pressed side by side). In
-/// slots of the wedge they end about 12 apart.
+/// ended the run 0.00 units apart (1.76 since rovers collide: pressed side by side; with
+/// the safety filter about 4 apart, still fighting for one spot). In slots of the wedge
+/// they end about 12 apart.
 #[test]
 fn siblings_in_slots_no_longer_end_in_one_spot() {
     let dir = tempfile::tempdir().unwrap();
     let plain = "[simulator]\nbase_port = 0\n[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"A\"\nfollows = \"Leader\"\n[[rover]]\nname = \"B\"\nfollows = \"Leader\"\n";
-    let out = run_lockstep(dir.path(), "plain", plain, 60);
+    let unguarded = format!("{plain}[safety]\nenabled = false\n");
+    let out = run_lockstep(dir.path(), "plain", &unguarded, 60);
     let together = apart(last_position(&out, "A"), last_position(&out, "B"));
-    // Against each other: the contacts keep them a rover's width (1.6) apart at most.
+    // Without the safety filter, against each other: the contacts keep them a rover's
+    // width (1.6) apart at most.
     assert!(together < 2.5, "plain siblings ended {together:.2} apart");
+    // The filter keeps them off each other, though they still want the same spot.
+    let out = run_lockstep(dir.path(), "guarded", plain, 60);
+    let guarded = apart(last_position(&out, "A"), last_position(&out, "B"));
+    assert!(guarded > 2.5, "guarded siblings ended {guarded:.2} apart");
 
     let out = run_lockstep(dir.path(), "wedge", &ephemeral("config/wedge.toml"), 60);
     let wings = apart(last_position(&out, "Left1"), last_position(&out, "Right1"));
@@ -162,13 +169,22 @@ fn episodes_report_the_closest_pair_of_all_rovers() {
     }
     // Plain siblings: the closest pair is the two of them, far closer than either ever
     // comes to the Leader.
+    let siblings = "[run]\nduration_s = 20\n[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"A\"\nfollows = \"Leader\"\n[[rover]]\nname = \"B\"\nfollows = \"Leader\"\n";
     let plain = config::parse(
-        "[run]\nduration_s = 20\n[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"A\"\nfollows = \"Leader\"\n[[rover]]\nname = \"B\"\nfollows = \"Leader\"\n",
+        &format!("{siblings}[safety]\nenabled = false\n"),
         "plain.toml",
     )
     .unwrap();
     let r = run_episode(&plain);
     assert!(r.min_pair_distance < 3.0, "{}", r.min_pair_distance);
+    // With the safety filter (the default) they never touch.
+    let guarded = run_episode(&config::parse(siblings, "guarded.toml").unwrap());
+    assert!(
+        guarded.min_pair_distance > 2.5 && guarded.contacts == 0,
+        "{} {}",
+        guarded.min_pair_distance,
+        guarded.contacts
+    );
     let to_leader = r
         .followers
         .iter()

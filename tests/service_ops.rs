@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use common::tmux::Tmux;
 use common::*;
 use serde_json::Value;
 
@@ -320,63 +321,6 @@ fn a_metrics_address_off_loopback_is_refused_at_start() {
     );
 }
 
-/// A tmux server of the test's own, killed when dropped (as tests/drive.rs).
-struct Tmux {
-    socket: String,
-}
-
-impl Tmux {
-    fn new() -> Tmux {
-        let probe = Command::new("tmux").arg("-V").output();
-        assert!(
-            probe.as_ref().is_ok_and(|o| o.status.success()),
-            "this test needs tmux (apt-get install tmux): {probe:?}"
-        );
-        Tmux {
-            socket: format!("convoy-watch-{}", std::process::id()),
-        }
-    }
-
-    fn run(&self, args: &[&str]) -> Output {
-        Command::new("tmux")
-            .arg("-L")
-            .arg(&self.socket)
-            .args(args)
-            .output()
-            .unwrap()
-    }
-
-    fn screen(&self) -> String {
-        String::from_utf8_lossy(&self.run(&["capture-pane", "-p", "-t", "watch"]).stdout)
-            .to_string()
-    }
-
-    fn wait_for(&self, ok: impl Fn(&str) -> bool, what: &str, within: Duration) -> String {
-        let start = Instant::now();
-        loop {
-            let s = self.screen();
-            if ok(&s) {
-                return s;
-            }
-            assert!(
-                start.elapsed() < within,
-                "waited {within:?} for {what}; screen:\n{s}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    fn alive(&self) -> bool {
-        self.run(&["has-session", "-t", "watch"]).status.success()
-    }
-}
-
-impl Drop for Tmux {
-    fn drop(&mut self) {
-        let _ = self.run(&["kill-server"]);
-    }
-}
-
 /// `running 3.0 s` on a status screen: the convoy's elapsed time.
 fn elapsed_on(screen: &str) -> Option<f64> {
     screen
@@ -397,24 +341,12 @@ fn status_watch_redraws_each_second_at_a_terminal_and_prints_lines_into_a_pipe()
     let (rc, out, err) = serve.ctl(&["start", cfg.to_str().unwrap()]);
     assert_eq!(rc, 0, "{out}{err}");
 
-    let tmux = Tmux::new();
     let cmd = format!(
         "RUST_LOG=warn {} ctl --socket {} status yard --watch",
         env!("CARGO_BIN_EXE_convoy"),
         serve.socket.display()
     );
-    let o = tmux.run(&[
-        "new-session",
-        "-d",
-        "-s",
-        "watch",
-        "-x",
-        "100",
-        "-y",
-        "14",
-        &cmd,
-    ]);
-    assert!(o.status.success(), "tmux new-session: {o:?}");
+    let tmux = Tmux::start("watch", 100, 14, &cmd);
     let first = tmux.wait_for(
         |s| s.contains("yard: running") && s.contains("Follower2") && elapsed_on(s).is_some(),
         "the status view",
@@ -436,17 +368,8 @@ fn status_watch_redraws_each_second_at_a_terminal_and_prints_lines_into_a_pipe()
         "the e-stop",
         Duration::from_secs(5),
     );
-    let o = tmux.run(&["send-keys", "-t", "watch", "q"]);
-    assert!(o.status.success());
-    let start = Instant::now();
-    while tmux.alive() {
-        assert!(
-            start.elapsed() < Duration::from_secs(5),
-            "still watching after q:\n{}",
-            tmux.screen()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    tmux.keys(&["q"]);
+    tmux.wait_gone(Duration::from_secs(5));
 
     // Into a pipe: one line a second, each with the time and every follower.
     let mut child = convoy()
