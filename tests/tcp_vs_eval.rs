@@ -225,15 +225,11 @@ fn lands_on_eval(time_scale: f64) {
     }
 }
 
-/// The time scale, 20: a tick is 5 wall ms. Ignored by default: on a 2-core machine
-/// loaded by other builds (load 10-17) threads are held up for tens of wall ms, the tick
-/// after a late one runs a few simulated ms after it, the law's leader tracker divides its
-/// correction by that interval, and a follower weaves or spins (README, "Over TCP": 4 to 13
-/// points below eval then; it passed 20 of 21 runs at load 11-13 earlier). Run it on a
-/// quieter machine, or once the tracker is fixed:
-/// `cargo test --test tcp_vs_eval -- --ignored`.
+/// The time scale, 20: a tick is 5 wall ms. Before the law's leader tracker floored
+/// the interval it divides by, a tick held up on a loaded 2-core machine (load 10-17) was
+/// followed by one a few simulated ms later and a follower weaved or spun: 4 to 13 points
+/// below eval (README, "Over TCP"). Regression test for that.
 #[test]
-#[ignore = "time scale 20 fails on a loaded machine until the law's leader tracker copes with catch-up ticks (README, Over TCP)"]
 fn tcp_run_at_time_scale_20_lands_on_eval_of_the_same_seeds() {
     lands_on_eval(20.0);
 }
