@@ -177,7 +177,7 @@ fn referee_agrees_with_the_daemon_within_two_points() {
     }
 }
 
-/// A chain told to keep 1.75 units runs into itself: the referee reads the simulator's
+/// A chain told to keep 1.75 units, without the safety filter, runs into itself: the referee reads the simulator's
 /// contact counts, which a daemon driving an external simulator in real time does not ask
 /// for (it cannot tell ours from Unity): its records leave the column empty.
 #[test]
@@ -196,7 +196,11 @@ fn referee_reports_the_simulators_contacts() {
     let cfg = write(
         dir.path(),
         "external.toml",
-        &external_config(&sim, &format!("{band}[run]\nduration_s = 30\n")),
+        // Without the safety filter: it would keep them apart.
+        &external_config(
+            &sim,
+            &format!("{band}[safety]\nenabled = false\n[run]\nduration_s = 30\n"),
+        ),
     );
     let out = dir.path().join("out");
     let verdict_path = dir.path().join("verdict.json");
