@@ -30,17 +30,11 @@ impl DriveJob {
     pub fn new(rover: String, config: Option<PathBuf>) -> Result<Self, Failure> {
         let path = validate::config_path(config)?;
         let cfg = validate::load(&path)?;
-        let Some(spec) = cfg.topology.rovers.iter().find(|r| r.name == rover) else {
-            let names: Vec<&str> = cfg
-                .topology
-                .rovers
-                .iter()
-                .map(|r| r.name.as_str())
-                .collect();
+        let Some(spec) = cfg.topology.by_name(&rover) else {
             return Err(bad(format!(
                 "no rover named {rover:?} in {}: it has {}",
                 path.display(),
-                names.join(", ")
+                cfg.topology.names()
             )));
         };
         if cfg.topology.rovers.iter().any(|r| r.port == 0) {

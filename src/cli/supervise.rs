@@ -41,15 +41,9 @@ impl SuperviseJob {
         let mut local = Vec::new();
         for name in &a.rovers {
             let Some(spec) = cfg.topology.by_name(name) else {
-                let names: Vec<&str> = cfg
-                    .topology
-                    .rovers
-                    .iter()
-                    .map(|r| r.name.as_str())
-                    .collect();
                 return Err(bad(format!(
                     "--rover {name:?}: not in the topology (its rovers: {})",
-                    names.join(", ")
+                    cfg.topology.names()
                 )));
             };
             if !local.contains(&spec.id) {

@@ -50,6 +50,12 @@ impl Topology {
     pub fn get(&self, id: RoverId) -> &RoverSpec {
         &self.rovers[id.0]
     }
+    /// Every rover's name, comma-separated, for errors that name what there is.
+    pub fn names(&self) -> String {
+        let names: Vec<&str> = self.rovers.iter().map(|r| r.name.as_str()).collect();
+        names.join(", ")
+    }
+
     pub fn by_name(&self, name: &str) -> Option<&RoverSpec> {
         self.rovers.iter().find(|r| r.name == name)
     }

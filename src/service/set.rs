@@ -119,8 +119,8 @@ pub fn apply(
         insert(&mut next, &path, p.value.clone()).map_err(not_live)?;
     }
     let text = toml::to_string(&next).map_err(|e| SetError::NotLive {
-        key: pairs[0].key.clone(),
-        value: pairs[0].text.clone(),
+        key: pairs.first().map(|p| p.key.clone()).unwrap_or_default(),
+        value: pairs.first().map(|p| p.text.clone()).unwrap_or_default(),
         why: format!("cannot write the table: {e}"),
     })?;
     let cfg = config::parse(&text, shown)?;
