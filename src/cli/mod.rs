@@ -136,8 +136,13 @@ fn dispatch(command: Command) -> Result<(), Failure> {
 }
 
 fn init_tracing(json: bool) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+    let mut filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // Zenoh prints its whole config at debug when a session opens, the password of
+    // `[zenoh.auth]` with it: that line is never let through, whatever RUST_LOG says.
+    if let Ok(quiet) = "zenoh::api::session=info".parse() {
+        filter = filter.add_directive(quiet);
+    }
     let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

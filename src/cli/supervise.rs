@@ -50,6 +50,19 @@ impl SuperviseJob {
                 local.push(spec.id);
             }
         }
+        if let Some(auth) = &cfg.zenoh.auth {
+            // The other hosts' access control would drop this host's poses of any other.
+            for &id in &local {
+                let name = &cfg.topology.get(id).name;
+                if auth.publisher_of(name) != Some(auth.user.as_str()) {
+                    return Err(bad(format!(
+                        "--rover {name:?}: [zenoh.auth.members] does not let this host's user {:?} publish it (its publisher: {})",
+                        auth.user,
+                        auth.publisher_of(name).unwrap_or("none")
+                    )));
+                }
+            }
+        }
         validate::writable_out_dir(&cfg.run.out)?;
         Ok(Self { cfg, local })
     }

@@ -455,6 +455,7 @@ impl Config {
             simulator.mode,
             band.optimal(),
         )?;
+        super::zenoh::check_members(&zenoh, &topology)?;
         let scenario = raw
             .scenario
             .map(|s| Scenario::from_raw(s, "inline"))

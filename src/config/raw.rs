@@ -223,4 +223,14 @@ pub struct RawZenoh {
     pub convoy: Option<String>,
     pub lease_ms: Option<f64>,
     pub clock_tolerance_ms: Option<f64>,
+    pub auth: Option<RawZenohAuth>,
+}
+
+/// `[zenoh.auth]`: who may join the convoy's network and publish which rover's pose.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawZenohAuth {
+    pub dictionary: Option<String>,
+    pub user: Option<String>,
+    pub members: Option<std::collections::BTreeMap<String, Vec<String>>>,
 }

@@ -1,9 +1,13 @@
 //! `[zenoh]`: how `convoy supervise` reaches the Supervisors on other hosts (mode, endpoints,
-//! the convoy's key prefix, the lease that says how soon a lost peer is known).
+//! the convoy's key prefix, the lease that says how soon a lost peer is known, and
+//! `[zenoh.auth]`: who may join and publish which rover's pose).
+use std::collections::BTreeMap;
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::time::Duration;
 
-use super::raw::RawZenoh;
+use super::raw::{RawZenoh, RawZenohAuth};
+use super::topology::Topology;
 use super::Invalid;
 
 /// A peer talks to every other peer directly; a client goes through the router it connects to.
@@ -39,6 +43,33 @@ pub struct ZenohConfig {
     /// A pose stamped further than this ahead of this host's clock is rejected as from the
     /// future; within it, a pose counts as sampled when it arrived.
     pub clock_tolerance: Duration,
+    /// `[zenoh.auth]`; `None` (the default): no authentication, no access control.
+    pub auth: Option<ZenohAuth>,
+}
+
+/// `[zenoh.auth]`: Zenoh's user/password authentication and its access control. The
+/// password is not here: it is read from the dictionary when the session opens, so that it
+/// is in no config dump, error or log of ours.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZenohAuth {
+    /// Zenoh's user-password dictionary: one `user:password` a line, every member of the
+    /// convoy (the users this host lets in), this host's own among them.
+    pub dictionary: PathBuf,
+    /// This host's user.
+    pub user: String,
+    /// Each member's user and the rovers whose poses (and liveliness tokens) it alone may
+    /// publish; every other put under the convoy's keys is denied.
+    pub members: BTreeMap<String, Vec<String>>,
+}
+
+impl ZenohAuth {
+    /// The member that publishes `rover`, if any.
+    pub fn publisher_of(&self, rover: &str) -> Option<&str> {
+        self.members
+            .iter()
+            .find(|(_, rovers)| rovers.iter().any(|r| r == rover))
+            .map(|(user, _)| user.as_str())
+    }
 }
 
 impl Default for ZenohConfig {
@@ -50,6 +81,7 @@ impl Default for ZenohConfig {
             convoy: "convoy".into(),
             lease: Duration::from_millis(500),
             clock_tolerance: Duration::from_millis(100),
+            auth: None,
         }
     }
 }
@@ -126,7 +158,96 @@ pub(super) fn zenoh(raw: Option<RawZenoh>) -> Result<ZenohConfig, Invalid> {
             0.0,
             10_000.0,
         )?,
+        auth: z.auth.map(|a| auth(a, mode)).transpose()?,
     })
+}
+
+/// A user name: it is a line's key in the dictionary (so no `:`) and an ACL subject.
+fn user_name_ok(u: &str) -> bool {
+    !u.is_empty()
+        && u.len() <= 64
+        && u.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+}
+
+/// `[zenoh.auth]`; the rovers are checked against the topology by [`check_members`].
+fn auth(a: RawZenohAuth, mode: ZenohMode) -> Result<ZenohAuth, Invalid> {
+    if mode != ZenohMode::Peer {
+        return Err(Invalid::new(
+            "zenoh.mode",
+            format!("{:?}", mode.as_str()),
+            "[zenoh.auth] needs mode = \"peer\": the access control runs in each host, which only knows the users of the connections it accepted (a router would need its own)",
+        ));
+    }
+    let dictionary = match a.dictionary {
+        Some(d) if !d.trim().is_empty() => PathBuf::from(d),
+        other => {
+            return Err(Invalid::new(
+                "zenoh.auth.dictionary",
+                other.map_or("(missing)".into(), |d| format!("{d:?}")),
+                "must name the user-password file (one `user:password` a line, every member)",
+            ))
+        }
+    };
+    let user = a.user.unwrap_or_default();
+    if !user_name_ok(&user) {
+        return Err(Invalid::new(
+            "zenoh.auth.user",
+            format!("{user:?}"),
+            "must be 1 to 64 letters, digits, '-', '_' or '.' (this host's entry in the dictionary)",
+        ));
+    }
+    let members = a.members.unwrap_or_default();
+    for (u, rovers) in &members {
+        if !user_name_ok(u) {
+            return Err(Invalid::new(
+                format!("zenoh.auth.members.{u}"),
+                format!("{rovers:?}"),
+                "a user is 1 to 64 letters, digits, '-', '_' or '.'",
+            ));
+        }
+    }
+    if !members.contains_key(&user) {
+        return Err(Invalid::new(
+            "zenoh.auth.user",
+            format!("{user:?}"),
+            format!(
+                "is not one of [zenoh.auth.members] ({}): name the rovers it publishes there",
+                members.keys().cloned().collect::<Vec<_>>().join(", ")
+            ),
+        ));
+    }
+    Ok(ZenohAuth {
+        dictionary,
+        user,
+        members,
+    })
+}
+
+/// Every rover of `[zenoh.auth.members]` is in the topology and has one publisher only.
+pub(super) fn check_members(z: &ZenohConfig, topology: &Topology) -> Result<(), Invalid> {
+    let Some(a) = &z.auth else { return Ok(()) };
+    let mut owner: BTreeMap<&str, &str> = BTreeMap::new();
+    for (user, rovers) in &a.members {
+        for r in rovers {
+            let key = format!("zenoh.auth.members.{user}");
+            if topology.by_name(r).is_none() {
+                return Err(Invalid::new(
+                    key,
+                    format!("{r:?}"),
+                    format!("not in the topology (its rovers: {})", topology.names()),
+                ));
+            }
+            if let Some(other) = owner.insert(r, user) {
+                return Err(Invalid::new(
+                    key,
+                    format!("{r:?}"),
+                    format!("is published by {other:?} already: one member per rover"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `tcp/IP:PORT`: the only transport this build of Zenoh has.
@@ -185,5 +306,58 @@ mod tests {
         assert!(e.contains("zenoh.lease_ms = NaN"), "{e}");
         let e = err("[zenoh]\nlisten_on = []\n");
         assert!(e.contains("listen_on"), "{e}");
+    }
+
+    const MEMBERS: &str = "[zenoh.auth.members]\nhost0 = [\"Leader\"]\nhost1 = [\"Rover\"]\n";
+
+    #[test]
+    fn auth_is_off_by_default_and_checked_naming_the_key() {
+        assert_eq!(parse("", "z.toml").unwrap().zenoh.auth, None);
+        let toml = |auth: &str| format!("[convoy]\nfollowers = 1\n[zenoh.auth]\n{auth}{MEMBERS}");
+        let a = parse(
+            &toml("dictionary = \"m.txt\"\nuser = \"host1\"\n"),
+            "z.toml",
+        )
+        .unwrap()
+        .zenoh
+        .auth
+        .unwrap();
+        assert_eq!(a.user, "host1");
+        assert_eq!(a.publisher_of("Leader"), Some("host0"));
+        assert_eq!(a.publisher_of("Follower9"), None);
+        let e = err(&toml("user = \"host1\"\n"));
+        assert!(e.contains("zenoh.auth.dictionary = (missing)"), "{e}");
+        let e = err(&toml("dictionary = \"m.txt\"\nuser = \"a:b\"\n"));
+        assert!(e.contains("zenoh.auth.user = \"a:b\""), "{e}");
+        let e = err(&toml("dictionary = \"m.txt\"\nuser = \"host7\"\n"));
+        assert!(
+            e.contains(
+                "zenoh.auth.user = \"host7\": is not one of [zenoh.auth.members] (host0, host1)"
+            ),
+            "{e}"
+        );
+        let e = err(&format!(
+            "{}host2 = [\"Mallory\"]\n",
+            toml("dictionary = \"m.txt\"\nuser = \"host1\"\n")
+        ));
+        assert!(
+            e.contains("zenoh.auth.members.host2 = \"Mallory\": not in the topology"),
+            "{e}"
+        );
+        let e = err(&format!(
+            "{}host2 = [\"Rover\"]\n",
+            toml("dictionary = \"m.txt\"\nuser = \"host1\"\n")
+        ));
+        assert!(
+            e.contains("zenoh.auth.members.host2 = \"Rover\": is published by \"host1\" already"),
+            "{e}"
+        );
+        let e = err("[zenoh]\nmode = \"client\"\nconnect = [\"tcp/127.0.0.1:7447\"]\n[zenoh.auth]\ndictionary = \"m\"\nuser = \"host0\"\n");
+        assert!(
+            e.contains("zenoh.mode = \"client\": [zenoh.auth] needs mode = \"peer\""),
+            "{e}"
+        );
+        let e = err("[zenoh.auth]\ndictionary = \"m\"\nuser = \"h\"\npassword = \"x\"\n");
+        assert!(e.contains("password"), "{e}");
     }
 }

@@ -7,6 +7,8 @@
 //!
 //! - [`record`]: the pose's wire layout. [`time`]: Unix time onto the run clock.
 //! - [`intake`]: what is accepted from the network, and the counts of what is not.
+//! - [`auth`]: `[zenoh.auth]`, who may connect and publish which rover's pose.
+pub mod auth;
 pub mod intake;
 pub mod record;
 pub mod time;
@@ -36,6 +38,8 @@ pub enum NetError {
     Open(String),
     #[error("zenoh: cannot declare {what}: {cause}")]
     Declare { what: String, cause: String },
+    #[error("zenoh: {0}")]
+    Auth(String),
 }
 
 /// The key of a rover's liveliness token.
@@ -66,9 +70,19 @@ fn zenoh_config(cfg: &Config) -> Result<zenoh::Config, NetError> {
         ("transport/link/tx/lease", z.lease.as_millis().to_string()),
         ("transport/link/tx/keep_alive", "4".into()),
     ];
-    for (key, value) in settings {
+    let auth = match &z.auth {
+        Some(a) => auth::settings(&z.convoy, a)?,
+        None => Vec::new(),
+    };
+    for (key, value) in settings.into_iter().chain(auth) {
+        // The password is in no message of ours.
+        let shown = if key == auth::SECRET_KEY {
+            "(user and password)"
+        } else {
+            &value
+        };
         c.insert_json5(key, &value)
-            .map_err(|e| NetError::Open(format!("{key} = {value}: {e}")))?;
+            .map_err(|e| NetError::Open(format!("{key} = {shown}: {e}")))?;
     }
     Ok(c)
 }
@@ -267,7 +281,12 @@ impl NetBoard {
             .chain(&z.connect)
             .find(|a| !a.ip().is_loopback())
         {
-            warn!(endpoint = %a, "zenoh reaches beyond loopback: poses are not authenticated yet");
+            if z.auth.is_none() {
+                warn!(endpoint = %a, "zenoh reaches beyond loopback without [zenoh.auth]: anyone who reaches it can publish poses");
+            }
+        }
+        if let Some(a) = &z.auth {
+            info!(user = %a.user, dictionary = %a.dictionary.display(), "zenoh: user/password authentication and access control on");
         }
         let session = zenoh::open(zenoh_config(cfg)?)
             .wait()
