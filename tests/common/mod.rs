@@ -1,5 +1,6 @@
 //! Helpers shared by the process-level tests: temp configs, the `convoy` binary, a standalone simulator.
 #![allow(dead_code)]
+pub mod netns;
 pub mod proxy;
 pub mod tmux;
 
