@@ -327,3 +327,46 @@ fn a_rogue_publisher_never_moves_a_rover() {
         }
     }
 }
+
+#[test]
+fn supervise_names_what_is_wrong_with_its_credentials_and_never_the_password() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let dictionary = write(d, "members", "host0:secret-of-host0\n");
+    let cfg = write(
+        d,
+        "c.toml",
+        &format!(
+            "[zenoh.auth]\ndictionary = \"{}\"\nuser = \"host1\"\n\
+             [zenoh.auth.members]\nhost0 = [\"Leader\"]\nhost1 = [\"Rover\"]\n{}",
+            dictionary.display(),
+            chain_rovers(1, None)
+        ),
+    );
+    let run = |rover: &str| {
+        let o = convoy()
+            .args(["supervise", cfg.to_str().unwrap(), "--duration", "1"])
+            .arg("--out")
+            .arg(d.join("out"))
+            .args(["--rover", rover])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(!err.contains("secret-of-host0"), "{err}");
+        (o.status.code(), err)
+    };
+    // This host's user may not publish the Leader: refused before anything opens.
+    let (code, err) = run("Leader");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("--rover \"Leader\": [zenoh.auth.members] does not let this host's user \"host1\" publish it (its publisher: host0)"),
+        "{err}"
+    );
+    // Its own rover, but the dictionary has no entry for it.
+    let (code, err) = run("Rover");
+    assert_ne!(code, Some(0), "{err}");
+    assert!(
+        err.contains("zenoh.auth.user = \"host1\": no entry for it in"),
+        "{err}"
+    );
+}
