@@ -304,6 +304,15 @@ fn a_rogue_publisher_never_moves_a_rover() {
         denied >= 1,
         "no denial of the member's puts on {leader_key} in host 1's log"
     );
+    // The Leader's liveliness token was let through too: a follower still learns at once
+    // that its leader's host went.
+    let alive = format!("convoy/{convoy_key}/alive/Leader");
+    assert!(
+        stderr1.lines().any(
+            |l| l.contains("is authorized to Liveliness Token (ingress)") && l.contains(&alive)
+        ),
+        "host 1's access control never let the Leader's token {alive} in"
+    );
     // The Leader's own poses came through, authenticated, every tick.
     let leader_line = stdout1
         .lines()

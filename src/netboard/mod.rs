@@ -75,14 +75,14 @@ fn zenoh_config(cfg: &Config) -> Result<zenoh::Config, NetError> {
         None => Vec::new(),
     };
     for (key, value) in settings.into_iter().chain(auth) {
-        // The password is in no message of ours.
-        let shown = if key == auth::SECRET_KEY {
-            "(user and password)"
-        } else {
-            &value
-        };
-        c.insert_json5(key, &value)
-            .map_err(|e| NetError::Open(format!("{key} = {shown}: {e}")))?;
+        c.insert_json5(key, &value).map_err(|e| {
+            // The password is in no message of ours, nor in zenoh's words about it.
+            NetError::Open(if key == auth::SECRET_KEY {
+                format!("{key}: zenoh refused the user and password of [zenoh.auth]")
+            } else {
+                format!("{key} = {value}: {e}")
+            })
+        })?;
     }
     Ok(c)
 }
