@@ -137,6 +137,8 @@ pub fn run_latched(
         unreachable!("a validated topology has a Leader");
     };
     let out_dir = cfg.run.out.clone();
+    // Beside the records, what they drove among (the replay draws it); the CSVs are unchanged.
+    record::scene::SceneFile::write_for(cfg, &out_dir)?;
     let mut supervisors = Vec::new();
     for (spec, writer) in cfg.topology.followers().zip(writers) {
         // `[records]`: rotated, or none at all (the summary is written either way).

@@ -1,5 +1,6 @@
 //! Per-tick CSV records, per-follower band tallies, and the run summary (CSV and table);
-//! [`rotate`]: rotation and retention of the per-tick records (`[records]`).
+//! [`rotate`]: rotation and retention of the per-tick records (`[records]`); [`scene`]: the
+//! world's rocks, terrain and intruders in `scene.json`, for the replay.
 use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
@@ -8,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 mod rotate;
 mod row;
+pub mod scene;
 mod summary;
 
 use crate::band::Tally;
