@@ -1,5 +1,7 @@
 //! The replay page in a real headless Chromium: no console errors, the right number of
-//! rovers, the scrubber moves them to where the records say, and a screenshot.
+//! rovers, the scrubber moves them to where the records say, and a screenshot; in a world
+//! with a scene, the rocks, terrain, intruder, slots and the safety filter's state are drawn
+//! where `scene.json` and the records put them (read back from the page's canvas).
 //!
 //! `CONVOY_UPDATE_SCREENSHOT=1 cargo test --test replay_browser` also copies the screenshot
 //! to docs/replay.png, the one the README shows.
@@ -183,6 +185,171 @@ fn replay_page_plays_the_run_in_chromium() {
             concat!(env!("CARGO_MANIFEST_DIR"), "/docs/replay.png"),
         )
         .unwrap();
+    }
+}
+
+/// A lockstep run of a chain with two slotted followers through a rock field, a terrain
+/// patch on the route and an intruder crossing it.
+const SCENE_CONFIG: &str = r#"
+[simulator]
+lockstep = true
+[run]
+duration_s = 20
+seed = 1
+[[rover]]
+name = "Leader"
+[[rover]]
+name = "Rover"
+follows = "Leader"
+[[rover]]
+name = "Left"
+follows = "Rover"
+slot = { behind = 13.5, lateral = -6.0 }
+[[rover]]
+name = "Right"
+follows = "Rover"
+slot = { behind = 13.5, lateral = 6.0 }
+[obstacles]
+density = 20
+radius = [1.5, 4.0]
+keep_clear_of_start = 6
+lateral = 8
+[[terrain]]
+x = 1
+z = 30
+radius = 6
+friction = 0.6
+[[intruder]]
+name = "Intruder1"
+x = -40
+z = 50
+heading_deg = 90
+speed = 3
+start_s = 4
+"#;
+
+fn rgb(hex: &str) -> [i32; 3] {
+    let v = |i: usize| i32::from_str_radix(&hex[1 + 2 * i..3 + 2 * i], 16).unwrap();
+    [v(0), v(1), v(2)]
+}
+
+fn near_colour(a: &str, b: &str, tolerance: i32) -> bool {
+    rgb(a)
+        .iter()
+        .zip(rgb(b))
+        .all(|(x, y)| (x - y).abs() <= tolerance)
+}
+
+fn num(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+#[test]
+fn replay_page_draws_the_scene_slots_and_the_filter() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, _) = run_to_end(dir.path(), "scene.toml", SCENE_CONFIG);
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    let rocks = scene["obstacles"].as_array().unwrap().len();
+    assert!(rocks >= 5, "the field has {rocks} rocks");
+
+    // A tick on which Left's filter acted, from its records.
+    let (h, rows) = read_csv(&out.join("records/Left.csv"));
+    let (ti, ai, sx, sz) = (
+        col(&h, "time"),
+        col(&h, "avoid"),
+        col(&h, "slot_x"),
+        col(&h, "slot_z"),
+    );
+    let row = rows
+        .iter()
+        .find(|r| r[ai] != "none" && r[ai].parse::<f64>().is_err())
+        .expect("Left never avoided anything: the scene no longer tests the filter's colours");
+    let t: f64 = format!("{:.1}", row[ti].parse::<f64>().unwrap())
+        .parse()
+        .unwrap();
+    let html = out.join("replay.html");
+    let (state, _) = page_state(&html, &format!("t={t}&follow=0"), None);
+    assert_eq!(state["time"].as_f64(), Some(t), "{state}");
+    assert_eq!(state["scene"]["obstacles"].as_u64(), Some(rocks as u64));
+    assert_eq!(state["scene"]["terrain"].as_u64(), Some(1));
+    assert_eq!(state["scene"]["intruders"].as_u64(), Some(1));
+    let colours = &state["colours"];
+
+    // Rocks: on the canvas, most rock centres are rock-coloured (a rover's label or a
+    // track may lie over a few).
+    let drawn = state["drawn"]["obstacles"].as_array().unwrap();
+    assert!(
+        drawn.len() >= rocks / 2,
+        "{} of {rocks} rocks on the map",
+        drawn.len()
+    );
+    let grey = drawn.iter().filter(|o| o["rgb"] == colours["rock"]).count();
+    assert!(
+        2 * grey > drawn.len(),
+        "{grey} of {} rock centres are {}: {drawn:?}",
+        drawn.len(),
+        colours["rock"]
+    );
+    // The terrain patch (under a faint band circle, perhaps).
+    let patch = &state["drawn"]["terrain"][0];
+    let (want, got) = (
+        colours["terrain"].as_str().unwrap(),
+        patch["rgb"].as_str().unwrap(),
+    );
+    assert!(
+        near_colour(want, got, 40),
+        "terrain drawn {got}, not {want}"
+    );
+
+    // The intruder: where its scripted path puts it now, in its colour.
+    let i = &state["drawn"]["intruders"]["Intruder1"];
+    assert_eq!(i["rgb"], colours["intruder"], "{i}");
+    let path = &scene["intruders"][0];
+    let k = path["t"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .position(|u| (num(u) - t).abs() < 1e-6)
+        .unwrap();
+    let off = (num(&i["x"]) - num(&path["x"][k])).hypot(num(&i["z"]) - num(&path["z"][k]));
+    assert!(
+        off < 0.01,
+        "intruder at {i}, its path at t={t}: {}",
+        path["x"][k]
+    );
+    // Later it has crossed some way east (3 units/s from 4 s on).
+    let (later, _) = page_state(&html, "t=15&follow=0", None);
+    let j = &later["drawn"]["intruders"]["Intruder1"];
+    assert!(num(&j["x"]) > -40.0 + 25.0, "the intruder at 15 s: {j}");
+    assert!(num(&j["px"]) > num(&i["px"]) + 10.0, "{i} then {j}");
+
+    // Left: its avoidance state as recorded, a ring in that state's colour, and its slot.
+    let left = &state["positions"]["Left"];
+    assert_eq!(left["avoid"].as_str(), Some(row[ai].as_str()), "{left}");
+    assert_eq!(
+        left["avoid_ring_rgb"],
+        colours["avoid"][row[ai].as_str()],
+        "{left}"
+    );
+    let slot = &left["slot"];
+    let (x, z): (f64, f64) = (row[sx].parse().unwrap(), row[sz].parse().unwrap());
+    assert!(
+        (num(&slot["x"]) - x).hypot(num(&slot["z"]) - z) < 0.01,
+        "slot drawn at {slot}, recorded ({x}, {z})"
+    );
+    // The Rover follows its leader plainly: no slot, and no ring while the filter is idle.
+    let (rh, rrows) = read_csv(&out.join("records/Rover.csv"));
+    let (rti, rai) = (col(&rh, "time"), col(&rh, "avoid"));
+    let rover_row = rrows
+        .iter()
+        .find(|r| (r[rti].parse::<f64>().unwrap() - t).abs() < 0.01)
+        .unwrap();
+    let rover = &state["positions"]["Rover"];
+    assert!(rover.get("slot").is_none(), "{rover}");
+    assert_eq!(rover["avoid"].as_str(), Some(rover_row[rai].as_str()));
+    if rover_row[rai] == "none" {
+        assert!(rover.get("avoid_ring_rgb").is_none(), "{rover}");
     }
 }
 

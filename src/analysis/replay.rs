@@ -7,6 +7,7 @@ use serde::Serialize;
 use super::run::RunData;
 use super::{write_file, AnalysisError};
 use crate::band::BandState;
+use crate::record::scene::SceneFile;
 use crate::record::SummaryRow;
 
 const TEMPLATE: &str = include_str!("replay.html");
@@ -21,6 +22,9 @@ struct PageData<'a> {
     duration_s: f64,
     rovers: Vec<RoverData>,
     summary: &'a [SummaryRow],
+    /// Rocks, terrain and intruders (`scene.json`); absent for a run without them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    scene: Option<&'a SceneFile>,
 }
 
 #[derive(Debug, Serialize)]
@@ -51,6 +55,15 @@ struct RoverData {
     /// another rover, from every tick (never thinned).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     contacts: Vec<(f64, f64, f64)>,
+    /// Followers only, where the records say: the safety filter's state per sample (0 none,
+    /// 1 slowing, 2 steering, 3 stopped).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    avoid: Option<Vec<u8>>,
+    /// Slotted followers only: where the slot was, per sample (`null` where not known).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    slot_x: Option<Vec<Option<f64>>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    slot_z: Option<Vec<Option<f64>>>,
 }
 
 /// Millimetre precision is plenty on screen and keeps the page small.
@@ -85,6 +98,8 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
             .leader
             .as_ref()
             .and_then(|_| run.followers.iter().find(|f| f.rover == track.name));
+        let mut avoid = None;
+        let (mut slot_x, mut slot_z) = (None, None);
         let (state, dev, band) = match follower {
             Some(f) => {
                 let ticks: Vec<_> = f
@@ -94,6 +109,18 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
                     .filter(|(i, _)| keep(*i))
                     .map(|(_, t)| *t)
                     .collect();
+                if ticks.iter().any(|t| t.avoid.is_some()) {
+                    avoid = Some(
+                        ticks
+                            .iter()
+                            .map(|t| t.avoid.map_or(0, |a| a.code()))
+                            .collect(),
+                    );
+                }
+                if ticks.iter().any(|t| t.slot.is_some()) {
+                    slot_x = Some(ticks.iter().map(|t| t.slot.map(|s| mm(s.x))).collect());
+                    slot_z = Some(ticks.iter().map(|t| t.slot.map(|s| mm(s.z))).collect());
+                }
                 let band = ticks.first().map(|t| BandData {
                     too_close: t.band.too_close,
                     too_far: t.band.too_far,
@@ -135,6 +162,9 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
             dev,
             band,
             contacts,
+            avoid,
+            slot_x,
+            slot_z,
         });
     }
     if rovers.len() < 2 {
@@ -164,6 +194,7 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
         duration_s: run.duration_s(),
         rovers,
         summary: &run.summary,
+        scene: run.scene.as_ref(),
     };
     let json = serde_json::to_string(&page).map_err(|e| AnalysisError::Invalid {
         path: run.dir.clone(),

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use super::table::Table;
 use super::AnalysisError;
 use crate::band::{Band, BandState};
+use crate::record::scene::SceneFile;
 use crate::record::SummaryRow;
 
 /// One control tick of one follower, as recorded.
@@ -26,6 +27,53 @@ pub struct Tick {
     pub optimal: f64,
     /// Contacts with other rovers begun this tick (0 where the column is empty or missing).
     pub contacts: u64,
+    /// The safety filter's state (`avoid` column); `None` where the column is empty or missing.
+    pub avoid: Option<Avoid>,
+    /// The least time to collision (`ttc` column), s; `None` when nothing was closing.
+    pub ttc_s: Option<f64>,
+    /// A slotted follower's slot (`slot_x`, `slot_z`) and its signed distance from it
+    /// (`slot_error`); `None` for a follower without a slot.
+    pub slot: Option<SlotReading>,
+}
+
+/// What the safety filter did on a tick, as the `avoid` column says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Avoid {
+    None,
+    Slowing,
+    Steering,
+    Stopped,
+}
+
+impl Avoid {
+    fn parse(text: &str) -> Option<Avoid> {
+        Some(match text {
+            "none" => Avoid::None,
+            "slowing" => Avoid::Slowing,
+            "steering" => Avoid::Steering,
+            "stopped" => Avoid::Stopped,
+            _ => return None,
+        })
+    }
+
+    /// The filter changed the law's command.
+    pub fn is_active(self) -> bool {
+        self != Avoid::None
+    }
+
+    /// 0 none, 1 slowing, 2 steering, 3 stopped: the replay's code.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+}
+
+/// A slotted follower's slot on one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotReading {
+    pub x: f64,
+    pub z: f64,
+    /// Distance from the slot, positive when behind it.
+    pub error: f64,
 }
 
 impl Tick {
@@ -81,6 +129,16 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
     let optimal = t.optional_column("optimal_follower_distance");
     let watchdog = t.optional_column("watchdog");
     let contacts = t.optional_column("contacts");
+    let avoid = t.optional_column("avoid");
+    let ttc = t.optional_column("ttc");
+    let slot = match (
+        t.optional_column("slot_x"),
+        t.optional_column("slot_z"),
+        t.optional_column("slot_error"),
+    ) {
+        (Some(x), Some(z), Some(e)) => Some((x, z, e)),
+        _ => None,
+    };
     let mut out = Vec::with_capacity(t.len());
     for r in 0..t.len() {
         // A tick the watchdog stopped was not controlled and has no distance to show: the
@@ -123,6 +181,31 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
                     .parse()
                     .map_err(|_| t.bad(r, c, "not a count of contacts"))?,
                 _ => 0,
+            },
+            avoid: match avoid {
+                Some(c) if !t.text(r, c).is_empty() => {
+                    Some(Avoid::parse(t.text(r, c)).ok_or_else(|| {
+                        t.bad(r, c, "not one of none, slowing, steering, stopped")
+                    })?)
+                }
+                _ => None,
+            },
+            // Any time to collision at all, however long: a slow approach far off is one.
+            ttc_s: match ttc {
+                Some(c) if !t.text(r, c).is_empty() => match t.text(r, c).parse::<f64>() {
+                    Ok(v) if v >= 0.0 => Some(v),
+                    _ => return Err(t.bad(r, c, "not a time to collision (s, 0 or more)")),
+                },
+                _ => None,
+            },
+            // NaN where the slot was not known this tick (no leader path yet).
+            slot: match slot {
+                Some((x, z, e)) if t.text(r, x) != "NaN" => Some(SlotReading {
+                    x: t.number(r, x)?,
+                    z: t.number(r, z)?,
+                    error: t.number(r, e)?,
+                }),
+                _ => None,
             },
         });
     }
@@ -180,6 +263,8 @@ pub struct RunData {
     pub followers: Vec<FollowerRecords>,
     pub leader: String,
     pub depth: BTreeMap<String, usize>,
+    /// `scene.json`: the rocks, terrain and intruders; `None` for a run without them.
+    pub scene: Option<SceneFile>,
 }
 
 impl RunData {
@@ -201,12 +286,17 @@ impl RunData {
                 ticks: read_records(&path)?,
             });
         }
+        let scene = SceneFile::read(dir).map_err(|e| AnalysisError::Invalid {
+            path: dir.join(crate::record::scene::FILE),
+            message: e.to_string(),
+        })?;
         Ok(RunData {
             dir: dir.to_path_buf(),
             summary,
             followers,
             leader,
             depth,
+            scene,
         })
     }
 
