@@ -2,6 +2,12 @@
 //! sockets to the simulator, polls every rover's GPS at a fixed rate of simulated time, and
 //! judges the run from outside: band shares per follower, closest approaches, collisions.
 //!
+//! Beyond the band it works out, from its own samples alone, each follower's time to
+//! collision with any rover or rock (velocities from successive GPS fixes; the rocks are the
+//! config's, as the simulator draws them) and a slotted follower's distance from its slot on
+//! the path its leader was seen to drive. What the daemon's safety filter did (time in
+//! avoidance) is not visible from outside; `convoy report` has it from the records.
+//!
 //! Its window opens when the Leader starts moving (the daemon's `ready`), so it lines up with
 //! the daemon's own run clock, and lasts the config's `[run] duration_s` of simulated time.
 use std::collections::BTreeMap;
@@ -18,6 +24,7 @@ use tracing::{info, warn};
 use crate::band::Band;
 use crate::band::Tally;
 use crate::config::Config;
+use crate::control::{PathHistory, Slot};
 use crate::link::{Link, LinkError};
 use crate::wire::{Action, Request};
 
@@ -76,6 +83,38 @@ pub struct Scoreboard {
     last_s: f64,
     /// Every sample, when asked to keep them.
     kept: Option<Vec<Snapshot>>,
+    /// The previous sample, for velocities.
+    previous: Option<Snapshot>,
+    /// The world's rocks (x, z, radius), as the simulator has them.
+    rocks: Vec<(f64, f64, f64)>,
+    /// Per follower: samples with a time to collision within each of [`TTC_BINS_S`], and
+    /// the samples that had velocities to judge by.
+    ttc_samples: Vec<[u64; 3]>,
+    judged_samples: Vec<u64>,
+    /// Per rover with a slot: the slot and its leader's path as seen, then the sum of
+    /// squared slot errors and their count.
+    slots: Vec<Option<(Slot, PathHistory)>>,
+    slot_error_sq: Vec<(f64, u64)>,
+}
+
+/// Time-to-collision bins: samples with a time to collision at most this, s.
+pub const TTC_BINS_S: [f64; 3] = [0.5, 1.0, 1.5];
+
+/// Seconds until two discs moving at constant velocity first touch (`reach` apart at their
+/// centres), or `None` when they never do; 0 when they already touch. `d` is b - a and `v`
+/// is b's velocity minus a's.
+pub fn time_to_reach(d: (f64, f64), v: (f64, f64), reach: f64) -> Option<f64> {
+    let c = d.0 * d.0 + d.1 * d.1 - reach * reach;
+    if c <= 0.0 {
+        return Some(0.0);
+    }
+    let b = d.0 * v.0 + d.1 * v.1;
+    let a = v.0 * v.0 + v.1 * v.1;
+    if b >= 0.0 || a == 0.0 {
+        return None;
+    }
+    let disc = b * b - a * c;
+    (disc >= 0.0).then(|| (-b - disc.sqrt()) / a)
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -101,7 +140,87 @@ impl Scoreboard {
             first_s: None,
             last_s: 0.0,
             kept: None,
+            previous: None,
+            rocks: crate::sim::scene::obstacles(cfg)
+                .iter()
+                .map(|c| (c.x, c.z, c.radius))
+                .collect(),
+            ttc_samples: vec![[0; 3]; rovers.len()],
+            judged_samples: vec![0; rovers.len()],
+            slots: rovers
+                .iter()
+                .map(|r| r.slot.map(|s| (s, PathHistory::new(s.behind))))
+                .collect(),
+            slot_error_sq: vec![(0.0, 0); rovers.len()],
         }
+    }
+
+    /// The least time to collision of rover `i` with any other rover or rock, given every
+    /// rover's velocity.
+    fn least_ttc(&self, i: usize, pos: &[(f64, f64)], vel: &[(f64, f64)]) -> Option<f64> {
+        let mut least: Option<f64> = None;
+        let mut take = |t: Option<f64>| {
+            if let Some(t) = t {
+                least = Some(least.map_or(t, |l: f64| l.min(t)));
+            }
+        };
+        for j in (0..pos.len()).filter(|&j| j != i) {
+            let d = (pos[j].0 - pos[i].0, pos[j].1 - pos[i].1);
+            let v = (vel[j].0 - vel[i].0, vel[j].1 - vel[i].1);
+            take(time_to_reach(d, v, COLLISION_DISTANCE));
+        }
+        for &(x, z, r) in &self.rocks {
+            let d = (x - pos[i].0, z - pos[i].1);
+            let v = (-vel[i].0, -vel[i].1);
+            take(time_to_reach(d, v, r + crate::sim::scene::BODY_RADIUS));
+        }
+        least
+    }
+
+    /// Slot errors and times to collision of one sample.
+    fn judge(&mut self, time_s: f64, pos: &[(f64, f64)]) {
+        let before = self.previous.take();
+        // Velocities from the last sample: none for the first, nor across a gap in time.
+        let vel: Option<Vec<(f64, f64)>> = before.as_ref().and_then(|(t0, p0)| {
+            let dt = time_s - t0;
+            (dt > 1e-6 && p0.len() == pos.len()).then(|| {
+                pos.iter()
+                    .zip(p0)
+                    .map(|(a, b)| ((a.0 - b.0) / dt, (a.1 - b.1) / dt))
+                    .collect()
+            })
+        });
+        for i in 0..pos.len() {
+            let Some(p) = self.parent[i] else {
+                continue;
+            };
+            if let Some(vel) = &vel {
+                self.judged_samples[i] += 1;
+                if let Some(t) = self.least_ttc(i, pos, vel) {
+                    for (n, bin) in self.ttc_samples[i].iter_mut().zip(TTC_BINS_S) {
+                        *n += u64::from(t <= bin);
+                    }
+                }
+            }
+            if let Some((slot, path)) = self.slots[i].as_mut() {
+                // The leader's heading as seen: its direction of motion since the last sample.
+                let heading = before
+                    .as_ref()
+                    .map(|(_, p0)| (pos[p].0 - p0[p].0, pos[p].1 - p0[p].1))
+                    .filter(|d| d.0.hypot(d.1) > 1e-6)
+                    .map(|d| d.0.atan2(d.1).to_degrees().rem_euclid(360.0));
+                if let Some(h) = heading {
+                    path.push(pos[p].0, pos[p].1, h);
+                }
+                if let Some(point) = slot.locate(path) {
+                    let e = point.error_of(pos[i].0, pos[i].1).signed;
+                    let acc = &mut self.slot_error_sq[i];
+                    acc.0 += e * e;
+                    acc.1 += 1;
+                }
+            }
+        }
+        self.previous = Some((time_s, pos.to_vec()));
     }
 
     /// Keeps every sample from now on (see [`Scoreboard::write_samples`]).
@@ -166,6 +285,7 @@ impl Scoreboard {
                 }
             }
         }
+        self.judge(time_s, pos);
         if let Some(kept) = self.kept.as_mut() {
             kept.push((time_s, pos.to_vec()));
         }
@@ -199,6 +319,19 @@ impl Scoreboard {
                     too_close_pct: t.too_close_pct(),
                     min_distance_to_leader: self.closest_to_leader[i].map(|(d, _)| d),
                     min_distance_at_s: self.closest_to_leader[i].map(|(_, t)| t),
+                    ttc: (self.judged_samples[i] > 0).then(|| {
+                        let n = self.judged_samples[i] as f64;
+                        let [a, b, c] = self.ttc_samples[i].map(|k| 100.0 * k as f64 / n);
+                        TtcShares {
+                            le_0_5_s_pct: a,
+                            le_1_0_s_pct: b,
+                            le_1_5_s_pct: c,
+                        }
+                    }),
+                    slot_error_rms: match self.slot_error_sq[i] {
+                        (_, 0) => None,
+                        (sq, n) => Some((sq / n as f64).sqrt()),
+                    },
                 })
             })
             .collect();
@@ -248,6 +381,19 @@ pub struct FollowerVerdict {
     pub too_close_pct: f64,
     pub min_distance_to_leader: Option<f64>,
     pub min_distance_at_s: Option<f64>,
+    /// Its samples with a time to collision (with any rover or rock, everything keeping its
+    /// velocity) within 0.5, 1.0 and 1.5 s; `None` before two samples.
+    pub ttc: Option<TtcShares>,
+    /// A slotted follower's RMS distance from its slot on its leader's path as seen.
+    pub slot_error_rms: Option<f64>,
+}
+
+/// Shares of a follower's samples, %.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TtcShares {
+    pub le_0_5_s_pct: f64,
+    pub le_1_0_s_pct: f64,
+    pub le_1_5_s_pct: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -329,6 +475,28 @@ impl Verdict {
                 f.min_distance_to_leader
                     .map_or("-".to_string(), |d| format!("{d:.2}"))
             ));
+        }
+        if self.followers.iter().any(|f| f.ttc.is_some()) {
+            s.push_str(&format!(
+                "{:<12} {:>10} {:>10} {:>10} {:>14}\n",
+                "follower", "ttc<=0.5s", "ttc<=1.0s", "ttc<=1.5s", "slot err rms"
+            ));
+            for f in &self.followers {
+                let t = f
+                    .ttc
+                    .map_or(["-".to_string(), "-".into(), "-".into()], |t| {
+                        [t.le_0_5_s_pct, t.le_1_0_s_pct, t.le_1_5_s_pct].map(|v| format!("{v:.2}%"))
+                    });
+                s.push_str(&format!(
+                    "{:<12} {:>10} {:>10} {:>10} {:>14}\n",
+                    f.rover,
+                    t[0],
+                    t[1],
+                    t[2],
+                    f.slot_error_rms
+                        .map_or("-".to_string(), |e| format!("{e:.2}"))
+                ));
+            }
         }
         if let Some(p) = &self.closest_pair {
             s.push_str(&format!(
@@ -688,5 +856,51 @@ mod tests {
             "{}",
             v.table()
         );
+    }
+
+    #[test]
+    fn time_to_reach_solves_the_closing_discs() {
+        // 10 apart, closing at 2 per second, touching at 3: 3.5 s.
+        assert_eq!(time_to_reach((10.0, 0.0), (-2.0, 0.0), 3.0), Some(3.5));
+        assert_eq!(time_to_reach((10.0, 0.0), (2.0, 0.0), 3.0), None);
+        // Passing 5 to the side never comes within 3.
+        assert_eq!(time_to_reach((10.0, 5.0), (-2.0, 0.0), 3.0), None);
+        assert_eq!(time_to_reach((1.0, 0.0), (0.0, 0.0), 3.0), Some(0.0));
+    }
+
+    #[test]
+    fn times_to_collision_and_slot_errors_come_from_the_samples() {
+        let cfg = config::parse(
+            "[[rover]]\nname = \"Leader\"\n\
+             [[rover]]\nname = \"Left\"\nfollows = \"Leader\"\nslot = { behind = 10.0, lateral = -5.0 }\n\
+             [[rover]]\nname = \"Right\"\nfollows = \"Leader\"\n\
+             [[obstacle]]\nx = 20\nz = -30\nradius = 2\n",
+            "t.toml",
+        )
+        .unwrap();
+        let mut b = Scoreboard::new(&cfg);
+        // The Leader drives north at 1/s; Left holds its slot (5 left, 10 behind) exactly;
+        // Right drives east at 4/s at the rock 20 ahead, slowing to stop at 15.
+        for k in 0..=30 {
+            let t = k as f64;
+            let right_x = (4.0 * t).min(15.0);
+            b.observe(t, &[(0.0, t), (-5.0, t - 10.0), (right_x, -30.0)]);
+        }
+        let v = b.verdict(1.0, 1.0, None, 0);
+        let left = &v.followers[0];
+        assert!(left.slot_error_rms.unwrap() < 1e-6, "{left:?}");
+        assert_eq!(v.followers[1].slot_error_rms, None);
+        // Right's gap to the rock's edge plus its body: at t = 3, 12 - x at 4/s (1.13 s); at
+        // t = 4, 1.51 left at 3/s (0.50 s); standing after. 30 samples judged.
+        let gap = 20.0 - 2.0 - crate::sim::scene::BODY_RADIUS;
+        assert!((gap - 12.0) / 4.0 > 1.0 && (gap - 15.0) / 3.0 > 0.5);
+        let ttc = v.followers[1].ttc.unwrap();
+        let share = |n: u32| 100.0 * n as f64 / 30.0;
+        assert_eq!(
+            (ttc.le_0_5_s_pct, ttc.le_1_0_s_pct, ttc.le_1_5_s_pct),
+            (share(0), share(1), share(2))
+        );
+        assert_eq!(v.followers[0].ttc.unwrap().le_1_5_s_pct, 0.0);
+        assert!(v.table().contains("slot err rms"), "{}", v.table());
     }
 }
