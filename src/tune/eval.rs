@@ -223,6 +223,7 @@ pub fn table(e: &Evaluation) -> String {
             ),
             ("max |error|", &f.max_spacing_error),
             ("contacts", &f.contacts),
+            ("in avoid %", &f.avoidance_pct),
         ]
         .into_iter()
         .enumerate()
