@@ -64,10 +64,13 @@ impl SuperviseJob {
             .map_err(runtime("cannot join the convoy's network"))?;
         let report = daemon::run_hosted(cfg, &self.local, time.start, &net, Arc::clone(&shutdown))
             .map_err(runtime("the run failed"))?;
+        // The common start in Unix time: what another host's, or a test's, instants are
+        // put on this host's records' time with.
         let mut text = format!(
-            "{:.1} s simulated; records in {}\n",
+            "{:.1} s simulated; records in {}\nschedule started at unix {} ns\n",
             report.sim_seconds,
-            report.out_dir.join("records").display()
+            report.out_dir.join("records").display(),
+            time.start_unix_ns
         );
         if !report.rows.is_empty() {
             text.push_str(&record::summary_table(&report.rows));

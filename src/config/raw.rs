@@ -223,4 +223,6 @@ pub struct RawZenoh {
     pub convoy: Option<String>,
     pub lease_ms: Option<f64>,
     pub clock_tolerance_ms: Option<f64>,
+    pub predict_to_now: Option<bool>,
+    pub relink: Option<bool>,
 }

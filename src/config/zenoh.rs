@@ -39,6 +39,13 @@ pub struct ZenohConfig {
     /// A pose stamped further than this ahead of this host's clock is rejected as from the
     /// future; within it, a pose counts as sampled when it arrived.
     pub clock_tolerance: Duration,
+    /// A follower's law sees its leader's pose carried forward to now from its stamp (at
+    /// its speed along its heading): a pose that crossed a network is a delay old.
+    pub predict_to_now: bool,
+    /// A follower whose leader's token vanished follows the next live rover ahead, its band
+    /// moved out by one optimal gap per missing rover, until its own leader's token is back;
+    /// off: it stops (and stays stopped until then).
+    pub relink: bool,
 }
 
 impl Default for ZenohConfig {
@@ -50,6 +57,8 @@ impl Default for ZenohConfig {
             convoy: "convoy".into(),
             lease: Duration::from_millis(500),
             clock_tolerance: Duration::from_millis(100),
+            predict_to_now: true,
+            relink: false,
         }
     }
 }
@@ -126,6 +135,8 @@ pub(super) fn zenoh(raw: Option<RawZenoh>) -> Result<ZenohConfig, Invalid> {
             0.0,
             10_000.0,
         )?,
+        predict_to_now: z.predict_to_now.unwrap_or(d.predict_to_now),
+        relink: z.relink.unwrap_or(d.relink),
     })
 }
 
@@ -161,6 +172,11 @@ mod tests {
         assert!(z.listen.iter().all(|a| a.ip().is_loopback()));
         assert!(z.connect.is_empty());
         assert_eq!(z.lease.as_millis(), 500);
+        assert!(z.predict_to_now && !z.relink);
+        let z = parse("[zenoh]\nrelink = true\npredict_to_now = false\n", "z.toml")
+            .unwrap()
+            .zenoh;
+        assert!(z.relink && !z.predict_to_now);
     }
 
     #[test]

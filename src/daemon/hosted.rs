@@ -70,6 +70,9 @@ pub fn run_hosted(
         let recorder = Recorder::create(&out_dir, name)?;
         let mut sup = Supervisor::new(cfg, id, writer, Some(recorder));
         sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
+        if cfg.zenoh.predict_to_now {
+            sup.predict_to_now(cfg);
+        }
         workers.push(Worker::new(
             format!("supervisor-{name}"),
             vec![Box::new(sup) as Box<dyn Unit>],

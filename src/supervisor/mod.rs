@@ -7,6 +7,7 @@
 mod estop;
 mod exchange;
 mod observer;
+pub mod predict;
 mod watchdog;
 
 use std::sync::Arc;
@@ -19,7 +20,7 @@ use exchange::{count, values};
 pub use exchange::{set_power, TickError};
 pub use observer::LeaderObserver;
 pub use watchdog::StopCause;
-use watchdog::{stale_after_ns, Episode};
+use watchdog::{stale_after_ns, stamp_ns_per_sim_s, Episode};
 
 use crate::band::{BandState, Score, Tally};
 use crate::board::{Board, Pose, SlotWriter};
@@ -180,6 +181,10 @@ pub struct Supervisor {
     extra_bodies: Vec<Body>,
     avoid_ticks: u64,
     ttc_ticks: [u64; 3],
+    /// Stamp units (ns) per simulated second when the law is shown its leader carried
+    /// forward to now from the pose's stamp (`convoy supervise`: the pose crossed a
+    /// network); `None` in one process, where a pose is of this very tick.
+    predict_ns_per_s: Option<f64>,
 }
 
 /// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
@@ -251,7 +256,15 @@ impl Supervisor {
             extra_bodies: Vec::new(),
             avoid_ticks: 0,
             ttc_ticks: [0; 3],
+            predict_ns_per_s: None,
         }
+    }
+
+    /// From now on the law sees its leader's pose carried forward by the pose's age, at
+    /// its speed along its heading ([`predict::to_now`]): a pose from another host is a
+    /// network's delay old, or more when a segment was retransmitted.
+    pub fn predict_to_now(&mut self, cfg: &Config) {
+        self.predict_ns_per_s = Some(stamp_ns_per_sim_s(cfg));
     }
 
     /// The follower's slot, if it has one.
@@ -615,9 +628,13 @@ impl Supervisor {
                 point,
                 error: point.error_of(own.x, own.z),
             });
+        let now_leader = match self.predict_ns_per_s {
+            Some(per_s) => predict::to_now(&leader, age_ns.unwrap_or(0) as f64 / per_s),
+            None => leader,
+        };
         let seen_leader = match &slot {
-            Some(st) => st.point.as_leader(leader.seen(), self.optimal),
-            None => leader.seen(),
+            Some(st) => st.point.as_leader(now_leader.seen(), self.optimal),
+            None => now_leader.seen(),
         };
         let mut obs = Observation::of(
             own.seen(),

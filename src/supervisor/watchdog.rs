@@ -39,10 +39,15 @@ pub(super) struct Episode {
 /// The watchdog's threshold in the units poses are stamped in: wall-clock ns in real time
 /// (so simulated ms are divided by the time scale), simulated ns in lockstep.
 pub(super) fn stale_after_ns(cfg: &Config) -> u64 {
-    let stamp_ns_per_sim_s = if cfg.simulator.lockstep {
+    (cfg.daemon.stale_after_s * stamp_ns_per_sim_s(cfg)).round() as u64
+}
+
+/// Stamp units per simulated second: stamps count wall ns in real time, simulated ns in
+/// lockstep.
+pub(super) fn stamp_ns_per_sim_s(cfg: &Config) -> f64 {
+    if cfg.simulator.lockstep {
         1e9
     } else {
         1e9 / cfg.simulator.time_scale
-    };
-    (cfg.daemon.stale_after_s * stamp_ns_per_sim_s).round() as u64
+    }
 }
