@@ -26,6 +26,10 @@ pub trait BoardNet {
     /// Takes the writers of every slot this host does not drive; poses arriving for them
     /// are written there and their doorbells rung.
     fn feed(&self, remote: Vec<SlotWriter>, bells: Arc<Doorbells>);
+    /// Which rovers' hosts are there, for `[zenoh] relink`; `None`: not known.
+    fn liveness(&self) -> Option<Arc<dyn crate::supervisor::Liveness>> {
+        None
+    }
 }
 
 /// Runs the units of `local` (the Leader's observer if the Leader is among them) against
@@ -72,6 +76,9 @@ pub fn run_hosted(
         sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
         if cfg.zenoh.predict_to_now {
             sup.predict_to_now(cfg);
+        }
+        if let (true, Some(l)) = (cfg.zenoh.relink, net.liveness()) {
+            sup.attach_relink(cfg, l);
         }
         workers.push(Worker::new(
             format!("supervisor-{name}"),

@@ -103,8 +103,19 @@ impl Intake {
         let n = cfg.topology.rovers.len();
         let mut wanted = vec![false; n];
         for r in &cfg.topology.rovers {
-            if let (true, Some(leader)) = (local.contains(&r.id), r.follows) {
-                wanted[leader.0] = !local.contains(&leader);
+            if !local.contains(&r.id) {
+                continue;
+            }
+            // Its leader; with `relink`, every rover ahead of it, any of which it may follow.
+            let mut at = r.follows;
+            let mut hops = 0;
+            while let Some(leader) = at {
+                wanted[leader.0] |= !local.contains(&leader);
+                hops += 1;
+                if !cfg.zenoh.relink || hops > n {
+                    break;
+                }
+                at = cfg.topology.get(leader).follows;
             }
         }
         Self {
@@ -122,7 +133,8 @@ impl Intake {
         }
     }
 
-    /// Whether a local follower's leader is `id` and drives elsewhere.
+    /// Whether a local follower's leader (with `relink`: any rover ahead of it) is `id` and
+    /// drives elsewhere.
     pub fn wanted(&self, id: RoverId) -> bool {
         self.wanted.get(id.0).copied().unwrap_or(false)
     }

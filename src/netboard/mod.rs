@@ -12,6 +12,7 @@ pub mod record;
 pub mod time;
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Instant;
 
@@ -24,6 +25,7 @@ use crate::config::zenoh::endpoint_text;
 use crate::config::{Config, RoverId};
 use crate::daemon::doorbell::Doorbells;
 use crate::daemon::BoardNet;
+use crate::supervisor::Liveness;
 use crate::wire::LogBudget;
 use intake::{pose_key, Intake, Rejected, RejectedCounts, Rejection};
 use record::PoseRecord;
@@ -96,6 +98,17 @@ struct Shared {
     rejected: Rejected,
     /// Refusals are logged at most a few per second: a flood must not fill the disk.
     log_budget: Mutex<LogBudget>,
+    /// Per rover of the topology: its liveliness token is not known to be gone (true
+    /// until a token seen vanishes, so that a host still connecting stops nobody).
+    alive: Vec<AtomicBool>,
+}
+
+impl Liveness for Shared {
+    fn alive(&self, id: RoverId) -> bool {
+        self.alive
+            .get(id.0)
+            .is_some_and(|a| a.load(Ordering::SeqCst))
+    }
 }
 
 impl Shared {
@@ -153,6 +166,9 @@ impl Shared {
         let Some(i) = self.names.iter().position(|n| n == name) else {
             return;
         };
+        if let Some(a) = self.alive.get(i) {
+            a.store(alive, Ordering::SeqCst);
+        }
         let Some(Some(inbox)) = self.inboxes.get().and_then(|v| v.get(i)) else {
             return;
         };
@@ -312,6 +328,9 @@ impl NetBoard {
             bells: OnceLock::new(),
             rejected: Rejected::default(),
             log_budget: Mutex::new(LogBudget::default()),
+            alive: (0..cfg.topology.rovers.len())
+                .map(|_| AtomicBool::new(true))
+                .collect(),
         });
         let subscribers = subscribe(&session, &z.convoy, &shared)?;
         Ok(Self {
@@ -391,6 +410,10 @@ impl BoardNet for NetBoard {
             // `open` declared a tap for every local rover; any other publishes nothing.
             None => Arc::new(NoTap),
         }
+    }
+
+    fn liveness(&self) -> Option<Arc<dyn Liveness>> {
+        Some(Arc::clone(&self.shared) as Arc<dyn Liveness>)
     }
 
     fn feed(&self, remote: Vec<SlotWriter>, bells: Arc<Doorbells>) {

@@ -8,6 +8,7 @@ mod estop;
 mod exchange;
 mod observer;
 pub mod predict;
+mod relink;
 mod watchdog;
 
 use std::sync::Arc;
@@ -19,6 +20,8 @@ use estop::{Hold, Latch};
 use exchange::{count, values};
 pub use exchange::{set_power, TickError};
 pub use observer::LeaderObserver;
+pub use relink::Liveness;
+use relink::Relink;
 pub use watchdog::StopCause;
 use watchdog::{stale_after_ns, stamp_ns_per_sim_s, Episode};
 
@@ -185,6 +188,9 @@ pub struct Supervisor {
     /// forward to now from the pose's stamp (`convoy supervise`: the pose crossed a
     /// network); `None` in one process, where a pose is of this very tick.
     predict_ns_per_s: Option<f64>,
+    /// Whom to follow when the leader's host is gone (`[zenoh] relink`), and the law to
+    /// start afresh with on a change.
+    relink: Option<(Relink, LawConfig)>,
 }
 
 /// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
@@ -257,7 +263,49 @@ impl Supervisor {
             avoid_ticks: 0,
             ttc_ticks: [0; 3],
             predict_ns_per_s: None,
+            relink: None,
         }
+    }
+
+    /// From now on, while its leader's liveliness token is gone, the follower follows the
+    /// next live rover ahead with its band moved out (`[zenoh] relink`). Not for a follower
+    /// in a slot: a formation's places are not a chain's.
+    pub fn attach_relink(&mut self, cfg: &Config, liveness: Arc<dyn Liveness>) {
+        if self.slot.is_none() {
+            let law = slot_law(&cfg.control.law, false);
+            self.relink = Some((Relink::new(cfg, self.id(), liveness), law));
+        }
+    }
+
+    /// A change of the rover followed, if the liveliness tokens call for one: a new law
+    /// (from rest, as after a watchdog stop) on the band of the new gap.
+    fn take_relink(&mut self, now: Stamp) {
+        let Some((relink, law)) = &mut self.relink else {
+            return;
+        };
+        let (board, stale) = (&self.board, self.stale_after_ns);
+        let fresh = |id: RoverId| {
+            board
+                .read(id)
+                .is_some_and(|p| p.sampled_ns > 0 && now.ns.saturating_sub(p.sampled_ns) <= stale)
+        };
+        let Some(switch) = relink.choose(fresh) else {
+            return;
+        };
+        warn!(
+            rover = %self.rows.rover,
+            from = %self.rows.leader,
+            to = %switch.name,
+            skipped = switch.skipped,
+            too_close = switch.band.too_close,
+            too_far = switch.band.too_far,
+            "relink: following another rover"
+        );
+        self.leader = switch.leader;
+        self.rows.leader = switch.name;
+        self.rows.band = switch.band;
+        self.optimal = switch.band.optimal();
+        self.controller = Controller::new(law, self.optimal, self.rows.period_s);
     }
 
     /// From now on the law sees its leader's pose carried forward by the pose's age, at
@@ -512,6 +560,7 @@ impl Supervisor {
             info!(rover = %self.rows.rover, "e-stop released: law reset, resuming");
             self.controller.reset();
         }
+        self.take_relink(clock.now());
         let leader = self.board.read(self.leader);
         let decision = self.decide(leader, clock.now());
         let decision = match hold {
