@@ -1,6 +1,7 @@
 //! Helpers shared by the process-level tests: temp configs, the `convoy` binary, a standalone simulator.
 #![allow(dead_code)]
 pub mod proxy;
+pub mod serve;
 pub mod tmux;
 
 use std::collections::BTreeMap;
