@@ -395,6 +395,27 @@ pub enum BenchCommand {
     /// side: per N, gap and mode the last follower's command interval, leader-pose age and
     /// tick latency, deadline misses, CPU time, peak RSS, and the sequential/threaded ratios.
     Chain(ChainArgs),
+    /// Many convoys in one service (as `convoy serve` holds them), each on its own embedded
+    /// simulator in real time, beside one convoy alone measured just before in the same run:
+    /// deadline misses, each convoy's last follower's p99 leader-pose age, and their ratio.
+    Fleet {
+        #[arg(long, default_value_t = 16, value_parser = unsigned::<usize>)]
+        convoys: usize,
+        /// Followers per convoy.
+        #[arg(long, default_value_t = 16, value_parser = unsigned::<usize>)]
+        followers: usize,
+        /// Minimum gap between two messages on one socket, ms (10 is real Unity's).
+        #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+        gap_ms: f64,
+        /// Control period, ms.
+        #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
+        period_ms: f64,
+        /// Wall seconds each phase drives.
+        #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+        duration: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// GPS requests per second the simulator serves on loopback, closed loop, per client count.
     Sim {
         #[arg(long, value_delimiter = ',', default_value = "1,8,64", allow_negative_numbers = true, value_parser = unsigned::<usize>)]

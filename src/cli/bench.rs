@@ -1,4 +1,4 @@
-//! `convoy bench chain` and `convoy bench sim`: benchmarks on real sockets and processes.
+//! `convoy bench chain`, `convoy bench fleet` and `convoy bench sim`: benchmarks on real sockets and processes.
 use super::args::ChainArgs;
 use super::episodes::MAX_BENCH_S;
 use super::{bad, emit, print_out, runtime, validate, Failure};
@@ -75,4 +75,33 @@ pub fn sim(clients: Vec<usize>, seconds: f64, json: bool) -> Result<(), Failure>
     let rows = crate::bench::sim::run(&clients, seconds)
         .map_err(runtime("the simulator benchmark failed"))?;
     print_out(json, &rows, || crate::bench::sim::table(&rows))
+}
+
+/// `convoy bench fleet`.
+pub fn fleet(
+    convoys: usize,
+    followers: usize,
+    gap_ms: f64,
+    period_ms: f64,
+    duration: f64,
+    json: bool,
+) -> Result<(), Failure> {
+    if !(1..=64).contains(&convoys) {
+        return Err(bad(format!("--convoys {convoys}: must be from 1 to 64")));
+    }
+    if !(1..=256).contains(&followers) {
+        return Err(bad(format!(
+            "--followers {followers}: must be from 1 to 256"
+        )));
+    }
+    let opts = crate::bench::fleet::FleetOptions {
+        convoys,
+        followers,
+        gap_ms: validate::non_negative("--gap-ms", gap_ms, 10_000.0, " ms")?,
+        period_ms: validate::positive("--period-ms", period_ms, 10_000.0, " ms")?,
+        duration_s: validate::positive("--duration", duration, MAX_BENCH_S, " s")?,
+        scratch: std::env::temp_dir().join(format!("convoy-bench-fleet-{}", std::process::id())),
+    };
+    let report = crate::bench::fleet::run(&opts).map_err(runtime("the fleet benchmark failed"))?;
+    print_out(json, &report, || crate::bench::fleet::table(&report))
 }

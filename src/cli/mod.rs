@@ -123,6 +123,14 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 json,
             } => episodes::BenchEpisodesJob::new(config, seconds, json)?.run(),
             BenchCommand::Chain(a) => bench::ChainJob::new(a)?.run(),
+            BenchCommand::Fleet {
+                convoys,
+                followers,
+                gap_ms,
+                period_ms,
+                duration,
+                json,
+            } => bench::fleet(convoys, followers, gap_ms, period_ms, duration, json),
             BenchCommand::Sim {
                 clients,
                 seconds,
