@@ -437,6 +437,41 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
         for r in yard_rovers {
             position(&state, "yard", r);
         }
+        // Each follower's contacts and what the safety filter did, on the map's state and
+        // in its row of the table.
+        for (convoy, followers) in [
+            ("yard", &yard_rovers[1..]),
+            ("tight", &["Rover", "Follower2"][..]),
+        ] {
+            for r in followers {
+                let drawn = &state["convoys"][convoy]["rovers"][*r];
+                let avoid = drawn["avoid"]
+                    .as_str()
+                    .unwrap_or_else(|| panic!("{convoy}/{r}: {drawn}"));
+                assert!(
+                    ["none", "slowing", "steering", "stopped"].contains(&avoid),
+                    "{convoy}/{r}: {drawn}"
+                );
+                let contacts = drawn["contacts"]
+                    .as_u64()
+                    .unwrap_or_else(|| panic!("{convoy}/{r}: {drawn}"));
+                let row = browser.eval(&format!(
+                    "(function () {{ var tr = document.querySelector('table[data-convoy-table={convoy}] tr[data-rover={r}]'); return tr ? [tr.cells[4].textContent, tr.cells[5].textContent] : null; }})()"
+                ));
+                let row: Vec<&str> = row
+                    .as_array()
+                    .unwrap_or_else(|| panic!("{convoy}/{r}: no row in the table"))
+                    .iter()
+                    .map(|c| c.as_str().unwrap())
+                    .collect();
+                // The table is drawn from the same snapshot as the map.
+                assert_eq!(
+                    row,
+                    [contacts.to_string().as_str(), avoid],
+                    "{convoy}/{r}: the table's contacts and avoid"
+                );
+            }
+        }
         states.push(state);
         std::thread::sleep(Duration::from_millis(1500));
     }

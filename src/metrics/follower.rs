@@ -45,6 +45,9 @@ pub struct FollowerState {
     pub band_state: Option<BandState>,
     /// Contacts with another rover the simulator has counted since the run began.
     pub contacts: u64,
+    /// What the safety filter did at the latest tick the law decided (`none`, `slowing`,
+    /// `steering`, `stopped`: the records' `avoid` column), for the live view.
+    pub avoid: Option<&'static str>,
     pub tally: Tally,
     last_sent_ns: Option<u64>,
 }
@@ -118,6 +121,11 @@ impl FollowerMetrics {
             }
             _ => s.stale_stops += 1,
         }
+    }
+
+    /// The safety filter's state at this tick (`AvoidState::as_str`).
+    pub fn on_avoid(&self, state: &'static str) {
+        self.state.lock().avoid = Some(state);
     }
 
     /// The simulator counted `new` more contacts of this follower with another rover.

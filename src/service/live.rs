@@ -377,6 +377,10 @@ pub struct RoverNow {
     /// Followers: contacts with another rover so far (embedded or lockstep simulator).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contacts: Option<u64>,
+    /// Followers: what the safety filter did at the latest tick (`none`, `slowing`,
+    /// `steering`, `stopped`), absent before the law's first tick.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avoid: Option<&'static str>,
 }
 
 #[derive(Debug, Serialize)]
@@ -427,15 +431,16 @@ impl Service {
                         });
                         let metrics = registry
                             .and_then(|r| r.followers.iter().find(|m| m.rover == spec.name));
-                        let (distance, band_state, contacts) = match metrics {
+                        let (distance, band_state, contacts, avoid) = match metrics {
                             Some(m) => m.with_state(|s| {
                                 (
                                     s.distance.is_finite().then(|| round(s.distance, 1000.0)),
                                     s.band_state.map(|b| b.as_str()),
                                     Some(s.contacts),
+                                    s.avoid,
                                 )
                             }),
-                            None => (None, None, None),
+                            None => (None, None, None, None),
                         };
                         RoverNow {
                             name: spec.name.clone(),
@@ -446,6 +451,7 @@ impl Service {
                             distance,
                             band_state,
                             contacts,
+                            avoid,
                         }
                     })
                     .collect();

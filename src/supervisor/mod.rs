@@ -519,6 +519,9 @@ impl Supervisor {
                 leader_sampled_ns: decision.tick.map(|d| d.leader.sampled_ns),
                 outcome: decision.tick.map(|d| (d.diag.distance, d.state)),
             });
+            if let Some(t) = decision.tick.as_ref() {
+                m.on_avoid(t.avoid.as_str());
+            }
         }
         // The contact count is asked after the command has gone out, so that neither the
         // command nor the pose the rover behind waits for pays for its round trip.
