@@ -11,8 +11,8 @@
 //!
 //! `CONVOY_SOAK_SIM_HOURS` (default 2) sets the simulated hours the steady convoy must run,
 //! `CONVOY_SOAK_CYCLES` (default 40) the start/stop cycles, at least; the longer run of
-//! docs/operations.md: `CONVOY_SOAK_SIM_HOURS=24 CONVOY_SOAK_CYCLES=2000 cargo test --release
-//! --test service_soak -- --nocapture`.
+//! README ("Running it as a service"): `CONVOY_SOAK_SIM_HOURS=12 CONVOY_SOAK_CYCLES=400 cargo
+//! test --test service_soak -- --nocapture` (about 2 minutes in a debug build).
 mod common;
 
 use std::path::Path;
@@ -29,8 +29,9 @@ const STEADY_FOLLOWERS: usize = 2;
 /// The steady convoy's time scale.
 const STEADY_TIME_SCALE: f64 = 400.0;
 
-/// Longest the test may take, whatever the machine: past it, it fails and says how far it got.
-const WALL_LIMIT: Duration = Duration::from_secs(240);
+/// Longest the test may take beyond the wall time its simulated hours need: past it, it
+/// fails and says how far it got.
+const WALL_SLACK: Duration = Duration::from_secs(180);
 
 #[derive(Debug, Clone, Copy)]
 struct Sample {
@@ -112,6 +113,8 @@ fn memory_threads_and_files_stay_flat_over_hours_of_starts_and_stops() {
             chain_rovers(1, None)
         ),
     );
+    let wall_limit =
+        Duration::from_secs_f64(sim_hours * 3600.0 / STEADY_TIME_SCALE) * 2 + WALL_SLACK;
     let mut serve = Serve::start(d, &[]);
     let pid = serve.child.id();
     let (status, body) = serve.call("POST", "/convoys", Some(json!({ "config": steady })));
@@ -127,7 +130,7 @@ fn memory_threads_and_files_stay_flat_over_hours_of_starts_and_stops() {
             break;
         }
         assert!(
-            t0.elapsed() < WALL_LIMIT,
+            t0.elapsed() < wall_limit,
             "{:.0} s of wall time: {cycle} cycles, {:.2} h simulated of {sim_hours}",
             t0.elapsed().as_secs_f64(),
             simulated / 3600.0

@@ -1,12 +1,10 @@
 //! Benchmarks that print figures: the chain run threaded against sequential, and the simulator's throughput.
 //!
 //! - [`chain`]: `convoy bench chain`, one `convoy run` child per case, with the ratios.
-//! - [`fleet`]: `convoy bench fleet`, many convoys in one service against one alone.
 //! - [`sim`]: `convoy bench sim`, GPS requests per second the simulator serves.
 //! - [`resources`]: CPU time and peak RSS of a process.
 //! - [`machine`]: the CPU model and the SIMD level built for and present.
 pub mod chain;
-pub mod fleet;
 pub mod machine;
 pub mod resources;
 pub mod sim;

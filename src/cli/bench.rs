@@ -94,7 +94,7 @@ pub fn fleet(
             "--followers {followers}: must be from 1 to 256"
         )));
     }
-    let opts = crate::bench::fleet::FleetOptions {
+    let opts = crate::service::fleet::FleetOptions {
         convoys,
         followers,
         gap_ms: validate::non_negative("--gap-ms", gap_ms, 10_000.0, " ms")?,
@@ -102,6 +102,7 @@ pub fn fleet(
         duration_s: validate::positive("--duration", duration, MAX_BENCH_S, " s")?,
         scratch: std::env::temp_dir().join(format!("convoy-bench-fleet-{}", std::process::id())),
     };
-    let report = crate::bench::fleet::run(&opts).map_err(runtime("the fleet benchmark failed"))?;
-    print_out(json, &report, || crate::bench::fleet::table(&report))
+    let report =
+        crate::service::fleet::run(&opts).map_err(runtime("the fleet benchmark failed"))?;
+    print_out(json, &report, || crate::service::fleet::table(&report))
 }

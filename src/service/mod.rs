@@ -9,8 +9,10 @@
 //! - [`http`]: the listeners (a unix socket, a loopback TCP address with a bearer token).
 //! - [`client`]: the small HTTP client `convoy ctl` talks to them with.
 //! - [`live`]: the live view, `/live` and its server-sent events, on both listeners.
+//! - [`fleet`]: `convoy bench fleet`, many convoys in one service against one alone.
 pub mod api;
 pub mod client;
+pub mod fleet;
 pub mod http;
 pub mod live;
 pub mod metrics;

@@ -1,19 +1,21 @@
-//! `convoy bench fleet`: many convoys in one service (one [`Service`], as `convoy serve`
-//! holds them, each on its own embedded simulator, real time), against one convoy alone
+//! `convoy bench fleet`, the service's own load test: many convoys in one service (one
+//! [`Service`], as `convoy serve` holds them, each on its own embedded simulator, real time), against one convoy alone
 //! measured in the same invocation just before: deadline misses and the leader-pose age of
 //! each, and their ratio.
 //!
 //! The figures are every convoy's `summary.csv` rows, as `Service::stop` hands them back;
 //! the age compared is each convoy's last follower's p99 (the end of the chain, where the
-//! lag is largest), the worst convoy against the lone one.
+//! lag is largest), the worst convoy against the lone one. It lives here, not in
+//! `src/bench`, so that the benchmarks (which the tuner's `bench episodes` uses) stay below
+//! the service in the layers.
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::resources::load_average;
+use super::{Service, ServiceError};
+use crate::bench::resources::load_average;
 use crate::record::SummaryRow;
-use crate::service::{Service, ServiceError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum FleetError {
@@ -86,7 +88,7 @@ pub struct FleetReport {
     pub many: Phase,
     /// The worst convoy's last-follower p99 age over the lone convoy's.
     pub age_ratio: f64,
-    pub targets: Vec<super::chain::Target>,
+    pub targets: Vec<crate::bench::chain::Target>,
 }
 
 fn config_text(o: &FleetOptions, seed: usize) -> String {
@@ -190,7 +192,7 @@ pub fn run(o: &FleetOptions) -> Result<FleetReport, FleetError> {
     let (one, many) = many?;
     let age_ratio = many.worst_age_p99_ms() / one.worst_age_p99_ms();
     let targets = vec![
-        super::chain::Target {
+        crate::bench::chain::Target {
             target: format!(
                 "{} convoys of {}: under 1 % deadline misses",
                 o.convoys, o.followers
@@ -201,7 +203,7 @@ pub fn run(o: &FleetOptions) -> Result<FleetReport, FleetError> {
                 many.deadline_miss_pct, many.deadline_misses, many.commands
             ),
         },
-        super::chain::Target {
+        crate::bench::chain::Target {
             target: "leader-pose age p99 within 1.5x of one convoy's (each convoy's last follower, the worst convoy)".into(),
             met: age_ratio <= 1.5,
             detail: format!(
