@@ -760,7 +760,7 @@ fn judge(c: &Case, raw: &[u8]) -> Result<(), String> {
                 String::from_utf8_lossy(&body[..body.len().min(300)])
             )
         })?;
-        if v["error"].as_str().map_or(true, str::is_empty) {
+        if v["error"].as_str().is_none_or(str::is_empty) {
             return Err(format!("status {status} without a message: {v}"));
         }
     }
