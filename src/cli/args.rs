@@ -237,6 +237,16 @@ pub enum CtlCommand {
     Estop { name: Option<String> },
     /// Release a convoy's e-stop (or all); the law starts again from a reset.
     Release { name: Option<String> },
+    /// A standby rover (`[[rover]] standby = true`) joins the convoy at the back, closing
+    /// the gap no faster than it can stop, or behind R (the rover that followed R makes room).
+    Join {
+        name: String,
+        rover: String,
+        #[arg(long, value_name = "R")]
+        after: Option<String>,
+    },
+    /// A rover leaves: it pulls out to the right and stops; the one behind re-links to its leader.
+    Leave { name: String, rover: String },
 }
 
 /// `convoy supervise`.

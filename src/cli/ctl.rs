@@ -115,6 +115,34 @@ pub fn run(a: CtlArgs) -> Result<(), Failure> {
             let body = ask("POST", "/release", Some(json!({ "convoy": name })))?;
             emit(&format!("released: {}\n", names(&body)));
         }
+        CtlCommand::Join { name, rover, after } => {
+            let path = format!("/convoys/{}/join", segment(&name)?);
+            let body = ask(
+                "POST",
+                &path,
+                Some(json!({ "rover": rover, "after": after })),
+            )?;
+            let relinked = body["relinked"].as_str().map_or(String::new(), |r| {
+                format!("; {r} makes room, then follows {rover}")
+            });
+            emit(&format!(
+                "{rover} joins {name} behind {}, closing the gap{relinked}\n",
+                body["leader"].as_str().unwrap_or("?")
+            ));
+        }
+        CtlCommand::Leave { name, rover } => {
+            let path = format!("/convoys/{}/leave", segment(&name)?);
+            let body = ask("POST", &path, Some(json!({ "rover": rover })))?;
+            let relinked = body["relinked"].as_str().map_or(String::new(), |r| {
+                format!(
+                    "; {r} now follows {}",
+                    body["leader"].as_str().unwrap_or("?")
+                )
+            });
+            emit(&format!(
+                "{rover} leaves {name}: pulling out, then STOP{relinked}\n"
+            ));
+        }
     }
     Ok(())
 }

@@ -203,6 +203,8 @@ pub struct RawRover {
     pub start: Option<Vec<f64>>,
     /// A place in a formation instead of the plain chain distance.
     pub slot: Option<RawSlot>,
+    /// In the simulator but driven by nobody until `convoy ctl join` (no `follows`).
+    pub standby: Option<bool>,
 }
 
 /// `slot = { behind = 13.5, lateral = -6.0 }`.

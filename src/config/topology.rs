@@ -35,6 +35,10 @@ pub struct RoverSpec {
     /// A place in a formation, measured along the leader's path; `None`: the plain chain
     /// distance (the band's optimal distance behind the leader, wherever it is).
     pub slot: Option<Slot>,
+    /// `[[rover]] standby = true`: the simulator has it, parked, but no Supervisor drives it
+    /// until it joins (`convoy ctl join`). Standby rovers come after the convoy's rovers
+    /// and follow nobody.
+    pub standby: bool,
 }
 
 /// Rovers in an order where every rover comes after the one it follows.
@@ -59,9 +63,13 @@ impl Topology {
     pub fn by_name(&self, name: &str) -> Option<&RoverSpec> {
         self.rovers.iter().find(|r| r.name == name)
     }
-    /// Every rover but the Leader, parents before children.
+    /// Every rover but the Leader and the standby rovers, parents before children.
     pub fn followers(&self) -> impl Iterator<Item = &RoverSpec> {
-        self.rovers.iter().skip(1)
+        self.rovers.iter().skip(1).filter(|r| !r.standby)
+    }
+    /// The rovers the simulator has but no Supervisor drives at the start.
+    pub fn standby(&self) -> impl Iterator<Item = &RoverSpec> {
+        self.rovers.iter().filter(|r| r.standby)
     }
     /// The rovers that follow `id` directly, in declaration order.
     pub fn children(&self, id: RoverId) -> impl Iterator<Item = &RoverSpec> {
@@ -169,6 +177,8 @@ fn slots_apart(t: &Topology, raw_index: &[usize], optimal: f64) -> Result<(), In
     let mut place: Vec<(f64, f64)> = Vec::with_capacity(t.rovers.len());
     for r in &t.rovers {
         place.push(match r.follows {
+            // Parked apart; it joins at the chain distance, never into a slot.
+            None if r.standby => (f64::INFINITY, f64::INFINITY),
             None => (0.0, 0.0),
             Some(p) => {
                 let (dx, dz) = r.slot.map_or((0.0, -optimal), |s| s.nominal_offset());
@@ -247,15 +257,34 @@ pub(super) fn topology(
                     port: None,
                     start: None,
                     slot: None,
+                    standby: None,
                 })
                 .collect()
         }
     };
 
-    if raw_rovers.len() < 2 {
+    let standby: Vec<bool> = raw_rovers.iter().map(|r| r.standby == Some(true)).collect();
+    for (i, r) in raw_rovers.iter().enumerate().filter(|(i, _)| standby[*i]) {
+        if let Some(f) = &r.follows {
+            return Err(Invalid::new(
+                format!("rover[{i}].follows"),
+                format!("{f:?}"),
+                "a standby rover follows nobody until it joins (`convoy ctl join CONVOY NAME`); drop `follows` or `standby`",
+            ));
+        }
+        if r.slot.is_some() {
+            return Err(Invalid::new(
+                format!("rover[{i}].slot"),
+                "(a slot)",
+                "a standby rover joins at the chain distance: drop `slot` or `standby`",
+            ));
+        }
+    }
+    let in_convoy = standby.iter().filter(|s| !**s).count();
+    if in_convoy < 2 {
         return Err(Invalid::new(
             "rover",
-            raw_rovers.len(),
+            in_convoy,
             "needs a Leader and at least one follower",
         ));
     }
@@ -307,7 +336,20 @@ pub(super) fn topology(
             },
         });
     }
-    let roots: Vec<usize> = (0..parent.len()).filter(|&i| parent[i].is_none()).collect();
+    for (i, p) in parent.iter().enumerate() {
+        if let Some(p) = *p {
+            if standby[p] {
+                return Err(Invalid::new(
+                    format!("rover[{i}].follows"),
+                    format!("{:?}", names[p]),
+                    "is a standby rover, driven by nobody until it joins: follow a rover of the convoy",
+                ));
+            }
+        }
+    }
+    let roots: Vec<usize> = (0..parent.len())
+        .filter(|&i| parent[i].is_none() && !standby[i])
+        .collect();
     if roots.len() != 1 {
         let which: Vec<&str> = roots.iter().map(|&i| names[i].as_str()).collect();
         return Err(Invalid::new(
@@ -353,6 +395,7 @@ pub(super) fn topology(
         }
         k += 1;
     }
+    order.extend((0..parent.len()).filter(|&i| standby[i]));
     let new_id = |old: usize| order.iter().position(|&o| o == old).unwrap_or(0);
 
     let mut specs: Vec<RoverSpec> = Vec::with_capacity(order.len());
@@ -418,6 +461,25 @@ pub(super) fn topology(
                     heading_deg: v.get(2).copied().unwrap_or(0.0).rem_euclid(360.0),
                 }
             }
+            None if standby[old] => {
+                // Parked on the line behind the convoy's last rover, one spacing further
+                // back per standby rover before it, with room to close up when it joins.
+                let tail = specs.iter().rfind(|s| !s.standby).map_or(
+                    StartPose {
+                        x: 1.0,
+                        z: 14.96,
+                        heading_deg: 0.0,
+                    },
+                    |s| s.start,
+                );
+                let back = START_SPACING * (2 + specs.iter().filter(|s| s.standby).count()) as f64;
+                let h = tail.heading_deg.to_radians();
+                StartPose {
+                    x: tail.x - back * h.sin(),
+                    z: tail.z - back * h.cos(),
+                    heading_deg: tail.heading_deg,
+                }
+            }
             None => match follows {
                 None => StartPose {
                     x: 1.0,
@@ -457,6 +519,7 @@ pub(super) fn topology(
             port: p,
             start,
             slot,
+            standby: standby[old],
         });
     }
     let topology = Topology { rovers: specs };

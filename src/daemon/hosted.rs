@@ -102,7 +102,7 @@ pub fn run_hosted(
         "convoy supervising this host's rovers"
     );
     let (finished, sim_seconds) =
-        schedule::run_real_time(cfg, workers, &shutdown, Some(start), bells)?;
+        schedule::run_real_time(cfg, workers, &shutdown, Some(start), bells, None)?;
     let mut rows = Vec::new();
     let mut flush_error = None;
     for (row, flushed) in finished {

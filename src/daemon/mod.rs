@@ -6,8 +6,10 @@
 //! - `schedule`: real time (in step, or sequential as the original) and lockstep.
 //! - [`doorbell`]: a rover's "my pose of this tick is on the board".
 //! - `hosted`: one host's share of a convoy spread over several ([`run_hosted`]).
+//! - [`roster`]: join and leave while a served convoy runs.
 pub mod doorbell;
 mod hosted;
+pub mod roster;
 mod schedule;
 pub mod unit;
 mod worker;
@@ -26,8 +28,10 @@ use crate::link::{Link, LinkError};
 use crate::metrics::Registry;
 use crate::record::{self, RecordError, Recorder, SummaryRow};
 use crate::sim::{self, SimOptions};
+use crate::supervisor::maneuver::Orders;
 use crate::supervisor::{EstopFlag, LeaderObserver, Retune, Supervisor};
 pub use hosted::{run_hosted, BoardNet};
+use roster::Roster;
 use unit::Unit;
 use worker::{Connector, Worker};
 
@@ -99,6 +103,8 @@ pub struct Controls {
     /// The run's pose board, once it exists: what the live view (`/live`) reads the
     /// rovers' poses from, lock-free, without a word to the Supervisors.
     pub board: Arc<OnceLock<Arc<Board>>>,
+    /// Join and leave: set once the run drives (real time, threaded runs only).
+    pub roster: Arc<OnceLock<Arc<Roster>>>,
 }
 
 /// As [`run_observed`], with the Supervisors under `controls` (a convoy held by
@@ -138,7 +144,12 @@ pub fn run_latched(
     };
     let out_dir = cfg.run.out.clone();
     let mut supervisors = Vec::new();
-    for (spec, writer) in cfg.topology.followers().zip(writers) {
+    let followers = cfg.topology.followers().count();
+    let follower_writers: Vec<_> = writers.by_ref().take(followers).collect();
+    // Standby rovers come last in the topology: the slots left are theirs.
+    let standby_writers: Vec<_> = writers.collect();
+    let orders: Vec<Arc<Orders>> = cfg.topology.rovers.iter().map(|_| Arc::default()).collect();
+    for (spec, writer) in cfg.topology.followers().zip(follower_writers) {
         // `[records]`: rotated, or none at all (the summary is written either way).
         let recorder = Recorder::for_config(&out_dir, &spec.name, &cfg.records)?;
         supervisors.push((spec.id, Supervisor::new(cfg, spec.id, writer, recorder)));
@@ -151,6 +162,7 @@ pub fn run_latched(
         if let Some(c) = &controls {
             s.attach_estop(Arc::clone(&c.estop));
             s.attach_retune(Arc::clone(&c.retune));
+            s.attach_orders(Arc::clone(&orders[s.id().0]));
         }
     }
     // Lives until the run returns; dropping it stops the endpoint.
@@ -207,11 +219,30 @@ pub fn run_latched(
         "convoy running"
     );
 
+    // Rovers join a served convoy on threads of their own, so only a threaded real-time
+    // run takes them.
+    let (joiners_tx, joiners) = crossbeam_channel::unbounded();
+    if let Some(c) = controls
+        .as_ref()
+        .filter(|_| cfg.daemon.threading == Threading::Threaded && !cfg.simulator.lockstep)
+    {
+        let addrs = cfg.topology.rovers.iter().map(|r| addr_of(r.id)).collect();
+        let roster = Roster::new(
+            cfg,
+            addrs,
+            standby_writers,
+            orders,
+            (Arc::clone(&c.estop), Arc::clone(&c.retune)),
+            joiners_tx,
+        );
+        let _ = c.roster.set(Arc::new(roster));
+    }
     let outcome = if cfg.simulator.lockstep {
         schedule::run_lockstep(cfg, workers, &shutdown, connect(leader_addr)?)
     } else {
         let bells = Arc::new(doorbell::Doorbells::new(cfg.topology.rovers.len()));
-        schedule::run_real_time(cfg, workers, &shutdown, None, bells).map(|(f, t)| (f, t, None))
+        schedule::run_real_time(cfg, workers, &shutdown, None, bells, Some(&joiners))
+            .map(|(f, t)| (f, t, None))
     };
     if let Some(h) = embedded {
         h.stop();

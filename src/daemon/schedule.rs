@@ -57,12 +57,16 @@ fn join_all(
 /// schedule starts when the priming is over, or at `start` if given (`convoy supervise`
 /// starts every host on the same instants of the wall clock); `bells` are rung by whoever
 /// writes a slot, this host's threads or the network.
+///
+/// `joiners` brings workers added while the run goes on (a rover joining through
+/// `convoy serve`): each gets a thread of its own on the same schedule from the next tick.
 pub(super) fn run_real_time(
     cfg: &Config,
     mut workers: Vec<Worker>,
     shutdown: &AtomicBool,
     start: Option<Instant>,
     bells: Arc<Doorbells>,
+    joiners: Option<&Receiver<Worker>>,
 ) -> Result<(Vec<Finished>, f64), DaemonError> {
     // One sample of everything first, so that no Supervisor's first tick finds its
     // leader's slot empty only because the threads started in some order. It runs on
@@ -83,22 +87,32 @@ pub(super) fn run_real_time(
     // Threaded Supervisors sample in step; the sequential baseline ticks as the original did.
     let in_step = cfg.daemon.threading == Threading::Threaded;
     let mut threads = Vec::new();
-    for mut worker in workers {
+    let start_worker = |mut worker: Worker, first_tick: u64| {
         let s = Arc::clone(&stop);
         worker.stop = Some(Arc::clone(&stop));
         let bells = Arc::clone(&bells);
-        threads.push(spawn(worker.name.clone(), move || {
-            tick_loop(&clock, &s, |k| {
+        spawn(worker.name.clone(), move || {
+            tick_loop(&clock, &s, first_tick, |k| {
                 if in_step {
                     worker.tick_in_step(&clock, k, &bells)
                 } else {
-                    worker.tick(&clock)
+                    worker.tick(&clock);
+                    true
                 }
             });
             worker.finish()
-        })?);
+        })
+    };
+    for worker in workers {
+        threads.push(start_worker(worker, 0)?);
     }
     loop {
+        while let Some(worker) = joiners.and_then(|j| j.try_recv().ok()) {
+            let elapsed = Instant::now().saturating_duration_since(clock.start);
+            let next = (elapsed.as_secs_f64() / clock.period_wall().as_secs_f64()) as u64 + 1;
+            info!(worker = %worker.name, tick = next, "a unit joins the run");
+            threads.push(start_worker(worker, next)?);
+        }
         if shutdown.load(Ordering::SeqCst) {
             info!("signal received: stopping every rover");
             break;
@@ -219,9 +233,10 @@ pub(super) fn run_lockstep(
     Ok((finished, t - t0, result.err()))
 }
 
-/// Calls `tick` at every control period until `stop`; a tick that overruns skips the ticks it missed.
-fn tick_loop(clock: &RunClock, stop: &AtomicBool, mut tick: impl FnMut(u64)) {
-    let mut k: u64 = 0;
+/// Calls `tick` at every control period from tick `first` until `stop` (or until `tick`
+/// says it is done); a tick that overruns skips the ticks it missed.
+fn tick_loop(clock: &RunClock, stop: &AtomicBool, first: u64, mut tick: impl FnMut(u64) -> bool) {
+    let mut k: u64 = first;
     let period = clock.period_wall();
     while !stop.load(Ordering::SeqCst) {
         let due = clock.tick_at(k);
@@ -232,7 +247,9 @@ fn tick_loop(clock: &RunClock, stop: &AtomicBool, mut tick: impl FnMut(u64)) {
         if stop.load(Ordering::SeqCst) {
             break;
         }
-        tick(k);
+        if !tick(k) {
+            break;
+        }
         let elapsed = Instant::now().saturating_duration_since(clock.start);
         let latest_due = (elapsed.as_secs_f64() / period.as_secs_f64()) as u64;
         k = (k + 1).max(latest_due);

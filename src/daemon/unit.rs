@@ -36,6 +36,11 @@ pub trait Unit: Send {
     fn sample(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError>;
     /// Phase 2: decide, command, record.
     fn act(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError>;
+    /// It has nothing more to do (a Supervisor whose rover left the convoy): its worker
+    /// ends, and `finish` stops the rover.
+    fn done(&self) -> bool {
+        false
+    }
     /// The end of the run: stop the rover, and hand back the summary row if it has one.
     fn finish(self: Box<Self>, link: Option<&mut Link>) -> Option<Finished>;
 }
@@ -100,6 +105,10 @@ impl Unit for Supervisor {
 
     fn leader_fresh(&self, tick_ns: u64) -> bool {
         self.leader_pose().is_some_and(|p| p.sampled_ns >= tick_ns)
+    }
+
+    fn done(&self) -> bool {
+        self.left()
     }
 
     fn connected(&mut self, _: &mut Link) -> Result<(), LinkError> {

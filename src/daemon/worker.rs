@@ -230,7 +230,8 @@ impl Worker {
     /// follows holds a pose sampled in this tick, and act on it. Every thread of a chain
     /// samples at the same instant, so Supervisor[i+1] acts on Follower[i]'s pose of this
     /// tick as soon as it is published: no wave that waits hop by hop, no pose a period old.
-    pub(super) fn tick_in_step(&mut self, clock: &RunClock, k: u64, bells: &Doorbells) {
+    /// Returns false once every unit is done (a Supervisor whose rover left).
+    pub(super) fn tick_in_step(&mut self, clock: &RunClock, k: u64, bells: &Doorbells) -> bool {
         let tick_ns = clock.tick_ns(k);
         let wait_until = clock.tick_at(k) + clock.period_wall().mul_f64(IN_STEP_WAIT_SHARE);
         let deadline = self.tick_deadline();
@@ -246,6 +247,7 @@ impl Worker {
             let name = unit.name().to_string();
             self.settle(&name, sampled.and(acted));
         }
+        !self.units.iter().all(|u| u.done())
     }
 
     /// Returns once the simulator has applied every line this worker sent.

@@ -10,6 +10,8 @@
 //! | `DELETE /convoys/N` | | its summary rows, once stopped |
 //! | `POST /convoys/N/set` | `{"set": ["KEY=VALUE", ...]}` | `{"set": {KEY: VALUE}}` |
 //! | `POST /estop`, `POST /release` | `{"convoy"?: N}` (or empty) | `{"convoys": [names]}` |
+//! | `POST /convoys/N/join` | `{"rover": R, "after"?: A}` | the change: rover, leader, relinked |
+//! | `POST /convoys/N/leave` | `{"rover": R}` | the change |
 use std::path::PathBuf;
 
 use serde::Deserialize;
@@ -60,13 +62,26 @@ struct SetBody {
     set: Vec<String>,
 }
 
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JoinBody {
+    rover: String,
+    after: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LeaveBody {
+    rover: String,
+}
+
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LatchBody {
     convoy: Option<String>,
 }
 
-const ROUTES: &str = "GET /convoys, POST /convoys, GET /convoys/NAME, DELETE /convoys/NAME, POST /convoys/NAME/set, POST /estop, POST /release";
+const ROUTES: &str = "GET /convoys, POST /convoys, GET /convoys/NAME, DELETE /convoys/NAME, POST /convoys/NAME/set, POST /convoys/NAME/join, POST /convoys/NAME/leave, POST /estop, POST /release";
 
 /// Parses a JSON object body into `T`, naming the field and the place of what is wrong.
 fn body_of<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, Answer> {
@@ -135,6 +150,20 @@ pub fn handle(svc: &Service, method: &str, url: &str, body: &[u8]) -> Answer {
                 Err(e) => e.into(),
             }
         }
+        ("POST", ["convoys", name, "join"]) => match body_of::<JoinBody>(body) {
+            Ok(b) => match svc.join(name, &b.rover, b.after.as_deref()) {
+                Ok(c) => Answer::ok(200, json!(c)),
+                Err(e) => e.into(),
+            },
+            Err(a) => a,
+        },
+        ("POST", ["convoys", name, "leave"]) => match body_of::<LeaveBody>(body) {
+            Ok(b) => match svc.leave(name, &b.rover) {
+                Ok(c) => Answer::ok(200, json!(c)),
+                Err(e) => e.into(),
+            },
+            Err(a) => a,
+        },
         ("POST", [what @ ("estop" | "release")]) => {
             // No body (or a blank one) is every convoy.
             let b: LatchBody = if body.iter().all(u8::is_ascii_whitespace) {
@@ -157,12 +186,17 @@ pub fn handle(svc: &Service, method: &str, url: &str, body: &[u8]) -> Answer {
                 Err(e) => e.into(),
             }
         }
-        (_, ["convoys"] | ["convoys", _] | ["convoys", _, "set"] | ["estop"] | ["release"]) => {
-            Answer::error(
-                405,
-                format!("{method} is not allowed on {path}; the routes are {ROUTES}"),
-            )
-        }
+        (
+            _,
+            ["convoys"]
+            | ["convoys", _]
+            | ["convoys", _, "set" | "join" | "leave"]
+            | ["estop"]
+            | ["release"],
+        ) => Answer::error(
+            405,
+            format!("{method} is not allowed on {path}; the routes are {ROUTES}"),
+        ),
         _ => Answer::error(
             404,
             format!("no route {method} {path:?}; the routes are {ROUTES}"),

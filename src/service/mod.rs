@@ -54,6 +54,11 @@ pub enum ServiceError {
     Start { name: String, cause: String },
     #[error("cannot start the thread of convoy {name:?}: {cause}")]
     Thread { name: String, cause: std::io::Error },
+    #[error("convoy {convoy:?}: {cause}")]
+    Roster {
+        convoy: String,
+        cause: crate::daemon::roster::RosterError,
+    },
     #[error("cannot create the output directory {path}: {cause}")]
     Out {
         path: PathBuf,
@@ -71,6 +76,7 @@ impl ServiceError {
             | ServiceError::Config(_)
             | ServiceError::Set(_)
             | ServiceError::Start { .. } => 400,
+            ServiceError::Roster { cause, .. } => cause.status(),
             ServiceError::Thread { .. } | ServiceError::Out { .. } => 500,
         }
     }
@@ -392,6 +398,56 @@ impl Service {
             }
         }
         Ok(chosen.into_iter().map(|(n, _)| n.clone()).collect())
+    }
+
+    /// A standby rover of convoy `name` joins at the back, or behind `after`.
+    pub fn join(
+        &self,
+        name: &str,
+        rover: &str,
+        after: Option<&str>,
+    ) -> Result<crate::daemon::roster::Change, ServiceError> {
+        self.with_roster(name, |r| r.join(rover, after))
+    }
+
+    /// A rover of convoy `name` leaves: it pulls out and stops, the one behind re-links.
+    pub fn leave(
+        &self,
+        name: &str,
+        rover: &str,
+    ) -> Result<crate::daemon::roster::Change, ServiceError> {
+        self.with_roster(name, |r| r.leave(rover))
+    }
+
+    fn with_roster<T>(
+        &self,
+        name: &str,
+        f: impl FnOnce(&crate::daemon::roster::Roster) -> Result<T, crate::daemon::roster::RosterError>,
+    ) -> Result<T, ServiceError> {
+        use crate::daemon::roster::RosterError;
+        let roster = {
+            let mut convoys = self.convoys.lock();
+            let c = convoys
+                .get_mut(name)
+                .ok_or_else(|| ServiceError::Unknown(name.to_string()))?;
+            c.reap();
+            if c.ended.is_some() {
+                Err(RosterError::Ended)
+            } else {
+                c.controls
+                    .roster
+                    .get()
+                    .cloned()
+                    .ok_or(RosterError::NotThreaded)
+            }
+        };
+        // The convoys' lock is not held while a joiner connects.
+        roster
+            .and_then(|r| f(&r))
+            .map_err(|cause| ServiceError::Roster {
+                convoy: name.to_string(),
+                cause,
+            })
     }
 
     /// SIGHUP: the gains and band of `cfg` (the file at `path`, read again) applied at

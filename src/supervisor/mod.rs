@@ -6,6 +6,7 @@
 //! the first tick with fresh data again starts from a reset controller.
 mod estop;
 mod exchange;
+pub mod maneuver;
 mod observer;
 mod watchdog;
 
@@ -17,6 +18,7 @@ pub use estop::{EstopFlag, Retune};
 use estop::{Hold, Latch};
 use exchange::{count, values};
 pub use exchange::{set_power, TickError};
+use maneuver::{Mode, Order, Orders, Shaped};
 pub use observer::LeaderObserver;
 pub use watchdog::StopCause;
 use watchdog::{stale_after_ns, Episode};
@@ -27,7 +29,7 @@ use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
 use crate::control::{
     leader_in_follower_frame, Command, Controller, Diagnostics, LawConfig, Observation,
-    PathHistory, PredictiveGains, Slot, SlotError, SlotPoint,
+    PathHistory, PredictiveGains, Seen, Slot, SlotError, SlotPoint,
 };
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
@@ -180,6 +182,13 @@ pub struct Supervisor {
     extra_bodies: Vec<Body>,
     avoid_ticks: u64,
     ttc_ticks: [u64; 3],
+    /// Joining, making room or leaving (`maneuver.rs`); `Follow` otherwise.
+    mode: Mode,
+    /// The service's orders for a join or a leave, when it runs under `convoy serve`.
+    orders: Option<Arc<Orders>>,
+    /// Sent once a joiner in the side lane has moved over: the rover that made room
+    /// re-links to it.
+    on_merged: Option<(Arc<Orders>, Order)>,
 }
 
 /// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
@@ -251,7 +260,77 @@ impl Supervisor {
             extra_bodies: Vec::new(),
             avoid_ticks: 0,
             ttc_ticks: [0; 3],
+            mode: Mode::Follow,
+            orders: None,
+            on_merged: None,
         }
+    }
+
+    /// From now on it takes join and leave orders from `orders`.
+    pub fn attach_orders(&mut self, orders: Arc<Orders>) {
+        self.orders = Some(orders);
+    }
+
+    /// Once merged from the side lane, `order` goes to `to` (the rover that made room).
+    pub fn on_merged(&mut self, to: Arc<Orders>, order: Order) {
+        self.on_merged = Some((to, order));
+    }
+
+    /// What it is doing besides following.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Takes the service's orders, if any.
+    fn take_orders(&mut self) {
+        let Some(orders) = &self.orders else {
+            return;
+        };
+        for order in orders.take() {
+            let gap_now = self.gap_to(self.leader);
+            match order {
+                Order::Relink {
+                    leader,
+                    name,
+                    lateral,
+                    merge_when,
+                } => {
+                    info!(rover = %self.rows.rover, from = %self.rows.leader, to = %name, "re-linked: closing the gap");
+                    self.leader = leader;
+                    self.rows.leader = name;
+                    let gap = self.gap_to(leader).unwrap_or(self.optimal);
+                    self.mode = Mode::Gap {
+                        gap_ref: gap.max(self.optimal),
+                        target: self.optimal,
+                        lateral,
+                        merge_when,
+                    };
+                }
+                Order::FallBack { extra } => {
+                    info!(rover = %self.rows.rover, extra, "making room behind its leader");
+                    let gap = gap_now.unwrap_or(self.optimal);
+                    self.mode = Mode::Gap {
+                        gap_ref: gap.max(self.optimal),
+                        target: self.optimal + extra,
+                        lateral: 0.0,
+                        merge_when: None,
+                    };
+                }
+                Order::Leave => {
+                    info!(rover = %self.rows.rover, "leaving: pulling out to the side, then STOP");
+                    self.mode = Mode::Leaving {
+                        since_s: self.sampled.map_or(0.0, |(_, t)| t),
+                    };
+                }
+            }
+        }
+    }
+
+    /// Distance from its latest sample to `to`'s pose on the board.
+    fn gap_to(&self, to: RoverId) -> Option<f64> {
+        let (own, _) = self.sampled?;
+        let p = self.board.read(to)?;
+        Some((p.x - own.x).hypot(p.z - own.z))
     }
 
     /// The follower's slot, if it has one.
@@ -494,6 +573,7 @@ impl Supervisor {
     /// link), record. The command goes out before the row is written.
     pub fn act(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
         self.take_retune();
+        self.take_orders();
         let hold = self.latch.as_mut().map_or(Hold::Drive, Latch::check);
         if hold == Hold::Released {
             info!(rover = %self.rows.rover, "e-stop released: law reset, resuming");
@@ -619,6 +699,8 @@ impl Supervisor {
             Some(st) => st.point.as_leader(leader.seen(), self.optimal),
             None => leader.seen(),
         };
+        let shaped = (self.mode != Mode::Follow).then(|| self.shape(seen_leader, &own, &leader, t));
+        let seen_leader = shaped.map_or(seen_leader, |s| s.leader);
         let mut obs = Observation::of(
             own.seen(),
             seen_leader,
@@ -646,8 +728,21 @@ impl Supervisor {
                 self.min_leader_distance = self.min_leader_distance.min(view.distance);
                 (self.optimal + st.error.signed, st.error.signed)
             }
+            None if shaped.is_some() => {
+                // The law was shown a moved leader; the records and the band keep the real one.
+                let view =
+                    leader_in_follower_frame(own.x, own.z, own.heading_deg, leader.x, leader.z);
+                out.diag.leader_follower_x = view.x;
+                out.diag.leader_follower_z = view.z;
+                out.diag.distance = view.distance;
+                out.diag.linear_error = view.distance - self.optimal;
+                (out.diag.distance, out.diag.linear_error)
+            }
             None => (out.diag.distance, out.diag.linear_error),
         };
+        if shaped.is_some_and(|s| s.stop) {
+            out.command = Command::STOP;
+        }
         let state = match self.score.add(&self.rows.band, band_distance, band_error) {
             (true, _) => BandState::TooClose,
             (_, true) => BandState::TooFar,
@@ -669,6 +764,76 @@ impl Supervisor {
             }),
             stopped: None,
         }
+    }
+
+    /// One tick of a join or a leave: what the law is shown, and the mode it leads to.
+    fn shape(&mut self, seen: Seen, own: &Pose, leader: &Pose, t: f64) -> Shaped {
+        let gap = (leader.x - own.x).hypot(leader.z - own.z);
+        let room_made = match self.mode {
+            Mode::Gap {
+                merge_when: Some(m),
+                ..
+            } => self
+                .board
+                .read(m.making_room)
+                .is_some_and(|p| (p.x - leader.x).hypot(p.z - leader.z) >= m.room),
+            _ => false,
+        };
+        let was_waiting = matches!(
+            self.mode,
+            Mode::Gap {
+                merge_when: Some(_),
+                ..
+            }
+        );
+        let s = maneuver::shape(
+            self.mode,
+            seen,
+            gap,
+            &self.rows.band,
+            self.optimal,
+            self.rows.period_s,
+            t,
+            room_made,
+        );
+        let waiting = matches!(
+            s.mode,
+            Mode::Gap {
+                merge_when: Some(_),
+                ..
+            }
+        );
+        if was_waiting && !waiting {
+            if let Some((to, order)) = self.on_merged.take() {
+                info!(rover = %self.rows.rover, "room made: moving over into the chain");
+                to.send(order);
+            }
+        }
+        if s.mode != self.mode {
+            match s.mode {
+                Mode::Follow => {
+                    info!(rover = %self.rows.rover, leader = %self.rows.leader, "in band: following normally");
+                    if let Some(o) = &self.orders {
+                        o.set_busy(false);
+                    }
+                }
+                Mode::Done => {
+                    info!(rover = %self.rows.rover, "left the convoy: STOP");
+                }
+                _ => {}
+            }
+        }
+        self.mode = s.mode;
+        s
+    }
+
+    /// Whether it has left the convoy (its unit ends); the service hears of it.
+    pub fn left(&self) -> bool {
+        let left = self.mode == Mode::Done;
+        if let (true, Some(o)) = (left, &self.orders) {
+            o.set_gone();
+        }
+        left
     }
 
     /// The record of a decided tick, controlled or stopped.

@@ -1,0 +1,372 @@
+//! Join and leave while a convoy runs (Plexe's join-at-back: request, move into position,
+//! join): the gap-closing mode, the side lane a joiner behind another rover passes in, the
+//! pull-out of a leaver, and the orders `convoy serve` gives a running Supervisor for them.
+//!
+//! The law is not changed: it is shown a moved leader. Closing a gap, the leader is shown
+//! `gap_ref - optimal` further back along its heading, and `gap_ref` shrinks no faster than
+//! the rover can stop in what is left of the gap above `too_close` (see [`safe_closing_mps`]),
+//! so the law never approaches faster than that. In a side lane (or pulling out) it is also
+//! shown `lateral` to its right.
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use parking_lot::Mutex;
+
+use crate::band::Band;
+use crate::config::RoverId;
+use crate::control::Seen;
+use crate::plant::RoverParams;
+
+/// The share of the rover's braking deceleration (`break(100)`, `RoverParams::brake_decel`)
+/// a closing rover counts on: the other half is the margin for a leader that brakes too.
+const BRAKE_SHARE: f64 = 0.5;
+/// Closing speed cap, units/s: a joiner far behind comes up at this, not at top speed.
+const MAX_CLOSING_MPS: f64 = 1.0;
+/// How fast a rover making room falls back, units/s.
+const OPENING_MPS: f64 = 0.5;
+/// The reference gap stays within this many seconds of closing of the actual gap, so a
+/// rover that lags (a joiner parked far behind) is never shown a leader far ahead of it.
+const LEAD_S: f64 = 2.0;
+/// A side lane and a pull-out are this far to the right of the leader's line, units: the
+/// rover is 1.6 wide, so two in neighbouring lanes keep over 3 units apart.
+pub const SIDE_LANE: f64 = 5.0;
+/// How fast a rover in the side lane moves over into the chain, units/s.
+const MERGE_MPS: f64 = 0.5;
+/// A leaver drives in the pull-out lane this long (simulated s) before its last STOP.
+const PULL_OUT_S: f64 = 4.0;
+
+/// Largest closing speed (units/s) from which the rover stops within `room` units: the
+/// reaction (one period and the plant's dead time) at that speed plus the braking distance
+/// at `BRAKE_SHARE` of its braking deceleration. Zero when there is no room.
+pub fn safe_closing_mps(room: f64, period_s: f64) -> f64 {
+    let p = RoverParams::UNITY;
+    let a = p.brake_decel * BRAKE_SHARE;
+    let t = p.dead_time_s + period_s;
+    if room.is_nan() || room <= 0.0 {
+        return 0.0;
+    }
+    // v t + v² / 2a = room
+    a * (-t + (t * t + 2.0 * room / a).sqrt())
+}
+
+/// What a Supervisor is doing besides following.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mode {
+    /// Following its leader at the band's distance.
+    Follow,
+    /// Moving the gap it keeps (`gap_ref`) toward `target`: closing a gap as fast as it can
+    /// stop, or falling back to make room. `lateral`: right of the leader's line (a side
+    /// lane), moved over to 0 once `merge_when` says the way is clear.
+    Gap {
+        gap_ref: f64,
+        target: f64,
+        lateral: f64,
+        merge_when: Option<MergeWhen>,
+    },
+    /// Pulling out to the right; after `PULL_OUT_S` the Supervisor ends with STOP.
+    Leaving { since_s: f64 },
+    /// Left: its unit ends.
+    Done,
+}
+
+/// A joiner in the side lane moves over once `making_room` is at least `room` behind the
+/// joiner's leader (it has fallen back), and then hands it `Order::Relink` to the joiner.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MergeWhen {
+    pub making_room: RoverId,
+    pub room: f64,
+}
+
+/// What the service asks of a running Supervisor; taken at its next tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Order {
+    /// Follow `leader` from now on, closing the gap to it (or to `target`) in gap mode.
+    Relink {
+        leader: RoverId,
+        name: String,
+        lateral: f64,
+        merge_when: Option<MergeWhen>,
+    },
+    /// Keep `extra` units more than the band's optimal behind the leader (make room).
+    FallBack { extra: f64 },
+    /// Pull out to the side and stop.
+    Leave,
+}
+
+/// One Supervisor's mailbox, shared with the service.
+#[derive(Debug, Default)]
+pub struct Orders {
+    queue: Mutex<Vec<Order>>,
+    /// Set while it closes, falls back, merges or leaves: the service refuses another
+    /// join or leave that involves it.
+    busy: AtomicBool,
+    /// Set once it has left (its unit ended).
+    gone: AtomicBool,
+}
+
+impl Orders {
+    pub fn send(&self, order: Order) {
+        self.busy.store(true, Ordering::SeqCst);
+        self.queue.lock().push(order);
+    }
+    pub fn busy(&self) -> bool {
+        self.busy.load(Ordering::SeqCst)
+    }
+    pub fn gone(&self) -> bool {
+        self.gone.load(Ordering::SeqCst)
+    }
+    pub(super) fn take(&self) -> Vec<Order> {
+        std::mem::take(&mut *self.queue.lock())
+    }
+    pub(super) fn set_busy(&self, busy: bool) {
+        self.busy.store(busy, Ordering::SeqCst);
+    }
+    pub(super) fn set_gone(&self) {
+        self.gone.store(true, Ordering::SeqCst);
+        self.busy.store(false, Ordering::SeqCst);
+    }
+}
+
+/// What one tick of a maneuver shows the law, and what it leads to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shaped {
+    pub leader: Seen,
+    /// The mode after this tick.
+    pub mode: Mode,
+    /// Command STOP this tick whatever the law says.
+    pub stop: bool,
+}
+
+/// The pure step: given the leader as seen, the actual gap, the band, the optimal distance,
+/// the period, the time and whether the merge condition holds, what the law is shown.
+#[allow(clippy::too_many_arguments)]
+pub fn shape(
+    mode: Mode,
+    leader: Seen,
+    gap: f64,
+    band: &Band,
+    optimal: f64,
+    period_s: f64,
+    now_s: f64,
+    room_made: bool,
+) -> Shaped {
+    let moved = |back: f64, right: f64, speed_add: f64| {
+        let h = leader.heading_deg.to_radians();
+        Seen {
+            x: leader.x - back * h.sin() + right * h.cos(),
+            z: leader.z - back * h.cos() - right * h.sin(),
+            speed: leader.speed + speed_add,
+            ..leader
+        }
+    };
+    match mode {
+        Mode::Follow => Shaped {
+            leader,
+            mode,
+            stop: false,
+        },
+        Mode::Done => Shaped {
+            leader,
+            mode,
+            stop: true,
+        },
+        Mode::Leaving { since_s } => {
+            let done = now_s - since_s >= PULL_OUT_S;
+            Shaped {
+                leader: moved(0.0, SIDE_LANE, 0.0),
+                mode: if done { Mode::Done } else { mode },
+                stop: done,
+            }
+        }
+        Mode::Gap {
+            gap_ref,
+            target,
+            lateral,
+            merge_when,
+        } => {
+            let gap = if gap.is_finite() { gap } else { gap_ref };
+            let (gap_ref, speed_add) = if target < gap_ref {
+                let rate = MAX_CLOSING_MPS.min(safe_closing_mps(gap - band.too_close, period_s));
+                let lowest = (gap - rate * LEAD_S).max(target);
+                let next = (gap_ref - rate * period_s).max(target);
+                // Never shown a leader further off than it is (less what it may close).
+                (next.max(lowest).min(gap_ref), rate)
+            } else if target > gap_ref {
+                ((gap_ref + OPENING_MPS * period_s).min(target), -OPENING_MPS)
+            } else {
+                (gap_ref, 0.0)
+            };
+            let in_band = gap > band.too_close && gap < band.too_far;
+            let (lateral, merge_when) = match merge_when {
+                Some(_) if room_made && in_band => {
+                    ((lateral - MERGE_MPS * period_s).max(0.0), None)
+                }
+                Some(m) => (lateral, Some(m)),
+                None if lateral > 0.0 => ((lateral - MERGE_MPS * period_s).max(0.0), None),
+                None => (lateral, None),
+            };
+            let settled = target <= optimal + 1e-9
+                && gap_ref <= target + 1e-9
+                && lateral == 0.0
+                && merge_when.is_none()
+                && in_band;
+            Shaped {
+                leader: moved(gap_ref - optimal, lateral, speed_add),
+                mode: if settled {
+                    Mode::Follow
+                } else {
+                    Mode::Gap {
+                        gap_ref,
+                        target,
+                        lateral,
+                        merge_when,
+                    }
+                },
+                stop: false,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BAND: Band = Band {
+        too_close: 12.0,
+        too_far: 15.0,
+    };
+
+    fn ahead(z: f64, speed: f64) -> Seen {
+        Seen {
+            x: 0.0,
+            z,
+            heading_deg: 0.0,
+            speed,
+            intent_accel: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_closing_speed_lets_the_rover_stop_in_the_room_left() {
+        let p = RoverParams::UNITY;
+        for room in [0.5, 2.0, 10.0, 40.0] {
+            let v = safe_closing_mps(room, 0.1);
+            let stop = v * (p.dead_time_s + 0.1) + v * v / (2.0 * p.brake_decel * BRAKE_SHARE);
+            assert!((stop - room).abs() < 1e-9, "room {room}: {stop}");
+        }
+        assert_eq!(safe_closing_mps(-1.0, 0.1), 0.0);
+        assert_eq!(safe_closing_mps(f64::NAN, 0.1), 0.0);
+    }
+
+    /// A joiner 40 behind a leader at steady speed: the gap it is shown shrinks at most at
+    /// the safe rate and ends at the optimal distance, and the mode turns to Follow in band.
+    #[test]
+    fn a_gap_closes_no_faster_than_it_can_stop_then_follows() {
+        let optimal = BAND.optimal();
+        let mut mode = Mode::Gap {
+            gap_ref: 40.0,
+            target: optimal,
+            lateral: 0.0,
+            merge_when: None,
+        };
+        // The follower tracks what it is shown with a lag of one tick.
+        let mut gap = 40.0;
+        let mut ticks = 0;
+        while mode != Mode::Follow {
+            let s = shape(
+                mode,
+                ahead(100.0, 2.0),
+                gap,
+                &BAND,
+                optimal,
+                0.1,
+                0.0,
+                false,
+            );
+            let shown = 100.0 - s.leader.z + optimal;
+            assert!(shown <= gap + 1e-9, "shown {shown} beyond the gap {gap}");
+            let closing = s.leader.speed - 2.0;
+            assert!(closing <= safe_closing_mps(gap - BAND.too_close, 0.1) + 1e-9);
+            assert!(closing <= MAX_CLOSING_MPS);
+            if let Mode::Gap { gap_ref, .. } = s.mode {
+                gap = gap_ref;
+            }
+            mode = s.mode;
+            ticks += 1;
+            assert!(ticks < 10_000, "never settled");
+        }
+        // 26.5 units at 1 unit/s at most, slower near the end.
+        assert!(ticks >= 265, "{ticks}");
+    }
+
+    #[test]
+    fn a_side_lane_waits_for_room_then_merges() {
+        let optimal = BAND.optimal();
+        let m = MergeWhen {
+            making_room: RoverId(2),
+            room: 26.0,
+        };
+        let mode = Mode::Gap {
+            gap_ref: optimal,
+            target: optimal,
+            lateral: SIDE_LANE,
+            merge_when: Some(m),
+        };
+        let s = shape(
+            mode,
+            ahead(50.0, 2.0),
+            optimal,
+            &BAND,
+            optimal,
+            0.1,
+            0.0,
+            false,
+        );
+        assert_eq!(s.mode, mode, "no room yet: it stays in its lane");
+        assert!((s.leader.x - SIDE_LANE).abs() < 1e-9);
+        let mut mode = mode;
+        for _ in 0..200 {
+            mode = shape(
+                mode,
+                ahead(50.0, 2.0),
+                optimal,
+                &BAND,
+                optimal,
+                0.1,
+                0.0,
+                true,
+            )
+            .mode;
+        }
+        assert_eq!(mode, Mode::Follow);
+    }
+
+    #[test]
+    fn a_leaver_pulls_out_then_stops() {
+        let optimal = BAND.optimal();
+        let mode = Mode::Leaving { since_s: 10.0 };
+        let s = shape(
+            mode,
+            ahead(50.0, 2.0),
+            optimal,
+            &BAND,
+            optimal,
+            0.1,
+            12.0,
+            false,
+        );
+        assert!(!s.stop && (s.leader.x - SIDE_LANE).abs() < 1e-9);
+        let s = shape(
+            mode,
+            ahead(50.0, 2.0),
+            optimal,
+            &BAND,
+            optimal,
+            0.1,
+            14.0,
+            false,
+        );
+        assert!(s.stop);
+        assert_eq!(s.mode, Mode::Done);
+    }
+}
