@@ -92,6 +92,9 @@ impl Topology {
 pub const DEFAULT_FOLLOWERS: usize = 4;
 /// Default spacing between starting positions, as between Leader and Rover in Unity.
 const START_SPACING: f64 = 14.03;
+/// How far right of the convoy's line a standby rover parks: the side lane a joiner
+/// comes up in (`supervisor::maneuver::SIDE_LANE`), clear of the rovers it passes.
+const PARK_LATERAL: f64 = 5.0;
 /// Lateral spacing between siblings of a tree at the start.
 const SIBLING_SPACING: f64 = 6.0;
 
@@ -475,8 +478,8 @@ pub(super) fn topology(
                 let back = START_SPACING * (2 + specs.iter().filter(|s| s.standby).count()) as f64;
                 let h = tail.heading_deg.to_radians();
                 StartPose {
-                    x: tail.x - back * h.sin(),
-                    z: tail.z - back * h.cos(),
+                    x: tail.x - back * h.sin() + PARK_LATERAL * h.cos(),
+                    z: tail.z - back * h.cos() - PARK_LATERAL * h.sin(),
                     heading_deg: tail.heading_deg,
                 }
             }

@@ -19,8 +19,9 @@ use crate::plant::RoverParams;
 /// The share of the rover's braking deceleration (`break(100)`, `RoverParams::brake_decel`)
 /// a closing rover counts on: the other half is the margin for a leader that brakes too.
 const BRAKE_SHARE: f64 = 0.5;
-/// Closing speed cap, units/s: a joiner far behind comes up at this, not at top speed.
-const MAX_CLOSING_MPS: f64 = 1.0;
+/// Closing speed cap, units/s: about what a rover at top speed (4.18) gains on a Leader at
+/// its median speed; nearer, the safe speed is lower.
+const MAX_CLOSING_MPS: f64 = 2.0;
 /// How fast a rover making room falls back, units/s.
 const OPENING_MPS: f64 = 0.5;
 /// The reference gap stays within this many seconds of closing of the actual gap, so a
@@ -295,8 +296,8 @@ mod tests {
             ticks += 1;
             assert!(ticks < 10_000, "never settled");
         }
-        // 26.5 units at 1 unit/s at most, slower near the end.
-        assert!(ticks >= 265, "{ticks}");
+        // 26.5 units at 2 units/s at most, slower near the end.
+        assert!(ticks >= 133, "{ticks}");
     }
 
     #[test]
