@@ -21,6 +21,8 @@ pub struct EvalJob {
     seeds: (u64, u64),
     leader_spread: f64,
     json: bool,
+    /// `--join-leave`: the script the episodes run instead.
+    join_leave: Option<Vec<(f64, tune::maneuvers::Step)>>,
 }
 
 impl EvalJob {
@@ -46,15 +48,25 @@ impl EvalJob {
                 "--leader-spread {leader_spread}: must be at least 0 and less than 1 (a fraction of each fitted [leader] value)"
             )));
         }
+        let join_leave = a
+            .join_leave
+            .then(|| tune::maneuvers::script(&cfg).map_err(|e| bad(format!("{}: {e}", a.config.display()))))
+            .transpose()?;
         Ok(Self {
             cfg,
             seeds: a.seeds,
             leader_spread,
             json: a.json,
+            join_leave,
         })
     }
 
     pub fn run(self) -> Result<(), Failure> {
+        if let Some(script) = &self.join_leave {
+            let results = tune::maneuvers::evaluate(&self.cfg, self.seeds, script);
+            let s = tune::maneuvers::summarize(&self.cfg, self.seeds, script, results);
+            return print_out(self.json, &s, || tune::maneuvers::table(&s));
+        }
         let results = tune::eval::evaluate(&self.cfg, self.seeds, self.leader_spread);
         let e = tune::eval::summarize(&self.cfg, self.seeds, &results, self.leader_spread);
         print_out(self.json, &e, || tune::eval::table(&e))

@@ -475,7 +475,7 @@ pub(super) fn topology(
                     },
                     |s| s.start,
                 );
-                let back = START_SPACING * (2 + specs.iter().filter(|s| s.standby).count()) as f64;
+                let back = START_SPACING * (1 + specs.iter().filter(|s| s.standby).count()) as f64;
                 let h = tail.heading_deg.to_radians();
                 StartPose {
                     x: tail.x - back * h.sin() + PARK_LATERAL * h.cos(),

@@ -33,7 +33,14 @@ pub const SIDE_LANE: f64 = 5.0;
 /// How fast a rover in the side lane moves over into the chain, units/s.
 const MERGE_MPS: f64 = 0.5;
 /// A leaver drives in the pull-out lane this long (simulated s) before its last STOP.
-const PULL_OUT_S: f64 = 4.0;
+const PULL_OUT_S: f64 = 3.0;
+/// The pull-out lane is this far right of the leader's line, units: further out than the
+/// side lane, so that the safety filters of the rovers that pass the stopped leaver (on a
+/// bend, predicted on arcs) do not brake for it (at 5 units one did, and the rover behind
+/// it came too close).
+pub const PULL_OUT_LANE: f64 = 8.0;
+/// A leaver that has not got out of the lane by then stops where it is.
+const PULL_OUT_MAX_S: f64 = 30.0;
 
 /// Largest closing speed (units/s) from which the rover stops within `room` units: the
 /// reaction (one period and the plant's dead time) at that speed plus the braking distance
@@ -62,6 +69,9 @@ pub enum Mode {
         target: f64,
         lateral: f64,
         merge_when: Option<MergeWhen>,
+        /// A leaver still ahead in this rover's lane: the gap to it is kept at least at
+        /// the optimal distance until it has pulled out.
+        blocker: Option<RoverId>,
     },
     /// Pulling out to the right; after `PULL_OUT_S` the Supervisor ends with STOP.
     Leaving { since_s: f64 },
@@ -86,11 +96,14 @@ pub enum Order {
         name: String,
         lateral: f64,
         merge_when: Option<MergeWhen>,
+        /// The rover that left from between them, still pulling out ahead.
+        after_leave: Option<RoverId>,
     },
     /// Keep `extra` units more than the band's optimal behind the leader (make room).
     FallBack { extra: f64 },
-    /// Pull out to the side and stop.
-    Leave,
+    /// Pull out to the side and stop; `behind` is the rover that followed it (it pulls
+    /// away from the line that rover drives to its new leader).
+    Leave { behind: Option<RoverId> },
 }
 
 /// One Supervisor's mailbox, shared with the service.
@@ -137,24 +150,42 @@ pub struct Shaped {
     pub stop: bool,
 }
 
-/// The pure step: given the leader as seen, the actual gap, the band, the optimal distance,
-/// the period, the time and whether the merge condition holds, what the law is shown.
+/// The pure step: given the leader as seen, the actual gap, the distance to a leaver still
+/// ahead in the lane (infinite when none; for a leaver, its distance from the chain's
+/// path), the band, the optimal distance, the period, the
+/// time and whether the merge condition holds, what the law is shown. `away` is, for a
+/// leaver, the unit vector off the chain's line on its side.
 #[allow(clippy::too_many_arguments)]
 pub fn shape(
     mode: Mode,
     leader: Seen,
+    own: (f64, f64),
+    away: (f64, f64),
     gap: f64,
+    blocked_at: f64,
     band: &Band,
     optimal: f64,
     period_s: f64,
     now_s: f64,
     room_made: bool,
 ) -> Shaped {
+    // `back` is toward the follower, along the line between them, so the bearing the law
+    // steers by is the real leader's: a re-link or a closing gap turns nobody sharply
+    // (moved back along the leader's heading instead, a leader in a bend showed a point
+    // off the path, and the follower swerved and slowed with a rover close behind it).
+    // `right` is across the leader's heading.
     let moved = |back: f64, right: f64, speed_add: f64| {
         let h = leader.heading_deg.to_radians();
+        let (dx, dz) = (own.0 - leader.x, own.1 - leader.z);
+        let d = dx.hypot(dz);
+        let (ux, uz) = if d > 1e-6 {
+            (dx / d, dz / d)
+        } else {
+            (-h.sin(), -h.cos())
+        };
         Seen {
-            x: leader.x - back * h.sin() + right * h.cos(),
-            z: leader.z - back * h.cos() - right * h.sin(),
+            x: leader.x + back * ux + right * h.cos(),
+            z: leader.z + back * uz - right * h.sin(),
             speed: leader.speed + speed_add,
             ..leader
         }
@@ -171,9 +202,21 @@ pub fn shape(
             stop: true,
         },
         Mode::Leaving { since_s } => {
-            let done = now_s - since_s >= PULL_OUT_S;
+            // Out of the lane: `blocked_at` is, for a leaver, its distance from the path
+            // its leader drove since the leave (the path the chain behind drives). It stops
+            // only once most of the pull-out lane away from it (stopped on a bend where the
+            // path curved toward it, it held the rover behind, whose safety filter would
+            // not pass it), or after `PULL_OUT_MAX_S` whatever.
+            let out = blocked_at >= PULL_OUT_LANE * 0.75;
+            let t = now_s - since_s;
+            let done = (out && t >= PULL_OUT_S) || t >= PULL_OUT_MAX_S;
             Shaped {
-                leader: moved(0.0, SIDE_LANE, 0.0),
+                // The leader shown `PULL_OUT_LANE` off the chain's line, on the side `away`.
+                leader: Seen {
+                    x: leader.x + PULL_OUT_LANE * away.0,
+                    z: leader.z + PULL_OUT_LANE * away.1,
+                    ..leader
+                },
                 mode: if done { Mode::Done } else { mode },
                 stop: done,
             }
@@ -183,10 +226,14 @@ pub fn shape(
             target,
             lateral,
             merge_when,
+            blocker,
         } => {
             let gap = if gap.is_finite() { gap } else { gap_ref };
+            // A leaver still in the lane is kept at the optimal distance, as a leader.
+            let room = (gap - band.too_close).min(blocked_at - optimal);
+            let blocker = blocker.filter(|_| blocked_at.is_finite());
             let (gap_ref, speed_add) = if target < gap_ref {
-                let rate = MAX_CLOSING_MPS.min(safe_closing_mps(gap - band.too_close, period_s));
+                let rate = MAX_CLOSING_MPS.min(safe_closing_mps(room, period_s));
                 let lowest = (gap - rate * LEAD_S).max(target);
                 let next = (gap_ref - rate * period_s).max(target);
                 // Never shown a leader further off than it is (less what it may close).
@@ -209,6 +256,7 @@ pub fn shape(
                 && gap_ref <= target + 1e-9
                 && lateral == 0.0
                 && merge_when.is_none()
+                && blocker.is_none()
                 && in_band;
             Shaped {
                 leader: moved(gap_ref - optimal, lateral, speed_add),
@@ -220,6 +268,7 @@ pub fn shape(
                         target,
                         lateral,
                         merge_when,
+                        blocker,
                     }
                 },
                 stop: false,

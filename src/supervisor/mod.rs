@@ -6,6 +6,7 @@
 //! the first tick with fresh data again starts from a reset controller.
 mod estop;
 mod exchange;
+pub mod lineup;
 pub mod maneuver;
 mod observer;
 mod watchdog;
@@ -189,6 +190,31 @@ pub struct Supervisor {
     /// Sent once a joiner in the side lane has moved over: the rover that made room
     /// re-links to it.
     on_merged: Option<(Arc<Orders>, Order)>,
+    /// A leaver's record of the chain's path since the leave (where it was, then its
+    /// leader's positions): it stops only once clear of it.
+    trail: Vec<(f64, f64)>,
+    /// A leaver's old follower, and the side of that rover's line it pulls out to (+1
+    /// right, -1 left, 0 not chosen yet).
+    leave_behind: Option<RoverId>,
+    leave_side: f64,
+}
+
+/// Distance from (x, z) to the polyline `path` (infinite for an empty one).
+fn distance_to_path(path: &[(f64, f64)], x: f64, z: f64) -> f64 {
+    let point = |&(px, pz): &(f64, f64)| (px - x).hypot(pz - z);
+    let mut best = path.first().map_or(f64::INFINITY, point);
+    for w in path.windows(2) {
+        let ((ax, az), (bx, bz)) = (w[0], w[1]);
+        let (dx, dz) = (bx - ax, bz - az);
+        let len2 = dx * dx + dz * dz;
+        let u = if len2 > 0.0 {
+            (((x - ax) * dx + (z - az) * dz) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        best = best.min((ax + u * dx - x).hypot(az + u * dz - z));
+    }
+    best
 }
 
 /// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
@@ -263,6 +289,9 @@ impl Supervisor {
             mode: Mode::Follow,
             orders: None,
             on_merged: None,
+            trail: Vec::new(),
+            leave_behind: None,
+            leave_side: 0.0,
         }
     }
 
@@ -281,8 +310,9 @@ impl Supervisor {
         self.mode
     }
 
-    /// Takes the service's orders, if any.
-    fn take_orders(&mut self) {
+    /// Takes the service's orders, if any (at the start of `act`; an in-process episode
+    /// calls it before `decide`).
+    pub fn take_orders(&mut self) {
         let Some(orders) = &self.orders else {
             return;
         };
@@ -294,6 +324,7 @@ impl Supervisor {
                     name,
                     lateral,
                     merge_when,
+                    after_leave,
                 } => {
                     info!(rover = %self.rows.rover, from = %self.rows.leader, to = %name, "re-linked: closing the gap");
                     self.leader = leader;
@@ -304,6 +335,7 @@ impl Supervisor {
                         target: self.optimal,
                         lateral,
                         merge_when,
+                        blocker: after_leave,
                     };
                 }
                 Order::FallBack { extra } => {
@@ -314,13 +346,17 @@ impl Supervisor {
                         target: self.optimal + extra,
                         lateral: 0.0,
                         merge_when: None,
+                        blocker: None,
                     };
                 }
-                Order::Leave => {
+                Order::Leave { behind } => {
+                    self.leave_behind = behind;
+                    self.leave_side = 0.0;
                     info!(rover = %self.rows.rover, "leaving: pulling out to the side, then STOP");
                     self.mode = Mode::Leaving {
                         since_s: self.sampled.map_or(0.0, |(_, t)| t),
                     };
+                    self.trail.clear();
                 }
             }
         }
@@ -715,6 +751,10 @@ impl Supervisor {
                 .and_then(|(slot, path)| slot.steer_point(path));
         }
         let mut out = self.controller.step(&obs);
+        if shaped.is_some_and(|s| s.stop) {
+            // A leaver's last tick: STOP, whatever the law says.
+            out.command = Command::STOP;
+        }
         let (command, avoid, ttc_s) = self.guard(&own, out.command);
         let (band_distance, band_error) = match &slot {
             Some(st) => {
@@ -740,9 +780,6 @@ impl Supervisor {
             }
             None => (out.diag.distance, out.diag.linear_error),
         };
-        if shaped.is_some_and(|s| s.stop) {
-            out.command = Command::STOP;
-        }
         let state = match self.score.add(&self.rows.band, band_distance, band_error) {
             (true, _) => BandState::TooClose,
             (_, true) => BandState::TooFar,
@@ -786,26 +823,83 @@ impl Supervisor {
                 ..
             }
         );
+        // A leaver still ahead in this rover's lane (less than a side lane off its line).
+        let blocked_at = match self.mode {
+            Mode::Gap {
+                blocker: Some(b), ..
+            } => self.board.read(b).map_or(f64::INFINITY, |p| {
+                let v = leader_in_follower_frame(own.x, own.z, own.heading_deg, p.x, p.z);
+                if v.z > 0.0 && v.x.abs() < maneuver::SIDE_LANE * 0.6 {
+                    v.distance
+                } else {
+                    f64::INFINITY
+                }
+            }),
+            Mode::Leaving { .. } => {
+                // At most a minute of the path at 10 Hz: a leaver is out long before.
+                if self.trail.len() < 600 {
+                    self.trail.push((leader.x, leader.z));
+                }
+                // Where the chain behind drives: the line from the rover that followed it
+                // to its new leader (this leader), then the path this leader drove.
+                let line: Vec<(f64, f64)> = self
+                    .leave_behind
+                    .and_then(|b| self.board.read(b))
+                    .map(|p| vec![(p.x, p.z), (leader.x, leader.z)])
+                    .unwrap_or_default();
+                distance_to_path(&self.trail, own.x, own.z).min(distance_to_path(&line, own.x, own.z))
+            }
+            _ => f64::INFINITY,
+        };
+        let away = match (self.mode, self.leave_behind.and_then(|b| self.board.read(b))) {
+            (Mode::Leaving { .. }, Some(b)) => {
+                // Across the line from the rover behind to the leader, on the side the
+                // leaver is already on (chosen once: right when on the line).
+                let (dx, dz) = (leader.x - b.x, leader.z - b.z);
+                let d = dx.hypot(dz).max(1e-6);
+                let (nx, nz) = (dz / d, -dx / d);
+                if self.leave_side == 0.0 {
+                    let side = (own.x - b.x) * nx + (own.z - b.z) * nz;
+                    self.leave_side = if side < 0.0 { -1.0 } else { 1.0 };
+                }
+                (self.leave_side * nx, self.leave_side * nz)
+            }
+            _ => {
+                let h = leader.heading_deg.to_radians();
+                (h.cos(), -h.sin())
+            }
+        };
         let s = maneuver::shape(
             self.mode,
             seen,
+            (own.x, own.z),
+            away,
             gap,
+            blocked_at,
             &self.rows.band,
             self.optimal,
             self.rows.period_s,
             t,
             room_made,
         );
-        let waiting = matches!(
-            s.mode,
+        if was_waiting && !matches!(s.mode, Mode::Gap { merge_when: Some(_), .. }) {
+            info!(rover = %self.rows.rover, "room made: moving over into the chain");
+        }
+        // The rover that made room re-links only once the joiner is in line in front of
+        // it: re-linked while the joiner was still moving over, it turned hard toward a
+        // leader a side lane off its line, slowed, and the rover behind came too close.
+        let in_line = match s.mode {
+            Mode::Follow => true,
             Mode::Gap {
-                merge_when: Some(_),
+                lateral,
+                merge_when: None,
                 ..
-            }
-        );
-        if was_waiting && !waiting {
+            } => lateral == 0.0,
+            _ => false,
+        };
+        if in_line {
             if let Some((to, order)) = self.on_merged.take() {
-                info!(rover = %self.rows.rover, "room made: moving over into the chain");
+                info!(rover = %self.rows.rover, "in line: the rover that made room follows it now");
                 to.send(order);
             }
         }

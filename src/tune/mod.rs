@@ -2,6 +2,7 @@
 pub mod bench;
 pub mod episode;
 pub mod eval;
+pub mod maneuvers;
 pub mod perturb;
 pub mod report;
 pub mod search;

@@ -1,0 +1,357 @@
+//! In-process join/leave episodes (`convoy eval --join-leave`): a convoy with standby
+//! rovers, a join at the back, a join behind the first follower and a leave of a middle
+//! rover at set times, through the same `Lineup` and Supervisor maneuvers as `convoy serve`,
+//! on the same World; the figures the issue asks of join and leave.
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::band::BandState;
+use crate::board::Board;
+use crate::clock::{Clock, StepClock};
+use crate::config::{Config, RoverId};
+use crate::sim::{World, PHYSICS_STEP_S};
+use crate::stats::Describe;
+use crate::supervisor::lineup::Lineup;
+use crate::supervisor::maneuver::{Mode, Orders};
+use crate::supervisor::{LeaderObserver, Supervisor};
+
+/// When the scripted join at the back comes, simulated s.
+pub const JOIN_BACK_S: f64 = 3.0;
+/// When the join behind the first follower comes.
+pub const JOIN_AFTER_S: f64 = 6.0;
+/// When the middle rover (the one that made room) leaves.
+pub const LEAVE_S: f64 = 90.0;
+/// Length of an episode.
+pub const DURATION_S: f64 = 140.0;
+
+/// One step of the script.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum Step {
+    Join { rover: String, after: Option<String> },
+    Leave { rover: String },
+}
+
+/// A re-link: `rover` followed someone else from `at_s`, and was in band with `leader`
+/// again after `in_band_after_s` (None: never in the episode).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Relink {
+    pub rover: String,
+    pub leader: String,
+    pub at_s: f64,
+    pub in_band_after_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JoinLeaveResult {
+    pub seed: u64,
+    /// Refused steps of the script, with the message.
+    pub refused: Vec<String>,
+    /// Ticks any driven follower was too close to its leader (its leader of that tick).
+    pub too_close_ticks: u64,
+    /// Contacts between any two rovers.
+    pub contacts: u64,
+    /// Every re-link of the episode (joiners included: a joiner re-links from nobody).
+    pub relinks: Vec<Relink>,
+    /// Joiners that reached normal following, and leavers that stopped.
+    pub joined: usize,
+    pub left: usize,
+}
+
+/// The script for `cfg`: its first standby rover joins at the back, its second behind the
+/// Leader's first follower, and then the rover that made room for it leaves.
+pub fn script(cfg: &Config) -> Result<Vec<(f64, Step)>, String> {
+    let standby: Vec<&str> = cfg.topology.standby().map(|r| r.name.as_str()).collect();
+    let [back, after, ..] = standby[..] else {
+        return Err(format!(
+            "the join/leave script needs two standby rovers (`[[rover]] standby = true`); this config has {}",
+            standby.len()
+        ));
+    };
+    let first = cfg
+        .topology
+        .children(RoverId::LEADER)
+        .find(|r| !r.standby)
+        .ok_or("the convoy has no follower of the Leader")?;
+    let making_room = cfg
+        .topology
+        .children(first.id)
+        .find(|r| !r.standby)
+        .ok_or_else(|| format!("{:?} has no follower to make room", first.name))?;
+    Ok(vec![
+        (
+            JOIN_BACK_S,
+            Step::Join {
+                rover: back.into(),
+                after: None,
+            },
+        ),
+        (
+            JOIN_AFTER_S,
+            Step::Join {
+                rover: after.into(),
+                after: Some(first.name.clone()),
+            },
+        ),
+        (
+            LEAVE_S,
+            Step::Leave {
+                rover: making_room.name.clone(),
+            },
+        ),
+    ])
+}
+
+/// Runs one join/leave episode of `DURATION_S` with `script`.
+pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
+    let n = cfg.topology.rovers.len();
+    let (board, writers) = Board::new(n);
+    let mut writers = writers.into_iter();
+    let Some(leader_writer) = writers.next() else {
+        unreachable!("a validated topology has a Leader");
+    };
+    let mut observer = LeaderObserver::new(cfg, leader_writer);
+    let rocks = crate::supervisor::known_obstacles(cfg);
+    let orders: Vec<Arc<Orders>> = (0..n).map(|_| Arc::default()).collect();
+    // Index i - 1 is rover i; a standby rover's Supervisor exists from the start but is
+    // neither fed nor heard until it joins, as the service builds one at the join.
+    let mut sups: Vec<Supervisor> = writers
+        .enumerate()
+        .map(|(i, w)| {
+            let mut s = Supervisor::new(cfg, RoverId(i + 1), w, None);
+            s.set_obstacles(rocks.clone());
+            if !cfg.topology.rovers[i + 1].standby {
+                s.attach_orders(Arc::clone(&orders[i + 1]));
+            }
+            s
+        })
+        .collect();
+    let mut driven: Vec<bool> = cfg.topology.rovers.iter().map(|r| !r.standby).collect();
+    let mut lineup = Lineup::new(&cfg.topology);
+    let mut world = World::new(cfg);
+    world.start_leader();
+    let steps = (cfg.control.period_s / PHYSICS_STEP_S).round().max(1.0) as u32;
+    let mut result = JoinLeaveResult {
+        seed: cfg.run.seed,
+        refused: Vec::new(),
+        too_close_ticks: 0,
+        contacts: 0,
+        relinks: Vec::new(),
+        joined: 0,
+        left: 0,
+    };
+    let mut leaders: Vec<Option<RoverId>> = cfg.topology.rovers.iter().map(|r| r.follows).collect();
+    // The open re-link of each rover: index into `result.relinks`.
+    let mut open: Vec<Option<usize>> = vec![None; n];
+    let mut next_step = 0;
+    loop {
+        let t = world.time_s();
+        if t >= DURATION_S - 1e-9 {
+            break;
+        }
+        while let Some((at, step)) = script.get(next_step).filter(|(at, _)| *at <= t + 1e-9) {
+            let _ = at;
+            next_step += 1;
+            let busy = |r: RoverId| orders[r.0].busy();
+            let outcome = match step {
+                Step::Join { rover, after } => lineup
+                    .plan_join(rover, after.as_deref(), busy)
+                    .map(|plan| {
+                        lineup.join(plan, &cfg.band, &mut sups[plan.rover.0 - 1], &orders);
+                        driven[plan.rover.0] = true;
+                    }),
+                Step::Leave { rover } => lineup.plan_leave(rover, busy).map(|plan| {
+                    lineup.leave(plan, &orders);
+                }),
+            };
+            if let Err(e) = outcome {
+                result.refused.push(e.to_string());
+            }
+        }
+        let now = StepClock { sim_s: t }.now();
+        let (x, z) = world.gps(RoverId::LEADER);
+        observer.feed(x, z, now);
+        for (i, sup) in sups.iter_mut().enumerate() {
+            let id = RoverId(i + 1);
+            if driven[id.0] {
+                let (x, z) = world.gps(id);
+                sup.feed(x, z, world.compass(id), now);
+            }
+        }
+        for (i, sup) in sups.iter_mut().enumerate() {
+            let id = RoverId(i + 1);
+            if !driven[id.0] {
+                continue;
+            }
+            sup.take_orders();
+            if leaders[id.0] != Some(sup.leader()) {
+                leaders[id.0] = Some(sup.leader());
+                result.relinks.push(Relink {
+                    rover: sup.name().to_string(),
+                    leader: sup.leader_name().to_string(),
+                    at_s: t,
+                    in_band_after_s: None,
+                });
+                open[id.0] = Some(result.relinks.len() - 1);
+            }
+            let d = sup.decide(board.read(sup.leader()), now);
+            if std::env::var("JL_DEBUG").is_ok() && (t * 10.0).round() as u64 % 10 == 0 {
+                eprintln!("DBG t={t:.1} {} -> {} pos={:?} dist={:?} v={:?} vl={:?} avoid={:?} mode={:?} cmd={:?}", sup.name(), sup.leader_name(), d.tick.map(|b| (b.own.x as i32, b.own.z as i32, b.own.heading_deg as i32)), d.tick.map(|b| b.diag.distance), d.tick.map(|b| b.own.speed), d.tick.map(|b| b.leader.speed), d.tick.map(|b| b.avoid), sup.mode(), d.command);
+            }
+            let state = d.tick.map(|b| b.state);
+            if state == Some(BandState::TooClose) {
+                if std::env::var("JL_DEBUG2").is_ok() {
+                    eprintln!("CLOSE seed={} t={t:.1} {} -> {} mode={:?} d={:?}", cfg.run.seed, sup.name(), sup.leader_name(), sup.mode(), d.tick.map(|b| b.diag.distance));
+                }
+                result.too_close_ticks += 1;
+            }
+            if state == Some(BandState::InBand) {
+                if let Some(k) = open[id.0].take() {
+                    let r = &mut result.relinks[k];
+                    r.in_band_after_s = Some(t - r.at_s);
+                }
+            }
+            match d.command.brake {
+                Some(x) => world.brake(id, f64::from(x)),
+                None => world.set_power(id, f64::from(d.command.left), f64::from(d.command.right)),
+            }
+            if sup.left() {
+                // Its last command was STOP; nobody drives it from now on.
+                driven[id.0] = false;
+                result.left += 1;
+            }
+        }
+        for _ in 0..steps {
+            world.step(PHYSICS_STEP_S);
+        }
+    }
+    result.joined = script
+        .iter()
+        .filter_map(|(_, s)| match s {
+            Step::Join { rover, .. } => cfg.topology.by_name(rover),
+            Step::Leave { .. } => None,
+        })
+        .filter(|r| driven[r.id.0] && sups[r.id.0 - 1].mode() == Mode::Follow)
+        .count();
+    result.contacts = world.total_contacts(0);
+    result
+}
+
+/// One episode per seed (inclusive), on all cores.
+pub fn evaluate(cfg: &Config, seeds: (u64, u64), script: &[(f64, Step)]) -> Vec<JoinLeaveResult> {
+    (seeds.0..=seeds.1)
+        .into_par_iter()
+        .map(|seed| {
+            let mut c = cfg.clone();
+            c.run.seed = seed;
+            run_join_leave(&c, script)
+        })
+        .collect()
+}
+
+/// Over all episodes, against the issue's targets.
+#[derive(Debug, Clone, Serialize)]
+pub struct JoinLeaveSummary {
+    pub seeds: (u64, u64),
+    pub episodes: usize,
+    pub perturbed: bool,
+    pub script: Vec<(f64, Step)>,
+    pub episodes_refused: usize,
+    pub episodes_too_close: usize,
+    pub too_close_ticks: u64,
+    pub episodes_with_contact: usize,
+    pub contacts: u64,
+    /// Re-links of rovers already in the convoy (the one that made room, the one behind
+    /// the leaver), s from the re-link to in band with the new leader.
+    pub relink_in_band_s: Describe,
+    /// Such re-links not in band within 20 s (or never).
+    pub relinks_over_20_s: usize,
+    /// Joiners from the re-link (the join) to in band.
+    pub join_in_band_s: Describe,
+    pub episodes_all_joined: usize,
+    pub episodes_leaver_stopped: usize,
+    pub results: Vec<JoinLeaveResult>,
+}
+
+/// The deadline the issue sets for a re-linked follower to be in band again, s.
+pub const RELINK_IN_BAND_S: f64 = 20.0;
+
+pub fn summarize(
+    cfg: &Config,
+    seeds: (u64, u64),
+    script: &[(f64, Step)],
+    results: Vec<JoinLeaveResult>,
+) -> JoinLeaveSummary {
+    let joiners: Vec<&str> = script
+        .iter()
+        .filter_map(|(_, s)| match s {
+            Step::Join { rover, .. } => Some(rover.as_str()),
+            Step::Leave { .. } => None,
+        })
+        .collect();
+    let (joins, relinks): (Vec<&Relink>, Vec<&Relink>) = results
+        .iter()
+        .flat_map(|r| &r.relinks)
+        .partition(|r| joiners.contains(&r.rover.as_str()));
+    let times = |rs: &[&Relink]| -> Describe {
+        let v: Vec<f64> = rs
+            .iter()
+            .map(|r| r.in_band_after_s.unwrap_or(f64::INFINITY))
+            .collect();
+        Describe::of(&v).unwrap_or(Describe::EMPTY)
+    };
+    JoinLeaveSummary {
+        seeds,
+        episodes: results.len(),
+        perturbed: !cfg.simulator.world.is_calibrated(),
+        script: script.to_vec(),
+        episodes_refused: results.iter().filter(|r| !r.refused.is_empty()).count(),
+        episodes_too_close: results.iter().filter(|r| r.too_close_ticks > 0).count(),
+        too_close_ticks: results.iter().map(|r| r.too_close_ticks).sum(),
+        episodes_with_contact: results.iter().filter(|r| r.contacts > 0).count(),
+        contacts: results.iter().map(|r| r.contacts).sum(),
+        relink_in_band_s: times(&relinks),
+        relinks_over_20_s: relinks
+            .iter()
+            .filter(|r| r.in_band_after_s.is_none_or(|s| s > RELINK_IN_BAND_S))
+            .count(),
+        join_in_band_s: times(&joins),
+        episodes_all_joined: results.iter().filter(|r| r.joined == joiners.len()).count(),
+        episodes_leaver_stopped: results.iter().filter(|r| r.left >= 1).count(),
+        results,
+    }
+}
+
+/// The table `convoy eval --join-leave` prints.
+pub fn table(s: &JoinLeaveSummary) -> String {
+    let d = |x: &Describe| format!("{:.1}/{:.1}/{:.1}", x.p50, x.p75, x.max);
+    let mut out = format!(
+        "{} episodes (seeds {}..{}), {} world\n",
+        s.episodes,
+        s.seeds.0,
+        s.seeds.1,
+        if s.perturbed { "perturbed" } else { "calibrated" }
+    );
+    for (t, step) in &s.script {
+        out += &format!("  at {t:>5.1} s: {step:?}\n");
+    }
+    out += &format!(
+        "episodes with a refusal {}, too close {} ({} ticks), with a contact {} ({} contacts)\n",
+        s.episodes_refused, s.episodes_too_close, s.too_close_ticks, s.episodes_with_contact, s.contacts
+    );
+    out += &format!(
+        "re-linked follower in band after (s, p50/p75/max): {}; over {RELINK_IN_BAND_S} s: {}\n",
+        d(&s.relink_in_band_s),
+        s.relinks_over_20_s
+    );
+    out += &format!(
+        "joiner in band after (s, p50/p75/max): {}; every joiner following: {}/{}; leaver stopped: {}/{}\n",
+        d(&s.join_in_band_s),
+        s.episodes_all_joined,
+        s.episodes,
+        s.episodes_leaver_stopped,
+        s.episodes
+    );
+    out
+}
