@@ -295,8 +295,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub json: bool,
     /// Join/leave episodes instead (`tune::maneuvers`): the config's first standby rover
-    /// joins at the back at 5 s, its second behind the Leader's first follower at 40 s, and
-    /// the rover that made room leaves at 90 s, in 140 s episodes.
+    /// joins at the back at 3 s, its second behind the Leader's first follower at 6 s, and
+    /// the rover that made room leaves at 110 s, in 150 s episodes.
     #[arg(long, conflicts_with_all = ["scenario", "followers", "leader_spread", "duration"])]
     pub join_leave: bool,
 }

@@ -50,7 +50,10 @@ impl EvalJob {
         }
         let join_leave = a
             .join_leave
-            .then(|| tune::maneuvers::script(&cfg).map_err(|e| bad(format!("{}: {e}", a.config.display()))))
+            .then(|| {
+                tune::maneuvers::script(&cfg)
+                    .map_err(|e| bad(format!("{}: {e}", a.config.display())))
+            })
             .transpose()?;
         Ok(Self {
             cfg,

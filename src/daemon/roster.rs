@@ -150,7 +150,11 @@ impl Roster {
 
     /// The joiner's Supervisor and its link, or why not (and the slot back).
     #[allow(clippy::result_large_err)]
-    fn build(&self, plan: Join, writer: SlotWriter) -> Result<(Supervisor, Link), (RosterError, SlotWriter)> {
+    fn build(
+        &self,
+        plan: Join,
+        writer: SlotWriter,
+    ) -> Result<(Supervisor, Link), (RosterError, SlotWriter)> {
         let cfg = &self.cfg;
         let name = cfg.topology.get(plan.rover).name.clone();
         let link = match Link::connect(

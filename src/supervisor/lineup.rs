@@ -174,12 +174,7 @@ impl Lineup {
             [f] if busy(f) => return Err(LineupError::Busy(self.name(f).to_string())),
             [f] if self.slotted[f.0] => return Err(LineupError::Slotted(self.name(f).to_string())),
             [f] => Some(f),
-            ref many => {
-                return Err(LineupError::Branch(
-                    self.name(a).to_string(),
-                    many.len(),
-                ))
-            }
+            ref many => return Err(LineupError::Branch(self.name(a).to_string(), many.len())),
         };
         Ok(Join {
             rover: id,
@@ -240,7 +235,7 @@ impl Lineup {
         });
         if let Some(f) = j.making_room {
             orders[f.0].send(Order::FallBack {
-                extra: band.optimal() + 0.5,
+                extra: band.optimal() + 1.5,
             });
             joiner.on_merged(
                 Arc::clone(&orders[f.0]),
@@ -278,7 +273,93 @@ impl Lineup {
 }
 
 /// How far the making-room rover must be behind the joiner's leader before the joiner moves
-/// over in front of it: a whole band-and-a-bit for the joiner, so neither is too close.
+/// over in front of it: twice the optimal distance and a bit, so that the joiner (at the
+/// optimal distance give or take the noise) is not too close to its leader nor the rover
+/// that made room to it (at optimal + too_close + 1 it was, by a few tenths).
 pub fn room_to_merge(band: &Band) -> f64 {
-    band.optimal() + band.too_close + 1.0
+    2.0 * band.optimal() + 0.5
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lineup() -> Lineup {
+        let cfg = crate::config::parse(
+            "[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"A\"\nfollows = \"Leader\"\n\
+             [[rover]]\nname = \"B\"\nfollows = \"A\"\n[[rover]]\nname = \"S\"\nstandby = true\n",
+            "t.toml",
+        )
+        .unwrap();
+        Lineup::new(&cfg.topology)
+    }
+
+    #[test]
+    fn a_join_goes_to_the_back_or_behind_a_rover_whose_follower_makes_room() {
+        let l = lineup();
+        let j = l.plan_join("S", None, |_| false).unwrap();
+        assert_eq!((j.leader, j.making_room), (l.id_of("B").unwrap(), None));
+        let j = l.plan_join("S", Some("Leader"), |_| false).unwrap();
+        assert_eq!(j.leader, RoverId::LEADER);
+        assert_eq!(j.making_room, Some(l.id_of("A").unwrap()));
+    }
+
+    #[test]
+    fn every_refusal_names_the_rover() {
+        let l = lineup();
+        let no = |r: Result<Join, LineupError>| r.unwrap_err();
+        assert!(matches!(
+            no(l.plan_join("A", None, |_| false)),
+            LineupError::InConvoy(..)
+        ));
+        assert!(matches!(
+            no(l.plan_join("Leader", None, |_| false)),
+            LineupError::IsLeader(_)
+        ));
+        assert!(matches!(
+            no(l.plan_join("Z", None, |_| false)),
+            LineupError::Unknown(..)
+        ));
+        assert!(matches!(
+            no(l.plan_join("S", Some("S"), |_| false)),
+            LineupError::Cycle(_)
+        ));
+        assert!(matches!(
+            no(l.plan_join("S", Some("Z"), |_| false)),
+            LineupError::Unknown(..)
+        ));
+        assert!(matches!(
+            no(l.plan_join("S", Some("Leader"), |_| true)),
+            LineupError::Busy(b) if b == "A"
+        ));
+        assert!(matches!(
+            l.plan_leave("Leader", |_| false),
+            Err(LineupError::Leader(_))
+        ));
+        assert!(matches!(
+            l.plan_leave("S", |_| false),
+            Err(LineupError::NotIn(_))
+        ));
+        let e = l.plan_leave("Z", |_| false).unwrap_err();
+        assert!(e.to_string().contains("\"Z\"") && e.status() == 404, "{e}");
+    }
+
+    #[test]
+    fn a_leave_relinks_the_rover_behind_and_the_leaver_cannot_join_again() {
+        let mut l = lineup();
+        let orders: Vec<Arc<Orders>> = (0..4).map(|_| Arc::default()).collect();
+        let p = l.plan_leave("A", |_| false).unwrap();
+        assert_eq!(
+            (p.leader, p.behind),
+            (RoverId::LEADER, Some(l.id_of("B").unwrap()))
+        );
+        l.leave(p, &orders);
+        assert_eq!(l.follows(l.id_of("B").unwrap()), Some(RoverId::LEADER));
+        assert!(orders[1].busy() && orders[2].busy());
+        assert!(matches!(
+            l.plan_join("A", None, |_| false),
+            Err(LineupError::Left(_))
+        ));
+        assert_eq!(l.tail(), l.id_of("B").unwrap());
+    }
 }

@@ -22,8 +22,9 @@ const BRAKE_SHARE: f64 = 0.5;
 /// Closing speed cap, units/s: about what a rover at top speed (4.18) gains on a Leader at
 /// its median speed; nearer, the safe speed is lower.
 const MAX_CLOSING_MPS: f64 = 2.0;
-/// How fast a rover making room falls back, units/s.
-const OPENING_MPS: f64 = 0.5;
+/// How fast a rover making room falls back, units/s: slowly, for the rovers behind it
+/// (at 0.5 the step in its speed put the one behind it too close for a tick).
+const OPENING_MPS: f64 = 0.25;
 /// The reference gap stays within this many seconds of closing of the actual gap, so a
 /// rover that lags (a joiner parked far behind) is never shown a leader far ahead of it.
 const LEAD_S: f64 = 2.0;
@@ -296,6 +297,34 @@ mod tests {
         }
     }
 
+    /// One step with the leader at (0, `z`) heading north at 2 units/s, the follower
+    /// `gap` behind it on its line, a leaver `blocked_at` ahead (or off the path).
+    fn step(mode: Mode, z: f64, gap: f64, blocked_at: f64, now_s: f64, room_made: bool) -> Shaped {
+        shape(
+            mode,
+            ahead(z, 2.0),
+            (0.0, z - gap),
+            (1.0, 0.0),
+            gap,
+            blocked_at,
+            &BAND,
+            BAND.optimal(),
+            0.1,
+            now_s,
+            room_made,
+        )
+    }
+
+    fn closing(gap_ref: f64, lateral: f64, merge_when: Option<MergeWhen>) -> Mode {
+        Mode::Gap {
+            gap_ref,
+            target: BAND.optimal(),
+            lateral,
+            merge_when,
+            blocker: None,
+        }
+    }
+
     #[test]
     fn the_closing_speed_lets_the_rover_stop_in_the_room_left() {
         let p = RoverParams::UNITY;
@@ -313,28 +342,15 @@ mod tests {
     #[test]
     fn a_gap_closes_no_faster_than_it_can_stop_then_follows() {
         let optimal = BAND.optimal();
-        let mut mode = Mode::Gap {
-            gap_ref: 40.0,
-            target: optimal,
-            lateral: 0.0,
-            merge_when: None,
-        };
+        let mut mode = closing(40.0, 0.0, None);
         // The follower tracks what it is shown with a lag of one tick.
         let mut gap = 40.0;
         let mut ticks = 0;
         while mode != Mode::Follow {
-            let s = shape(
-                mode,
-                ahead(100.0, 2.0),
-                gap,
-                &BAND,
-                optimal,
-                0.1,
-                0.0,
-                false,
-            );
+            let s = step(mode, 100.0, gap, f64::INFINITY, 0.0, false);
             let shown = 100.0 - s.leader.z + optimal;
             assert!(shown <= gap + 1e-9, "shown {shown} beyond the gap {gap}");
+            assert!(s.leader.x.abs() < 1e-9, "the bearing is the real leader's");
             let closing = s.leader.speed - 2.0;
             assert!(closing <= safe_closing_mps(gap - BAND.too_close, 0.1) + 1e-9);
             assert!(closing <= MAX_CLOSING_MPS);
@@ -349,6 +365,26 @@ mod tests {
         assert!(ticks >= 133, "{ticks}");
     }
 
+    /// Behind a leaver still in its lane at the optimal distance, a re-linked follower is
+    /// shown no closer leader; once the leaver is out, it closes.
+    #[test]
+    fn a_leaver_in_the_lane_holds_the_gap() {
+        let optimal = BAND.optimal();
+        let mode = Mode::Gap {
+            gap_ref: 27.0,
+            target: optimal,
+            lateral: 0.0,
+            merge_when: None,
+            blocker: Some(RoverId(2)),
+        };
+        let s = step(mode, 100.0, 27.0, optimal, 0.0, false);
+        assert_eq!(s.leader.speed, 2.0, "no closing speed");
+        assert!(matches!(s.mode, Mode::Gap { gap_ref, blocker: Some(_), .. } if gap_ref == 27.0));
+        let s = step(mode, 100.0, 27.0, f64::INFINITY, 0.0, false);
+        assert!(s.leader.speed > 2.0);
+        assert!(matches!(s.mode, Mode::Gap { gap_ref, blocker: None, .. } if gap_ref < 27.0));
+    }
+
     #[test]
     fn a_side_lane_waits_for_room_then_merges() {
         let optimal = BAND.optimal();
@@ -356,67 +392,31 @@ mod tests {
             making_room: RoverId(2),
             room: 26.0,
         };
-        let mode = Mode::Gap {
-            gap_ref: optimal,
-            target: optimal,
-            lateral: SIDE_LANE,
-            merge_when: Some(m),
-        };
-        let s = shape(
-            mode,
-            ahead(50.0, 2.0),
-            optimal,
-            &BAND,
-            optimal,
-            0.1,
-            0.0,
-            false,
-        );
+        let mode = closing(optimal, SIDE_LANE, Some(m));
+        let s = step(mode, 50.0, optimal, f64::INFINITY, 0.0, false);
         assert_eq!(s.mode, mode, "no room yet: it stays in its lane");
         assert!((s.leader.x - SIDE_LANE).abs() < 1e-9);
         let mut mode = mode;
         for _ in 0..200 {
-            mode = shape(
-                mode,
-                ahead(50.0, 2.0),
-                optimal,
-                &BAND,
-                optimal,
-                0.1,
-                0.0,
-                true,
-            )
-            .mode;
+            mode = step(mode, 50.0, optimal, f64::INFINITY, 0.0, true).mode;
         }
         assert_eq!(mode, Mode::Follow);
     }
 
+    /// A leaver pulls out; it stops once clear of the chain's path and past the pull-out
+    /// time, and not while still near the path (unless that takes `PULL_OUT_MAX_S`).
     #[test]
-    fn a_leaver_pulls_out_then_stops() {
+    fn a_leaver_pulls_out_then_stops_only_once_clear() {
         let optimal = BAND.optimal();
         let mode = Mode::Leaving { since_s: 10.0 };
-        let s = shape(
-            mode,
-            ahead(50.0, 2.0),
-            optimal,
-            &BAND,
-            optimal,
-            0.1,
-            12.0,
-            false,
-        );
-        assert!(!s.stop && (s.leader.x - SIDE_LANE).abs() < 1e-9);
-        let s = shape(
-            mode,
-            ahead(50.0, 2.0),
-            optimal,
-            &BAND,
-            optimal,
-            0.1,
-            14.0,
-            false,
-        );
+        let s = step(mode, 50.0, optimal, 1.0, 12.0, false);
+        assert!(!s.stop && (s.leader.x - PULL_OUT_LANE).abs() < 1e-9);
+        let s = step(mode, 50.0, optimal, 1.0, 20.0, false);
+        assert!(!s.stop, "still on the path");
+        let s = step(mode, 50.0, optimal, PULL_OUT_LANE, 20.0, false);
         assert!(s.stop);
         assert_eq!(s.mode, Mode::Done);
+        let s = step(mode, 50.0, optimal, 1.0, 10.0 + PULL_OUT_MAX_S, false);
+        assert!(s.stop, "stopped after the longest pull-out whatever");
     }
 }

@@ -847,11 +847,15 @@ impl Supervisor {
                     .and_then(|b| self.board.read(b))
                     .map(|p| vec![(p.x, p.z), (leader.x, leader.z)])
                     .unwrap_or_default();
-                distance_to_path(&self.trail, own.x, own.z).min(distance_to_path(&line, own.x, own.z))
+                distance_to_path(&self.trail, own.x, own.z)
+                    .min(distance_to_path(&line, own.x, own.z))
             }
             _ => f64::INFINITY,
         };
-        let away = match (self.mode, self.leave_behind.and_then(|b| self.board.read(b))) {
+        let away = match (
+            self.mode,
+            self.leave_behind.and_then(|b| self.board.read(b)),
+        ) {
             (Mode::Leaving { .. }, Some(b)) => {
                 // Across the line from the rover behind to the leader, on the side the
                 // leaver is already on (chosen once: right when on the line).
@@ -882,7 +886,15 @@ impl Supervisor {
             t,
             room_made,
         );
-        if was_waiting && !matches!(s.mode, Mode::Gap { merge_when: Some(_), .. }) {
+        if was_waiting
+            && !matches!(
+                s.mode,
+                Mode::Gap {
+                    merge_when: Some(_),
+                    ..
+                }
+            )
+        {
             info!(rover = %self.rows.rover, "room made: moving over into the chain");
         }
         // The rover that made room re-links only once the joiner is in line in front of

@@ -22,15 +22,20 @@ pub const JOIN_BACK_S: f64 = 3.0;
 /// When the join behind the first follower comes.
 pub const JOIN_AFTER_S: f64 = 6.0;
 /// When the middle rover (the one that made room) leaves.
-pub const LEAVE_S: f64 = 90.0;
+pub const LEAVE_S: f64 = 110.0;
 /// Length of an episode.
-pub const DURATION_S: f64 = 140.0;
+pub const DURATION_S: f64 = 150.0;
 
 /// One step of the script.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum Step {
-    Join { rover: String, after: Option<String> },
-    Leave { rover: String },
+    Join {
+        rover: String,
+        after: Option<String>,
+    },
+    Leave {
+        rover: String,
+    },
 }
 
 /// A re-link: `rover` followed someone else from `at_s`, and was in band with `leader`
@@ -150,17 +155,16 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
         if t >= DURATION_S - 1e-9 {
             break;
         }
-        while let Some((at, step)) = script.get(next_step).filter(|(at, _)| *at <= t + 1e-9) {
-            let _ = at;
+        while let Some((_, step)) = script.get(next_step).filter(|(at, _)| *at <= t + 1e-9) {
             next_step += 1;
             let busy = |r: RoverId| orders[r.0].busy();
             let outcome = match step {
-                Step::Join { rover, after } => lineup
-                    .plan_join(rover, after.as_deref(), busy)
-                    .map(|plan| {
+                Step::Join { rover, after } => {
+                    lineup.plan_join(rover, after.as_deref(), busy).map(|plan| {
                         lineup.join(plan, &cfg.band, &mut sups[plan.rover.0 - 1], &orders);
                         driven[plan.rover.0] = true;
-                    }),
+                    })
+                }
                 Step::Leave { rover } => lineup.plan_leave(rover, busy).map(|plan| {
                     lineup.leave(plan, &orders);
                 }),
@@ -196,14 +200,8 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
                 open[id.0] = Some(result.relinks.len() - 1);
             }
             let d = sup.decide(board.read(sup.leader()), now);
-            if std::env::var("JL_DEBUG").is_ok() && (t * 10.0).round() as u64 % 10 == 0 {
-                eprintln!("DBG t={t:.1} {} -> {} pos={:?} dist={:?} v={:?} vl={:?} avoid={:?} mode={:?} cmd={:?}", sup.name(), sup.leader_name(), d.tick.map(|b| (b.own.x as i32, b.own.z as i32, b.own.heading_deg as i32)), d.tick.map(|b| b.diag.distance), d.tick.map(|b| b.own.speed), d.tick.map(|b| b.leader.speed), d.tick.map(|b| b.avoid), sup.mode(), d.command);
-            }
             let state = d.tick.map(|b| b.state);
             if state == Some(BandState::TooClose) {
-                if std::env::var("JL_DEBUG2").is_ok() {
-                    eprintln!("CLOSE seed={} t={t:.1} {} -> {} mode={:?} d={:?}", cfg.run.seed, sup.name(), sup.leader_name(), sup.mode(), d.tick.map(|b| b.diag.distance));
-                }
                 result.too_close_ticks += 1;
             }
             if state == Some(BandState::InBand) {
@@ -331,14 +329,22 @@ pub fn table(s: &JoinLeaveSummary) -> String {
         s.episodes,
         s.seeds.0,
         s.seeds.1,
-        if s.perturbed { "perturbed" } else { "calibrated" }
+        if s.perturbed {
+            "perturbed"
+        } else {
+            "calibrated"
+        }
     );
     for (t, step) in &s.script {
         out += &format!("  at {t:>5.1} s: {step:?}\n");
     }
     out += &format!(
         "episodes with a refusal {}, too close {} ({} ticks), with a contact {} ({} contacts)\n",
-        s.episodes_refused, s.episodes_too_close, s.too_close_ticks, s.episodes_with_contact, s.contacts
+        s.episodes_refused,
+        s.episodes_too_close,
+        s.too_close_ticks,
+        s.episodes_with_contact,
+        s.contacts
     );
     out += &format!(
         "re-linked follower in band after (s, p50/p75/max): {}; over {RELINK_IN_BAND_S} s: {}\n",
