@@ -235,7 +235,7 @@ impl Lineup {
         });
         if let Some(f) = j.making_room {
             orders[f.0].send(Order::FallBack {
-                extra: band.optimal() + 1.5,
+                extra: band.optimal() + 0.5,
             });
             joiner.on_merged(
                 Arc::clone(&orders[f.0]),
@@ -273,11 +273,11 @@ impl Lineup {
 }
 
 /// How far the making-room rover must be behind the joiner's leader before the joiner moves
-/// over in front of it: twice the optimal distance and a bit, so that the joiner (at the
-/// optimal distance give or take the noise) is not too close to its leader nor the rover
-/// that made room to it (at optimal + too_close + 1 it was, by a few tenths).
+/// over in front of it: a whole band-and-a-bit for the joiner. (Twice the optimal distance
+/// and a bit, with a fall-back a unit further, gave more too-close ticks over 50 seeds: 114
+/// against 71, the rovers behind slowed longer.)
 pub fn room_to_merge(band: &Band) -> f64 {
-    2.0 * band.optimal() + 0.5
+    band.optimal() + band.too_close + 1.0
 }
 
 #[cfg(test)]
