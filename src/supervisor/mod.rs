@@ -6,6 +6,8 @@
 //! the first tick with fresh data again starts from a reset controller.
 mod estop;
 mod exchange;
+pub mod lineup;
+pub mod maneuver;
 mod observer;
 pub mod predict;
 mod relink;
@@ -19,6 +21,7 @@ pub use estop::{EstopFlag, Retune};
 use estop::{Hold, Latch};
 use exchange::{count, values};
 pub use exchange::{set_power, TickError};
+use maneuver::{Mode, Order, Orders, Shaped};
 pub use observer::LeaderObserver;
 pub use relink::Liveness;
 use relink::Relink;
@@ -31,7 +34,7 @@ use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
 use crate::control::{
     leader_in_follower_frame, Command, Controller, Diagnostics, LawConfig, Observation,
-    PathHistory, PredictiveGains, Slot, SlotError, SlotPoint,
+    PathHistory, PredictiveGains, Seen, Slot, SlotError, SlotPoint,
 };
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
@@ -191,6 +194,38 @@ pub struct Supervisor {
     /// Whom to follow when the leader's host is gone (`[zenoh] relink`), and the law to
     /// start afresh with on a change.
     relink: Option<(Relink, LawConfig)>,
+    /// Joining, making room or leaving (`maneuver.rs`); `Follow` otherwise.
+    mode: Mode,
+    /// The service's orders for a join or a leave, when it runs under `convoy serve`.
+    orders: Option<Arc<Orders>>,
+    /// Sent once a joiner in the side lane has moved over: the rover that made room
+    /// re-links to it.
+    on_merged: Option<(Arc<Orders>, Order)>,
+    /// A leaver's record of the chain's path since the leave (where it was, then its
+    /// leader's positions): it stops only once clear of it.
+    trail: Vec<(f64, f64)>,
+    /// A leaver's old follower, and the side of that rover's line it pulls out to (+1
+    /// right, -1 left, 0 not chosen yet).
+    leave_behind: Option<RoverId>,
+    leave_side: f64,
+}
+
+/// Distance from (x, z) to the polyline `path` (infinite for an empty one).
+fn distance_to_path(path: &[(f64, f64)], x: f64, z: f64) -> f64 {
+    let point = |&(px, pz): &(f64, f64)| (px - x).hypot(pz - z);
+    let mut best = path.first().map_or(f64::INFINITY, point);
+    for w in path.windows(2) {
+        let ((ax, az), (bx, bz)) = (w[0], w[1]);
+        let (dx, dz) = (bx - ax, bz - az);
+        let len2 = dx * dx + dz * dz;
+        let u = if len2 > 0.0 {
+            (((x - ax) * dx + (z - az) * dz) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        best = best.min((ax + u * dx - x).hypot(az + u * dz - z));
+    }
+    best
 }
 
 /// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
@@ -264,6 +299,12 @@ impl Supervisor {
             ttc_ticks: [0; 3],
             predict_ns_per_s: None,
             relink: None,
+            mode: Mode::Follow,
+            orders: None,
+            on_merged: None,
+            trail: Vec::new(),
+            leave_behind: None,
+            leave_side: 0.0,
         }
     }
 
@@ -313,6 +354,80 @@ impl Supervisor {
     /// network's delay old, or more when a segment was retransmitted.
     pub fn predict_to_now(&mut self, cfg: &Config) {
         self.predict_ns_per_s = Some(stamp_ns_per_sim_s(cfg));
+    }
+
+    /// From now on it takes join and leave orders from `orders`.
+    pub fn attach_orders(&mut self, orders: Arc<Orders>) {
+        self.orders = Some(orders);
+    }
+
+    /// Once merged from the side lane, `order` goes to `to` (the rover that made room).
+    pub fn on_merged(&mut self, to: Arc<Orders>, order: Order) {
+        self.on_merged = Some((to, order));
+    }
+
+    /// What it is doing besides following.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Takes the service's orders, if any (at the start of `act`; an in-process episode
+    /// calls it before `decide`).
+    pub fn take_orders(&mut self) {
+        let Some(orders) = &self.orders else {
+            return;
+        };
+        for order in orders.take() {
+            let gap_now = self.gap_to(self.leader);
+            match order {
+                Order::Relink {
+                    leader,
+                    name,
+                    lateral,
+                    merge_when,
+                    after_leave,
+                } => {
+                    info!(rover = %self.rows.rover, from = %self.rows.leader, to = %name, "re-linked: closing the gap");
+                    self.leader = leader;
+                    self.rows.leader = name;
+                    let gap = self.gap_to(leader).unwrap_or(self.optimal);
+                    self.mode = Mode::Gap {
+                        gap_ref: gap.max(self.optimal),
+                        target: self.optimal,
+                        lateral,
+                        merge_when,
+                        blocker: after_leave,
+                    };
+                }
+                Order::FallBack { extra } => {
+                    info!(rover = %self.rows.rover, extra, "making room behind its leader");
+                    let gap = gap_now.unwrap_or(self.optimal);
+                    self.mode = Mode::Gap {
+                        gap_ref: gap.max(self.optimal),
+                        target: self.optimal + extra,
+                        lateral: 0.0,
+                        merge_when: None,
+                        blocker: None,
+                    };
+                }
+                Order::Leave { behind } => {
+                    self.leave_behind = behind;
+                    self.leave_side = 0.0;
+                    info!(rover = %self.rows.rover, "leaving: pulling out to the side, then STOP");
+                    self.mode = Mode::Leaving {
+                        since_s: self.sampled.map_or(0.0, |(_, t)| t),
+                    };
+                    self.trail.clear();
+                }
+            }
+        }
+    }
+
+    /// Distance from its latest sample to `to`'s pose on the board.
+    fn gap_to(&self, to: RoverId) -> Option<f64> {
+        let (own, _) = self.sampled?;
+        let p = self.board.read(to)?;
+        Some((p.x - own.x).hypot(p.z - own.z))
     }
 
     /// The follower's slot, if it has one.
@@ -555,6 +670,7 @@ impl Supervisor {
     /// link), record. The command goes out before the row is written.
     pub fn act(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
         self.take_retune();
+        self.take_orders();
         let hold = self.latch.as_mut().map_or(Hold::Drive, Latch::check);
         if hold == Hold::Released {
             info!(rover = %self.rows.rover, "e-stop released: law reset, resuming");
@@ -688,6 +804,8 @@ impl Supervisor {
             Some(st) => st.point.as_leader(now_leader.seen(), self.optimal),
             None => now_leader.seen(),
         };
+        let shaped = (self.mode != Mode::Follow).then(|| self.shape(seen_leader, &own, &leader, t));
+        let seen_leader = shaped.map_or(seen_leader, |s| s.leader);
         let mut obs = Observation::of(
             own.seen(),
             seen_leader,
@@ -702,6 +820,10 @@ impl Supervisor {
                 .and_then(|(slot, path)| slot.steer_point(path));
         }
         let mut out = self.controller.step(&obs);
+        if shaped.is_some_and(|s| s.stop) {
+            // A leaver's last tick: STOP, whatever the law says.
+            out.command = Command::STOP;
+        }
         let (command, avoid, ttc_s) = self.guard(&own, out.command);
         let (band_distance, band_error) = match &slot {
             Some(st) => {
@@ -714,6 +836,16 @@ impl Supervisor {
                 out.diag.linear_error = st.error.signed;
                 self.min_leader_distance = self.min_leader_distance.min(view.distance);
                 (self.optimal + st.error.signed, st.error.signed)
+            }
+            None if shaped.is_some() => {
+                // The law was shown a moved leader; the records and the band keep the real one.
+                let view =
+                    leader_in_follower_frame(own.x, own.z, own.heading_deg, leader.x, leader.z);
+                out.diag.leader_follower_x = view.x;
+                out.diag.leader_follower_z = view.z;
+                out.diag.distance = view.distance;
+                out.diag.linear_error = view.distance - self.optimal;
+                (out.diag.distance, out.diag.linear_error)
             }
             None => (out.diag.distance, out.diag.linear_error),
         };
@@ -738,6 +870,145 @@ impl Supervisor {
             }),
             stopped: None,
         }
+    }
+
+    /// One tick of a join or a leave: what the law is shown, and the mode it leads to.
+    fn shape(&mut self, seen: Seen, own: &Pose, leader: &Pose, t: f64) -> Shaped {
+        let gap = (leader.x - own.x).hypot(leader.z - own.z);
+        let room_made = match self.mode {
+            Mode::Gap {
+                merge_when: Some(m),
+                ..
+            } => self
+                .board
+                .read(m.making_room)
+                .is_some_and(|p| (p.x - leader.x).hypot(p.z - leader.z) >= m.room),
+            _ => false,
+        };
+        let was_waiting = matches!(
+            self.mode,
+            Mode::Gap {
+                merge_when: Some(_),
+                ..
+            }
+        );
+        // A leaver still ahead in this rover's lane (less than a side lane off its line).
+        let blocked_at = match self.mode {
+            Mode::Gap {
+                blocker: Some(b), ..
+            } => self.board.read(b).map_or(f64::INFINITY, |p| {
+                let v = leader_in_follower_frame(own.x, own.z, own.heading_deg, p.x, p.z);
+                if v.z > 0.0 && v.x.abs() < maneuver::SIDE_LANE * 0.6 {
+                    v.distance
+                } else {
+                    f64::INFINITY
+                }
+            }),
+            Mode::Leaving { .. } => {
+                // At most a minute of the path at 10 Hz: a leaver is out long before.
+                if self.trail.len() < 600 {
+                    self.trail.push((leader.x, leader.z));
+                }
+                // Where the chain behind drives: the line from the rover that followed it
+                // to its new leader (this leader), then the path this leader drove.
+                let line: Vec<(f64, f64)> = self
+                    .leave_behind
+                    .and_then(|b| self.board.read(b))
+                    .map(|p| vec![(p.x, p.z), (leader.x, leader.z)])
+                    .unwrap_or_default();
+                distance_to_path(&self.trail, own.x, own.z)
+                    .min(distance_to_path(&line, own.x, own.z))
+            }
+            _ => f64::INFINITY,
+        };
+        let away = match (
+            self.mode,
+            self.leave_behind.and_then(|b| self.board.read(b)),
+        ) {
+            (Mode::Leaving { .. }, Some(b)) => {
+                // Across the line from the rover behind to the leader, on the side the
+                // leaver is already on (chosen once: right when on the line).
+                let (dx, dz) = (leader.x - b.x, leader.z - b.z);
+                let d = dx.hypot(dz).max(1e-6);
+                let (nx, nz) = (dz / d, -dx / d);
+                if self.leave_side == 0.0 {
+                    let side = (own.x - b.x) * nx + (own.z - b.z) * nz;
+                    self.leave_side = if side < 0.0 { -1.0 } else { 1.0 };
+                }
+                (self.leave_side * nx, self.leave_side * nz)
+            }
+            _ => {
+                let h = leader.heading_deg.to_radians();
+                (h.cos(), -h.sin())
+            }
+        };
+        let s = maneuver::shape(
+            self.mode,
+            seen,
+            (own.x, own.z),
+            away,
+            gap,
+            blocked_at,
+            &self.rows.band,
+            self.optimal,
+            self.rows.period_s,
+            t,
+            room_made,
+        );
+        if was_waiting
+            && !matches!(
+                s.mode,
+                Mode::Gap {
+                    merge_when: Some(_),
+                    ..
+                }
+            )
+        {
+            info!(rover = %self.rows.rover, "room made: moving over into the chain");
+        }
+        // The rover that made room re-links only once the joiner is in line in front of
+        // it: re-linked while the joiner was still moving over, it turned hard toward a
+        // leader a side lane off its line, slowed, and the rover behind came too close.
+        let in_line = match s.mode {
+            Mode::Follow => true,
+            Mode::Gap {
+                lateral,
+                merge_when: None,
+                ..
+            } => lateral == 0.0,
+            _ => false,
+        };
+        if in_line {
+            if let Some((to, order)) = self.on_merged.take() {
+                info!(rover = %self.rows.rover, "in line: the rover that made room follows it now");
+                to.send(order);
+            }
+        }
+        if s.mode != self.mode {
+            match s.mode {
+                Mode::Follow => {
+                    info!(rover = %self.rows.rover, leader = %self.rows.leader, "in band: following normally");
+                    if let Some(o) = &self.orders {
+                        o.set_busy(false);
+                    }
+                }
+                Mode::Done => {
+                    info!(rover = %self.rows.rover, "left the convoy: STOP");
+                }
+                _ => {}
+            }
+        }
+        self.mode = s.mode;
+        s
+    }
+
+    /// Whether it has left the convoy (its unit ends); the service hears of it.
+    pub fn left(&self) -> bool {
+        let left = self.mode == Mode::Done;
+        if let (true, Some(o)) = (left, &self.orders) {
+            o.set_gone();
+        }
+        left
     }
 
     /// The record of a decided tick, controlled or stopped.
