@@ -15,6 +15,8 @@ use crate::config::{Circle, Config, RoverId, TerrainPatch, WorldSpread};
 use crate::plant::RoverParams;
 use crate::real::{Mask, Real, MAX_LANES};
 
+/// The brake a command timeout applies: SimGen's strongest `break(x)`.
+const TIMEOUT_BRAKE: f64 = 100.0;
 /// Fixed physics step of the Unity simulation, s.
 pub const PHYSICS_STEP_S: f64 = 0.02;
 
@@ -709,7 +711,10 @@ impl<R: Real> World<R> {
     }
 
     /// `[simulator] command_timeout_ms`: a follower last commanded longer ago than the
-    /// timeout gets powers 0 now, once, so it is stopped within the timeout plus one step.
+    /// timeout is cut now, once, and braked as hard as SimGen's `break(x)` allows (100), so
+    /// its power goes within the timeout plus one step and it comes to rest in its braking
+    /// distance (powers 0 alone would let it coast: a rover sheds only `max_decel` then,
+    /// about 7 units from 2.5 units/s).
     #[inline(always)]
     fn time_out_commands(&mut self, t: f64) {
         self.timed_out.clear();
@@ -725,7 +730,7 @@ impl<R: Real> World<R> {
                         Wheels {
                             left: zero,
                             right: zero,
-                            brake: zero,
+                            brake: R::splat(TIMEOUT_BRAKE),
                         },
                     );
                     *last = None;
@@ -1126,7 +1131,7 @@ mod tests {
         // Cut at the first step that began past the timeout: 0.3 s plus at most one step.
         assert!(at > 0.3 && at <= 0.3 + PHYSICS_STEP_S + 1e-9, "{at}");
         let wheels = w.rovers[1].last_commanded();
-        assert_eq!((wheels.left, wheels.right), (0.0, 0.0));
+        assert_eq!((wheels.left, wheels.right, wheels.brake), (0.0, 0.0, 100.0));
         // Off (the default): the same rover keeps its power.
         let mut w = World::new(&config::default_config());
         w.set_power(rover, 80.0, 80.0);
@@ -1135,6 +1140,35 @@ mod tests {
             assert!(w.timed_out().is_empty());
         }
         assert_eq!(w.rovers[1].last_commanded().left, 80.0);
+    }
+
+    #[test]
+    fn a_timed_out_rover_at_speed_comes_to_rest_in_its_braking_distance() {
+        let cfg = config::parse("[simulator]\ncommand_timeout_ms = 300\n", "t.toml").unwrap();
+        let mut w = World::new(&cfg);
+        let rover = RoverId(1);
+        // Up to speed, commanded every 0.1 s, then silent.
+        for step in 0..1000 {
+            if step % 5 == 0 {
+                w.set_power(rover, 100.0, 100.0);
+            }
+            w.step(PHYSICS_STEP_S);
+        }
+        let v0 = w.state(rover).speed;
+        assert!(v0 > 2.5, "{v0}");
+        let start = w.state(rover);
+        for _ in 0..500 {
+            w.step(PHYSICS_STEP_S);
+        }
+        let end = w.state(rover);
+        assert!(end.speed.abs() < 1e-6, "still moving at {}", end.speed);
+        // Braking at `brake_decel` after the timeout and the dead time: far short of the
+        // coast (v0^2 / 2 max_decel, about 8 units from 2.9 units/s).
+        let p = crate::plant::RoverParams::UNITY;
+        let travelled = (end.x - start.x).hypot(end.z - start.z);
+        let bound = v0 * (0.3 + PHYSICS_STEP_S + p.dead_time_s) + v0 * v0 / (2.0 * p.brake_decel);
+        assert!(travelled <= bound + 0.1, "{travelled} > {bound}");
+        assert!(travelled < v0 * v0 / (2.0 * p.max_decel) * 0.5, "{travelled}");
     }
 
     #[test]
