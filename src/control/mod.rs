@@ -5,6 +5,7 @@ pub mod path;
 pub mod predictive;
 pub mod seed;
 pub mod slot;
+pub mod trail;
 
 pub use frame::{leader_in_follower_frame, FrameView};
 pub use law::{LawConfig, SeedGains};

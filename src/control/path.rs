@@ -150,6 +150,41 @@ impl PathHistory {
         Some(dx.atan2(dz).to_degrees().rem_euclid(360.0))
     }
 
+    /// How far back from the newest pose, in arc length, the point of the path nearest to
+    /// (x, z) lies (before the oldest stored point, along its straight extension back);
+    /// `None` before the first pose.
+    pub fn nearest_behind(&self, x: f64, z: f64) -> Option<f64> {
+        let head = self.head?;
+        let first = *self.points.front()?;
+        // The straight extension before the oldest point, as `position` has it.
+        let (fx, fz) = forward(first.heading_deg);
+        let back = -((x - first.x) * fx + (z - first.z) * fz);
+        let mut best = if back > 0.0 {
+            let (px, pz) = (first.x - back * fx, first.z - back * fz);
+            ((x - px).hypot(z - pz), first.s - back)
+        } else {
+            ((x - first.x).hypot(z - first.z), first.s)
+        };
+        let tail = (self.head != self.points.back().copied()).then_some(head);
+        let pts: Vec<PathPoint> = self.points.iter().copied().chain(tail).collect();
+        for w in pts.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let (dx, dz) = (b.x - a.x, b.z - a.z);
+            let len2 = dx * dx + dz * dz;
+            let f = if len2 > 0.0 {
+                (((x - a.x) * dx + (z - a.z) * dz) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let (px, pz) = (a.x + f * dx, a.z + f * dz);
+            let d = (x - px).hypot(z - pz);
+            if d < best.0 {
+                best = (d, a.s + f * (b.s - a.s));
+            }
+        }
+        Some(head.s - best.1)
+    }
+
     /// The place `behind` units of arc length back from the newest pose, with the path's
     /// direction and bend there; `None` before the first pose.
     pub fn behind(&self, behind: f64) -> Option<PathSample> {

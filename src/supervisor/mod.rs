@@ -29,6 +29,7 @@ use crate::control::{
     leader_in_follower_frame, Command, Controller, Diagnostics, LawConfig, Observation,
     PathHistory, PredictiveGains, Slot, SlotError, SlotPoint,
 };
+use crate::control::trail::Trail;
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
 use crate::motion::MotionEstimate;
@@ -106,6 +107,8 @@ pub struct Figures {
     pub slotted: bool,
     /// Controlled ticks on which the safety filter changed the law's command.
     pub avoid_ticks: u64,
+    /// Of those, the ticks in band (the rest of the in-band ticks are outside avoidance).
+    pub avoid_in_band_ticks: u64,
     /// Controlled ticks with a time to collision within each of [`TTC_BINS_S`].
     pub ttc_ticks: [u64; 3],
 }
@@ -162,6 +165,9 @@ pub struct Supervisor {
     tick_contacts: Option<u64>,
     /// The follower's place in a formation, and the leader's path it is measured on.
     slot: Option<(Slot, PathHistory)>,
+    /// The leader's path a follower without a slot steers along among rocks
+    /// ([`Supervisor::set_obstacles`]); `None`: it steers at its leader.
+    trail: Option<Trail>,
     /// The band's optimal distance: how far ahead of a slot the law is shown its leader.
     optimal: f64,
     /// Closest distance to the leader of the ticks the law drove (for a slotted follower;
@@ -179,6 +185,8 @@ pub struct Supervisor {
     /// in-process episode), as of this tick.
     extra_bodies: Vec<Body>,
     avoid_ticks: u64,
+    /// Ticks in avoidance that were in band ([`Figures::avoid_in_band_ticks`]).
+    avoid_in_band_ticks: u64,
     ttc_ticks: [u64; 3],
 }
 
@@ -235,6 +243,7 @@ impl Supervisor {
             contacts_total: 0,
             tick_contacts: None,
             slot: spec.slot.map(|s| (s, PathHistory::new(s.behind))),
+            trail: None,
             optimal: cfg.band.optimal(),
             min_leader_distance: f64::INFINITY,
             latch: None,
@@ -250,6 +259,7 @@ impl Supervisor {
             obstacles: Vec::new(),
             extra_bodies: Vec::new(),
             avoid_ticks: 0,
+            avoid_in_band_ticks: 0,
             ttc_ticks: [0; 3],
         }
     }
@@ -286,8 +296,14 @@ impl Supervisor {
         info!(rover = %self.rows.rover, law = law.name(), too_close = band.too_close, too_far = band.too_far, "reload: new gains and band in effect");
     }
 
-    /// The static obstacles the safety filter keeps this follower clear of.
+    /// The static obstacles the safety filter keeps this follower clear of. Among rocks, a
+    /// follower without a slot steers along the path its leader drove ([`Trail`]) rather
+    /// than at its leader, so it passes each rock where its leader did; without any, it
+    /// steers as it always has.
     pub fn set_obstacles(&mut self, obstacles: Vec<Obstacle>) {
+        if self.slot.is_none() && !obstacles.is_empty() {
+            self.trail.get_or_insert_with(Trail::new);
+        }
         self.obstacles = obstacles;
     }
 
@@ -569,6 +585,9 @@ impl Supervisor {
         if let (Some((_, path)), Some(l)) = (self.slot.as_mut(), leader) {
             path.push(l.x, l.z, l.heading_deg);
         }
+        if let (Some(trail), Some(l)) = (self.trail.as_mut(), leader) {
+            trail.push(l.x, l.z, l.heading_deg);
+        }
         let age_ns = leader.map(|l| now.ns.saturating_sub(l.sampled_ns));
         let cause = match (sampled, age_ns) {
             (None, _) => Some(unread.unwrap_or(StopCause::FollowerUnread)),
@@ -631,6 +650,8 @@ impl Supervisor {
                 .slot
                 .as_ref()
                 .and_then(|(slot, path)| slot.steer_point(path));
+        } else if let Some(trail) = &self.trail {
+            obs.steer = trail.steer_point(own.x, own.z);
         }
         let mut out = self.controller.step(&obs);
         let (command, avoid, ttc_s) = self.guard(&own, out.command);
@@ -653,6 +674,9 @@ impl Supervisor {
             (_, true) => BandState::TooFar,
             _ => BandState::InBand,
         };
+        if avoid.is_active() && state == BandState::InBand {
+            self.avoid_in_band_ticks += 1;
+        }
         Decision {
             command,
             tick: Some(TickBasis {
@@ -706,6 +730,7 @@ impl Supervisor {
             max_spacing_error: self.score.max_spacing_error,
             slotted: self.slot.is_some(),
             avoid_ticks: self.avoid_ticks,
+            avoid_in_band_ticks: self.avoid_in_band_ticks,
             ttc_ticks: self.ttc_ticks,
         }
     }

@@ -2,7 +2,7 @@
 //! thread with no sockets and no clocks, in exactly the order of a lockstep run.
 use rayon::prelude::*;
 
-use crate::band::{Score, Tally};
+use crate::band::{BandState, Score, Tally};
 use crate::board::Board;
 use crate::clock::{Clock, StepClock};
 use crate::config::{Config, LeaderConfig, RoverId};
@@ -41,6 +41,8 @@ pub struct FollowerResult {
     pub rocks_met: usize,
     /// Ticks on which the safety filter changed the law's command.
     pub avoid_ticks: u64,
+    /// Of those, the ticks in band.
+    pub avoid_in_band_ticks: u64,
     /// Ticks with a time to collision within each of [`TTC_BINS_S`].
     pub ttc_ticks: [u64; 3],
 }
@@ -165,6 +167,7 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
                 let contacts = world.contacts(*id, 0);
                 FollowerResult {
                     avoid_ticks: f.avoid_ticks,
+                    avoid_in_band_ticks: f.avoid_in_band_ticks,
                     ttc_ticks: f.ttc_ticks,
                     rock_contacts: world.rock_contacts(*id, 0),
                     rocks_met: world.rocks_met(*id, 0),
@@ -215,6 +218,7 @@ fn result_of(
         rock_contacts: 0,
         rocks_met: 0,
         avoid_ticks: 0,
+        avoid_in_band_ticks: 0,
         ttc_ticks: [0; 3],
     }
 }
@@ -274,8 +278,16 @@ struct LaneFollower {
     motion: MotionEstimate<BatchLanes>,
     score: Score<BatchLanes>,
     /// One safety filter per lane (scalar: it rarely has anything to do, and then each
-    /// lane's rovers are somewhere else), with its lane's avoidance and TTC counts.
-    safety: Vec<(Filter, u64, [u64; 3])>,
+    /// lane's rovers are somewhere else), with its lane's counts.
+    safety: Vec<(Filter, LaneCounts)>,
+}
+
+/// A lane's safety counts, as a Supervisor keeps them ([`crate::supervisor::Figures`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct LaneCounts {
+    avoid_ticks: u64,
+    avoid_in_band_ticks: u64,
+    ttc_ticks: [u64; 3],
 }
 
 /// [`run_episode`] for 2..=[`LANES`] compatible jobs at once: the same World, law, motion
@@ -311,7 +323,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                             Footprint::UNITY,
                             cfg.control.period_s,
                         );
-                        (f, 0, [0; 3])
+                        (f, LaneCounts::default())
                     })
                     .collect()
             } else {
@@ -373,6 +385,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                 powers = guard_lanes(
                     f,
                     powers,
+                    |lane| cfg.band.classify(out.diag.distance.lane(lane)) == BandState::InBand,
                     &poses,
                     &leader_motion,
                     leader_start_deg,
@@ -402,9 +415,10 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
                         world.contacts(f.id, lane),
                     );
                     match f.safety.get(lane) {
-                        Some(&(_, avoid_ticks, ttc_ticks)) => FollowerResult {
-                            avoid_ticks,
-                            ttc_ticks,
+                        Some((_, c)) => FollowerResult {
+                            avoid_ticks: c.avoid_ticks,
+                            avoid_in_band_ticks: c.avoid_in_band_ticks,
+                            ttc_ticks: c.ttc_ticks,
                             ..r
                         },
                         None => r,
@@ -426,6 +440,7 @@ fn run_lanes(jobs: &[Config]) -> Vec<EpisodeResult> {
 fn guard_lanes(
     f: &mut LaneFollower,
     powers: Powers<BatchLanes>,
+    in_band: impl Fn(usize) -> bool,
     poses: &[Seen<BatchLanes>],
     leader_motion: &[MotionEstimate<f64>],
     leader_start_deg: f64,
@@ -435,7 +450,7 @@ fn guard_lanes(
     let mut right = [0.0; LANES];
     let mut brake = [NO_BRAKE; LANES];
     let mut changed = [false; LANES];
-    for (lane, (filter, avoid_ticks, ttc_ticks)) in f.safety.iter_mut().enumerate() {
+    for (lane, (filter, counts)) in f.safety.iter_mut().enumerate() {
         for (i, (b, p)) in bodies.iter_mut().zip(poses).enumerate() {
             *b = if i == 0 {
                 let m = &leader_motion[lane];
@@ -473,9 +488,10 @@ fn guard_lanes(
         bodies.swap(f.id.0, 0);
         let v = filter.filter(&own, law, &bodies[1..], &[]);
         bodies.swap(f.id.0, 0);
-        *avoid_ticks += u64::from(v.state.is_active());
+        counts.avoid_ticks += u64::from(v.state.is_active());
+        counts.avoid_in_band_ticks += u64::from(v.state.is_active() && in_band(lane));
         if let Some(t) = v.ttc_s {
-            for (n, bin) in ttc_ticks.iter_mut().zip(TTC_BINS_S) {
+            for (n, bin) in counts.ttc_ticks.iter_mut().zip(TTC_BINS_S) {
                 *n += u64::from(t <= bin);
             }
         }

@@ -36,6 +36,36 @@ pub struct FollowerSummary {
     /// Share of each episode's ticks on which the safety filter changed the law's
     /// command, %.
     pub avoidance_pct: Describe,
+    /// In a world with rocks or intruders: in band over the ticks the filter left the
+    /// law's command alone (`avoid` none), % of each episode's such ticks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub in_band_outside_avoidance_pct: Option<Describe>,
+    /// In a world with rocks or intruders: rocks met (edge within 5 units) per episode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rocks_met: Option<Describe>,
+}
+
+/// The figures of issue 13's obstacle-field targets, over every follower's ticks of every
+/// episode (only for a world with rocks or intruders).
+#[derive(Debug, Clone, Serialize)]
+pub struct SceneFigures {
+    /// In band over all followers' ticks, %.
+    pub in_band_pct: f64,
+    /// In band over all followers' ticks on which the filter left the law alone, %.
+    pub in_band_outside_avoidance_pct: f64,
+    /// Of the followers, the lowest in band outside avoidance (pooled over episodes), %.
+    pub worst_follower_in_band_outside_avoidance_pct: f64,
+    /// Fewest rocks met by any rover of the convoy (the Leader included) in any episode.
+    pub rocks_met_min: usize,
+    /// Episodes in which some rover of the convoy met fewer than 3 rocks.
+    pub episodes_a_rover_met_under_3: usize,
+    /// Rocks the Leader met, per episode.
+    pub leader_rocks_met: Describe,
+    /// Episodes with a contact between a rover and a rock, and such contacts in all.
+    pub episodes_with_rock_contact: usize,
+    pub rock_contacts: u64,
+    /// Seeds of the episodes with any contact (rover-rover or rover-rock), the first 20.
+    pub seeds_with_contact: Vec<u64>,
 }
 
 /// Time-to-collision bins over every follower's ticks of every episode.
@@ -72,6 +102,68 @@ pub struct Evaluation {
     pub min_pair_distance: Describe,
     /// Time in avoidance and time-to-collision bins, over all followers' ticks.
     pub safety: TtcShares,
+    /// The obstacle field's figures, in a world with rocks or intruders.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scene: Option<SceneFigures>,
+}
+
+/// The config's world has rocks (written or drawn) or intruders.
+fn has_scene(cfg: &Config) -> bool {
+    let s = &cfg.scene;
+    !s.obstacles.is_empty() || s.field.is_some() || !s.intruders.is_empty()
+}
+
+/// In band over the ticks outside avoidance; `None` without such ticks.
+fn calm_in_band(f: &super::FollowerResult) -> Option<f64> {
+    let calm = f.ticks.saturating_sub(f.avoid_ticks);
+    let in_band = (f.in_band * f.ticks as f64).round() - f.avoid_in_band_ticks as f64;
+    (calm > 0).then(|| 100.0 * in_band / calm as f64)
+}
+
+fn scene_figures(results: &[EpisodeResult]) -> SceneFigures {
+    let all = || results.iter().flat_map(|r| &r.followers);
+    let ticks: u64 = all().map(|f| f.ticks).sum();
+    let in_band: f64 = all().map(|f| (f.in_band * f.ticks as f64).round()).sum();
+    let calm = |fs: &mut dyn Iterator<Item = &super::FollowerResult>| {
+        let (mut n, mut good) = (0u64, 0.0);
+        for f in fs {
+            n += f.ticks.saturating_sub(f.avoid_ticks);
+            good += (f.in_band * f.ticks as f64).round() - f.avoid_in_band_ticks as f64;
+        }
+        100.0 * good / n.max(1) as f64
+    };
+    let n = results.first().map_or(0, |r| r.followers.len());
+    let worst = (0..n)
+        .map(|i| calm(&mut results.iter().filter_map(|r| r.followers.get(i))))
+        .fold(f64::INFINITY, f64::min);
+    let least_met = |r: &EpisodeResult| {
+        r.followers
+            .iter()
+            .map(|f| f.rocks_met)
+            .fold(r.leader_rocks_met, usize::min)
+    };
+    SceneFigures {
+        in_band_pct: 100.0 * in_band / ticks.max(1) as f64,
+        in_band_outside_avoidance_pct: calm(&mut all()),
+        worst_follower_in_band_outside_avoidance_pct: if n == 0 { 0.0 } else { worst },
+        rocks_met_min: results.iter().map(least_met).min().unwrap_or(0),
+        episodes_a_rover_met_under_3: results.iter().filter(|r| least_met(r) < 3).count(),
+        leader_rocks_met: Describe::of(
+            &results
+                .iter()
+                .map(|r| r.leader_rocks_met as f64)
+                .collect::<Vec<_>>(),
+        )
+        .unwrap_or(Describe::EMPTY),
+        episodes_with_rock_contact: results.iter().filter(|r| r.rock_contacts > 0).count(),
+        rock_contacts: results.iter().map(|r| r.rock_contacts).sum(),
+        seeds_with_contact: results
+            .iter()
+            .filter(|r| r.contacts > 0 || r.rock_contacts > 0)
+            .map(|r| r.seed)
+            .take(20)
+            .collect(),
+    }
 }
 
 /// Runs one episode per seed in `seeds` (inclusive) on all cores, in SIMD lanes where the
@@ -96,6 +188,7 @@ pub fn summarize(
     leader_spread: f64,
 ) -> Evaluation {
     let world = cfg.simulator.world;
+    let scene = has_scene(cfg);
     let n = results.first().map_or(0, |r| r.followers.len());
     let followers = (0..n)
         .map(|i| {
@@ -137,6 +230,16 @@ pub fn summarize(
                     100.0 * f.avoid_ticks as f64 / f.ticks.max(1) as f64
                 }))
                 .unwrap_or(empty),
+                in_band_outside_avoidance_pct: scene.then(|| {
+                    let calm: Vec<f64> = results
+                        .iter()
+                        .filter_map(|r| r.followers.get(i))
+                        .filter_map(calm_in_band)
+                        .collect();
+                    Describe::of(&calm).unwrap_or(empty)
+                }),
+                rocks_met: scene
+                    .then(|| Describe::of(&col(&|f| f.rocks_met as f64)).unwrap_or(empty)),
             }
         })
         .collect();
@@ -165,6 +268,7 @@ pub fn summarize(
         )
         .unwrap_or(Describe::EMPTY),
         safety: ttc_shares(results),
+        scene: scene.then(|| scene_figures(results)),
     }
 }
 
@@ -263,5 +367,18 @@ pub fn table(e: &Evaluation) -> String {
         "safety filter: in avoidance {:.3} % of ticks; time to collision <= 0.5 s {:.3} %, <= 1.0 s {:.3} %, <= 1.5 s {:.3} %\n",
         t.avoidance_pct, t.le_0_5_s_pct, t.le_1_0_s_pct, t.le_1_5_s_pct
     ));
+    if let Some(sc) = &e.scene {
+        s.push_str(&format!(
+            "obstacle field: in band {:.2} % of all followers' ticks, {:.2} % outside avoidance (worst follower {:.2} %); rocks met at least {} (episodes with a rover under 3: {}); rock contacts {} in {} episodes; seeds with a contact: {:?}\n",
+            sc.in_band_pct,
+            sc.in_band_outside_avoidance_pct,
+            sc.worst_follower_in_band_outside_avoidance_pct,
+            sc.rocks_met_min,
+            sc.episodes_a_rover_met_under_3,
+            sc.rock_contacts,
+            sc.episodes_with_rock_contact,
+            sc.seeds_with_contact
+        ));
+    }
     s
 }
