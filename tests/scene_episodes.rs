@@ -1,8 +1,7 @@
 //! Episodes in a world with rocks (config/rocks.toml): the Leader never touches one, and
-//! every rover of the chain of 8 passes near rocks. Issue 13 asks for at least 3 rocks per
-//! rover in every episode; this field gives 3 or more on average to every rover but only 2
-//! to some rovers of some seeds (the Leader, slowed or boxed in, leaves the strip thin), so
-//! the floor checked here is 2 and the mean 3. `CONVOY_SCENE_SEEDS=N` runs N seeds.
+//! every rover of the chain of 8 passes near rocks: issue 13 asks for at least 3 rocks per
+//! rover in every episode (the field's density 25 and strip of 6 either side give it; at 20
+//! and 8 some rovers of some seeds met only 2). `CONVOY_SCENE_SEEDS=N` runs N seeds.
 use std::path::Path;
 
 use convoy::config;
@@ -48,7 +47,7 @@ fn every_rover_meets_rocks_and_the_leader_touches_none() {
          rover-rock contacts {rock_contacts}, rover-rover contacts {contacts}"
     );
     assert!(
-        least_met >= 2,
+        least_met >= 3,
         "a rover met only {least_met} rocks: {per_rover:?}"
     );
     for (i, m) in mean.iter().enumerate() {

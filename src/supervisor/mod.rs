@@ -25,11 +25,11 @@ use crate::band::{BandState, Score, Tally};
 use crate::board::{Board, Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
+use crate::control::trail::Trail;
 use crate::control::{
     leader_in_follower_frame, Command, Controller, Diagnostics, LawConfig, Observation,
     PathHistory, PredictiveGains, Slot, SlotError, SlotPoint,
 };
-use crate::control::trail::Trail;
 use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
 use crate::motion::MotionEstimate;
