@@ -1,8 +1,9 @@
 //! Episodes in a world with rocks (config/rocks.toml): the Leader never touches one, and
 //! every rover of the chain of 8 passes near rocks. Issue 13 asks for at least 3 rocks per
-//! rover in every episode; this field gives 3 or more on average to every rover but only 2
-//! to some rovers of some seeds (the Leader, slowed or boxed in, leaves the strip thin), so
-//! the floor checked here is 2 and the mean 3. `CONVOY_SCENE_SEEDS=N` runs N seeds.
+//! rover in every episode; this field (density 25, a strip of 6 either side) gives 3 or more
+//! on average to every rover but only 2 to some rovers of some seeds (seed 1003: the Rover
+//! and Follower2), so the floor checked here is 2 and the mean 3. `CONVOY_SCENE_SEEDS=N`
+//! runs N seeds.
 use std::path::Path;
 
 use convoy::config;
