@@ -1,6 +1,7 @@
 //! `convoy supervise` on real hosts: three network namespaces joined by veth pairs on a
 //! bridge, each running the Supervisors of a group of rovers against one `convoy sim` in the
-//! root namespace, the poses between them over Zenoh. The chain must drive as the same
+//! root namespace, the poses between them over Zenoh. A chain of 8 at time scale 1, dealt
+//! round-robin so that every follower's leader is on another host, must drive as the same
 //! chain does in one process, and the cross-host pose latency is measured and printed.
 //!
 //! Needs root and `ip` (iproute2), as CI has; without them the test fails saying so.
@@ -134,9 +135,14 @@ fn latencies(stdout: &str) -> Vec<(String, u64, u64, u64)> {
         .collect()
 }
 
-const FOLLOWERS: usize = 4;
+/// The target: a chain of 8 at time scale 1. 20 s (200 ticks, 1600 cross-host
+/// poses) keeps the test near 30 s of wall time, the reference run beside it.
+const FOLLOWERS: usize = 8;
 const SECONDS: f64 = 20.0;
-const TIME_SCALE: f64 = 2.0;
+const TIME_SCALE: f64 = 1.0;
+const HOSTS: usize = 3;
+/// How far a follower's in-band share over three hosts may lie from one process's, points.
+const IN_BAND_TOLERANCE: f64 = 1.0;
 
 fn config(net: &str, base_port: u16, zenoh: &str) -> String {
     format!(
@@ -146,7 +152,7 @@ fn config(net: &str, base_port: u16, zenoh: &str) -> String {
 }
 
 #[test]
-fn a_chain_over_three_hosts_drives_as_in_one_process() {
+fn a_chain_of_8_over_three_hosts_drives_as_in_one_process() {
     let tag = format!("{}", std::process::id() % 10_000);
     // A subnet of this test's own, so that ports need no coordination with anyone.
     let net = format!("10.213.{}", std::process::id() % 250 + 1);
@@ -168,19 +174,26 @@ fn a_chain_over_three_hosts_drives_as_in_one_process() {
         .spawn()
         .unwrap();
 
-    // The distributed run: host 0 has the Leader and Rover, host 1 Follower2 and
-    // Follower3, host 2 Follower4; two hops cross hosts.
-    let groups: [&[&str]; 3] = [
-        &["Leader", "Rover"],
-        &["Follower2", "Follower3"],
-        &["Follower4"],
-    ];
+    // The distributed run: rover j of the chain on host j % 3, so every one of the 8 hops
+    // crosses hosts (host 0: Leader, Follower3, Follower6; host 1: Rover, Follower4,
+    // Follower7; host 2: Follower2, Follower5, Follower8).
+    let names = rover_names(FOLLOWERS);
+    let groups: Vec<Vec<&str>> = (0..HOSTS)
+        .map(|h| {
+            names
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| j % HOSTS == h)
+                .map(|(_, n)| n.as_str())
+                .collect()
+        })
+        .collect();
     let sim_cfg = write(d, "sim.toml", &config(&net, 42000, ""));
     let _sim = SimProcess::start(&sim_cfg, &[]);
     let mut outs: Vec<PathBuf> = Vec::new();
     for (i, group) in groups.iter().enumerate() {
         let me = format!("tcp/{net}.{}:7447", i + 2);
-        let others: Vec<String> = (0..3)
+        let others: Vec<String> = (0..HOSTS)
             .filter(|&j| j != i)
             .map(|j| format!("\"tcp/{net}.{}:7447\"", j + 2))
             .collect();
@@ -211,33 +224,42 @@ fn a_chain_over_three_hosts_drives_as_in_one_process() {
     let _ = ref_sim.child.kill();
 
     let want: Vec<(String, f64)> = in_band(&ref_out.join("summary.csv"));
-    let mut got = Vec::new();
-    for out in &outs[..2] {
-        got.extend(in_band(&out.join("summary.csv")));
-    }
-    got.extend(in_band(&outs[2].join("summary.csv")));
+    let got: Vec<(String, f64)> = outs
+        .iter()
+        .flat_map(|out| in_band(&out.join("summary.csv")))
+        .collect();
     eprintln!("in band, one process: {want:?}\nin band, three hosts: {got:?}");
     assert_eq!(got.len(), FOLLOWERS, "{got:?}");
-    for (name, pct) in &got {
-        let (_, reference) = want.iter().find(|(n, _)| n == name).unwrap();
+    for (j, name) in names.iter().enumerate().skip(1) {
+        let pct = got.iter().find(|(n, _)| n == name).map(|(_, p)| *p);
+        let reference = want.iter().find(|(n, _)| n == name).map(|(_, p)| *p);
+        let (Some(pct), Some(reference)) = (pct, reference) else {
+            panic!("{name}: no in-band figure ({got:?} over three hosts, {want:?} in one process)");
+        };
+        let err = std::fs::read_to_string(d.join(format!("host{}.err", j % HOSTS)));
         assert!(
-            (pct - reference).abs() <= 3.0,
-            "{name}: {pct} % in band over three hosts, {reference} % in one process"
+            (pct - reference).abs() <= IN_BAND_TOLERANCE,
+            "{name}: {pct} % in band over three hosts, {reference} % in one process; its host's log:\n{}",
+            err.unwrap_or_default()
         );
     }
 
-    // Latency of the two hops that cross hosts: every tick's pose arrived, and none so late
-    // that the watchdog (3 periods) would have had to stop the follower.
+    // Latency of every hop (each crosses hosts): every tick's pose arrived, and none so
+    // late that the watchdog (3 periods) would have had to stop the follower. The issue's
+    // p99 target (1 ms) is printed against, not asserted: a debug build on a shared 2-core
+    // machine misses it by its load alone (docs/distributed.md has the release figures).
     let ticks = SECONDS / 0.1;
     let stale_us = (300_000.0 / TIME_SCALE) as u64;
-    for (i, from) in [(1, "Rover"), (2, "Follower3")] {
-        let stdout = std::fs::read_to_string(d.join(format!("host{i}.out"))).unwrap();
+    let mut worst_p99 = 0;
+    for (j, from) in names[..FOLLOWERS].iter().enumerate() {
+        let host = (j + 1) % HOSTS;
+        let stdout = std::fs::read_to_string(d.join(format!("host{host}.out"))).unwrap();
         let l = latencies(&stdout);
         let Some((_, poses, p50, p99)) = l.iter().find(|(n, ..)| n == from) else {
-            panic!("host {i} printed no latency of {from}:\n{stdout}");
+            panic!("host {host} printed no latency of {from}:\n{stdout}");
         };
         eprintln!(
-            "cross-host pose latency {from} -> host {i}: {poses} poses, p50 {p50} us, p99 {p99} us"
+            "cross-host pose latency {from} -> host {host}: {poses} poses, p50 {p50} us, p99 {p99} us"
         );
         assert!(
             *poses as f64 >= 0.95 * ticks,
@@ -245,7 +267,19 @@ fn a_chain_over_three_hosts_drives_as_in_one_process() {
         );
         assert!(*p99 < stale_us, "{from}: p99 {p99} us");
         assert!(stdout.contains("poses refused: 0 "), "{stdout}");
+        worst_p99 = worst_p99.max(*p99);
     }
+    eprintln!(
+        "worst hop's p99: {worst_p99} us (target 1000 us: {})",
+        if worst_p99 <= 1000 { "met" } else { "missed" }
+    );
+}
+
+/// Leader, Rover, Follower2 ... Follower`followers`, as [`chain_rovers`] names them.
+fn rover_names(followers: usize) -> Vec<String> {
+    let mut names = vec!["Leader".to_string(), "Rover".to_string()];
+    names.extend((2..=followers).map(|i| format!("Follower{i}")));
+    names
 }
 
 #[test]
