@@ -405,6 +405,34 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// A pose's round trip and throughput between two hosts over Zenoh (two network
+    /// namespaces when root with `ip`, else two processes on loopback), beside the
+    /// in-process board's; round trips with the convoy's QoS and with each of its choices
+    /// undone, the bytes on the wire per pose, and the CPU per pose.
+    Zenoh(ZenohArgs),
+    /// The far host of `convoy bench zenoh` (started by it): sends every ping back.
+    #[command(hide = true)]
+    ZenohEcho {
+        #[arg(long)]
+        listen: std::net::SocketAddr,
+    },
+}
+
+/// `convoy bench zenoh`.
+#[derive(Debug, clap::Args)]
+pub struct ZenohArgs {
+    /// Round trips per QoS setting.
+    #[arg(long, default_value_t = 2000, allow_negative_numbers = true, value_parser = unsigned::<usize>)]
+    pub pings: usize,
+    /// Pause between two pings, ms (a convoy sends a pose per period, not back to back).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub interval_ms: f64,
+    /// Wall seconds per throughput measurement.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub seconds: f64,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `convoy bench chain`.

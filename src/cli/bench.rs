@@ -1,5 +1,5 @@
-//! `convoy bench chain` and `convoy bench sim`: benchmarks on real sockets and processes.
-use super::args::ChainArgs;
+//! `convoy bench chain`, `convoy bench sim` and `convoy bench zenoh`: benchmarks on real sockets and processes.
+use super::args::{ChainArgs, ZenohArgs};
 use super::episodes::MAX_BENCH_S;
 use super::{bad, emit, print_out, runtime, validate, Failure};
 use crate::bench::chain;
@@ -75,4 +75,36 @@ pub fn sim(clients: Vec<usize>, seconds: f64, json: bool) -> Result<(), Failure>
     let rows = crate::bench::sim::run(&clients, seconds)
         .map_err(runtime("the simulator benchmark failed"))?;
     print_out(json, &rows, || crate::bench::sim::table(&rows))
+}
+
+/// `convoy bench zenoh`: each line is printed as it is measured.
+pub fn zenoh(a: ZenohArgs) -> Result<(), Failure> {
+    if !(1..=1_000_000).contains(&a.pings) {
+        return Err(bad(format!(
+            "--pings {}: must be from 1 to 1000000",
+            a.pings
+        )));
+    }
+    let interval_ms = validate::non_negative("--interval-ms", a.interval_ms, 1000.0, " ms")?;
+    let seconds = validate::positive("--seconds", a.seconds, MAX_BENCH_S, " s")?;
+    let exe = std::env::current_exe().map_err(runtime("cannot find the convoy binary to run"))?;
+    let opts = crate::bench::zenoh::ZenohOptions {
+        exe,
+        pings: a.pings,
+        interval: std::time::Duration::from_secs_f64(interval_ms / 1000.0),
+        seconds,
+    };
+    let json = a.json;
+    let report = crate::bench::zenoh::run(&opts, |line| {
+        if !json {
+            emit(line);
+        }
+    })
+    .map_err(runtime("the zenoh benchmark failed"))?;
+    print_out(json, &report, || crate::bench::zenoh::tail(&report))
+}
+
+/// `convoy bench zenoh-echo`: the far host of `convoy bench zenoh`.
+pub fn zenoh_echo(listen: std::net::SocketAddr) -> Result<(), Failure> {
+    crate::bench::zenoh::echo(listen).map_err(runtime("the far host of bench zenoh failed"))
 }

@@ -8,7 +8,7 @@
 //! - [`serve`]: `serve`, the service; [`ctl`]: its client.
 //! - [`supervise`]: `supervise`, one host's share of a convoy over Zenoh.
 //! - [`episodes`]: `eval`, `tune`, `bench episodes`.
-//! - [`bench`]: `bench chain`, `bench sim`.
+//! - [`bench`]: `bench chain`, `bench sim`, `bench zenoh`.
 //! - [`analysis`]: `replay`, `report`, `referee`, `calibrate`.
 //! - [`docs`]: `completions`, `man`.
 pub mod analysis;
@@ -128,6 +128,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 seconds,
                 json,
             } => bench::sim(clients, seconds, json),
+            BenchCommand::Zenoh(a) => bench::zenoh(a),
+            BenchCommand::ZenohEcho { listen } => bench::zenoh_echo(listen),
         },
         Command::Completions { shell } => docs::completions(shell),
         Command::Man => docs::man(),

@@ -44,8 +44,9 @@ pub fn alive_key(convoy: &str, rover: &str) -> String {
 }
 
 /// The Zenoh config of `[zenoh]`: multicast scouting off (peers are named, and nothing
-/// leaves the listed addresses), the lease and four keep-alives per lease.
-fn zenoh_config(cfg: &Config) -> Result<zenoh::Config, NetError> {
+/// leaves the listed addresses), the lease and four keep-alives per lease. `convoy bench
+/// zenoh` opens its sessions with it too, so that it measures what a convoy sends.
+pub fn zenoh_config(cfg: &Config) -> Result<zenoh::Config, NetError> {
     let z = &cfg.zenoh;
     let list = |a: &[std::net::SocketAddr]| {
         serde_json::to_string(&a.iter().map(endpoint_text).collect::<Vec<_>>())
