@@ -211,7 +211,7 @@ pub struct Supervisor {
     on_merged: Option<(Arc<Orders>, Order)>,
     /// A leaver's record of the chain's path since the leave (where it was, then its
     /// leader's positions): it stops only once clear of it.
-    trail: Vec<(f64, f64)>,
+    leave_trail: Vec<(f64, f64)>,
     /// A leaver's old follower, and the side of that rover's line it pulls out to (+1
     /// right, -1 left, 0 not chosen yet).
     leave_behind: Option<RoverId>,
@@ -312,7 +312,7 @@ impl Supervisor {
             mode: Mode::Follow,
             orders: None,
             on_merged: None,
-            trail: Vec::new(),
+            leave_trail: Vec::new(),
             leave_behind: None,
             leave_side: 0.0,
         }
@@ -353,10 +353,19 @@ impl Supervisor {
             "relink: following another rover"
         );
         self.leader = switch.leader;
+        self.forget_trail();
         self.rows.leader = switch.name;
         self.rows.band = switch.band;
         self.optimal = switch.band.optimal();
         self.controller = Controller::new(law, self.optimal, self.rows.period_s);
+    }
+
+    /// A new leader: the path among rocks it steers by is that leader's from now on, not
+    /// the old one's.
+    fn forget_trail(&mut self) {
+        if let Some(t) = self.trail.as_mut() {
+            *t = Trail::new();
+        }
     }
 
     /// From now on the law sees its leader's pose carried forward by the pose's age, at
@@ -399,6 +408,7 @@ impl Supervisor {
                 } => {
                     info!(rover = %self.rows.rover, from = %self.rows.leader, to = %name, "re-linked: closing the gap");
                     self.leader = leader;
+                    self.forget_trail();
                     self.rows.leader = name;
                     let gap = self.gap_to(leader).unwrap_or(self.optimal);
                     self.mode = Mode::Gap {
@@ -427,7 +437,7 @@ impl Supervisor {
                     self.mode = Mode::Leaving {
                         since_s: self.sampled.map_or(0.0, |(_, t)| t),
                     };
-                    self.trail.clear();
+                    self.leave_trail.clear();
                 }
             }
         }
@@ -930,8 +940,8 @@ impl Supervisor {
             }),
             Mode::Leaving { .. } => {
                 // At most a minute of the path at 10 Hz: a leaver is out long before.
-                if self.trail.len() < 600 {
-                    self.trail.push((leader.x, leader.z));
+                if self.leave_trail.len() < 600 {
+                    self.leave_trail.push((leader.x, leader.z));
                 }
                 // Where the chain behind drives: the line from the rover that followed it
                 // to its new leader (this leader), then the path this leader drove.
@@ -940,7 +950,7 @@ impl Supervisor {
                     .and_then(|b| self.board.read(b))
                     .map(|p| vec![(p.x, p.z), (leader.x, leader.z)])
                     .unwrap_or_default();
-                distance_to_path(&self.trail, own.x, own.z)
+                distance_to_path(&self.leave_trail, own.x, own.z)
                     .min(distance_to_path(&line, own.x, own.z))
             }
             _ => f64::INFINITY,
