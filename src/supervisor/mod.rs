@@ -353,11 +353,11 @@ impl Supervisor {
             "relink: following another rover"
         );
         self.leader = switch.leader;
-        self.forget_trail();
         self.rows.leader = switch.name;
         self.rows.band = switch.band;
         self.optimal = switch.band.optimal();
         self.controller = Controller::new(law, self.optimal, self.rows.period_s);
+        self.forget_trail();
     }
 
     /// A new leader: the path among rocks it steers by is that leader's from now on, not
