@@ -1168,7 +1168,10 @@ mod tests {
         let travelled = (end.x - start.x).hypot(end.z - start.z);
         let bound = v0 * (0.3 + PHYSICS_STEP_S + p.dead_time_s) + v0 * v0 / (2.0 * p.brake_decel);
         assert!(travelled <= bound + 0.1, "{travelled} > {bound}");
-        assert!(travelled < v0 * v0 / (2.0 * p.max_decel) * 0.5, "{travelled}");
+        assert!(
+            travelled < v0 * v0 / (2.0 * p.max_decel) * 0.5,
+            "{travelled}"
+        );
     }
 
     #[test]
