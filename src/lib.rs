@@ -8,7 +8,8 @@
 //!   protocol, parsing and framing.
 //! - [`band`]: the distance band, its classification and tally. [`link`]: one client
 //!   socket with deadlines. [`motion`]: speed from successive fixes. [`plant`]: the rover
-//!   model's constants.
+//!   model's constants. [`httpd`]: the small HTTP/1.1 server of the control API and the
+//!   metrics.
 //! - [`control`]: pure control laws, `Controller::step(observation) -> command`, and the
 //!   law configs. [`drive`]: a human at the wheel (keys to wheel powers).
 //! - [`config`]: TOML in, validated model out.
@@ -35,6 +36,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod drive;
+pub mod httpd;
 pub mod link;
 pub mod metrics;
 pub mod motion;

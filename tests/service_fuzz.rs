@@ -1,8 +1,9 @@
 //! The control API fuzzed over the real sockets of a running `convoy serve` with two convoys
 //! driving: random and malformed requests (bad JSON, huge bodies, unknown convoys and
 //! routes, wrong methods, bad or missing headers and tokens, truncated requests, bad
-//! `KEY=VALUE` pairs), each answered with a 4xx; no panic; the convoys untouched (their
-//! ticks go on, their band and gains never change, no e-stop).
+//! `KEY=VALUE` pairs), each answered with a 4xx and a JSON message (but a head cut short,
+//! which gets no answer); no panic; the convoys untouched (their ticks go on, their band
+//! and gains never change, no e-stop).
 //!
 //! `CONVOY_API_FUZZ_CASES` sets the number of requests (default [`CI_CASES`], the issue's
 //! 10,000, what CI runs) and `CONVOY_API_FUZZ_SEED` the seed (default 1), e.g.
@@ -107,17 +108,13 @@ const ROUTES: &[Route] = &[
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Want {
     /// A 4xx whose body is a JSON object with a non-empty `error`: every request that
-    /// reaches the API.
+    /// reaches the API, and every one the HTTP layer (`convoy::httpd`) refuses before it
+    /// (no version, a header line without a colon, a bad `Expect`, a lying length, a body
+    /// shorter than its `Content-Length`).
     JsonRefusal,
-    /// A head HTTP cannot parse (no version, a header line without a colon, an `Expect`
-    /// other than 100-continue) is refused by the HTTP layer (tiny_http) before the API
-    /// sees it: a 4xx with an empty body; bytes that are not ASCII in the head, or a head
-    /// that ends before its blank line, get the connection closed with no answer at all.
-    HttpRefusalOrClosed,
-    /// A body shorter than its `Content-Length`, the client gone: up to 1 KiB the HTTP
-    /// layer reads the body before the API and closes the connection with no answer;
-    /// longer ones reach the API, which refuses what it got.
-    JsonRefusalOrClosed,
+    /// A head that ends before its blank line, the client gone: nothing to answer, the
+    /// connection closed with no bytes back.
+    Closed,
 }
 
 /// One request the daemon must refuse.
@@ -620,8 +617,8 @@ fn case(rng: &mut ChaCha8Rng, yard: &Yard) -> Case {
                     )],
                     Want::JsonRefusal,
                 ),
-                // Up to 1 GiB: past what the machine can allocate, the HTTP layer aborts the
-                // daemon (see `a_content_length_past_memory_does_not_kill_the_daemon`).
+                // Up to 1 GiB: refused unread (and further, in
+                // `a_content_length_past_memory_does_not_kill_the_daemon`).
                 1 => (
                     vec![format!(
                         "Content-Length: {}",
@@ -638,18 +635,20 @@ fn case(rng: &mut ChaCha8Rng, yard: &Yard) -> Case {
                 ),
                 3 => (
                     vec![random_string(rng, b"abcdefghijklmnopqrstuvwxyz -_;", 1..60)],
-                    Want::HttpRefusalOrClosed,
+                    Want::JsonRefusal,
                 ),
                 4 => (
                     vec![format!(
                         "Expect: {}",
                         pick(rng, &["200-ok", "", "nothing", "100-continu"])
                     )],
-                    Want::HttpRefusalOrClosed,
+                    Want::JsonRefusal,
                 ),
+                // Bytes past ASCII in a value are obs-text to HTTP: let through, and the
+                // start refused (no length: no body).
                 5 => (
                     vec![format!("X-Bad: caf\u{e9} {}", rng.gen::<u16>())],
-                    Want::HttpRefusalOrClosed,
+                    Want::JsonRefusal,
                 ),
                 _ => (
                     [
@@ -657,15 +656,15 @@ fn case(rng: &mut ChaCha8Rng, yard: &Yard) -> Case {
                         vec![random_string(rng, b"ABCxyz:", 1..30)],
                     ]
                     .concat(),
-                    Want::HttpRefusalOrClosed,
+                    Want::JsonRefusal,
                 ),
             };
             Case {
                 kind: "bad headers",
                 via: Via::Unix,
                 bytes: request(start.method, start.path, &headers, &body),
-                // The client sends all it has and hangs up: the daemon waits for a body
-                // as long as a client keeps the connection open (no read deadline on it).
+                // The client sends all it has and hangs up (else a body announced and not
+                // sent is answered 408 at the read deadline, 5 s, too slow for 10,000).
                 hang_up: true,
                 want,
             }
@@ -683,14 +682,11 @@ fn case(rng: &mut ChaCha8Rng, yard: &Yard) -> Case {
             );
             let head_len = bytes.len() - full.len();
             let (cut, want) = if rng.gen_bool(0.3) {
-                (rng.gen_range(1..head_len - 2), Want::HttpRefusalOrClosed)
+                (rng.gen_range(1..head_len - 2), Want::Closed)
             } else {
                 // At least one byte of the body, never all of it: a strict prefix of an
                 // object is never valid JSON (an empty body would latch every convoy).
-                (
-                    rng.gen_range(head_len + 1..bytes.len()),
-                    Want::JsonRefusalOrClosed,
-                )
+                (rng.gen_range(head_len + 1..bytes.len()), Want::JsonRefusal)
             };
             bytes.truncate(cut);
             Case {
@@ -720,7 +716,7 @@ fn case(rng: &mut ChaCha8Rng, yard: &Yard) -> Case {
                 via: Via::Unix,
                 bytes,
                 hang_up: true,
-                want: Want::HttpRefusalOrClosed,
+                want: Want::JsonRefusal,
             }
         }
     }
@@ -728,19 +724,21 @@ fn case(rng: &mut ChaCha8Rng, yard: &Yard) -> Case {
 
 /// Why the answer does not meet what the case must get, if it does not.
 fn judge(c: &Case, raw: &[u8]) -> Result<(), String> {
+    if c.want == Want::Closed {
+        if raw.is_empty() {
+            return Ok(());
+        }
+        return Err(format!(
+            "an answer to a head cut short: {:?}",
+            String::from_utf8_lossy(&raw[..raw.len().min(200)])
+        ));
+    }
     let Some((status, body)) = split_answer(raw) else {
-        return match c.want {
-            Want::JsonRefusal => Err(format!(
-                "no answer ({} bytes back: {:?})",
-                raw.len(),
-                String::from_utf8_lossy(&raw[..raw.len().min(200)])
-            )),
-            Want::HttpRefusalOrClosed | Want::JsonRefusalOrClosed if raw.is_empty() => Ok(()),
-            _ => Err(format!(
-                "not HTTP: {:?}",
-                String::from_utf8_lossy(&raw[..raw.len().min(200)])
-            )),
-        };
+        return Err(format!(
+            "no answer ({} bytes back: {:?})",
+            raw.len(),
+            String::from_utf8_lossy(&raw[..raw.len().min(200)])
+        ));
     };
     if !(400..500).contains(&status) {
         return Err(format!(
@@ -748,12 +746,7 @@ fn judge(c: &Case, raw: &[u8]) -> Result<(), String> {
             String::from_utf8_lossy(&body[..body.len().min(300)])
         ));
     }
-    let json_needed = match c.want {
-        Want::JsonRefusal | Want::JsonRefusalOrClosed => true,
-        // The HTTP layer's own refusals carry no body; if one does, it is ours.
-        Want::HttpRefusalOrClosed => !body.is_empty(),
-    };
-    if json_needed {
+    {
         let v: Value = serde_json::from_slice(body).map_err(|e| {
             format!(
                 "status {status} with a body that is not JSON ({e}): {:?}",
@@ -957,14 +950,12 @@ fn random_and_malformed_requests_are_refused_and_the_convoys_drive_on() {
     }
 }
 
-/// Regression of a bug the fuzzing found: tiny_http 0.12 drains an unread body on drop into
-/// `vec![0; remaining]`, the length the client announced, so a `Content-Length` past what
-/// the machine can allocate aborts the whole daemon ("memory allocation of ... bytes
-/// failed"), even unauthenticated on the TCP listener, whose 401 leaves the body unread.
-/// Ignored until the control API's HTTP layer bounds what it drains (our own reader with
-/// `httparse`, or a tiny_http that does): `cargo test --test service_fuzz -- --ignored`.
+/// Regression of a bug the fuzzing found: tiny_http 0.12 drained an unread body on drop
+/// into `vec![0; remaining]`, the length the client announced, so a `Content-Length` past
+/// what the machine can allocate aborted the whole daemon ("memory allocation of ... bytes
+/// failed"), even unauthenticated on the TCP listener, whose 401 left the body unread. Our
+/// own HTTP layer (`convoy::httpd`) answers 413 without reading or allocating it.
 #[test]
-#[ignore = "fails: tiny_http 0.12 aborts the daemon on a huge Content-Length"]
 fn a_content_length_past_memory_does_not_kill_the_daemon() {
     let dir = tempfile::tempdir().unwrap();
     let mut serve = Serve::start(dir.path(), &[]);
@@ -978,7 +969,14 @@ fn a_content_length_past_memory_does_not_kill_the_daemon() {
         let raw = serve.raw(via, &bytes, true);
         std::thread::sleep(std::time::Duration::from_millis(200));
         assert!(serve.alive(), "{via:?}: the daemon died:\n{}", serve.log());
-        let (status, _) = split_answer(&raw).expect("no answer");
-        assert!((400..500).contains(&status), "{status}");
+        let (status, body) = split_answer(&raw).expect("no answer");
+        let v: Value = serde_json::from_slice(body).expect("not JSON");
+        assert_eq!(status, 413, "{v}");
+        assert!(
+            v["error"]
+                .as_str()
+                .is_some_and(|e| e.contains(&format!("over {MAX_BODY} bytes"))),
+            "{v}"
+        );
     }
 }

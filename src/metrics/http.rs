@@ -1,12 +1,10 @@
 //! The metrics endpoint: `/metrics` (Prometheus text or OpenMetrics) and `/status` (JSON) on a loopback address.
-use std::net::SocketAddr;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::net::{SocketAddr, TcpListener};
 use std::sync::Arc;
-use std::thread::JoinHandle;
-use std::time::Duration;
 
-use tiny_http::{Header, Response, Server};
-use tracing::{debug, info, warn};
+use tracing::info;
+
+use crate::httpd::{self, Bind, Handler, Limits, Request, Response};
 
 use super::exposition::{self, Exposition, Format};
 use super::Registry;
@@ -43,11 +41,17 @@ impl Source for RunSource {
     }
 }
 
+/// What the endpoint lets in: a scrape is a GET without a body; a few scrapers at once.
+const LIMITS: Limits = Limits {
+    max_connections: 16,
+    max_body: 4096,
+    read_deadline: httpd::READ_DEADLINE,
+};
+
 /// A running endpoint; dropping it stops the server.
 pub struct MetricsServer {
     addr: SocketAddr,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _server: httpd::Server,
 }
 
 impl MetricsServer {
@@ -65,22 +69,19 @@ impl MetricsServer {
 
     /// Binds `addr` (port 0 picks one) and serves `source` until dropped.
     pub fn serve(addr: SocketAddr, source: Arc<dyn Source>) -> Result<MetricsServer, MetricsError> {
-        let server = Server::http(addr).map_err(|e| MetricsError::Bind {
+        let bind_error = |e: std::io::Error| MetricsError::Bind {
             addr,
             message: e.to_string(),
-        })?;
-        let bound = server.server_addr().to_ip().unwrap_or(addr);
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = Arc::clone(&stop);
-        let thread = crate::thread::spawn_named("metrics-http", move || {
-            answer_until_stopped(&server, &*source, &s)
-        })
-        .map_err(MetricsError::Thread)?;
+        };
+        let listener = TcpListener::bind(addr).map_err(bind_error)?;
+        let bound = listener.local_addr().map_err(bind_error)?;
+        let handler: Arc<Handler> = Arc::new(move |r: Request| answer(&r, &*source).into());
+        let server = httpd::Server::start(Bind::Tcp(listener), "metrics-http", LIMITS, handler)
+            .map_err(MetricsError::Thread)?;
         info!(addr = %bound, "metrics endpoint: /metrics (Prometheus), /status (JSON)");
         Ok(MetricsServer {
             addr: bound,
-            stop,
-            thread: Some(thread),
+            _server: server,
         })
     }
 
@@ -90,63 +91,22 @@ impl MetricsServer {
     }
 }
 
-impl Drop for MetricsServer {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+fn answer(request: &Request, source: &dyn Source) -> Response {
+    // The query string, if any, does not choose anything.
+    match request.path() {
+        "/metrics" => {
+            let format = Format::negotiate(request.header("Accept"));
+            Response::new(200, format.content_type(), source.metrics(format))
         }
-    }
-}
-
-fn header(value: &'static str) -> Option<Header> {
-    Header::from_bytes("Content-Type", value).ok()
-}
-
-/// The request's `Accept` header, if it has one.
-fn accept(request: &tiny_http::Request) -> Option<&str> {
-    request
-        .headers()
-        .iter()
-        .find(|h| h.field.equiv("Accept"))
-        .map(|h| h.value.as_str())
-}
-
-fn answer_until_stopped(server: &Server, source: &dyn Source, stop: &AtomicBool) {
-    while !stop.load(Ordering::SeqCst) {
-        let request = match server.recv_timeout(Duration::from_millis(100)) {
-            Ok(Some(r)) => r,
-            Ok(None) => continue,
-            Err(e) => {
-                warn!(error = %e, "metrics endpoint: accept failed");
-                std::thread::sleep(Duration::from_millis(100));
-                continue;
-            }
-        };
-        // The query string, if any, does not choose anything.
-        let path = request.url().split('?').next().unwrap_or("").to_string();
-        let (code, body, kind) = match path.as_str() {
-            "/metrics" => {
-                let format = Format::negotiate(accept(&request));
-                (200, source.metrics(format), format.content_type())
-            }
-            "/status" => match source.status_json() {
-                Ok(json) => (200, json, "application/json"),
-                Err(e) => (500, format!("{e}\n"), "text/plain; charset=utf-8"),
-            },
-            _ => (
-                404,
-                "not found: try /metrics or /status\n".to_string(),
-                "text/plain; charset=utf-8",
-            ),
-        };
-        let mut response = Response::from_string(body).with_status_code(code);
-        if let Some(h) = header(kind) {
-            response = response.with_header(h);
-        }
-        if let Err(e) = request.respond(response) {
-            debug!(error = %e, "metrics endpoint: the client went away");
-        }
+        "/status" => match source.status_json() {
+            Ok(json) => Response::new(200, "application/json", json),
+            Err(e) => Response::new(500, "text/plain; charset=utf-8", format!("{e}\n")),
+        },
+        _ => Response::new(
+            404,
+            "text/plain; charset=utf-8",
+            "not found: try /metrics or /status\n",
+        ),
     }
 }
 
@@ -157,7 +117,7 @@ mod tests {
     use crate::metrics::FollowerMetrics;
     use std::io::{Read, Write};
     use std::net::TcpStream;
-    use std::time::Instant;
+    use std::time::{Duration, Instant};
 
     fn get(addr: SocketAddr, path: &str) -> String {
         get_with(addr, path, "")

@@ -1,21 +1,21 @@
 //! The control API's listeners: a unix socket (mode 0600 in a 0700 runtime directory: the
 //! file system says who may ask) and, when asked for, a loopback TCP address on which every
 //! request must carry the bearer token the daemon wrote (mode 0600) at start. A non-loopback
-//! address is refused; so is a body over [`MAX_BODY`].
+//! address is refused; so is a body over [`MAX_BODY`] (413, by [`crate::httpd`], before it
+//! is read).
 use std::fs::OpenOptions;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::net::{SocketAddr, TcpListener};
 use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
-use std::time::Duration;
 
 use rand::RngCore;
-use tiny_http::{Header, Response, Server};
-use tracing::{debug, info, warn};
+use tracing::{debug, info};
+
+use crate::httpd::{self, Bind, Handler, Limits, Reply, Request, Response};
 
 use super::api::{self, Answer, MAX_BODY};
 use super::Service;
@@ -48,20 +48,10 @@ enum Gate {
     Token(Arc<String>),
 }
 
-/// A running listener; dropping it stops its thread (and removes the socket file).
+/// A running listener; dropping it stops its accept thread and ends its live streams.
 pub struct Listener {
     pub at: String,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl Drop for Listener {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
+    _server: httpd::Server,
 }
 
 fn bind_error(at: impl ToString, cause: impl ToString) -> ListenError {
@@ -90,9 +80,12 @@ pub fn listen_unix(path: &Path, svc: Arc<Service>) -> Result<Listener, ListenErr
     let listener = UnixListener::bind(path).map_err(|e| bind_error(path.display(), e))?;
     std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))
         .map_err(|e| bind_error(path.display(), e))?;
-    let server =
-        Server::from_listener(listener, None).map_err(|e| bind_error(path.display(), e))?;
-    spawn(server, path.display().to_string(), Gate::Unix, svc)
+    spawn(
+        Bind::Unix(listener),
+        path.display().to_string(),
+        Gate::Unix,
+        svc,
+    )
 }
 
 /// Listens on a loopback TCP address with a fresh bearer token written to `token_file`
@@ -109,8 +102,12 @@ pub fn listen_tcp(
     write_token(token_file, &token)?;
     let listener = TcpListener::bind(addr).map_err(|e| bind_error(addr, e))?;
     let bound = listener.local_addr().map_err(|e| bind_error(addr, e))?;
-    let server = Server::from_listener(listener, None).map_err(|e| bind_error(addr, e))?;
-    let l = spawn(server, bound.to_string(), Gate::Token(Arc::new(token)), svc)?;
+    let l = spawn(
+        Bind::Tcp(listener),
+        bound.to_string(),
+        Gate::Token(Arc::new(token)),
+        svc,
+    )?;
     Ok((l, bound))
 }
 
@@ -146,88 +143,66 @@ fn write_token(path: &Path, token: &str) -> Result<(), ListenError> {
     writeln!(f, "{token}").map_err(err)
 }
 
-fn spawn(
-    server: Server,
-    at: String,
-    gate: Gate,
-    svc: Arc<Service>,
-) -> Result<Listener, ListenError> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = Arc::clone(&stop);
+/// Control requests being answered at once on one listener; more are answered 503 at once.
+const MAX_IN_FLIGHT: usize = 16;
+
+/// What a listener lets in: [`MAX_IN_FLIGHT`] control requests and [`super::live::MAX_LIVE`]
+/// live views, each bounded apart so that a page left open never takes a control request's
+/// place; past both (clients still sending their heads count) a connection is answered
+/// 503 at once by the accept thread.
+const LIMITS: Limits = Limits {
+    max_connections: MAX_IN_FLIGHT + super::live::MAX_LIVE,
+    max_body: MAX_BODY,
+    read_deadline: httpd::READ_DEADLINE,
+};
+
+fn spawn(bind: Bind, at: String, gate: Gate, svc: Arc<Service>) -> Result<Listener, ListenError> {
     let name = match gate {
         Gate::Unix => "control-unix",
         Gate::Token(_) => "control-tcp",
     };
-    let thread =
-        crate::thread::spawn_named(name.to_string(), move || serve(&server, &gate, &svc, &s))
-            .map_err(ListenError::Thread)?;
-    info!(%at, "control API listening");
-    Ok(Listener {
-        at,
-        stop,
-        thread: Some(thread),
-    })
-}
-
-/// Requests in flight at once on one listener; more are answered 503 at once.
-const MAX_IN_FLIGHT: usize = 16;
-
-fn serve(server: &Server, gate: &Gate, svc: &Arc<Service>, stop: &AtomicBool) {
-    let in_flight = Arc::new(AtomicUsize::new(0));
-    // The live view's page and streams: threads and a bound of their own, so that a page
-    // left open never takes a control request's place.
+    // The live view's page and streams: a bound of their own (see `LIMITS`).
     let live = super::live::Live::new(
-        match gate {
+        match &gate {
             Gate::Unix => None,
             Gate::Token(t) => Some(Arc::clone(t)),
         },
         new_token,
     );
-    while !stop.load(Ordering::SeqCst) {
-        let request = match server.recv_timeout(Duration::from_millis(100)) {
-            Ok(Some(r)) => r,
-            Ok(None) => continue,
-            Err(e) => {
-                warn!(error = %e, "control API: accept failed");
-                std::thread::sleep(Duration::from_millis(100));
-                continue;
-            }
-        };
-        if super::live::wants(request.url()) {
-            live.take(request, svc);
-            continue;
+    let in_flight = Arc::new(AtomicUsize::new(0));
+    // Each request on its connection's own thread: an `estop` must not wait behind a
+    // `start` that is bringing a convoy up, or a `stop` that is writing its records.
+    let handler: Arc<Handler> = Arc::new(move |request: Request| -> Reply {
+        if super::live::wants(&request.target) {
+            return live.answer(request, &svc);
         }
-        // Each request on its own thread: an `estop` must not wait behind a `start` that
-        // is bringing a convoy up, or a `stop` that is writing its records.
         if in_flight.fetch_add(1, Ordering::SeqCst) >= MAX_IN_FLIGHT {
             in_flight.fetch_sub(1, Ordering::SeqCst);
-            respond(
-                request,
-                &Answer::error(503, "too many requests in flight; try again"),
-            );
-            continue;
+            return respond(&Answer::error(
+                503,
+                "too many requests in flight; try again",
+            ));
         }
-        let (gate, svc, n) = (gate.clone(), Arc::clone(svc), Arc::clone(&in_flight));
-        let spawned = crate::thread::spawn_named("control-request".to_string(), move || {
-            answer(request, &gate, &svc);
-            n.fetch_sub(1, Ordering::SeqCst);
-        });
-        if let Err(e) = spawned {
-            in_flight.fetch_sub(1, Ordering::SeqCst);
-            warn!(error = %e, "control API: cannot start a request thread");
-        }
-    }
+        let reply = answer(&request, &gate, &svc);
+        in_flight.fetch_sub(1, Ordering::SeqCst);
+        reply
+    });
+    let server = httpd::Server::start(bind, name, LIMITS, handler).map_err(ListenError::Thread)?;
+    info!(%at, "control API listening");
+    Ok(Listener {
+        at,
+        _server: server,
+    })
 }
 
-/// Checks the gate and the body's size, then hands the request to the routes.
-fn answer(mut request: tiny_http::Request, gate: &Gate, svc: &Service) {
-    let method = request.method().as_str().to_string();
-    let url = request.url().to_string();
-    let a = match admit(&mut request, gate) {
+/// Checks the gate, then hands the request to the routes.
+fn answer(request: &Request, gate: &Gate, svc: &Service) -> Reply {
+    let (method, url) = (request.method.as_str(), request.target.as_str());
+    let a = match admit(request, gate) {
         Err(refused) => refused,
-        Ok(body) => {
+        Ok(()) => {
             svc.touch();
-            api::handle(svc, &method, &url, &body)
+            api::handle(svc, method, url, &request.body)
         }
     };
     if a.status >= 400 {
@@ -235,34 +210,23 @@ fn answer(mut request: tiny_http::Request, gate: &Gate, svc: &Service) {
     } else {
         debug!(%method, %url, status = a.status, "control API");
     }
-    respond(request, &a);
+    respond(&a)
 }
 
-fn respond(request: tiny_http::Request, a: &Answer) {
-    let mut response = Response::from_string(format!("{}\n", a.body)).with_status_code(a.status);
-    if let Ok(h) = Header::from_bytes("Content-Type", "application/json") {
-        response = response.with_header(h);
-    }
+fn respond(a: &Answer) -> Reply {
+    let response = Response::json(a.status, &a.body);
     if a.status == 401 {
-        if let Ok(h) = Header::from_bytes("WWW-Authenticate", "Bearer") {
-            response = response.with_header(h);
-        }
+        return response.with_header("WWW-Authenticate", "Bearer").into();
     }
-    if let Err(e) = request.respond(response) {
-        debug!(error = %e, "control API: the client went away");
-    }
+    response.into()
 }
 
-/// The request's body if it may be handled, or the refusal.
-fn admit(request: &mut tiny_http::Request, gate: &Gate) -> Result<Vec<u8>, Answer> {
+/// Whether the request may be handled, or the refusal. (Its body, at most [`MAX_BODY`],
+/// was read by the server already: a refusal here leaves nothing unread to drain.)
+fn admit(request: &Request, gate: &Gate) -> Result<(), Answer> {
     if let Gate::Token(token) = gate {
-        let given = request
-            .headers()
-            .iter()
-            .find(|h| h.field.equiv("Authorization"))
-            .map(|h| h.value.as_str().to_string());
+        let given = request.header("Authorization");
         let ok = given
-            .as_deref()
             .and_then(|v| v.strip_prefix("Bearer "))
             .is_some_and(|t| same(t.trim().as_bytes(), token.as_bytes()));
         if !ok {
@@ -274,28 +238,7 @@ fn admit(request: &mut tiny_http::Request, gate: &Gate) -> Result<Vec<u8>, Answe
             return Err(Answer::error(401, why));
         }
     }
-    if request.body_length().is_some_and(|n| n > MAX_BODY) {
-        return Err(too_big());
-    }
-    let mut body = Vec::new();
-    if let Err(e) = request
-        .as_reader()
-        .take(MAX_BODY as u64 + 1)
-        .read_to_end(&mut body)
-    {
-        return Err(Answer::error(400, format!("cannot read the body: {e}")));
-    }
-    if body.len() > MAX_BODY {
-        return Err(too_big());
-    }
-    Ok(body)
-}
-
-fn too_big() -> Answer {
-    Answer::error(
-        413,
-        format!("the body is over {MAX_BODY} bytes; a request is a small JSON object"),
-    )
+    Ok(())
 }
 
 /// Compares in time that does not depend on where the first difference is.

@@ -8,18 +8,18 @@
 //! never the control routes, which take the bearer token alone) and redirects to `/live`,
 //! so the token leaves the address bar. A request whose `Host` is not a loopback name is
 //! refused, so a web page that rebinds its own name to 127.0.0.1 reads nothing. A stream
-//! holds its connection for as long as it is watched: each runs on a thread of its own, at
-//! most [`MAX_LIVE`] at once, and ends when its client goes (the next write fails) or the
-//! listener stops.
+//! holds its connection (and its thread) for as long as it is watched, at most
+//! [`MAX_LIVE`] at once, and ends when its client goes (the next write fails or times
+//! out) or the listener stops.
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde::Serialize;
-use serde_json::json;
-use tiny_http::{Header, Request, Response};
 use tracing::{debug, info, warn};
+
+use crate::httpd::{Reply, Request, Response};
 
 use super::Service;
 use crate::config::RoverId;
@@ -53,14 +53,6 @@ enum Access {
 pub struct Live {
     access: Access,
     open: Arc<AtomicUsize>,
-    /// Set when the listener stops: every stream ends at its next snapshot.
-    closed: Arc<AtomicBool>,
-}
-
-impl Drop for Live {
-    fn drop(&mut self) {
-        self.closed.store(true, Ordering::SeqCst);
-    }
 }
 
 /// A live path: everything under `/live` is answered here, not by the control routes.
@@ -96,56 +88,28 @@ impl Live {
         Self {
             access,
             open: Arc::new(AtomicUsize::new(0)),
-            closed: Arc::new(AtomicBool::new(false)),
         }
     }
 
-    /// Answers a live request on a thread of its own (a stream lasts as long as it is
-    /// watched, and must not hold up the control routes), or refuses it when
+    /// Answers a live request (on its connection's thread: a stream lasts as long as it
+    /// is watched, and holds a slot of [`MAX_LIVE`] until it ends), or refuses it when
     /// [`MAX_LIVE`] are in flight already.
-    pub fn take(&self, request: Request, svc: &Arc<Service>) {
+    pub fn answer(&self, request: Request, svc: &Arc<Service>) -> Reply {
         if self.open.fetch_add(1, Ordering::SeqCst) >= MAX_LIVE {
             self.open.fetch_sub(1, Ordering::SeqCst);
-            let a = error(
+            return error(
                 503,
                 &format!("{MAX_LIVE} live views are open on this listener already; close one"),
-            );
-            respond(request, a);
-            return;
+            )
+            .into();
         }
         let slot = Slot(Arc::clone(&self.open));
-        let (access, closed, svc) = (
-            self.access.clone(),
-            Arc::clone(&self.closed),
-            Arc::clone(svc),
-        );
-        let spawned = crate::thread::spawn_named("live".to_string(), move || {
-            let _slot = slot;
-            answer(request, &access, &svc, &closed);
-        });
-        if let Err(e) = spawned {
-            warn!(error = %e, "live view: cannot start a thread");
-        }
+        route(request, &self.access, svc, slot)
     }
 }
 
-type Answer = Response<std::io::Cursor<Vec<u8>>>;
-
-fn header(name: &str, value: &str) -> Header {
-    // Every name and value here is ASCII made by this file.
-    Header::from_bytes(name, value).unwrap_or_else(|()| unreachable!("bad header {name}"))
-}
-
-fn error(status: u16, message: &str) -> Answer {
-    Response::from_string(format!("{}\n", json!({ "error": message })))
-        .with_status_code(status)
-        .with_header(header("Content-Type", "application/json"))
-}
-
-fn respond(request: Request, a: Answer) {
-    if let Err(e) = request.respond(a) {
-        debug!(error = %e, "live view: the client went away");
-    }
+fn error(status: u16, message: &str) -> Response {
+    Response::error(status, message)
 }
 
 /// The value of `name` in the query `a=1&b=2`.
@@ -154,14 +118,6 @@ fn query_value<'a>(url: &'a str, name: &str) -> Option<&'a str> {
     query
         .split('&')
         .find_map(|kv| kv.strip_prefix(name)?.strip_prefix('='))
-}
-
-fn header_value<'a>(request: &'a Request, name: &'static str) -> Option<&'a str> {
-    request
-        .headers()
-        .iter()
-        .find(|h| h.field.equiv(name))
-        .map(|h| h.value.as_str())
 }
 
 /// `Host: 127.0.0.1:7400`, `localhost:7400`, `[::1]:7400` (any loopback address).
@@ -188,7 +144,7 @@ enum Admit {
     Yes,
     /// The token in the query: set the cookie and send the browser to `/live`.
     SetCookie,
-    No(Answer),
+    No(Response),
 }
 
 fn admit(request: &Request, url: &str, path: &str, access: &Access) -> Admit {
@@ -200,16 +156,18 @@ fn admit(request: &Request, url: &str, path: &str, access: &Access) -> Admit {
     else {
         return Admit::Yes;
     };
-    if !header_value(request, "Host").is_some_and(loopback_host) {
+    if !request.header("Host").is_some_and(loopback_host) {
         return Admit::No(error(
             403,
             "the live view answers only a loopback Host (127.0.0.1, [::1] or localhost)",
         ));
     }
-    let bearer = header_value(request, "Authorization")
+    let bearer = request
+        .header("Authorization")
         .and_then(|v| v.strip_prefix("Bearer "))
         .is_some_and(|t| super::http::same(t.trim().as_bytes(), token.as_bytes()));
-    let cookie_ok = header_value(request, "Cookie")
+    let cookie_ok = request
+        .header("Cookie")
         .and_then(|c| cookie_value(c, cookie))
         .is_some_and(|v| super::http::same(v.as_bytes(), view_key.as_bytes()));
     if bearer || cookie_ok {
@@ -233,88 +191,83 @@ fn admit(request: &Request, url: &str, path: &str, access: &Access) -> Admit {
     }
 }
 
-fn answer(request: Request, access: &Access, svc: &Service, closed: &AtomicBool) {
-    let url = request.url().to_string();
+fn route(request: Request, access: &Access, svc: &Arc<Service>, slot: Slot) -> Reply {
+    let url = request.target.as_str();
     // Never log the query: it may hold the token.
-    let path = url.split('?').next().unwrap_or("").to_string();
-    if request.method() != &tiny_http::Method::Get {
-        let m = request.method().as_str().to_string();
-        respond(
-            request,
-            error(
-                405,
-                &format!("{m} is not allowed on {path}; the live view is GET only"),
+    let path = request.path();
+    if request.method != "GET" {
+        return error(
+            405,
+            &format!(
+                "{} is not allowed on {path}; the live view is GET only",
+                request.method
             ),
-        );
-        return;
+        )
+        .into();
     }
-    match admit(&request, &url, &path, access) {
+    match admit(&request, url, path, access) {
         Admit::No(a) => {
-            info!(%path, status = a.status_code().0, "live view: refused");
-            respond(request, a);
-            return;
+            info!(%path, status = a.status, "live view: refused");
+            return a.into();
         }
         Admit::SetCookie => {
             if let Access::Token {
                 view_key, cookie, ..
             } = access
             {
-                let a = Response::from_string("see /live\n")
-                    .with_status_code(303)
-                    .with_header(header("Location", "/live"))
-                    .with_header(header(
+                return Response::new(303, "text/plain; charset=utf-8", "see /live\n")
+                    .with_header("Location", "/live")
+                    .with_header(
                         "Set-Cookie",
-                        &format!("{cookie}={view_key}; Path=/live; HttpOnly; SameSite=Strict"),
-                    ))
-                    .with_header(header("Cache-Control", "no-store"))
-                    .with_header(header("Referrer-Policy", "no-referrer"));
-                respond(request, a);
+                        format!("{cookie}={view_key}; Path=/live; HttpOnly; SameSite=Strict"),
+                    )
+                    .with_header("Cache-Control", "no-store")
+                    .with_header("Referrer-Policy", "no-referrer")
+                    .into();
             }
-            return;
         }
         Admit::Yes => {}
     }
-    match path.as_str() {
-        "/live" | "/live/" => {
-            let a = Response::from_string(PAGE)
-                .with_header(header("Content-Type", "text/html; charset=utf-8"))
-                .with_header(header("Cache-Control", "no-store"))
-                .with_header(header("Referrer-Policy", "no-referrer"))
-                // The page needs nothing but its own inline script and style and its
-                // own stream.
-                .with_header(header(
-                    "Content-Security-Policy",
-                    "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; connect-src 'self'; img-src data:",
-                ));
-            respond(request, a);
-        }
+    match path {
+        "/live" | "/live/" => Response::new(200, "text/html; charset=utf-8", PAGE)
+            .with_header("Cache-Control", "no-store")
+            .with_header("Referrer-Policy", "no-referrer")
+            // The page needs nothing but its own inline script and style and its own
+            // stream.
+            .with_header(
+                "Content-Security-Policy",
+                "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; connect-src 'self'; img-src data:",
+            )
+            .into(),
         "/live/snapshot" => {
             let body = serde_json::to_string(&svc.live_snapshot(0)).unwrap_or_default();
-            respond(
-                request,
-                Response::from_string(body + "\n")
-                    .with_header(header("Content-Type", "application/json"))
-                    .with_header(header("Cache-Control", "no-store")),
-            );
+            Response::new(200, "application/json", body + "\n")
+                .with_header("Cache-Control", "no-store")
+                .into()
         }
-        "/live/events" => stream(request, svc, closed),
-        _ => respond(
-            request,
-            error(
-                404,
-                &format!("no live route {path:?}; they are /live, /live/events, /live/snapshot"),
-            ),
-        ),
+        "/live/events" => {
+            let svc = Arc::clone(svc);
+            Reply::Stream {
+                head: Response::new(200, "text/event-stream", "")
+                    .with_header("Cache-Control", "no-store"),
+                body: Box::new(move |w, stopping| {
+                    let _slot = slot;
+                    stream(w, &svc, stopping);
+                }),
+            }
+        }
+        _ => error(
+            404,
+            &format!("no live route {path:?}; they are /live, /live/events, /live/snapshot"),
+        )
+        .into(),
     }
 }
 
-/// Sends a snapshot every [`EVERY`] until the client goes or the listener stops.
-fn stream(request: Request, svc: &Service, closed: &AtomicBool) {
-    let mut w = request.into_writer();
-    // Written by hand: tiny_http buffers a response body it encodes in chunks, and an
-    // event must reach the page when it is sent. The body ends when the connection does.
-    let head = "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\nConnection: close\r\n\r\nretry: 1000\n\n";
-    if w.write_all(head.as_bytes())
+/// Sends a snapshot every [`EVERY`] until the client goes or the listener stops. Each is
+/// flushed as it is written: an event must reach the page when it is sent.
+fn stream(w: &mut dyn Write, svc: &Service, stopping: &AtomicBool) {
+    if w.write_all(b"retry: 1000\n\n")
         .and_then(|()| w.flush())
         .is_err()
     {
@@ -322,7 +275,7 @@ fn stream(request: Request, svc: &Service, closed: &AtomicBool) {
     }
     debug!("live view: a stream opened");
     let mut seq = 0u64;
-    while !closed.load(Ordering::SeqCst) {
+    while !stopping.load(Ordering::SeqCst) {
         seq += 1;
         let json = match serde_json::to_string(&svc.live_snapshot(seq)) {
             Ok(j) => j,
