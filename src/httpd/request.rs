@@ -360,7 +360,10 @@ fn chunked(input: &mut Input, max_body: usize) -> Result<Vec<u8>, Refusal> {
         let want = body.len() as u64 + size;
         input.take(size as usize, &mut body, want)?;
         let mut end = Vec::with_capacity(2);
-        input.take(2, &mut end, 2)?;
+        input.take(2, &mut end, 2).map_err(|e| match e {
+            Refusal::Truncated { .. } => Refusal::BadChunk("the body ended after a chunk's data"),
+            e => e,
+        })?;
         if end != b"\r\n" {
             return Err(Refusal::BadChunk("a chunk is longer than its size"));
         }
