@@ -3,6 +3,9 @@
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use parking_lot::Mutex;
+
+use super::offset::{ClockOffset, Verdict};
 use super::record::{DecodeError, PoseRecord};
 use super::time::TimeBase;
 use crate::config::{Config, RoverId};
@@ -82,8 +85,9 @@ pub struct Accepted {
     pub sampled_ns: u64,
 }
 
-/// What a host knows to judge a sample: the convoy's rovers, which it drives, which it needs.
-#[derive(Debug, Clone)]
+/// What a host knows to judge a sample: the convoy's rovers, which it drives, which it
+/// needs, and each sender's clock against this host's ([`ClockOffset`]).
+#[derive(Debug)]
 pub struct Intake {
     prefix: String,
     ids: HashMap<String, RoverId>,
@@ -91,6 +95,7 @@ pub struct Intake {
     wanted: Vec<bool>,
     tolerance_ns: u64,
     time: TimeBase,
+    clocks: Vec<Mutex<ClockOffset>>,
 }
 
 /// The key a rover's pose is published on.
@@ -130,6 +135,7 @@ impl Intake {
             wanted,
             tolerance_ns: cfg.zenoh.clock_tolerance.as_nanos() as u64,
             time,
+            clocks: (0..n).map(|_| Mutex::new(ClockOffset::default())).collect(),
         }
     }
 
@@ -158,19 +164,29 @@ impl Intake {
             return Err(Rejection::LocalRover(name.to_string()));
         }
         let record = PoseRecord::decode(payload)?;
-        let ahead = record.sampled_unix_ns.saturating_sub(arrival_unix_ns);
-        if ahead > self.tolerance_ns {
-            return Err(Rejection::Future {
-                ahead_ms: ahead as f64 / 1e6,
-                tolerance_ms: self.tolerance_ns / 1_000_000,
-            });
-        }
+        // The sender's clock, measured from its flight times (offset.rs): stamps moved into
+        // ours where the clocks disagree, a stamp from the future refused.
+        let tolerance = self.tolerance_ns as i64;
+        let verdict =
+            self.clocks[id.0]
+                .lock()
+                .judge(record.published_unix_ns, arrival_unix_ns, tolerance);
+        let correction = match verdict {
+            Verdict::Accept { correction_ns } => correction_ns,
+            Verdict::Future { ahead_ns } => {
+                return Err(Rejection::Future {
+                    ahead_ms: ahead_ns as f64 / 1e6,
+                    tolerance_ms: self.tolerance_ns / 1_000_000,
+                })
+            }
+        };
         if !self.wanted[id.0] {
             return Ok(None);
         }
+        let corrected = (record.sampled_unix_ns as i64).saturating_add(correction);
         // No later than its arrival: a clock ahead of ours never makes a pose younger than
         // it is by more than its flight time.
-        let sampled = record.sampled_unix_ns.min(arrival_unix_ns);
+        let sampled = (corrected.max(0) as u64).min(arrival_unix_ns);
         Ok(Some(Accepted {
             id,
             record,

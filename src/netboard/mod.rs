@@ -7,9 +7,11 @@
 //!
 //! - [`record`]: the pose's wire layout. [`time`]: Unix time onto the run clock.
 //! - [`intake`]: what is accepted from the network, and the counts of what is not.
+//!   [`offset`]: each sender's clock against ours, from its poses' flight times.
 //! - [`auth`]: `[zenoh.auth]`, who may connect and publish which rover's pose.
 pub mod auth;
 pub mod intake;
+pub mod offset;
 pub mod record;
 pub mod time;
 
