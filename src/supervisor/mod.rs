@@ -201,6 +201,9 @@ pub struct Supervisor {
     /// Sent once a joiner in the side lane has moved over: the rover that made room
     /// re-links to it.
     on_merged: Option<(Arc<Orders>, Order)>,
+    /// A joiner's rover that makes room for it, and when its shown side lane reached the
+    /// chain's line (simulated s): the hand-over waits until the joiner is in line.
+    making_room: Option<(RoverId, Option<f64>)>,
     /// A leaver's record of the chain's path since the leave (where it was, then its
     /// leader's positions): it stops only once clear of it.
     trail: Vec<(f64, f64)>,
@@ -209,6 +212,15 @@ pub struct Supervisor {
     leave_behind: Option<RoverId>,
     leave_side: f64,
 }
+
+/// A joiner keeps this many ticks of its leader's path while it waits to hand over.
+const JOINER_TRAIL: usize = 200;
+/// A joiner is in line once this near its leader's path, units.
+const IN_LINE: f64 = 1.0;
+/// ... and at least this much more than `too_close` ahead of the rover that made room.
+const HAND_OVER_MARGIN: f64 = 1.5;
+/// The longest a joiner waits, shown in line, to hand over, simulated s.
+const HAND_OVER_MAX_S: f64 = 20.0;
 
 /// Distance from (x, z) to the polyline `path` (infinite for an empty one).
 fn distance_to_path(path: &[(f64, f64)], x: f64, z: f64) -> f64 {
@@ -302,6 +314,7 @@ impl Supervisor {
             mode: Mode::Follow,
             orders: None,
             on_merged: None,
+            making_room: None,
             trail: Vec::new(),
             leave_behind: None,
             leave_side: 0.0,
@@ -390,6 +403,8 @@ impl Supervisor {
                     info!(rover = %self.rows.rover, from = %self.rows.leader, to = %name, "re-linked: closing the gap");
                     self.leader = leader;
                     self.rows.leader = name;
+                    self.making_room = merge_when.map(|m| (m.making_room, None));
+                    self.trail.clear();
                     let gap = self.gap_to(leader).unwrap_or(self.optimal);
                     self.mode = Mode::Gap {
                         gap_ref: gap.max(self.optimal),
@@ -651,6 +666,19 @@ impl Supervisor {
         self.writer.publish(pose);
     }
 
+    /// The acceleration it tells the rover behind it means to make. Closing a gap, making
+    /// room or merging, the law is shown a moved leader and asks for more than the rover
+    /// gives (2 to 3.8 units/s² published against some 0.3 made, while closing after a
+    /// leave), and the rover behind, which takes it as feed-forward, came too close: then
+    /// only a braking intent is passed on.
+    fn published_intent(&self) -> f64 {
+        let intent = self.controller.intent_accel();
+        match self.mode {
+            Mode::Gap { .. } => intent.min(0.0),
+            _ => intent,
+        }
+    }
+
     /// The pure part of phase 1.
     pub fn observe(&mut self, x: f64, z: f64, heading_deg: f64, now: Stamp) -> Pose {
         self.motion.update(x, z, now.sim_s);
@@ -660,7 +688,7 @@ impl Supervisor {
             heading_deg,
             speed: self.controller.published_speed(self.motion.speed),
             sampled_ns: now.ns,
-            intent_accel: self.controller.intent_accel(),
+            intent_accel: self.published_intent(),
         };
         self.sampled = Some((pose, now.sim_s));
         pose
@@ -919,7 +947,17 @@ impl Supervisor {
                 distance_to_path(&self.trail, own.x, own.z)
                     .min(distance_to_path(&line, own.x, own.z))
             }
-            _ => f64::INFINITY,
+            _ => {
+                if self.on_merged.is_some() {
+                    // A joiner waiting to hand over: the path its leader drove lately
+                    // (the stretch it is on, some 6 s behind its leader).
+                    if self.trail.len() >= JOINER_TRAIL {
+                        self.trail.remove(0);
+                    }
+                    self.trail.push((leader.x, leader.z));
+                }
+                f64::INFINITY
+            }
         };
         let away = match (
             self.mode,
@@ -969,7 +1007,7 @@ impl Supervisor {
         // The rover that made room re-links only once the joiner is in line in front of
         // it: re-linked while the joiner was still moving over, it turned hard toward a
         // leader a side lane off its line, slowed, and the rover behind came too close.
-        let in_line = match s.mode {
+        let shown_in_line = match s.mode {
             Mode::Follow => true,
             Mode::Gap {
                 lateral,
@@ -978,6 +1016,20 @@ impl Supervisor {
             } => lateral == 0.0,
             _ => false,
         };
+        let mut s = s;
+        let in_line = shown_in_line && self.on_merged.is_some() && self.joiner_in_line(own, t);
+        if shown_in_line && self.on_merged.is_some() && !in_line && s.mode == Mode::Follow {
+            // Shown its leader itself already, but still off the line or too near the
+            // rover that made room: it keeps following in gap mode (the same leader shown,
+            // no closing) so the hand-over is looked at again next tick.
+            s.mode = Mode::Gap {
+                gap_ref: self.optimal,
+                target: self.optimal,
+                lateral: 0.0,
+                merge_when: None,
+                blocker: None,
+            };
+        }
         if in_line {
             if let Some((to, order)) = self.on_merged.take() {
                 info!(rover = %self.rows.rover, "in line: the rover that made room follows it now");
@@ -1000,6 +1052,29 @@ impl Supervisor {
         }
         self.mode = s.mode;
         s
+    }
+
+    /// Whether a joiner whose shown side lane is down to 0 is really in line in front of the
+    /// rover that made room, so that this rover can re-link to it without turning hard
+    /// (re-linked with the joiner still 4 units off its line, it turned and slowed, and the
+    /// rover behind it came too close) nor start too near it. The joiner trails its shown
+    /// lane by seconds; after `HAND_OVER_MAX_S` it is handed over whatever.
+    fn joiner_in_line(&mut self, own: &Pose, t: f64) -> bool {
+        let Some((behind, since)) = self.making_room else {
+            return true;
+        };
+        let since = since.unwrap_or(t);
+        self.making_room = Some((behind, Some(since)));
+        if t - since >= HAND_OVER_MAX_S {
+            return true;
+        }
+        let off_path = distance_to_path(&self.trail, own.x, own.z);
+        // (`gap_to` has no sample here: `decide` took it.)
+        let apart = self
+            .board
+            .read(behind)
+            .map_or(0.0, |p| (p.x - own.x).hypot(p.z - own.z));
+        off_path <= IN_LINE && apart >= self.rows.band.too_close + HAND_OVER_MARGIN
     }
 
     /// Whether it has left the convoy (its unit ends); the service hears of it.
