@@ -28,9 +28,15 @@ const OPENING_MPS: f64 = 0.25;
 /// The reference gap stays within this many seconds of closing of the actual gap, so a
 /// rover that lags (a joiner parked far behind) is never shown a leader far ahead of it.
 const LEAD_S: f64 = 2.0;
-/// A side lane and a pull-out are this far to the right of the leader's line, units: the
-/// rover is 1.6 wide, so two in neighbouring lanes keep over 3 units apart.
-pub const SIDE_LANE: f64 = 5.0;
+/// A side lane is this far to the right of the leader's line, units. The lane is placed
+/// off the leader's heading, so in a sharp bend a joiner passing the rover making room
+/// came within 4 units of that rover's line: at 5 both safety filters stopped them and the
+/// rover behind came too close (seed 46 of the join/leave eval); at 8 the merge took so
+/// long that in 21 of 50 episodes the rover making room was still busy 104 s later.
+pub const SIDE_LANE: f64 = 6.5;
+/// A rover less than this far off another's line is in its lane, units (3/5 of the side
+/// lane it first had: the rover is 1.6 wide).
+pub const IN_LANE: f64 = 3.0;
 /// How fast a rover in the side lane moves over into the chain, units/s.
 const MERGE_MPS: f64 = 0.5;
 /// A leaver drives in the pull-out lane this long (simulated s) before its last STOP.

@@ -926,7 +926,7 @@ impl Supervisor {
                 blocker: Some(b), ..
             } => self.board.read(b).map_or(f64::INFINITY, |p| {
                 let v = leader_in_follower_frame(own.x, own.z, own.heading_deg, p.x, p.z);
-                if v.z > 0.0 && v.x.abs() < maneuver::SIDE_LANE * 0.6 {
+                if v.z > 0.0 && v.x.abs() < maneuver::IN_LANE {
                     v.distance
                 } else {
                     f64::INFINITY
