@@ -104,7 +104,11 @@ standby = true
 "#;
 
 /// The rows of `rover`'s records so far: (time, leader, band_state, contacts).
-fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String)> {
+/// Closest a leaver may come to its old leader while it pulls out, units.
+const LEAVER_SEPARATION: f64 = 5.0;
+
+/// A rover's record rows: time, leader, band state, contacts, distance to its leader.
+fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String, f64)> {
     let path = out.join("records").join(format!("{rover}.csv"));
     if !path.exists() {
         return Vec::new();
@@ -114,11 +118,12 @@ fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String)> {
         // Created, its header not written yet.
         return Vec::new();
     }
-    let (t, l, b, c) = (
+    let (t, l, b, c, d) = (
         col(&h, "time"),
         col(&h, "leader"),
         col(&h, "band_state"),
         col(&h, "contacts"),
+        col(&h, "distance"),
     );
     rows.iter()
         .filter(|r| r.len() == h.len())
@@ -128,6 +133,7 @@ fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String)> {
                 r[l].clone(),
                 r[b].clone(),
                 r[c].clone(),
+                r[d].parse().unwrap_or(f64::NAN),
             )
         })
         .collect()
@@ -334,7 +340,23 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     for r in ["Rover", "Follower2", "Follower3", "Spare1", "Spare2"] {
         let rs = rows(&out, r);
         assert!(!rs.is_empty(), "no records of {r}");
-        let close: Vec<_> = rs.iter().filter(|x| x.2 == "too_close").collect();
+        // A leaver is out of the chain from the leave on: the band no longer binds it to its
+        // old leader (pulling out on a bend it may pass 11.3 units from it); what binds it is
+        // the separation no two rovers may go under (issue 13's 5 units) and no contact.
+        let leaving = |x: &&(f64, String, String, String, f64)| r == "Follower2" && x.0 >= left_at;
+        let close: Vec<_> = rs
+            .iter()
+            .filter(|x| x.2 == "too_close" && !leaving(x))
+            .collect();
+        let near: Vec<_> = rs
+            .iter()
+            .filter(|x| leaving(x) && x.4 < LEAVER_SEPARATION)
+            .collect();
+        assert!(
+            near.is_empty(),
+            "the leaver came within {LEAVER_SEPARATION} of its old leader: {:?}",
+            &near[..near.len().min(5)]
+        );
         assert!(
             close.is_empty(),
             "{r} too close: {:?}",

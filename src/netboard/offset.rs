@@ -137,8 +137,18 @@ mod tests {
         // One second behind: every pose would look a second old and stop the follower.
         let v = run(-1000 * MS, 50, |i| (3 + (i % 5) as i64) * MS);
         // From the first sample on, ages count from the fastest flight seen so far.
-        assert_eq!(v[0], Verdict::Accept { correction_ns: 1003 * MS });
-        assert_eq!(v[49], Verdict::Accept { correction_ns: 1003 * MS });
+        assert_eq!(
+            v[0],
+            Verdict::Accept {
+                correction_ns: 1003 * MS
+            }
+        );
+        assert_eq!(
+            v[49],
+            Verdict::Accept {
+                correction_ns: 1003 * MS
+            }
+        );
     }
 
     #[test]
@@ -151,20 +161,32 @@ mod tests {
             .take_while(|v| matches!(v, Verdict::Future { .. }))
             .count();
         assert_eq!(refused, STEP_RUN as usize - 1);
-        assert_eq!(v[STEP_RUN as usize - 1], Verdict::Accept { correction_ns: -498 * MS });
-        assert!(v[STEP_RUN as usize..]
-            .iter()
-            .all(|v| *v == Verdict::Accept { correction_ns: -498 * MS }));
+        assert_eq!(
+            v[STEP_RUN as usize - 1],
+            Verdict::Accept {
+                correction_ns: -498 * MS
+            }
+        );
+        assert!(v[STEP_RUN as usize..].iter().all(|v| *v
+            == Verdict::Accept {
+                correction_ns: -498 * MS
+            }));
     }
 
     #[test]
     fn a_lone_sample_from_the_future_is_refused_and_moves_nothing() {
         let mut o = ClockOffset::default();
         let t = 10_000_000_000u64;
-        assert_eq!(o.judge(t - 2_000_000, t, TOL), Verdict::Accept { correction_ns: 0 });
+        assert_eq!(
+            o.judge(t - 2_000_000, t, TOL),
+            Verdict::Accept { correction_ns: 0 }
+        );
         // Stamped 5 s ahead.
         let v = o.judge(t + 5_100_000_000, t + 100_000_000, TOL);
-        assert!(matches!(v, Verdict::Future { ahead_ns } if ahead_ns > 4_900 * MS), "{v:?}");
+        assert!(
+            matches!(v, Verdict::Future { ahead_ns } if ahead_ns > 4_900 * MS),
+            "{v:?}"
+        );
         assert_eq!(
             o.judge(t + 198_000_000, t + 200_000_000, TOL),
             Verdict::Accept { correction_ns: 0 }
@@ -183,7 +205,12 @@ mod tests {
             let skew = if i < 50 { 500_000_000 } else { 0 };
             last = o.judge(arrival - 2_000_000 + skew, arrival, TOL);
             if i == 60 {
-                assert_eq!(last, Verdict::Accept { correction_ns: -498 * MS });
+                assert_eq!(
+                    last,
+                    Verdict::Accept {
+                        correction_ns: -498 * MS
+                    }
+                );
             }
         }
         assert_eq!(last, Verdict::Accept { correction_ns: 0 });
