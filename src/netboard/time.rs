@@ -1,12 +1,9 @@
 //! The time every host of a convoy agrees on: the Unix clock (each host's, kept in step by
 //! NTP or PTP), mapped onto this host's run clock, whose stamps count from its own start.
 //!
-//! Clocks are not assumed to agree exactly; neither offset measurement nor Zenoh's HLC is
-//! used. A pose keeps the sender's stamp, taken no later than its arrival here: a sender
-//! whose clock runs ahead (within `[zenoh] clock_tolerance_ms`) has its poses aged from
-//! their arrival, understated by at most that pose's one-way latency; one further ahead is
-//! rejected as from the future; one behind makes its poses look older, which errs toward
-//! the watchdog stopping the follower, never toward driving on an old pose.
+//! Clocks are not assumed to agree: each sender's offset is measured from its poses'
+//! flight times (offset.rs) and its stamps moved into this host's clock where the two
+//! disagree by more than a network's delay could; Zenoh's HLC is not used.
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::clock::RUN_NS_ORIGIN;
