@@ -15,22 +15,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
+use common::netns::{ip, require_root_and_ip};
 use common::*;
 use relay::{Faults, Relay};
-
-/// Runs `ip ARGS`, panicking with its stderr on failure.
-fn ip(args: &[&str]) {
-    let o = Command::new("ip")
-        .args(args)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run `ip` (iproute2 is needed to make hosts): {e}"));
-    assert!(
-        o.status.success(),
-        "ip {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
 
 /// Hosts that share no link: namespace `i` has a veth pair of its own into the root
 /// namespace (`net.(4i+2)/30` inside, `net.(4i+1)` outside) and one route, to the
@@ -46,12 +33,7 @@ struct Hosts {
 
 impl Hosts {
     fn new(tag: &str, net: &str, n: usize) -> Hosts {
-        // SAFETY: geteuid has no preconditions and touches no memory.
-        let euid = unsafe { libc::geteuid() };
-        assert_eq!(
-            euid, 0,
-            "this test makes network namespaces (ip netns) and needs root; run it as root (CI does)"
-        );
+        require_root_and_ip();
         let mut hosts = Hosts {
             tag: tag.to_string(),
             net: net.to_string(),

@@ -8,101 +8,11 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
+use common::netns::Hosts;
 use common::*;
-
-/// Runs `ip ARGS`, panicking with its stderr on failure.
-fn ip(args: &[&str]) {
-    let o = Command::new("ip")
-        .args(args)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run `ip` (iproute2 is needed to make hosts): {e}"));
-    assert!(
-        o.status.success(),
-        "ip {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// The namespaces, bridge and processes of one test; all removed on drop, even after a panic.
-struct Hosts {
-    tag: String,
-    namespaces: Vec<String>,
-    children: Vec<Child>,
-}
-
-impl Hosts {
-    /// A bridge `cvb<tag>` at `net.1/24` in the root namespace and one namespace per
-    /// address `net.2`, `net.3`, ... on a veth pair into it.
-    fn new(tag: &str, net: &str, n: usize) -> Hosts {
-        // SAFETY: geteuid has no preconditions and touches no memory.
-        let euid = unsafe { libc::geteuid() };
-        assert_eq!(
-            euid, 0,
-            "this test makes network namespaces (ip netns) and needs root; run it as root (CI does)"
-        );
-        let mut hosts = Hosts {
-            tag: tag.to_string(),
-            namespaces: Vec::new(),
-            children: Vec::new(),
-        };
-        let bridge = format!("cvb{tag}");
-        ip(&["link", "add", &bridge, "type", "bridge"]);
-        ip(&["addr", "add", &format!("{net}.1/24"), "dev", &bridge]);
-        ip(&["link", "set", &bridge, "up"]);
-        for i in 0..n {
-            let ns = format!("cv{tag}-{i}");
-            ip(&["netns", "add", &ns]);
-            hosts.namespaces.push(ns.clone());
-            let (outer, inner) = (format!("cv{tag}o{i}"), format!("cv{tag}i{i}"));
-            ip(&[
-                "link", "add", &outer, "type", "veth", "peer", "name", &inner,
-            ]);
-            ip(&["link", "set", &inner, "netns", &ns]);
-            ip(&["link", "set", &outer, "master", &bridge]);
-            ip(&["link", "set", &outer, "up"]);
-            let addr = format!("{net}.{}/24", i + 2);
-            ip(&["-n", &ns, "addr", "add", &addr, "dev", &inner]);
-            ip(&["-n", &ns, "link", "set", &inner, "up"]);
-            ip(&["-n", &ns, "link", "set", "lo", "up"]);
-        }
-        hosts
-    }
-
-    /// `convoy ARGS` inside namespace `i`, stdout and stderr to files in `dir`.
-    fn spawn_in(&mut self, i: usize, dir: &Path, args: &[&str]) -> usize {
-        let ns = &self.namespaces[i];
-        let child = Command::new("ip")
-            .args(["netns", "exec", ns, env!("CARGO_BIN_EXE_convoy")])
-            .args(args)
-            .env("RUST_LOG", "warn")
-            .stdout(std::fs::File::create(dir.join(format!("host{i}.out"))).unwrap())
-            .stderr(std::fs::File::create(dir.join(format!("host{i}.err"))).unwrap())
-            .spawn()
-            .unwrap();
-        self.children.push(child);
-        self.children.len() - 1
-    }
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        for c in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        for ns in &self.namespaces {
-            let _ = Command::new("ip").args(["netns", "del", ns]).status();
-        }
-        // Deleting a namespace deletes its veth ends, and with them their peers.
-        let _ = Command::new("ip")
-            .args(["link", "del", &format!("cvb{}", self.tag)])
-            .status();
-    }
-}
 
 /// In-band percentage of every follower in a summary.csv, by name.
 fn in_band(summary: &Path) -> Vec<(String, f64)> {
@@ -209,7 +119,7 @@ fn a_chain_of_8_over_three_hosts_drives_as_in_one_process() {
         args.push("--rover".into());
         args.extend(group.iter().map(|s| s.to_string()));
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        hosts.spawn_in(i, d, &args);
+        hosts.spawn_in(i, d, "warn", &args);
         outs.push(out);
     }
     let wall = Duration::from_secs_f64(SECONDS / TIME_SCALE + 20.0);
