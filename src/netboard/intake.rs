@@ -183,10 +183,10 @@ impl Intake {
         if !self.wanted[id.0] {
             return Ok(None);
         }
-        let corrected = (record.sampled_unix_ns as i64).saturating_add(correction);
+        let corrected = i128::from(record.sampled_unix_ns) + i128::from(correction);
         // No later than its arrival: a clock ahead of ours never makes a pose younger than
         // it is by more than its flight time.
-        let sampled = (corrected.max(0) as u64).min(arrival_unix_ns);
+        let sampled = corrected.clamp(0, i128::from(arrival_unix_ns)) as u64;
         Ok(Some(Accepted {
             id,
             record,

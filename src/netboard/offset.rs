@@ -76,9 +76,11 @@ impl ClockOffset {
     /// Judges a sample published at `published_ns` (sender's clock) that arrived at
     /// `arrival_ns` (ours), and measures with it if it is not from the future.
     pub fn judge(&mut self, published_ns: u64, arrival_ns: u64, tolerance_ns: i64) -> Verdict {
-        let delay = arrival_ns as i64 - published_ns as i64;
+        // Any u64 from the wire: in i128, then held to i64, so no stamp can overflow.
+        let delay = (i128::from(arrival_ns) - i128::from(published_ns))
+            .clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64;
         let correction = self.correction_ns(tolerance_ns);
-        let ahead = correction - delay;
+        let ahead = correction.saturating_sub(delay);
         if ahead > tolerance_ns {
             self.ahead_run += 1;
             self.ahead_least = self.ahead_least.min(delay);
@@ -191,6 +193,20 @@ mod tests {
             o.judge(t + 198_000_000, t + 200_000_000, TOL),
             Verdict::Accept { correction_ns: 0 }
         );
+    }
+
+    #[test]
+    fn stamps_at_the_ends_of_u64_overflow_nothing() {
+        // Any u64 may come off the wire: stamps centuries ahead are refused, not wrapped.
+        let mut o = ClockOffset::default();
+        let t = 10_000_000_000u64;
+        assert_eq!(
+            o.judge(t - 2_000_000, t, TOL),
+            Verdict::Accept { correction_ns: 0 }
+        );
+        for published in [1 << 63, u64::MAX] {
+            assert!(matches!(o.judge(published, t, TOL), Verdict::Future { .. }));
+        }
     }
 
     #[test]
