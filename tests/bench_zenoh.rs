@@ -6,6 +6,9 @@ use common::*;
 
 #[test]
 fn bench_zenoh_answers_every_ping_and_counts_the_wire() {
+    // Between two namespaces, as CI runs it (root, ip): the test fails without them rather
+    // than check only the loopback fallback.
+    common::netns::require_root_and_ip();
     let out = convoy()
         .args([
             "bench",
@@ -42,20 +45,14 @@ fn bench_zenoh_answers_every_ping_and_counts_the_wire() {
         );
         assert!(got > 0 && got <= sent, "{t}");
     }
-    // SAFETY: geteuid has no preconditions and touches no memory.
-    let root = unsafe { libc::geteuid() } == 0;
     let hosts = v["hosts"].as_str().unwrap();
-    assert_eq!(hosts.starts_with("two network namespaces"), root, "{hosts}");
-    if root {
-        // A 57-byte record in one TCP segment: Ethernet 14 + IP 20 + TCP 32 + Zenoh's
-        // framing + 57, and a share of ACK-only segments.
-        let bytes = v["wire"]["bytes_per_pose"].as_f64().unwrap();
-        assert!((123.0..400.0).contains(&bytes), "{v}");
-        assert!(
-            v["wire"]["idle_packets_per_s"].as_f64().unwrap() > 0.0,
-            "{v}"
-        );
-    } else {
-        assert!(v["wire"].is_null(), "{v}");
-    }
+    assert!(hosts.starts_with("two network namespaces"), "{hosts}");
+    // A 57-byte record in one TCP segment: Ethernet 14 + IP 20 + TCP 32 + Zenoh's
+    // framing + 57, and a share of ACK-only segments.
+    let bytes = v["wire"]["bytes_per_pose"].as_f64().unwrap();
+    assert!((123.0..400.0).contains(&bytes), "{v}");
+    assert!(
+        v["wire"]["idle_packets_per_s"].as_f64().unwrap() > 0.0,
+        "{v}"
+    );
 }

@@ -11,10 +11,14 @@ use convoy::tune::episode::run_episode;
 
 #[test]
 fn every_rover_meets_rocks_and_the_leader_touches_none() {
-    let seeds: u64 = std::env::var("CONVOY_SCENE_SEEDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(4);
+    // More seeds, never fewer than 4; a value that is not a number is an error.
+    let seeds: u64 = match std::env::var("CONVOY_SCENE_SEEDS") {
+        Ok(s) => s
+            .parse::<u64>()
+            .unwrap_or_else(|_| panic!("CONVOY_SCENE_SEEDS={s:?}: not a number"))
+            .max(4),
+        Err(_) => 4,
+    };
     let base =
         config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rocks.toml")).unwrap();
     let mut least_met = usize::MAX;

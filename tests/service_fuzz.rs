@@ -794,7 +794,8 @@ fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
 
 #[test]
 fn random_and_malformed_requests_are_refused_and_the_convoys_drive_on() {
-    let cases: usize = env_or("CONVOY_API_FUZZ_CASES", CI_CASES);
+    // More cases, never fewer than CI's.
+    let cases: usize = env_or("CONVOY_API_FUZZ_CASES", CI_CASES).max(CI_CASES);
     let seed: u64 = env_or("CONVOY_API_FUZZ_SEED", 1);
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

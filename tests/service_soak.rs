@@ -7,7 +7,8 @@
 //! Flat means: the samples after a warm-up (the first fifth) are cut in quarters, and the
 //! last quarter's maximum is at most the first quarter's plus a small margin (threads and
 //! file descriptors: what the steady convoy's gzip threads can hold at one instant; memory:
-//! 10 % plus 2 MiB). A leak of one thread, one file or a few kB per start/stop cycle fails.
+//! 10 % plus 2 MiB). A leak of one thread or one file per start/stop cycle fails; memory only
+//! past about 200 kB a cycle at CI's 40 cycles (the longer run below tells smaller leaks).
 //!
 //! `CONVOY_SOAK_SIM_HOURS` (default 2) sets the simulated hours the steady convoy must run,
 //! `CONVOY_SOAK_CYCLES` (default 40) the start/stop cycles, at least; the longer run of
@@ -89,8 +90,9 @@ fn files(dir: &Path, suffix: &str) -> Vec<String> {
 
 #[test]
 fn memory_threads_and_files_stay_flat_over_hours_of_starts_and_stops() {
-    let sim_hours: f64 = env_or("CONVOY_SOAK_SIM_HOURS", 2.0);
-    let min_cycles: usize = env_or("CONVOY_SOAK_CYCLES", 40);
+    // The knobs only lengthen the soak: never less than CI's.
+    let sim_hours: f64 = env_or("CONVOY_SOAK_SIM_HOURS", 2.0_f64).max(2.0);
+    let min_cycles: usize = env_or("CONVOY_SOAK_CYCLES", 40).max(40);
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     // Real time at 400x: 2 simulated hours in 18 s. The Supervisors cannot tick every

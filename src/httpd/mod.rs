@@ -328,6 +328,13 @@ mod tests {
         big.extend_from_slice(b"0\r\n\r\n");
         let (status, body) = ask(addr, &big, false);
         assert_eq!(status, 413, "{body}");
+        // A chunk size near u64::MAX after a first chunk: refused, not wrapped past the limit.
+        let (status, body) = ask(
+            addr,
+            b"POST /c HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n1\r\nx\r\nffffffffffffffff\r\nyyyy",
+            true,
+        );
+        assert_eq!(status, 413, "{body}");
         for (bad, why) in [
             (&b"zz\r\n"[..], "chunk size"),
             (b"3\r\nabcdef\r\n0\r\n\r\n", "longer than its size"),

@@ -354,7 +354,8 @@ fn chunked(input: &mut Input, max_body: usize) -> Result<Vec<u8>, Refusal> {
             }
             return Ok(body);
         }
-        if body.len() as u64 + size > max_body as u64 {
+        // Compared with the room left, never summed: a size near u64::MAX would wrap.
+        if size > max_body.saturating_sub(body.len()) as u64 {
             return Err(Refusal::BodyTooBig { limit: max_body });
         }
         let want = body.len() as u64 + size;
