@@ -96,6 +96,8 @@ pub fn zenoh_config(cfg: &Config) -> Result<zenoh::Config, NetError> {
 struct Inbox {
     writer: SlotWriter,
     last: Option<PoseRecord>,
+    /// `last`'s stamp as this host's run clock counts it (0: none yet).
+    last_sampled_ns: u64,
     /// Its liveliness token is gone: late poses are dropped until it comes back.
     gone: bool,
     /// Publish (sender's clock) to board write (ours), µs: meaningful where the clocks
@@ -149,10 +151,9 @@ impl Shared {
         if inbox.gone {
             return;
         }
-        if inbox
-            .last
-            .is_some_and(|l| l.sampled_unix_ns > accepted.record.sampled_unix_ns)
-        {
+        // Judged on the corrected stamp (at most its arrival): a sender's raw stamp far in
+        // the future would otherwise make every later pose of it look outdated.
+        if inbox.last_sampled_ns > accepted.sampled_ns {
             drop(inbox);
             return self.refuse(key, &Rejection::Outdated);
         }
@@ -160,6 +161,7 @@ impl Shared {
             .writer
             .publish(accepted.record.pose(accepted.sampled_ns));
         inbox.last = Some(accepted.record);
+        inbox.last_sampled_ns = accepted.sampled_ns;
         let written = self.time.now_unix_ns();
         let latency = written.saturating_sub(accepted.record.published_unix_ns) / 1000;
         let _ = inbox.latency_us.record(latency.max(1));
@@ -454,6 +456,7 @@ impl BoardNet for NetBoard {
                 *slot = Some(Mutex::new(Inbox {
                     writer,
                     last: None,
+                    last_sampled_ns: 0,
                     gone: false,
                     latency_us,
                 }));

@@ -183,9 +183,9 @@ fn spawn(bind: Bind, at: String, gate: Gate, svc: Arc<Service>) -> Result<Listen
                 "too many requests in flight; try again",
             ));
         }
-        let reply = answer(&request, &gate, &svc);
-        in_flight.fetch_sub(1, Ordering::SeqCst);
-        reply
+        // Given back on drop: a route that panicked does not keep its place.
+        let _slot = super::live::Slot(Arc::clone(&in_flight));
+        answer(&request, &gate, &svc)
     });
     let server = httpd::Server::start(bind, name, LIMITS, handler).map_err(ListenError::Thread)?;
     info!(%at, "control API listening");

@@ -62,7 +62,8 @@ pub fn wants(url: &str) -> bool {
 }
 
 /// Holds one slot of [`MAX_LIVE`] until dropped, however the request ends.
-struct Slot(Arc<AtomicUsize>);
+/// One place of a bounded count, given back on drop (even when what holds it panics).
+pub(super) struct Slot(pub(super) Arc<AtomicUsize>);
 
 impl Drop for Slot {
     fn drop(&mut self) {

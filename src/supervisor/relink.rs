@@ -54,14 +54,19 @@ impl Relink {
         }
     }
 
-    /// Whom to follow this tick: its own leader while that one is alive; else the rover
+    /// Whom to follow this tick: its own leader while that one is alive (after a re-link:
+    /// alive with a fresh pose); else the rover
     /// ahead it follows already, while that one is alive (a late pose is the watchdog's
     /// business, not a reason to switch and reset the law); else the first rover ahead
     /// that is alive and whose pose is `fresh`; else its own leader still (whose stale
     /// pose stops the follower). `Some` when that is a change.
     pub fn choose(&mut self, fresh: impl Fn(RoverId) -> bool) -> Option<Switch> {
         let own = *self.ahead.first()?;
-        let want = if self.liveness.alive(own) {
+        // Back to its own leader once that one is alive with a fresh pose (its token comes
+        // before its first pose: switching on the token alone stopped a follower that was
+        // driving well behind the rover it had re-linked to).
+        let own_back = self.liveness.alive(own) && (self.now == 0 || fresh(own));
+        let want = if own_back {
             0
         } else if self.now > 0 && self.liveness.alive(self.ahead[self.now]) {
             self.now
