@@ -42,6 +42,8 @@ pub mod metrics;
 pub mod motion;
 pub mod netboard;
 pub mod plant;
+#[cfg(test)]
+mod proptest_cases;
 pub mod real;
 pub mod record;
 pub mod referee;

@@ -465,7 +465,7 @@ mod props {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(512))]
+        #![proptest_config(crate::proptest_cases::cases(512, "tests/fixtures/proptest/link.txt"))]
 
         /// The reader returns the first well-formed reply for the instance that framing
         /// yields, whatever came before it and however it was cut; bad lines are reported,

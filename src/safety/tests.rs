@@ -27,7 +27,7 @@ fn body(x: f64, z: f64, heading_deg: f64, speed: f64) -> Body {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+    #![proptest_config(crate::proptest_cases::cases(32, "tests/fixtures/proptest/safety.txt"))]
 
     /// Beyond the radius nothing counts, whatever it does: the law's command, bit for bit.
     #[test]
@@ -256,7 +256,7 @@ fn without_the_filter_they_would_collide() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
+    #![proptest_config(crate::proptest_cases::cases(16, "tests/fixtures/proptest/safety.txt"))]
 
     /// Head-on and crossing at any angle, at the convoy's speeds, each rover on a plant of
     /// its own (within the perturbed world's spreads) and each seeing the other from well

@@ -326,7 +326,7 @@ mod tests {
     });
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #![proptest_config(crate::proptest_cases::cases(2000, "tests/fixtures/proptest/service-api.txt"))]
 
         /// Random routes and bodies (JSON-ish fragments, bytes): never a panic, and every
         /// refusal a 4xx with a message; the service holds no convoy after them.

@@ -758,7 +758,7 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 1000, max_global_rejects: 200_000, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { max_global_rejects: 200_000, ..crate::proptest_cases::cases(1000, "tests/fixtures/proptest/sim-contact.txt") })]
 
         /// A rock gives no energy (no restitution, friction only takes) and leaves its
         /// point of contact not closing.
@@ -816,7 +816,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #![proptest_config(crate::proptest_cases::cases(2000, "tests/fixtures/proptest/sim-contact.txt"))]
 
         /// No external force: the pair's linear and angular momentum are what they were,
         /// and no point of contact is left closing.

@@ -711,7 +711,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(256))]
+        #![proptest_config(crate::proptest_cases::cases(256, "tests/fixtures/proptest/sim-server.txt"))]
 
         /// The simulator's reader: any bytes in any chunks, and the next good request after
         /// them is answered; every reply it ever gives is well formed.

@@ -649,7 +649,7 @@ mod props {
     use super::chunked::Chunks;
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(512))]
+        #![proptest_config(crate::proptest_cases::cases(512, "tests/fixtures/proptest/wire-line.txt"))]
 
         #[test]
         fn framing_ignores_chunking_and_matches_the_model(

@@ -867,7 +867,7 @@ mod props {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(2000))]
+        #![proptest_config(crate::proptest_cases::cases(2000, "tests/fixtures/proptest/wire-message.txt"))]
 
         #[test]
         fn parsers_never_panic_and_reparse_what_they_print(
