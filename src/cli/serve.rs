@@ -153,10 +153,15 @@ impl ServeJob {
                 error!(error = %e, "SIGHUP: the config is refused; every convoy runs on unchanged")
             }
             Ok(cfg) => match svc.reload(path, &cfg) {
-                Ok(names) => {
-                    info!(convoys = ?names, config = %path.display(), "SIGHUP: gains and band applied")
+                Ok(done) => {
+                    info!(convoys = ?done.applied, config = %path.display(), "SIGHUP: topology, gains and band applied");
+                    if !done.failed.is_empty() {
+                        error!(convoys = ?done.failed, "SIGHUP: these convoys run on unchanged");
+                    }
                 }
-                Err(e) => error!(error = %e, "SIGHUP: not applied; every convoy runs on unchanged"),
+                Err(e) => {
+                    error!(error = %e, "SIGHUP: the config is refused; every convoy runs on unchanged")
+                }
             },
         }
     }

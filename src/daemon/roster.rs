@@ -1,7 +1,9 @@
 //! Who drives and follows whom while a real-time threaded run goes on, and the changes
 //! `convoy serve` makes to it: a standby rover joins (a Supervisor on a thread of its own,
 //! handed to the scheduler) at the back or behind a given rover, a rover leaves (its
-//! Supervisor pulls out, stops and ends; the rover behind re-links to its leader).
+//! Supervisor pulls out, stops and ends; the rover behind re-links to its leader). A set of
+//! changes (one from the API, all of a reload's) is taken whole or not at all: planned,
+//! its joiners connected with the lock let go, then committed.
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -14,10 +16,11 @@ use super::worker::{Connector, Worker};
 use super::CONNECT_FOR;
 use crate::board::SlotWriter;
 use crate::config::Config;
+use crate::config::RoverId;
 use crate::link::Link;
 use crate::metrics::{period_on_run_clock_ns, FollowerMetrics};
 use crate::record::Recorder;
-use crate::supervisor::lineup::{Join, Lineup, LineupError};
+use crate::supervisor::lineup::{Join, Leave, Lineup, LineupError};
 use crate::supervisor::maneuver::Orders;
 use crate::supervisor::{EstopFlag, Retune, Supervisor};
 
@@ -34,6 +37,8 @@ pub enum RosterError {
     Record { rover: String, cause: String },
     #[error("the convoy's run has ended")]
     Ended,
+    #[error("the lineup changed while a joiner connected (another join or leave came first); nothing was changed: try again")]
+    Changed,
 }
 
 impl RosterError {
@@ -41,7 +46,7 @@ impl RosterError {
     pub fn status(&self) -> u16 {
         match self {
             RosterError::Lineup(e) => e.status(),
-            RosterError::Ended => 409,
+            RosterError::Ended | RosterError::Changed => 409,
             RosterError::NotThreaded => 400,
             RosterError::Connect { .. } | RosterError::Record { .. } => 500,
         }
@@ -56,6 +61,29 @@ pub struct Change {
     pub leader: String,
     /// The rover that re-linked (behind the joiner, or to the leaver's leader).
     pub relinked: Option<String>,
+    /// Whether it joined (else it left).
+    #[serde(skip)]
+    pub joined: bool,
+}
+
+/// One change asked of a convoy's lineup: by the API (one at a time) or by a reload (all
+/// of a file's changes, taken together or not at all).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// A standby rover joins at the back, or behind `after`.
+    Join {
+        rover: String,
+        after: Option<String>,
+    },
+    /// A rover pulls out and stops.
+    Leave { rover: String },
+}
+
+/// A step found possible on the lineup of its moment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Planned {
+    Join(Join),
+    Leave(Leave),
 }
 
 struct State {
@@ -63,6 +91,55 @@ struct State {
     /// Board slots of standby rovers not yet joined.
     writers: Vec<Option<SlotWriter>>,
     orders: Vec<Arc<Orders>>,
+    /// Rovers a join holds while its joiner connects (outside this lock): the joiner, its
+    /// leader and the rover making room. No other change may take them meanwhile.
+    held: Vec<bool>,
+}
+
+impl State {
+    /// Plans `steps` one after another, each on the lineup the ones before it leave; a
+    /// rover a step before has sent orders to counts as busy, as it will be.
+    fn plan(&self, steps: &[Step]) -> Result<Vec<Planned>, LineupError> {
+        let mut dry = self.lineup.clone();
+        let mut touched = vec![false; self.held.len()];
+        let mut plans = Vec::with_capacity(steps.len());
+        for step in steps {
+            let busy = |r: RoverId| self.orders[r.0].busy() || self.held[r.0] || touched[r.0];
+            let planned = match step {
+                Step::Join { rover, after } => {
+                    let j = dry.plan_join(rover, after.as_deref(), busy)?;
+                    if let Some(r) = [Some(j.rover), Some(j.leader)]
+                        .into_iter()
+                        .flatten()
+                        .find(|r| self.held[r.0])
+                    {
+                        return Err(LineupError::Busy(dry.name(r).to_string()));
+                    }
+                    dry.record_join(j);
+                    Planned::Join(j)
+                }
+                Step::Leave { rover } => {
+                    let l = dry.plan_leave(rover, busy)?;
+                    dry.record_leave(l);
+                    Planned::Leave(l)
+                }
+            };
+            for r in touched_by(planned) {
+                touched[r.0] = true;
+            }
+            plans.push(planned);
+        }
+        Ok(plans)
+    }
+}
+
+/// The rovers a step sends orders to.
+fn touched_by(p: Planned) -> impl Iterator<Item = RoverId> {
+    let (a, b) = match p {
+        Planned::Join(j) => (j.rover, j.making_room),
+        Planned::Leave(l) => (l.rover, l.behind),
+    };
+    std::iter::once(a).chain(b)
 }
 
 /// One run's changeable set of Supervisors.
@@ -102,113 +179,204 @@ impl Roster {
                 lineup: Lineup::new(&cfg.topology),
                 writers,
                 orders,
+                held: vec![false; n],
             }),
         }
+    }
+
+    /// The lineup as it is now (what a reload diffs its file against).
+    pub fn lineup(&self) -> Lineup {
+        self.state.lock().lineup.clone()
     }
 
     /// Joins the standby rover `rover` at the back of the chain, or behind `after` (the
     /// rover that followed `after` falls back, the joiner comes up in the side lane and
     /// moves over, then that rover re-links to it).
     pub fn join(&self, rover: &str, after: Option<&str>) -> Result<Change, RosterError> {
-        let mut st = self.state.lock();
-        let plan = st
-            .lineup
-            .plan_join(rover, after, |r| st.orders[r.0].busy())?;
-        let Some(writer) = st.writers[plan.rover.0].take() else {
-            return Err(LineupError::Left(rover.to_string()).into());
+        let step = Step::Join {
+            rover: rover.to_string(),
+            after: after.map(str::to_string),
         };
-        let (mut sup, link) = match self.build(plan, writer) {
-            Ok(b) => b,
-            Err((e, writer)) => {
-                st.writers[plan.rover.0] = Some(writer);
-                return Err(e);
-            }
-        };
-        let State { lineup, orders, .. } = &mut *st;
-        lineup.join(plan, &self.cfg.band, &mut sup, orders);
-        let name = lineup.name(plan.rover).to_string();
-        let worker = Worker::new(
-            format!("supervisor-{name}"),
-            vec![Box::new(sup)],
-            link,
-            Connector::new(&self.cfg, self.addrs[plan.rover.0]),
-        );
-        self.joiners.send(worker).map_err(|_| RosterError::Ended)?;
-        let change = Change {
-            rover: name,
-            leader: lineup.name(plan.leader).to_string(),
-            relinked: plan.making_room.map(|f| lineup.name(f).to_string()),
-        };
-        info!(
-            rover = %change.rover,
-            leader = %change.leader,
-            making_room = ?change.relinked,
-            "join: a Supervisor added"
-        );
-        Ok(change)
-    }
-
-    /// The joiner's Supervisor and its link, or why not (and the slot back).
-    #[allow(clippy::result_large_err)]
-    fn build(
-        &self,
-        plan: Join,
-        writer: SlotWriter,
-    ) -> Result<(Supervisor, Link), (RosterError, SlotWriter)> {
-        let cfg = &self.cfg;
-        let name = cfg.topology.get(plan.rover).name.clone();
-        let link = match Link::connect(
-            self.addrs[plan.rover.0],
-            cfg.daemon.io_timeout,
-            cfg.simulator.min_message_gap,
-            CONNECT_FOR,
-        ) {
-            Ok(l) => l,
-            Err(e) => {
-                let e = RosterError::Connect {
-                    rover: name,
-                    cause: e.to_string(),
-                };
-                return Err((e, writer));
-            }
-        };
-        let recorder = match Recorder::for_config(&self.out_dir, &name, &cfg.records) {
-            Ok(r) => r,
-            Err(e) => {
-                let e = RosterError::Record {
-                    rover: name,
-                    cause: e.to_string(),
-                };
-                return Err((e, writer));
-            }
-        };
-        let mut sup = Supervisor::new(cfg, plan.rover, writer, recorder);
-        sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
-        sup.attach_metrics(Arc::new(FollowerMetrics::new(
-            &name,
-            &cfg.topology.get(plan.leader).name,
-            period_on_run_clock_ns(cfg),
-        )));
-        sup.attach_estop(Arc::clone(&self.estop));
-        sup.attach_retune(Arc::clone(&self.retune));
-        Ok((sup, link))
+        self.one(step)
     }
 
     /// `rover` pulls out to the side and stops (its Supervisor ends with STOP); the rover
     /// behind it re-links to its leader at its next tick and closes the gap.
     pub fn leave(&self, rover: &str) -> Result<Change, RosterError> {
-        let mut st = self.state.lock();
-        let plan = st.lineup.plan_leave(rover, |r| st.orders[r.0].busy())?;
-        let State { lineup, orders, .. } = &mut *st;
-        lineup.leave(plan, orders);
-        let change = Change {
+        self.one(Step::Leave {
             rover: rover.to_string(),
-            leader: lineup.name(plan.leader).to_string(),
-            relinked: plan.behind.map(|f| lineup.name(f).to_string()),
-        };
-        info!(rover, leader = %change.leader, relinked = ?change.relinked, "leave: pulling out");
-        Ok(change)
+        })
     }
+
+    fn one(&self, step: Step) -> Result<Change, RosterError> {
+        let mut changes = self.apply(&[step])?;
+        changes.pop().ok_or(RosterError::Ended)
+    }
+
+    /// Takes `steps` together or not at all: all are planned (each on the lineup the ones
+    /// before leave), every joiner connects to its simulator channel with the lock let go
+    /// (the API and the other convoys are not held up by a slow connect), and only when
+    /// all connected, and the plans still hold on the lineup as it is then, are all sent.
+    /// Any failure leaves the lineup and every Supervisor exactly as they were.
+    pub fn apply(&self, steps: &[Step]) -> Result<Vec<Change>, RosterError> {
+        // Prepare: plan, and hold the rovers the joins need while they connect.
+        let plans = {
+            let mut st = self.state.lock();
+            let plans = st.plan(steps)?;
+            for &r in held_by(&plans).iter() {
+                st.held[r.0] = true;
+            }
+            plans
+        };
+        let release = |st: &mut State| {
+            for r in held_by(&plans) {
+                st.held[r.0] = false;
+            }
+        };
+        // Connect, outside the lock.
+        let mut links = Vec::new();
+        for p in &plans {
+            if let Planned::Join(j) = *p {
+                match self.connect(j.rover) {
+                    Ok(link) => links.push(link),
+                    Err(e) => {
+                        release(&mut self.state.lock());
+                        return Err(e);
+                    }
+                }
+            }
+        }
+        // Commit, or give everything back.
+        let mut st = self.state.lock();
+        release(&mut st);
+        let again = st.plan(steps)?;
+        if again != plans {
+            return Err(RosterError::Changed);
+        }
+        let mut recorders = Vec::new();
+        for p in &plans {
+            if let Planned::Join(j) = *p {
+                let name = &self.cfg.topology.get(j.rover).name;
+                let r =
+                    Recorder::for_config(&self.out_dir, name, &self.cfg.records).map_err(|e| {
+                        RosterError::Record {
+                            rover: name.clone(),
+                            cause: e.to_string(),
+                        }
+                    })?;
+                recorders.push(r);
+            }
+        }
+        if plans.iter().any(|p| match p {
+            Planned::Join(j) => st.writers[j.rover.0].is_none(),
+            Planned::Leave(_) => false,
+        }) {
+            // Only a rover that left gives its slot up, and a plan refuses those.
+            return Err(RosterError::Changed);
+        }
+        let mut links = links.into_iter();
+        let mut recorders = recorders.into_iter();
+        let mut changes = Vec::with_capacity(plans.len());
+        for p in plans {
+            let State {
+                lineup,
+                orders,
+                writers,
+                ..
+            } = &mut *st;
+            let change = match p {
+                Planned::Join(j) => {
+                    let (Some(link), Some(recorder), Some(writer)) =
+                        (links.next(), recorders.next(), writers[j.rover.0].take())
+                    else {
+                        unreachable!("one link, recorder and slot per join, checked above");
+                    };
+                    let mut sup = self.supervisor(j, writer, recorder);
+                    lineup.join(j, &self.cfg.band, &mut sup, orders);
+                    let worker = Worker::new(
+                        format!("supervisor-{}", lineup.name(j.rover)),
+                        vec![Box::new(sup)],
+                        link,
+                        Connector::new(&self.cfg, self.addrs[j.rover.0]),
+                    );
+                    self.joiners.send(worker).map_err(|_| RosterError::Ended)?;
+                    let change = Change {
+                        rover: lineup.name(j.rover).to_string(),
+                        leader: lineup.name(j.leader).to_string(),
+                        relinked: j.making_room.map(|f| lineup.name(f).to_string()),
+                        joined: true,
+                    };
+                    info!(
+                        rover = %change.rover,
+                        leader = %change.leader,
+                        making_room = ?change.relinked,
+                        "join: a Supervisor added"
+                    );
+                    change
+                }
+                Planned::Leave(l) => {
+                    lineup.leave(l, orders);
+                    let change = Change {
+                        rover: lineup.name(l.rover).to_string(),
+                        leader: lineup.name(l.leader).to_string(),
+                        relinked: l.behind.map(|f| lineup.name(f).to_string()),
+                        joined: false,
+                    };
+                    info!(rover = %change.rover, leader = %change.leader, relinked = ?change.relinked, "leave: pulling out");
+                    change
+                }
+            };
+            changes.push(change);
+        }
+        Ok(changes)
+    }
+
+    /// The joiner's link to its simulator channel.
+    fn connect(&self, rover: RoverId) -> Result<Link, RosterError> {
+        let cfg = &self.cfg;
+        Link::connect(
+            self.addrs[rover.0],
+            cfg.daemon.io_timeout,
+            cfg.simulator.min_message_gap,
+            CONNECT_FOR,
+        )
+        .map_err(|e| RosterError::Connect {
+            rover: cfg.topology.get(rover).name.clone(),
+            cause: e.to_string(),
+        })
+    }
+
+    /// The joiner's Supervisor, on the slot it was parked in.
+    fn supervisor(&self, plan: Join, writer: SlotWriter, recorder: Option<Recorder>) -> Supervisor {
+        let cfg = &self.cfg;
+        let name = &cfg.topology.get(plan.rover).name;
+        let mut sup = Supervisor::new(cfg, plan.rover, writer, recorder);
+        sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
+        sup.attach_metrics(Arc::new(FollowerMetrics::new(
+            name,
+            &cfg.topology.get(plan.leader).name,
+            period_on_run_clock_ns(cfg),
+        )));
+        sup.attach_estop(Arc::clone(&self.estop));
+        sup.attach_retune(Arc::clone(&self.retune));
+        sup
+    }
+}
+
+/// The rovers the joins of `plans` hold while they connect.
+fn held_by(plans: &[Planned]) -> Vec<RoverId> {
+    plans
+        .iter()
+        .filter_map(|p| match *p {
+            Planned::Join(j) => Some(
+                std::iter::once(j.rover)
+                    .chain([j.leader])
+                    .chain(j.making_room),
+            ),
+            Planned::Leave(_) => None,
+        })
+        .flatten()
+        .collect()
 }
 
 impl std::fmt::Debug for Roster {

@@ -4,6 +4,7 @@
 //! switch.
 //!
 //! - [`api`]: the routes, a pure function of a request (what the fuzz tests feed).
+//! - [`reload`]: a SIGHUP's topology, diffed against the running lineup as join and leave.
 //! - [`set`]: `ctl set`'s pairs, validated as the config file validates them.
 //! - [`metrics`]: the service's `/metrics` and `/status`, every series with a `convoy` label.
 //! - [`http`]: the listeners (a unix socket, a loopback TCP address with a bearer token).
@@ -16,6 +17,7 @@ pub mod fleet;
 pub mod http;
 pub mod live;
 pub mod metrics;
+pub mod reload;
 pub mod set;
 
 use std::collections::BTreeMap;
@@ -61,6 +63,9 @@ pub enum ServiceError {
         convoy: String,
         cause: crate::daemon::roster::RosterError,
     },
+    /// A reload refused as a whole: `cause` names the rover and what join and leave cannot do.
+    #[error("convoy {convoy:?}: {cause}")]
+    Reload { convoy: String, cause: String },
     #[error("cannot create the output directory {path}: {cause}")]
     Out {
         path: PathBuf,
@@ -77,7 +82,8 @@ impl ServiceError {
             ServiceError::BadName(_)
             | ServiceError::Config(_)
             | ServiceError::Set(_)
-            | ServiceError::Start { .. } => 400,
+            | ServiceError::Start { .. }
+            | ServiceError::Reload { .. } => 400,
             ServiceError::Roster { cause, .. } => cause.status(),
             ServiceError::Thread { .. } | ServiceError::Out { .. } => 500,
         }
@@ -163,6 +169,14 @@ pub struct ConvoyStatus {
 pub struct BandShown {
     pub too_close: f64,
     pub too_far: f64,
+}
+
+/// What a reload did: the convoys it applied to, and those it could not change (each
+/// with why), left as they ran.
+#[derive(Debug, Default)]
+pub struct Reloaded {
+    pub applied: Vec<String>,
+    pub failed: Vec<(String, String)>,
 }
 
 /// What `stop` hands back: the run's summary rows.
@@ -452,26 +466,76 @@ impl Service {
             })
     }
 
-    /// SIGHUP: the gains and band of `cfg` (the file at `path`, read again) applied at
-    /// once to every convoy started from that file; what else changed is named and left
-    /// as it runs (a new topology or period takes a stop and a start). Returns the names.
-    pub fn reload(&self, path: &Path, cfg: &Config) -> Result<Vec<String>, ServiceError> {
-        let mut convoys = self.convoys.lock();
-        let mut names = Vec::new();
-        for (name, c) in convoys.iter_mut().filter(|(_, c)| c.config_path == path) {
-            let mut not_applied = Vec::new();
-            if cfg.topology != c.cfg.topology {
-                not_applied.push("topology");
+    /// SIGHUP: `cfg` (the file at `path`, read again) applied to every convoy started from
+    /// that file. Topology first, through join and leave (the API's own steps, see
+    /// [`reload::steps`]), then the gains and band, at once. A change of any convoy that
+    /// join and leave cannot make (a new Leader or rover, a re-ordered chain, a busy rover)
+    /// refuses the whole reload, every convoy untouched; a convoy whose steps then fail
+    /// (a joiner's simulator that does not answer) is left exactly as it was, gains and
+    /// all, and named in the answer. A changed period or `[simulator]` is named and left
+    /// as it runs (they take a stop and a start). Reload starts and stops no convoy: one
+    /// stopped through `ctl stop` stays stopped.
+    pub fn reload(&self, path: &Path, cfg: &Config) -> Result<Reloaded, ServiceError> {
+        use crate::daemon::roster::RosterError;
+        // Plan every convoy before any is changed (the convoys' lock is not held while
+        // the joiners connect).
+        let mut plans = Vec::new();
+        {
+            let mut convoys = self.convoys.lock();
+            for (name, c) in convoys.iter_mut().filter(|(_, c)| c.config_path == path) {
+                c.reap();
+                let mut not_applied = Vec::new();
+                if cfg.control.period_s != c.cfg.control.period_s {
+                    not_applied.push("control.period_ms");
+                }
+                if cfg.simulator != c.cfg.simulator {
+                    not_applied.push("[simulator]");
+                }
+                if !not_applied.is_empty() {
+                    warn!(convoy = %name, keys = ?not_applied, "reload: these changes take a stop and a start; not applied");
+                }
+                let refused = |cause: String| ServiceError::Reload {
+                    convoy: name.clone(),
+                    cause,
+                };
+                let roster = c.controls.roster.get().cloned();
+                let steps = match (&roster, c.ended.is_some()) {
+                    // An ended convoy drives nothing: only its shown gains change.
+                    (_, true) => Vec::new(),
+                    (Some(r), false) => reload::steps(&r.lineup(), &c.cfg.topology, &cfg.topology)
+                        .map_err(|e| refused(e.to_string()))?,
+                    (None, false) if cfg.topology != c.cfg.topology => {
+                        return Err(refused(RosterError::NotThreaded.to_string()))
+                    }
+                    (None, false) => Vec::new(),
+                };
+                plans.push((name.clone(), roster, steps));
             }
-            if cfg.control.period_s != c.cfg.control.period_s {
-                not_applied.push("control.period_ms");
+        }
+        let mut done = Reloaded::default();
+        for (name, roster, steps) in plans {
+            if let (Some(r), false) = (&roster, steps.is_empty()) {
+                match r.apply(&steps) {
+                    Ok(changes) => {
+                        for ch in &changes {
+                            if ch.joined {
+                                info!(convoy = %name, rover = %ch.rover, leader = %ch.leader, making_room = ?ch.relinked, "reload: joined");
+                            } else {
+                                info!(convoy = %name, rover = %ch.rover, relinked = ?ch.relinked, leader = %ch.leader, "reload: left");
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        error!(convoy = %name, error = %e, "reload: the topology could not be applied; the convoy runs on unchanged, gains and all");
+                        done.failed.push((name, e.to_string()));
+                        continue;
+                    }
+                }
             }
-            if cfg.simulator != c.cfg.simulator {
-                not_applied.push("[simulator]");
-            }
-            if !not_applied.is_empty() {
-                warn!(convoy = %name, keys = ?not_applied, "reload: these changes take a stop and a start; not applied");
-            }
+            let mut convoys = self.convoys.lock();
+            let Some(c) = convoys.get_mut(&name) else {
+                continue; // stopped meanwhile
+            };
             c.controls.retune.publish(cfg.control.law, cfg.band);
             c.cfg.control.law = cfg.control.law;
             c.cfg.band = cfg.band;
@@ -482,9 +546,9 @@ impl Service {
             {
                 c.table = t;
             }
-            names.push(name.clone());
+            done.applied.push(name);
         }
-        Ok(names)
+        Ok(done)
     }
 
     /// `ctl set`: new gains of the running law or a new band, validated as the config

@@ -68,7 +68,7 @@ pub struct Leave {
 }
 
 /// The convoy as it is now: whom each rover follows, who is driven, who has left.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Lineup {
     names: Vec<String>,
     slotted: Vec<bool>,
@@ -112,7 +112,7 @@ impl Lineup {
     }
 
     /// The driven rovers that follow `id` now.
-    fn children(&self, id: RoverId) -> Vec<RoverId> {
+    pub fn children(&self, id: RoverId) -> Vec<RoverId> {
         (0..self.follows.len())
             .filter(|&i| self.driven[i] && self.follows[i] == Some(id))
             .map(RoverId)
@@ -247,6 +247,14 @@ impl Lineup {
                     after_leave: None,
                 },
             );
+        }
+        self.record_join(j);
+    }
+
+    /// A planned join's bookkeeping alone, no orders sent: what [`Lineup::join`] leaves
+    /// the lineup as (a reload's dry run plans its next step on it).
+    pub fn record_join(&mut self, j: Join) {
+        if let Some(f) = j.making_room {
             self.follows[f.0] = Some(j.rover);
         }
         self.driven[j.rover.0] = true;
@@ -264,11 +272,33 @@ impl Lineup {
                 merge_when: None,
                 after_leave: Some(l.rover),
             });
+        }
+        self.record_leave(l);
+    }
+
+    /// A planned leave's bookkeeping alone, no orders sent (as [`Lineup::record_join`]).
+    pub fn record_leave(&mut self, l: Leave) {
+        if let Some(f) = l.behind {
             self.follows[f.0] = Some(l.leader);
         }
         self.driven[l.rover.0] = false;
         self.left[l.rover.0] = true;
         self.follows[l.rover.0] = None;
+    }
+
+    /// Every rover's name, in the running topology's order (ids are indices).
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Whether `id` left the convoy in this run (it cannot join again).
+    pub fn has_left(&self, id: RoverId) -> bool {
+        self.left[id.0]
+    }
+
+    /// Whether `id` keeps a formation slot.
+    pub fn slotted(&self, id: RoverId) -> bool {
+        self.slotted[id.0]
     }
 }
 
