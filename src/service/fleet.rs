@@ -118,30 +118,41 @@ fn threads_and_rss() -> (Option<u64>, Option<f64>) {
     )
 }
 
+/// Stops every convoy still in the service when dropped: whatever way a phase ends (an
+/// error part way, a panic), no convoy it started drives on.
+struct StopAll<'a>(&'a Service);
+
+impl Drop for StopAll<'_> {
+    fn drop(&mut self) {
+        self.0.stop_all();
+    }
+}
+
 /// Starts `n` convoys in one service, lets them drive `duration_s`, stops them all.
 fn phase(o: &FleetOptions, n: usize, dir: &Path) -> Result<Phase, FleetError> {
+    std::fs::create_dir_all(dir).map_err(|e| FleetError::Prepare {
+        path: dir.to_path_buf(),
+        cause: e,
+    })?;
+    phase_in(&Service::new(dir.join("out"), None), o, n, dir)
+}
+
+/// [`phase`] in `svc`, which holds no convoy when it returns.
+fn phase_in(svc: &Service, o: &FleetOptions, n: usize, dir: &Path) -> Result<Phase, FleetError> {
     let prepare = |path: &Path, cause| FleetError::Prepare {
         path: path.to_path_buf(),
         cause,
     };
-    std::fs::create_dir_all(dir).map_err(|e| prepare(dir, e))?;
-    let svc = Service::new(dir.join("out"), None);
+    let _stop_all = StopAll(svc);
     let load_1m = load_average().map(|l| l[0]);
     let t0 = Instant::now();
     let mut names = Vec::new();
-    let started = (|| {
-        for i in 0..n {
-            let name = format!("c{i:02}");
-            let cfg = dir.join(format!("{name}.toml"));
-            std::fs::write(&cfg, config_text(o, i + 1)).map_err(|e| prepare(&cfg, e))?;
-            svc.start(&cfg, Some(&name))?;
-            names.push(name);
-        }
-        Ok::<(), FleetError>(())
-    })();
-    if let Err(e) = started {
-        svc.stop_all();
-        return Err(e);
+    for i in 0..n {
+        let name = format!("c{i:02}");
+        let cfg = dir.join(format!("{name}.toml"));
+        std::fs::write(&cfg, config_text(o, i + 1)).map_err(|e| prepare(&cfg, e))?;
+        svc.start(&cfg, Some(&name))?;
+        names.push(name);
     }
     std::thread::sleep(Duration::from_secs_f64(o.duration_s));
     let (threads, rss_mb) = threads_and_rss();
@@ -302,5 +313,31 @@ mod tests {
         assert_eq!(cfg.topology.rovers.len(), 17);
         assert_eq!(cfg.simulator.min_message_gap, Duration::from_millis(10));
         assert_eq!(cfg.run.seed, 3);
+    }
+
+    /// A phase that fails after its first convoy started stops it (the guard every exit
+    /// path of `phase_in` goes through; a failed stop used to leave the rest driving).
+    #[test]
+    fn a_phase_that_fails_part_way_stops_every_convoy_it_started() {
+        let dir = tempfile::tempdir().unwrap();
+        let o = FleetOptions {
+            convoys: 2,
+            followers: 1,
+            gap_ms: 0.0,
+            period_ms: 100.0,
+            duration_s: 0.1,
+            scratch: dir.path().to_path_buf(),
+        };
+        // The second convoy's config cannot be written: a directory stands in its place.
+        std::fs::create_dir_all(dir.path().join("c01.toml")).unwrap();
+        let svc = Service::new(dir.path().join("out"), None);
+        let e = phase_in(&svc, &o, 2, dir.path()).unwrap_err();
+        assert!(
+            matches!(&e, FleetError::Prepare { path, .. } if path.ends_with("c01.toml")),
+            "{e}"
+        );
+        // c00 started (its records are there), and nothing is left running.
+        assert!(dir.path().join("out/c00/records").is_dir());
+        assert!(svc.list().is_empty(), "{:?}", svc.list());
     }
 }
