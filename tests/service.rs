@@ -513,7 +513,7 @@ fn sighup_applies_the_band_at_once_and_refuses_an_invalid_file() {
     )
     .unwrap();
     hup(serve.child.id());
-    wait_log("SIGHUP: gains and band applied");
+    wait_log("SIGHUP: topology, gains and band applied");
     wait_log("reload: new gains and band in effect");
     let t = sim_time(&sim.addrs["Leader"]);
     wait_all(&cmd_log, &rovers, t + 0.5, |c| !c.is_stop());
