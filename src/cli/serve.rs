@@ -141,8 +141,9 @@ impl ServeJob {
         Ok(())
     }
 
-    /// SIGHUP: the config file read again; an invalid one is refused with the error logged
-    /// and every convoy left as it was.
+    /// SIGHUP: the config file read again and applied (topology through join and leave,
+    /// then gains and band: `Service::reload`); an invalid one, or one join and leave
+    /// cannot reach, is refused with the error logged and every convoy left as it was.
     fn reload(&self, svc: &Service) {
         let Some(path) = &self.config else {
             info!("SIGHUP: no config to reload (serve was started without one)");
