@@ -387,3 +387,79 @@ impl std::fmt::Debug for Roster {
             .finish_non_exhaustive()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> State {
+        let cfg = crate::config::parse(
+            "[[rover]]\nname = \"Leader\"\n[[rover]]\nname = \"A\"\nfollows = \"Leader\"\n\
+             [[rover]]\nname = \"B\"\nfollows = \"A\"\n[[rover]]\nname = \"S\"\nstandby = true\n\
+             [[rover]]\nname = \"T\"\nstandby = true\n",
+            "t.toml",
+        )
+        .unwrap();
+        State {
+            lineup: Lineup::new(&cfg.topology),
+            writers: (0..5).map(|_| None).collect(),
+            orders: (0..5).map(|_| Arc::default()).collect(),
+            held: vec![false; 5],
+        }
+    }
+
+    fn join(rover: &str, after: Option<&str>) -> Step {
+        Step::Join {
+            rover: rover.into(),
+            after: after.map(Into::into),
+        }
+    }
+
+    #[test]
+    fn steps_are_planned_each_on_the_lineup_the_ones_before_leave() {
+        let st = state();
+        let plans = st.plan(&[join("S", None), join("T", None)]).unwrap();
+        let leaders: Vec<RoverId> = plans
+            .iter()
+            .map(|p| match p {
+                Planned::Join(j) => j.leader,
+                Planned::Leave(l) => l.leader,
+            })
+            .collect();
+        // T goes behind S, the back once S has joined.
+        assert_eq!(
+            leaders,
+            [st.lineup.id_of("B").unwrap(), st.lineup.id_of("S").unwrap()]
+        );
+        // A rover a step before sent orders to is busy for the next: B re-links to the
+        // Leader when A leaves, so B cannot leave in the same breath.
+        let leave = |r: &str| Step::Leave { rover: r.into() };
+        assert_eq!(
+            st.plan(&[leave("A"), leave("B")]),
+            Err(LineupError::Busy("B".into()))
+        );
+    }
+
+    #[test]
+    fn rovers_held_by_a_connecting_join_refuse_other_changes() {
+        let mut st = state();
+        let plans = st.plan(&[join("S", None)]).unwrap();
+        for r in held_by(&plans) {
+            st.held[r.0] = true;
+        }
+        // S itself, and B (its leader, the back) are held; the Leader and A are not.
+        assert_eq!(
+            st.plan(&[join("S", None)]),
+            Err(LineupError::Busy("S".into()))
+        );
+        assert_eq!(
+            st.plan(&[join("T", None)]),
+            Err(LineupError::Busy("B".into()))
+        );
+        assert_eq!(
+            st.plan(&[Step::Leave { rover: "B".into() }]),
+            Err(LineupError::Busy("B".into()))
+        );
+        assert!(st.plan(&[join("T", Some("Leader"))]).is_ok());
+    }
+}

@@ -37,9 +37,9 @@ pub enum TopologyError {
 
 /// The steps that take `lineup` (a convoy started from `running`) to what `file` says:
 /// every rover driven now that the file drops or parks (`standby`) leaves, every rover the
-/// file has follow another that is not driven now joins behind that one (at the back, or
-/// `--after` it when the rover that follows it in the file is the one that follows it
-/// now), in the file's order, parents first. Empty when the lineup is already the file's.
+/// file has follow another that is not driven now joins `--after` that one (at the back
+/// when it is the last rover; the rover that follows it makes room when the file has that
+/// one follow the joiner), in the file's order, parents first. Empty when the lineup is already the file's.
 pub fn steps(
     lineup: &Lineup,
     running: &Topology,
@@ -90,12 +90,11 @@ pub fn steps(
         }
         let leader_name = wants[r.name.as_str()];
         let leader_id = dry.id_of(leader_name)?;
-        let after = match dry.children(leader_id)[..] {
-            [] if dry.tail() == leader_id => None,
-            [] => Some(leader_name.to_string()),
-            [f] if wants.get(dry.name(f)) == Some(&r.name.as_str()) => {
-                Some(leader_name.to_string())
-            }
+        // Always `--after` the file's leader, never "at the back": the same plan when it is
+        // the last rover, and what the file says should an API call change the back first.
+        match dry.children(leader_id)[..] {
+            [] => {}
+            [f] if wants.get(dry.name(f)) == Some(&r.name.as_str()) => {}
             [f, ..] => {
                 return Err(TopologyError::Branch {
                     rover: r.name.clone(),
@@ -103,12 +102,12 @@ pub fn steps(
                     other: dry.name(f).to_string(),
                 })
             }
-        };
-        let plan = dry.plan_join(&r.name, after.as_deref(), |_| false)?;
+        }
+        let plan = dry.plan_join(&r.name, Some(leader_name), |_| false)?;
         dry.record_join(plan);
         out.push(Step::Join {
             rover: r.name.clone(),
-            after,
+            after: Some(leader_name.to_string()),
         });
     }
     // What join and leave cannot express (a rover moved within the chain) shows here.
@@ -185,7 +184,7 @@ mod tests {
     }
 
     #[test]
-    fn a_follower_added_behind_the_tail_joins_at_the_back_and_behind_a_link_joins_after() {
+    fn a_follower_added_joins_after_the_rover_the_file_names_and_one_behind_it_makes_room() {
         let d = diff(&[
             ("Leader", None),
             ("A", Some("Leader")),
@@ -193,7 +192,7 @@ mod tests {
             ("S", Some("B")),
             ("T", None),
         ]);
-        assert_eq!(d, Ok(vec![join("S", None)]));
+        assert_eq!(d, Ok(vec![join("S", Some("B"))]));
         // B follows S in the file: S goes in behind A, B makes room.
         let d = diff(&[
             ("Leader", None),
@@ -211,7 +210,7 @@ mod tests {
             ("S", Some("B")),
             ("T", Some("S")),
         ]);
-        assert_eq!(d, Ok(vec![join("S", None), join("T", None)]));
+        assert_eq!(d, Ok(vec![join("S", Some("B")), join("T", Some("S"))]));
     }
 
     #[test]
