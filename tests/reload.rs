@@ -16,6 +16,9 @@ use serde_json::json;
 
 const TIME_SCALE: f64 = 5.0;
 
+/// A rover of a convoy file: its name and whom it follows (`None`: a standby rover).
+type Place<'a> = (&'a str, Option<&'a str>);
+
 /// The simulator's rovers: a chain of two and two spares.
 const SIM_ROVERS: [&str; 5] = ["Leader", "Rover", "Follower2", "Spare1", "Spare2"];
 
@@ -47,7 +50,7 @@ fn sim(d: &Path) -> (SimProcess, std::path::PathBuf) {
 
 /// A convoy config on `sim`: `rovers` as (name, follows) with `None` a standby rover
 /// (the Leader is always first), each on its simulator port unless `ports` says.
-fn convoy_cfg(rovers: &[(&str, Option<&str>)], port: impl Fn(&str) -> u16, extra: &str) -> String {
+fn convoy_cfg(rovers: &[Place], port: impl Fn(&str) -> u16, extra: &str) -> String {
     let mut text = format!(
         "[simulator]\nmode = \"external\"\ntime_scale = {TIME_SCALE}\nworld = \"perturbed\"\n{extra}\n[[rover]]\nname = \"Leader\"\nport = {}\n",
         port("Leader")
@@ -170,7 +173,7 @@ fn sighup_joins_a_follower_the_file_adds_and_leaves_one_it_drops_and_refuses_wha
 
     // Refused whole, logged, nothing changed: an invalid file, then valid files that join
     // and leave cannot reach (a new Leader, a re-ordered chain, a branch, a new rover).
-    let refusals: [(&[(&str, Option<&str>)], &str); 4] = [
+    let refusals: [(&[Place], &str); 4] = [
         (&[("Rover", Some("Nosuch"))], "names no rover"),
         (
             &[
