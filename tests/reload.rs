@@ -1,7 +1,8 @@
 //! SIGHUP's topology changes and a join that fails late, on a real `convoy serve` (its
 //! unix socket) against a real `convoy sim` with a command log, time scale 5: a file that
 //! adds a follower (it joins behind the rover the file names and ends in band, nobody too
-//! close), one that drops one (it leaves and stops, the rover behind re-links), files that
+//! close), one that drops one (it leaves and stops, the rover behind re-links), one that
+//! puts a rover into a link (the one behind makes room), files that
 //! are invalid or that join and leave cannot reach (refused whole, the convoy untouched);
 //! a join whose simulator channel refuses (a 500 naming the rover, the lineup and the
 //! running convoy as they were, and other API calls answered meanwhile).
@@ -320,11 +321,37 @@ fn sighup_joins_a_follower_the_file_adds_and_leaves_one_it_drops_and_refuses_wha
             .find(|c| c.rover == "Follower2")
             .is_some_and(|c| c.is_stop())
     });
+
+    // Into a link: Spare2 between Rover and Spare1 (join --after Rover, Spare1 makes room).
+    let between = [
+        ("Rover", Some("Leader")),
+        ("Spare2", Some("Rover")),
+        ("Spare1", Some("Spare2")),
+        ("Follower2", None),
+    ];
+    std::fs::write(&cfg, convoy_cfg(&between, port, "")).unwrap();
+    let deadline = Instant::now() + Duration::from_secs_f64(150.0 / TIME_SCALE);
+    while serve.log().matches("reload: joined").count() < 2 {
+        assert!(
+            Instant::now() < deadline,
+            "the join never taken:\n{}",
+            serve.log()
+        );
+        hup(&serve);
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    assert!(
+        serve.log().contains("making_room=Some(\"Spare1\")"),
+        "{}",
+        serve.log()
+    );
+    wait_in_band(&out, "Spare2", "Rover");
+    wait_in_band(&out, "Spare1", "Spare2");
     let (status, _) = serve.call("DELETE", "/convoys/rl", None);
     assert_eq!(status, 200);
 
     // Nobody too close, no contact, in any record (the leaver before it left).
-    for r in ["Rover", "Follower2", "Spare1"] {
+    for r in ["Rover", "Follower2", "Spare1", "Spare2"] {
         let rs = rows(&out, r);
         assert!(!rs.is_empty(), "no records of {r}");
         let bad: Vec<_> = rs
