@@ -141,8 +141,9 @@ impl ServeJob {
         Ok(())
     }
 
-    /// SIGHUP: the config file read again; an invalid one is refused with the error logged
-    /// and every convoy left as it was.
+    /// SIGHUP: the config file read again and applied (topology through join and leave,
+    /// then gains and band: `Service::reload`); an invalid one, or one join and leave
+    /// cannot reach, is refused with the error logged and every convoy left as it was.
     fn reload(&self, svc: &Service) {
         let Some(path) = &self.config else {
             info!("SIGHUP: no config to reload (serve was started without one)");
@@ -153,10 +154,15 @@ impl ServeJob {
                 error!(error = %e, "SIGHUP: the config is refused; every convoy runs on unchanged")
             }
             Ok(cfg) => match svc.reload(path, &cfg) {
-                Ok(names) => {
-                    info!(convoys = ?names, config = %path.display(), "SIGHUP: gains and band applied")
+                Ok(done) => {
+                    info!(convoys = ?done.applied, config = %path.display(), "SIGHUP: topology, gains and band applied");
+                    if !done.failed.is_empty() {
+                        error!(convoys = ?done.failed, "SIGHUP: these convoys run on unchanged");
+                    }
                 }
-                Err(e) => error!(error = %e, "SIGHUP: not applied; every convoy runs on unchanged"),
+                Err(e) => {
+                    error!(error = %e, "SIGHUP: the config is refused; every convoy runs on unchanged")
+                }
             },
         }
     }
