@@ -7,6 +7,7 @@ mod safety;
 pub mod scene;
 mod section;
 pub mod topology;
+pub mod watch;
 pub mod zenoh;
 
 use std::fmt;
@@ -18,6 +19,7 @@ pub use records::RecordsConfig;
 pub use safety::{SafetyConfig, MAX_HORIZON_S};
 pub use scene::{Circle, FieldAmount, IntruderSpec, ObstacleField, Scene, TerrainPatch};
 pub use topology::{chain_names, RoverId, RoverSpec, StartPose, Topology};
+pub use watch::WatchConfig;
 pub use zenoh::{ZenohConfig, ZenohMode};
 
 /// A value that failed validation: which key, what it was, what would be valid.

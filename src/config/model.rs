@@ -398,6 +398,8 @@ pub struct Config {
     pub records: super::records::RecordsConfig,
     /// How `convoy supervise` reaches the other hosts.
     pub zenoh: super::zenoh::ZenohConfig,
+    /// Rovers the daemon polls but does not drive (`src/config/watch.rs`).
+    pub watch: super::WatchConfig,
 }
 
 /// Range of `simulator.time_scale` (also for `--time-scale`).
@@ -468,7 +470,9 @@ impl Config {
             &topology,
         )?;
         let safety = super::safety::safety(raw.safety)?;
+        let watch = super::watch::watch(raw.watch, &topology, &scene)?;
         Ok(Config {
+            watch,
             scene,
             scenario,
             safety,

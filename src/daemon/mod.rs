@@ -167,6 +167,14 @@ pub fn run_latched(
             s.attach_orders(Arc::clone(&orders[s.id().0]));
         }
     }
+    // Rovers in the simulator that nobody here drives: every filter keeps clear of them.
+    let (watched, watchers) = crate::supervisor::watcher::for_config(cfg);
+    if let Some(w) = &watched {
+        for (_, s) in supervisors.iter_mut() {
+            s.attach_watched(w.clone());
+        }
+    }
+    let tracks: Vec<_> = watchers.iter().map(|w| w.track()).collect();
     // Lives until the run returns; dropping it stops the endpoint.
     let _metrics = start_metrics(cfg, &registry)?;
     on_start(&registry);
@@ -194,6 +202,16 @@ pub fn run_latched(
                     Connector::new(cfg, addr),
                 ));
             }
+            // On the Leader's channel's address: a watched rover has no port of its own
+            // in this config (the simulator answers any rover's name on any channel).
+            for w in watchers {
+                workers.push(Worker::new(
+                    format!("watcher-{}", w.name()),
+                    vec![Box::new(w)],
+                    connect(leader_addr)?,
+                    Connector::new(cfg, leader_addr),
+                ));
+            }
         }
         Threading::Sequential => {
             let mut units: Vec<Box<dyn Unit>> = vec![Box::new(observer)];
@@ -202,6 +220,9 @@ pub fn run_latched(
                     .into_iter()
                     .map(|(_, s)| Box::new(s) as Box<dyn Unit>),
             );
+            // Last in the pass: a watched rover that does not answer costs a timeout,
+            // which must not shorten the Supervisors' turns; they see its pose a tick later.
+            units.extend(watchers.into_iter().map(|w| Box::new(w) as Box<dyn Unit>));
             workers.push(Worker::new(
                 "sequential".into(),
                 units,
@@ -267,6 +288,10 @@ pub fn run_latched(
     };
     rows.sort_by_key(order);
     record::write_summary(&out_dir.join("summary.csv"), &rows)?;
+    if !tracks.is_empty() {
+        let tracks: Vec<_> = tracks.iter().map(|t| t.lock().clone()).collect();
+        record::scene::SceneFile::add_watched(&out_dir, tracks)?;
+    }
     if let Some(e) = failure {
         return Err(e);
     }

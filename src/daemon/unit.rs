@@ -7,6 +7,7 @@ use crate::clock::Clock;
 use crate::config::RoverId;
 use crate::link::{Link, LinkError};
 use crate::record::{RecordError, SummaryRow};
+use crate::supervisor::watcher::Watcher;
 use crate::supervisor::{LeaderObserver, Supervisor, TickError};
 
 /// A Supervisor's row of the run summary, and whether its records were flushed.
@@ -84,6 +85,51 @@ impl Unit for LeaderObserver {
                 timeouts = h.timeouts,
                 reconnects = h.reconnects,
                 "the Leader's channel had trouble"
+            );
+        }
+        None
+    }
+}
+
+/// A watched rover's poller: it samples, never acts, and drives nothing it must stop.
+impl Unit for Watcher {
+    fn name(&self) -> &str {
+        Watcher::name(self)
+    }
+
+    fn slot(&self) -> RoverId {
+        Watcher::slot(self)
+    }
+
+    fn connected(&mut self, _: &mut Link) -> Result<(), LinkError> {
+        self.reconnected();
+        Ok(())
+    }
+
+    fn forget_motion(&mut self) {
+        Watcher::forget_motion(self);
+    }
+
+    fn sample(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
+        match link {
+            Some(l) => self.tick(l, clock),
+            None => Ok(()),
+        }
+    }
+
+    fn act(&mut self, _: Option<&mut Link>, _: &dyn Clock) -> Result<(), TickError> {
+        Ok(())
+    }
+
+    fn finish(self: Box<Self>, _: Option<&mut Link>) -> Option<Finished> {
+        let h = self.health();
+        if !h.is_clean() {
+            info!(
+                watched = self.name(),
+                bad_replies = h.bad_replies,
+                timeouts = h.timeouts,
+                reconnects = h.reconnects,
+                "a watched rover's channel had trouble"
             );
         }
         None

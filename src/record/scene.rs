@@ -52,6 +52,10 @@ pub struct SceneFile {
     pub obstacles: Vec<Rock>,
     pub terrain: Vec<Patch>,
     pub intruders: Vec<IntruderPath>,
+    /// The rovers the daemon watched (`[watch]`: intruders, a human's rover), as their
+    /// GPS showed them on the run's clock; the replay draws these where it has them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub watched: Vec<IntruderPath>,
 }
 
 /// Reading the file back. Causes are in the messages, not `source`s, so that `{:#}` prints each once.
@@ -105,6 +109,7 @@ impl SceneFile {
                 .iter()
                 .map(|spec| intruder_path(spec, seconds))
                 .collect(),
+            watched: Vec::new(),
         })
     }
 
@@ -129,6 +134,25 @@ impl SceneFile {
         let text = serde_json::to_string(&scene).unwrap_or_default();
         std::fs::write(&path, text).map_err(write)?;
         Ok(Some(path))
+    }
+
+    /// Adds the watched rovers' observed tracks to `DIR/scene.json` at the end of a run
+    /// (writing the file if the run's world had no scene of its own).
+    pub fn add_watched(dir: &Path, watched: Vec<IntruderPath>) -> Result<PathBuf, RecordError> {
+        let path = dir.join(FILE);
+        let fail = |cause| RecordError::Create {
+            path: path.clone(),
+            cause,
+        };
+        let mut scene = match SceneFile::read(dir) {
+            Ok(s) => s.unwrap_or_default(),
+            Err(e) => return Err(fail(std::io::Error::other(e.to_string()))),
+        };
+        scene.watched = watched;
+        std::fs::create_dir_all(dir).map_err(fail)?;
+        let text = serde_json::to_string(&scene).unwrap_or_default();
+        std::fs::write(&path, text).map_err(fail)?;
+        Ok(path)
     }
 
     /// `DIR/scene.json`, or `None` where the run had no scene (or predates the file).

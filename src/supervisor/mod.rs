@@ -12,6 +12,7 @@ mod observer;
 pub mod predict;
 mod relink;
 mod watchdog;
+pub mod watcher;
 
 use std::sync::Arc;
 
@@ -191,6 +192,8 @@ pub struct Supervisor {
     /// Bodies off the board the filter keeps clear of too (the World's intruders in an
     /// in-process episode), as of this tick.
     extra_bodies: Vec<Body>,
+    /// The rovers the daemon watches but does not drive (`[watch]`), kept clear of too.
+    watched: Option<watcher::Watched>,
     avoid_ticks: u64,
     /// Ticks in avoidance that were in band ([`Figures::avoid_in_band_ticks`]).
     avoid_in_band_ticks: u64,
@@ -316,6 +319,7 @@ impl Supervisor {
             }),
             obstacles: Vec::new(),
             extra_bodies: Vec::new(),
+            watched: None,
             avoid_ticks: 0,
             avoid_in_band_ticks: 0,
             ttc_ticks: [0; 3],
@@ -515,6 +519,11 @@ impl Supervisor {
         self.extra_bodies.extend_from_slice(bodies);
     }
 
+    /// The watched rovers ([`watcher::Watched`]) the safety filter keeps clear of too.
+    pub fn attach_watched(&mut self, watched: watcher::Watched) {
+        self.watched = Some(watched);
+    }
+
     /// The safety filter on the law's `command`: every other rover on the board, the
     /// obstacles. When it sends something else, the law is told, so that its integrals
     /// stay where they were and its model of the wheels takes what was really sent.
@@ -536,6 +545,7 @@ impl Supervisor {
             .filter_map(|id| self.board.read(id))
             .map(|p| body_of(&p))
             .chain(self.extra_bodies.iter().copied())
+            .chain(self.watched.iter().flat_map(|w| w.bodies(own.sampled_ns)))
             .collect();
         let v = filter.filter(&body_of(own), command, &others, &self.obstacles);
         if v.command != command {

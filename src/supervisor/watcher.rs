@@ -1,0 +1,266 @@
+//! Rovers the daemon does not drive but must keep clear of (`[watch]`: the config's
+//! intruders, a rover at a human's wheel): a [`Watcher`] polls one such rover's GPS each
+//! period and publishes its pose (heading and speed from its motion, as the Leader's
+//! observer does) to a board of their own, which every Supervisor's safety filter reads
+//! through [`Watched`]. A pose nobody refreshed for `forget_after_ms` is no longer avoided.
+use std::sync::Arc;
+
+use parking_lot::Mutex;
+use tracing::{info, warn};
+
+use super::exchange::{count, values, TickError};
+use super::watchdog::stamp_ns_per_sim_s;
+use crate::board::{Board, Pose, SlotWriter};
+use crate::clock::{Clock, Stamp};
+use crate::config::{Config, RoverId};
+use crate::link::{Link, LinkError};
+use crate::motion::MotionEstimate;
+use crate::record::scene::IntruderPath;
+use crate::record::Health;
+use crate::safety::Body;
+use crate::wire::{Action, Request};
+
+/// After a fix that failed (a rover the simulator does not know, or not yet), the next
+/// attempt waits this long, simulated s: an unknown name gets no reply at all, so every
+/// attempt costs the link's timeout, and one a second keeps that off the other ticks.
+pub const RETRY_S: f64 = 1.0;
+/// The observed track is kept every this many simulated seconds (as `scene.json` keeps an
+/// intruder's scripted path).
+const TRACK_SAMPLE_S: f64 = 0.1;
+
+/// The watched rovers' poses as the Supervisors read them: lock-free (a board of its own,
+/// one slot per watched rover), each pose trusted for `forget_ns` after it was sampled.
+#[derive(Clone)]
+pub struct Watched {
+    board: Arc<Board>,
+    /// In the units poses are stamped in (wall ns in real time, simulated ns in lockstep).
+    forget_ns: u64,
+}
+
+impl std::fmt::Debug for Watched {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Watched")
+            .field("rovers", &self.board.len())
+            .field("forget_ns", &self.forget_ns)
+            .finish()
+    }
+}
+
+impl Watched {
+    /// The bodies a follower whose own pose was sampled at `now_ns` keeps clear of: every
+    /// watched rover with a pose no older than the forget threshold.
+    pub fn bodies(&self, now_ns: u64) -> impl Iterator<Item = Body> + '_ {
+        (0..self.board.len())
+            .filter_map(|i| self.board.read(RoverId(i)))
+            .filter(move |p| now_ns.saturating_sub(p.sampled_ns) <= self.forget_ns)
+            .map(|p| Body {
+                x: p.x,
+                z: p.z,
+                heading_deg: p.heading_deg,
+                speed: p.speed,
+            })
+    }
+}
+
+/// `cfg`'s watched rovers: what the Supervisors read, and one watcher per rover (none,
+/// and `None`, when `[watch]` names nobody and the config has no intruders).
+pub fn for_config(cfg: &Config) -> (Option<Watched>, Vec<Watcher>) {
+    let names = &cfg.watch.names;
+    if names.is_empty() {
+        return (None, Vec::new());
+    }
+    let (board, writers) = Board::new(names.len());
+    let watched = Watched {
+        board,
+        forget_ns: (cfg.watch.forget_after_s * stamp_ns_per_sim_s(cfg)).round() as u64,
+    };
+    let watchers = names
+        .iter()
+        .zip(writers)
+        .enumerate()
+        .map(|(i, (name, writer))| Watcher {
+            name: name.clone(),
+            // Past every rover of the topology, so past every doorbell: nobody waits for it.
+            slot: RoverId(cfg.topology.rovers.len() + i),
+            writer,
+            motion: MotionEstimate::default(),
+            gps: Request::call(name.clone(), Action::Gps),
+            health: Health::default(),
+            retry_at_s: None,
+            track: Arc::new(Mutex::new(IntruderPath {
+                name: name.clone(),
+                t: Vec::new(),
+                x: Vec::new(),
+                z: Vec::new(),
+                h: Vec::new(),
+            })),
+        })
+        .collect();
+    (Some(watched), watchers)
+}
+
+/// Polls one watched rover's GPS and publishes its pose.
+pub struct Watcher {
+    name: String,
+    slot: RoverId,
+    writer: SlotWriter,
+    motion: MotionEstimate,
+    gps: Request,
+    health: Health,
+    /// While its fixes fail: when (simulated s) to ask again. The failure was logged once
+    /// when it began; it is not logged again until the rover has answered in between.
+    retry_at_s: Option<f64>,
+    /// Where it was seen, for the replay (`scene.json`'s `watched`).
+    track: Arc<Mutex<IntruderPath>>,
+}
+
+impl Watcher {
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Its slot number, past the topology's (see [`for_config`]).
+    pub fn slot(&self) -> RoverId {
+        self.slot
+    }
+
+    pub fn health(&self) -> Health {
+        self.health
+    }
+
+    /// The track it observed so far, shared: the daemon writes it to `scene.json` at the end.
+    pub fn track(&self) -> Arc<Mutex<IntruderPath>> {
+        Arc::clone(&self.track)
+    }
+
+    /// A new connection: the simulator may have restarted, so motion starts afresh.
+    pub fn reconnected(&mut self) {
+        self.health.reconnects += 1;
+        self.motion = MotionEstimate::default();
+    }
+
+    pub fn forget_motion(&mut self) {
+        self.motion = MotionEstimate::default();
+    }
+
+    /// One period: ask for its GPS (unless a failure is being waited out) and publish.
+    /// A fix that fails is never fatal: it is logged once, and asked again after
+    /// [`RETRY_S`]; only a lost connection goes to the worker (which reconnects).
+    pub fn tick(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        let now_s = clock.now().sim_s;
+        if self.retry_at_s.is_some_and(|at| now_s < at) {
+            return Ok(());
+        }
+        let result = self.poll(link, clock);
+        count(&mut self.health, link, &result);
+        match result {
+            Ok(()) => {
+                if self.retry_at_s.take().is_some() {
+                    info!(rover = %self.name, "watched rover answers its GPS again");
+                }
+                Ok(())
+            }
+            Err(TickError::Link(e)) if !matches!(e, LinkError::Timeout { .. }) => {
+                Err(TickError::Link(e))
+            }
+            Err(e) => {
+                if self.retry_at_s.is_none() {
+                    warn!(rover = %self.name, error = %e, retry_every_s = RETRY_S,
+                        "no fix of a watched rover (is it in the simulator?): the filters avoid its last pose until it ages out; retrying");
+                }
+                self.retry_at_s = Some(now_s + RETRY_S);
+                // The next fix comes after a gap of unknown length.
+                self.motion = MotionEstimate::default();
+                Ok(())
+            }
+        }
+    }
+
+    fn poll(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        let reply = link.request(&self.gps)?;
+        let now = clock.now();
+        let [x, z] = values::<2>(&reply.values, "GPS()")?;
+        self.feed(x, z, now);
+        Ok(())
+    }
+
+    /// A fix in: the pose published and the track extended.
+    pub fn feed(&mut self, x: f64, z: f64, now: Stamp) {
+        let pose = self.observe(x, z, now);
+        self.writer.publish(pose);
+        let mut t = self.track.lock();
+        if t.t
+            .last()
+            .is_none_or(|&last| now.sim_s - last >= TRACK_SAMPLE_S - 1e-9)
+        {
+            t.t.push(mm(now.sim_s));
+            t.x.push(mm(x));
+            t.z.push(mm(z));
+            t.h.push(mm(pose.heading_deg));
+        }
+    }
+
+    /// The pure part: a fix in, the pose out. Before it has moved its heading is unknown
+    /// (0); a standing rover's heading does not matter to the filter.
+    pub fn observe(&mut self, x: f64, z: f64, now: Stamp) -> Pose {
+        self.motion.update(x, z, now.sim_s);
+        Pose {
+            x,
+            z,
+            heading_deg: self.motion.heading_deg().unwrap_or(0.0),
+            speed: self.motion.speed,
+            sampled_ns: now.ns,
+            intent_accel: 0.0,
+        }
+    }
+}
+
+fn mm(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(text: &str) -> Config {
+        crate::config::parse(text, "t.toml").unwrap()
+    }
+
+    fn at(sim_s: f64) -> Stamp {
+        Stamp {
+            sim_s,
+            ns: (sim_s * 1e9) as u64,
+        }
+    }
+
+    #[test]
+    fn nobody_watched_without_intruders_or_names() {
+        let (w, v) = for_config(&cfg(""));
+        assert!(w.is_none() && v.is_empty());
+    }
+
+    #[test]
+    fn a_watched_pose_moves_then_ages_out_after_forget_after_ms() {
+        let c = cfg(
+            "[simulator]\nlockstep = true\n[watch]\nrovers = [\"Human\"]\nforget_after_ms = 500\n",
+        );
+        let (w, mut v) = for_config(&c);
+        let w = w.unwrap();
+        assert_eq!(v[0].slot(), RoverId(c.topology.rovers.len()));
+        // Nothing seen yet: nothing to avoid.
+        assert_eq!(w.bodies(0).count(), 0);
+        v[0].feed(10.0, 0.0, at(1.0));
+        v[0].feed(10.0, 0.3, at(1.1));
+        let b: Vec<Body> = w.bodies(at(1.1).ns).collect();
+        assert_eq!(b.len(), 1);
+        assert!((b[0].speed - 3.0).abs() < 1e-9, "{b:?}");
+        assert!(b[0].heading_deg.abs() < 1e-9, "moving +z: {b:?}");
+        // Still avoided 0.5 s after its last fix, forgotten just past it.
+        assert_eq!(w.bodies(at(1.6).ns).count(), 1);
+        assert_eq!(w.bodies(at(1.6).ns + 1).count(), 0);
+        let track = v[0].track();
+        let t = track.lock();
+        assert_eq!((t.t.clone(), t.z.clone()), (vec![1.0, 1.1], vec![0.0, 0.3]));
+    }
+}
