@@ -57,6 +57,8 @@ pub fn run_hosted(
     let mut remote = Vec::new();
     let mut workers = Vec::new();
     let mut observer = None;
+    // Each host polls the watched rovers itself: its filters read them without the network.
+    let mut watching = super::watch::Watching::new(cfg);
     for writer in writers {
         let id = writer.id();
         if !local.contains(&id) {
@@ -74,6 +76,7 @@ pub fn run_hosted(
         let recorder = Recorder::create(&out_dir, name)?;
         let mut sup = Supervisor::new(cfg, id, writer, Some(recorder));
         sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
+        watching.attach(&mut sup);
         if cfg.zenoh.predict_to_now {
             sup.predict_to_now(cfg);
         }
@@ -105,6 +108,11 @@ pub fn run_hosted(
             Connector::new(cfg, addr),
         ));
     }
+    // A host with no Supervisor of its own (only the Leader's observer, pushed below, or
+    // nothing) has no filter that needs them.
+    if !workers.is_empty() {
+        workers.extend(watching.workers(cfg, addr_of(RoverId::LEADER), connect)?);
+    }
     net.feed(remote, Arc::clone(&bells));
     info!(
         rovers = ?local.iter().map(|&id| cfg.topology.get(id).name.as_str()).collect::<Vec<_>>(),
@@ -127,6 +135,7 @@ pub fn run_hosted(
             .map_or(usize::MAX, |s| s.id.0)
     });
     record::write_summary(&out_dir.join("summary.csv"), &rows)?;
+    watching.write_tracks(&out_dir)?;
     if let Some(e) = flush_error {
         return Err(e.into());
     }

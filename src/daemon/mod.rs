@@ -7,11 +7,13 @@
 //! - [`doorbell`]: a rover's "my pose of this tick is on the board".
 //! - `hosted`: one host's share of a convoy spread over several ([`run_hosted`]).
 //! - [`roster`]: join and leave while a served convoy runs.
+//! - `watch`: the rovers it polls but does not drive (`[watch]`), kept clear of by every filter.
 pub mod doorbell;
 mod hosted;
 pub mod roster;
 mod schedule;
 pub mod unit;
+mod watch;
 mod worker;
 
 use std::net::SocketAddr;
@@ -33,6 +35,7 @@ use crate::supervisor::{EstopFlag, LeaderObserver, Retune, Supervisor};
 pub use hosted::{run_hosted, BoardNet};
 use roster::Roster;
 use unit::Unit;
+use watch::Watching;
 use worker::{Connector, Worker};
 
 /// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
@@ -168,13 +171,10 @@ pub fn run_latched(
         }
     }
     // Rovers in the simulator that nobody here drives: every filter keeps clear of them.
-    let (watched, watchers) = crate::supervisor::watcher::for_config(cfg);
-    if let Some(w) = &watched {
-        for (_, s) in supervisors.iter_mut() {
-            s.attach_watched(w.clone());
-        }
+    let mut watching = Watching::new(cfg);
+    for (_, s) in supervisors.iter_mut() {
+        watching.attach(s);
     }
-    let tracks: Vec<_> = watchers.iter().map(|w| w.track()).collect();
     // Lives until the run returns; dropping it stops the endpoint.
     let _metrics = start_metrics(cfg, &registry)?;
     on_start(&registry);
@@ -202,16 +202,7 @@ pub fn run_latched(
                     Connector::new(cfg, addr),
                 ));
             }
-            // On the Leader's channel's address: a watched rover has no port of its own
-            // in this config (the simulator answers any rover's name on any channel).
-            for w in watchers {
-                workers.push(Worker::new(
-                    format!("watcher-{}", w.name()),
-                    vec![Box::new(w)],
-                    connect(leader_addr)?,
-                    Connector::new(cfg, leader_addr),
-                ));
-            }
+            workers.extend(watching.workers(cfg, leader_addr, connect)?);
         }
         Threading::Sequential => {
             let mut units: Vec<Box<dyn Unit>> = vec![Box::new(observer)];
@@ -222,7 +213,7 @@ pub fn run_latched(
             );
             // Last in the pass: a watched rover that does not answer costs a timeout,
             // which must not shorten the Supervisors' turns; they see its pose a tick later.
-            units.extend(watchers.into_iter().map(|w| Box::new(w) as Box<dyn Unit>));
+            units.extend(watching.units());
             workers.push(Worker::new(
                 "sequential".into(),
                 units,
@@ -257,7 +248,8 @@ pub fn run_latched(
             orders,
             (Arc::clone(&c.estop), Arc::clone(&c.retune)),
             joiners_tx,
-        );
+        )
+        .with_watched(watching.watched().cloned());
         let _ = c.roster.set(Arc::new(roster));
     }
     let outcome = if cfg.simulator.lockstep {
@@ -288,10 +280,7 @@ pub fn run_latched(
     };
     rows.sort_by_key(order);
     record::write_summary(&out_dir.join("summary.csv"), &rows)?;
-    if !tracks.is_empty() {
-        let tracks: Vec<_> = tracks.iter().map(|t| t.lock().clone()).collect();
-        record::scene::SceneFile::add_watched(&out_dir, tracks)?;
-    }
+    watching.write_tracks(&out_dir)?;
     if let Some(e) = failure {
         return Err(e);
     }

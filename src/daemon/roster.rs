@@ -74,6 +74,8 @@ pub struct Roster {
     retune: Arc<Retune>,
     joiners: Sender<Worker>,
     state: Mutex<State>,
+    /// The rovers the run watches (`[watch]`): a joiner's filter keeps clear of them too.
+    watched: Option<crate::supervisor::watcher::Watched>,
 }
 
 impl Roster {
@@ -103,7 +105,17 @@ impl Roster {
                 writers,
                 orders,
             }),
+            watched: None,
         }
+    }
+
+    /// Joiners keep clear of the run's watched rovers too.
+    pub(super) fn with_watched(
+        mut self,
+        watched: Option<crate::supervisor::watcher::Watched>,
+    ) -> Self {
+        self.watched = watched;
+        self
     }
 
     /// Joins the standby rover `rover` at the back of the chain, or behind `after` (the
@@ -191,6 +203,9 @@ impl Roster {
         )));
         sup.attach_estop(Arc::clone(&self.estop));
         sup.attach_retune(Arc::clone(&self.retune));
+        if let Some(w) = &self.watched {
+            sup.attach_watched(w.clone());
+        }
         Ok((sup, link))
     }
 
