@@ -21,9 +21,9 @@ pub struct RawConfig {
     pub intruder: Option<Vec<super::scene::RawIntruder>>,
     pub safety: Option<super::safety::RawSafety>,
     pub records: Option<super::records::RawRecords>,
-    pub watch: Option<super::watch::RawWatch>,
     /// Only `convoy supervise` reads it.
     pub zenoh: Option<RawZenoh>,
+    pub watch: Option<super::watch::RawWatch>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.
