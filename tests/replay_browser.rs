@@ -302,7 +302,10 @@ fn replay_page_draws_the_scene_slots_and_the_filter() {
         "terrain drawn {got}, not {want}"
     );
 
-    // The intruder: where its scripted path puts it now, in its colour.
+    // The intruder: where its scripted path puts it now, in its colour. The daemon watched
+    // it (`[watch]`, on for intruders), so the page draws the track it saw, which in
+    // lockstep is the scripted path where nothing pushed it.
+    assert_eq!(scene["watched"][0]["name"], "Intruder1", "{scene}");
     let i = &state["drawn"]["intruders"]["Intruder1"];
     assert_eq!(i["rgb"], colours["intruder"], "{i}");
     let path = &scene["intruders"][0];
