@@ -162,6 +162,12 @@ fn a_watched_rover_the_simulator_does_not_know_is_logged_once_and_not_fatal() {
             chain_rovers(1, Some(&port))
         ),
     );
+    let check = convoy().arg("check").arg(&run_cfg).output().unwrap();
+    let described = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        described.contains("watch: Ghost (every filter keeps clear of them; forgotten 2000 ms"),
+        "{described}"
+    );
     let out = dir.path().join("out");
     let o = convoy()
         .arg("run")

@@ -282,5 +282,13 @@ pub fn describe(cfg: &Config) -> String {
             r.name, r.port, r.start.x, r.start.z, r.start.heading_deg
         ));
     }
+    // Only when there are any: a config without them describes itself as it always did.
+    if !cfg.watch.names.is_empty() {
+        s.push_str(&format!(
+            "watch: {} (every filter keeps clear of them; forgotten {} ms after their last fix)\n",
+            cfg.watch.names.join(", "),
+            cfg.watch.forget_after_s * 1000.0
+        ));
+    }
     s
 }
