@@ -188,3 +188,68 @@ fn a_watched_rover_the_simulator_does_not_know_is_logged_once_and_not_fatal() {
     assert_eq!(rows.len(), 1);
     assert_eq!(rows[0][col(&h, "ticks")], "40", "{rows:?}");
 }
+
+#[test]
+fn a_convoy_of_convoy_serve_watches_its_intruders_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The same world in real time (time scale 3) on the convoy's embedded simulator, with
+    // its intruder watched by default. Real time on a loaded machine acts on poses and
+    // sends commands up to a tick late (load 19 on 2 cores: one contact in three runs at
+    // the default 1.0): the filter keeps 2 units here.
+    let cfg = write(
+        d,
+        "served.toml",
+        &format!(
+            "[simulator]\nbase_port = 0\ntime_scale = 3\n{WORLD}{}[safety]\nmin_separation = 2.0\n",
+            chain_rovers(2, None)
+        ),
+    );
+    let serve = common::serve::Serve::start(d, &[]);
+    let (status, body) = serve.call(
+        "POST",
+        "/convoys",
+        Some(serde_json::json!({"config": cfg, "name": "served"})),
+    );
+    assert!(status < 300, "{status}: {body}");
+    // A served convoy runs until stopped: stopped once 30 simulated s have passed, well
+    // after the crossing (about 24 s).
+    let start = std::time::Instant::now();
+    loop {
+        let (_, c) = serve.call("GET", "/convoys/served", None);
+        assert_eq!(c["state"], "running", "{c}\n{}", serve.log());
+        if c["live"]["elapsed_s"].as_f64().unwrap_or(0.0) * 3.0 > 30.0 {
+            break;
+        }
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(30),
+            "still {c}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    let (status, body) = serve.call("DELETE", "/convoys/served", None);
+    assert!(status < 300, "{status}: {body}");
+    // Gone from the list once it has stopped and written its summary.
+    loop {
+        let (status, c) = serve.call("GET", "/convoys/served", None);
+        if status == 404 || c["state"] == "ended" {
+            break;
+        }
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(40),
+            "never ended: {c}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let out = d.join("out").join("served");
+    let (h, rows) = read_csv(&out.join("records/Follower2.csv"));
+    let a = col(&h, "avoid");
+    let avoiding = rows.iter().filter(|r| r[a] != "none").count();
+    assert!(avoiding > 0, "Follower2 never avoided the intruder");
+    let (h, rows) = read_csv(&out.join("summary.csv"));
+    let contacts: u64 = rows
+        .iter()
+        .map(|r| r[col(&h, "contacts")].parse::<u64>().unwrap())
+        .sum();
+    assert_eq!(contacts, 0, "{rows:?}");
+}

@@ -35,6 +35,8 @@ pub struct Watched {
     board: Arc<Board>,
     /// In the units poses are stamped in (wall ns in real time, simulated ns in lockstep).
     forget_ns: u64,
+    /// Stamp units per simulated second, to carry a pose forward over its age.
+    ns_per_s: f64,
 }
 
 impl std::fmt::Debug for Watched {
@@ -48,16 +50,25 @@ impl std::fmt::Debug for Watched {
 
 impl Watched {
     /// The bodies a follower whose own pose was sampled at `now_ns` keeps clear of: every
-    /// watched rover with a pose no older than the forget threshold.
+    /// watched rover with a pose no older than the forget threshold, carried forward along
+    /// its heading over the pose's age. A watcher held up (a loaded machine, a fix that
+    /// failed) leaves a pose a tick or more old, and nobody steers that rover away from
+    /// the follower meanwhile: where it will have got to is the safer guess.
     pub fn bodies(&self, now_ns: u64) -> impl Iterator<Item = Body> + '_ {
         (0..self.board.len())
             .filter_map(|i| self.board.read(RoverId(i)))
-            .filter(move |p| now_ns.saturating_sub(p.sampled_ns) <= self.forget_ns)
-            .map(|p| Body {
-                x: p.x,
-                z: p.z,
-                heading_deg: p.heading_deg,
-                speed: p.speed,
+            .filter_map(move |p| {
+                let age = now_ns.saturating_sub(p.sampled_ns);
+                (age <= self.forget_ns).then(|| {
+                    let ahead = p.speed * age as f64 / self.ns_per_s;
+                    let h = p.heading_deg.to_radians();
+                    Body {
+                        x: p.x + ahead * h.sin(),
+                        z: p.z + ahead * h.cos(),
+                        heading_deg: p.heading_deg,
+                        speed: p.speed,
+                    }
+                })
             })
     }
 }
@@ -70,9 +81,11 @@ pub fn for_config(cfg: &Config) -> (Option<Watched>, Vec<Watcher>) {
         return (None, Vec::new());
     }
     let (board, writers) = Board::new(names.len());
+    let ns_per_s = stamp_ns_per_sim_s(cfg);
     let watched = Watched {
         board,
-        forget_ns: (cfg.watch.forget_after_s * stamp_ns_per_sim_s(cfg)).round() as u64,
+        forget_ns: (cfg.watch.forget_after_s * ns_per_s).round() as u64,
+        ns_per_s,
     };
     let watchers = names
         .iter()
@@ -256,8 +269,14 @@ mod tests {
         assert_eq!(b.len(), 1);
         assert!((b[0].speed - 3.0).abs() < 1e-9, "{b:?}");
         assert!(b[0].heading_deg.abs() < 1e-9, "moving +z: {b:?}");
-        // Still avoided 0.5 s after its last fix, forgotten just past it.
-        assert_eq!(w.bodies(at(1.6).ns).count(), 1);
+        // Still avoided 0.5 s after its last fix, where it will have driven to (3 u/s
+        // along +z), and forgotten just past it.
+        let later: Vec<Body> = w.bodies(at(1.6).ns).collect();
+        assert_eq!(later.len(), 1);
+        assert!(
+            (later[0].z - 1.8).abs() < 1e-9 && (later[0].x - 10.0).abs() < 1e-9,
+            "{later:?}"
+        );
         assert_eq!(w.bodies(at(1.6).ns + 1).count(), 0);
         let track = v[0].track();
         let t = track.lock();
