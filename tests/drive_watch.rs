@@ -141,13 +141,15 @@ fn the_follower_avoids_a_rover_a_human_drives_into_its_path() {
         avoiding > 0,
         "Rover never avoided the human's rover\n{run_log}"
     );
+    // And it went round, rather than standing behind it for good.
     let passed = rows
         .iter()
         .any(|r| r[z].parse::<f64>().unwrap() > CROSS_Z + 3.0);
+    assert!(passed, "Rover never got past the human's rover\n{run_log}");
     let (sh, srows) = read_csv(&out.join("summary.csv"));
     let contacts: u64 = srows[0][col(&sh, "contacts")].parse().unwrap();
     assert_eq!(contacts, 0, "Rover touched the human's rover\n{run_log}");
-    eprintln!("Rover: {avoiding} ticks avoiding, past the human's rover: {passed}, 0 contacts");
+    eprintln!("Rover: {avoiding} ticks avoiding, then past the human's rover, 0 contacts");
     // The replay has the human's rover where the daemon saw it.
     let scene = convoy::record::scene::SceneFile::read(&out)
         .unwrap()
