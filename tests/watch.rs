@@ -196,7 +196,8 @@ fn a_convoy_of_convoy_serve_watches_its_intruders_too() {
     // The same world in real time (time scale 3) on the convoy's embedded simulator, with
     // its intruder watched by default. Real time on a loaded machine acts on poses and
     // sends commands up to a tick late (load 19 on 2 cores: one contact in three runs at
-    // the default 1.0): the filter keeps 2 units here.
+    // the default 1.0, before watched poses were carried over their age): the filter
+    // keeps 2 units here.
     let cfg = write(
         d,
         "served.toml",
