@@ -23,6 +23,7 @@ pub struct RawConfig {
     pub records: Option<super::records::RawRecords>,
     /// Only `convoy supervise` reads it.
     pub zenoh: Option<RawZenoh>,
+    pub watch: Option<super::watch::RawWatch>,
 }
 
 /// A scripted Leader. Also the whole content of a file under `config/scenarios/`.

@@ -7,11 +7,13 @@
 //! - [`doorbell`]: a rover's "my pose of this tick is on the board".
 //! - `hosted`: one host's share of a convoy spread over several ([`run_hosted`]).
 //! - [`roster`]: join and leave while a served convoy runs.
+//! - `watch`: the rovers it polls but does not drive (`[watch]`), kept clear of by every filter.
 pub mod doorbell;
 mod hosted;
 pub mod roster;
 mod schedule;
 pub mod unit;
+mod watch;
 mod worker;
 
 use std::net::SocketAddr;
@@ -33,6 +35,7 @@ use crate::supervisor::{EstopFlag, LeaderObserver, Retune, Supervisor};
 pub use hosted::{run_hosted, BoardNet};
 use roster::Roster;
 use unit::Unit;
+use watch::Watching;
 use worker::{Connector, Worker};
 
 /// Causes are in the messages, not `source`s, so that `{:#}` prints each once.
@@ -167,6 +170,11 @@ pub fn run_latched(
             s.attach_orders(Arc::clone(&orders[s.id().0]));
         }
     }
+    // Rovers in the simulator that nobody here drives: every filter keeps clear of them.
+    let mut watching = Watching::new(cfg);
+    for (_, s) in supervisors.iter_mut() {
+        watching.attach(s);
+    }
     // Lives until the run returns; dropping it stops the endpoint.
     let _metrics = start_metrics(cfg, &registry)?;
     on_start(&registry);
@@ -194,6 +202,7 @@ pub fn run_latched(
                     Connector::new(cfg, addr),
                 ));
             }
+            workers.extend(watching.workers(cfg, leader_addr, connect)?);
         }
         Threading::Sequential => {
             let mut units: Vec<Box<dyn Unit>> = vec![Box::new(observer)];
@@ -202,6 +211,9 @@ pub fn run_latched(
                     .into_iter()
                     .map(|(_, s)| Box::new(s) as Box<dyn Unit>),
             );
+            // Last in the pass: a watched rover that does not answer costs a timeout,
+            // which must not shorten the Supervisors' turns; they see its pose a tick later.
+            units.extend(watching.units());
             workers.push(Worker::new(
                 "sequential".into(),
                 units,
@@ -236,7 +248,8 @@ pub fn run_latched(
             orders,
             (Arc::clone(&c.estop), Arc::clone(&c.retune)),
             joiners_tx,
-        );
+        )
+        .with_watched(watching.watched().cloned());
         let _ = c.roster.set(Arc::new(roster));
     }
     let outcome = if cfg.simulator.lockstep {
@@ -267,6 +280,7 @@ pub fn run_latched(
     };
     rows.sort_by_key(order);
     record::write_summary(&out_dir.join("summary.csv"), &rows)?;
+    watching.write_tracks(&out_dir)?;
     if let Some(e) = failure {
         return Err(e);
     }

@@ -151,6 +151,8 @@ pub struct Roster {
     retune: Arc<Retune>,
     joiners: Sender<Worker>,
     state: Mutex<State>,
+    /// The rovers the run watches (`[watch]`): a joiner's filter keeps clear of them too.
+    watched: Option<crate::supervisor::watcher::Watched>,
 }
 
 impl Roster {
@@ -181,12 +183,22 @@ impl Roster {
                 orders,
                 held: vec![false; n],
             }),
+            watched: None,
         }
     }
 
     /// The lineup as it is now (what a reload diffs its file against).
     pub fn lineup(&self) -> Lineup {
         self.state.lock().lineup.clone()
+    }
+
+    /// Joiners keep clear of the run's watched rovers too.
+    pub(super) fn with_watched(
+        mut self,
+        watched: Option<crate::supervisor::watcher::Watched>,
+    ) -> Self {
+        self.watched = watched;
+        self
     }
 
     /// Joins the standby rover `rover` at the back of the chain, or behind `after` (the
@@ -359,6 +371,9 @@ impl Roster {
         )));
         sup.attach_estop(Arc::clone(&self.estop));
         sup.attach_retune(Arc::clone(&self.retune));
+        if let Some(w) = &self.watched {
+            sup.attach_watched(w.clone());
+        }
         sup
     }
 }
