@@ -6,10 +6,10 @@
 //!   written over it. [`stats`]: `describe()` and quantiles. [`thread`]: named threads with
 //!   a small stack. [`clock`]: the run's clocks and stamps. [`wire`]: the SimGen text
 //!   protocol, parsing and framing.
-//! - [`band`]: the distance band, its classification and tally. [`link`]: one client
-//!   socket with deadlines. [`motion`]: speed from successive fixes. [`plant`]: the rover
-//!   model's constants. [`httpd`]: the small HTTP/1.1 server of the control API and the
-//!   metrics.
+//! - [`band`]: the distance band, its classification and tally. [`role`]: a follower's
+//!   part in a join or a leave now. [`link`]: one client socket with deadlines.
+//!   [`motion`]: speed from successive fixes. [`plant`]: the rover model's constants.
+//!   [`httpd`]: the small HTTP/1.1 server of the control API and the metrics.
 //! - [`control`]: pure control laws, `Controller::step(observation) -> command`, and the
 //!   law configs. [`drive`]: a human at the wheel (keys to wheel powers).
 //! - [`config`]: TOML in, validated model out.
@@ -45,6 +45,7 @@ pub mod plant;
 pub mod real;
 pub mod record;
 pub mod referee;
+pub mod role;
 pub mod safety;
 pub mod service;
 pub mod sim;

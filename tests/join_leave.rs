@@ -6,81 +6,130 @@
 //! within 20 s, the command interval p99 within 110 ms at a 100 ms period.
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Stdio};
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::Path;
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use common::serve::Serve;
 use common::*;
-use convoy::service::client::{self, Endpoint};
 use serde_json::{json, Value};
 
 const TIME_SCALE: f64 = 5.0;
 
-struct Serve {
-    child: Child,
-    socket: PathBuf,
-    log: PathBuf,
-}
-
-impl Serve {
-    fn start(dir: &Path) -> Serve {
-        let log = dir.join("serve.log");
-        let mut child = convoy()
-            .env("RUST_LOG", "info")
-            .arg("serve")
-            .arg("--socket")
-            .arg(dir.join("run").join("control.sock"))
-            .arg("--out")
-            .arg(dir.join("out"))
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let socket = loop {
-            let Some(Ok(line)) = lines.next() else {
-                panic!("serve exited:\n{}", std::fs::read_to_string(&log).unwrap());
-            };
-            if let ["control", "unix", p] = line.split_whitespace().collect::<Vec<_>>()[..] {
-                break PathBuf::from(p);
-            }
-        };
-        Serve { child, socket, log }
-    }
-
-    fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-        let a = client::call(
-            &Endpoint::Unix(self.socket.clone()),
-            method,
-            path,
-            body.as_ref(),
-        )
+/// `convoy ctl --socket SOCKET ARGS...`: exit code, stdout, stderr.
+fn ctl(serve: &Serve, args: &[&str]) -> (i32, String, String) {
+    let o = convoy()
+        .arg("ctl")
+        .arg("--socket")
+        .arg(&serve.socket)
+        .args(args)
+        .output()
         .unwrap();
-        (a.status, a.body)
-    }
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).to_string(),
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
+}
 
-    fn ctl(&self, args: &[&str]) -> (i32, String, String) {
-        let o = convoy()
-            .arg("ctl")
-            .arg("--socket")
-            .arg(&self.socket)
-            .args(args)
-            .output()
-            .unwrap();
-        (
-            o.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&o.stdout).to_string(),
-            String::from_utf8_lossy(&o.stderr).to_string(),
-        )
+/// `GET /metrics` of the service's metrics endpoint.
+fn scrape(addr: &str) -> String {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    text
+}
+
+/// The value of the series `NAME{LABELS}` in a scrape.
+fn sample(text: &str, series: &str) -> Option<f64> {
+    text.lines()
+        .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.parse().ok())
+}
+
+/// Polls `f` until it holds (at most `within` of wall time), else fails with what it saw last.
+fn until(within: Duration, what: &str, mut f: impl FnMut() -> Result<(), String>) {
+    let deadline = Instant::now() + within;
+    loop {
+        match f() {
+            Ok(()) => return,
+            Err(e) if Instant::now() >= deadline => panic!("{what}: {e}"),
+            // Not faster: each look scrapes every view, and the rovers share the CPU.
+            Err(_) => std::thread::sleep(Duration::from_millis(250)),
+        }
     }
 }
 
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+/// `/status` of convoy `jl`: each rover's (leader, role) in its lineup, and its followers'
+/// figures by name.
+fn lineup(serve: &Serve) -> (Value, Vec<(String, Option<String>, String)>) {
+    let (s, b) = serve.call("GET", "/convoys/jl", None);
+    assert_eq!(s, 200, "{b}");
+    let l = b["lineup"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no lineup in {b}"))
+        .iter()
+        .map(|r| {
+            (
+                r["rover"].as_str().unwrap().to_string(),
+                r["leader"].as_str().map(str::to_string),
+                r["role"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    (b, l)
+}
+
+/// Whether every view of the service shows `rover` following `leader` in `role` (the
+/// lineup and the figures of `/status`, the live snapshot, the metrics' role series).
+fn shown_everywhere(
+    serve: &Serve,
+    metrics: &str,
+    rover: &str,
+    leader: &str,
+    role: &str,
+) -> Result<(), String> {
+    let (b, l) = lineup(serve);
+    let want = (
+        rover.to_string(),
+        Some(leader.to_string()),
+        role.to_string(),
+    );
+    if !l.contains(&want) {
+        return Err(format!("/status lineup {l:?} lacks {want:?}"));
     }
+    let f = b["live"]["followers"]
+        .as_array()
+        .and_then(|fs| fs.iter().find(|f| f["rover"] == rover))
+        .ok_or_else(|| format!("/status has no figures of {rover}: {b}"))?;
+    if f["leader"] != leader || f["role"] != role {
+        return Err(format!("/status figures of {rover}: {f}"));
+    }
+    let (_, snap) = serve.call("GET", "/live/snapshot", None);
+    let r = snap["convoys"][0]["rovers"]
+        .as_array()
+        .and_then(|rs| rs.iter().find(|r| r["name"] == rover))
+        .ok_or_else(|| format!("the live snapshot has no {rover}: {snap}"))?;
+    let live_leader = if role == "left" {
+        Value::Null
+    } else {
+        json!(leader)
+    };
+    if r["leader"] != live_leader || r["role"] != role {
+        return Err(format!("the live snapshot's {rover}: {r}"));
+    }
+    let text = scrape(metrics);
+    let series = format!(
+        "convoy_follower_role{{convoy=\"jl\",rover=\"{rover}\",leader=\"{leader}\",role=\"{role}\"}}"
+    );
+    if sample(&text, &series) != Some(1.0) {
+        return Err(format!("/metrics lacks {series} 1"));
+    }
+    Ok(())
 }
 
 const ROVERS: &str = r#"
@@ -200,13 +249,43 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         "jl.toml",
         &format!("[simulator]\nmode = \"external\"\ntime_scale = {TIME_SCALE}\n{world}{rovers}"),
     );
-    let serve = Serve::start(d);
+    let metrics = format!("127.0.0.1:{}", free_ports(1)[0]);
+    let serve = Serve::start(d, &["--metrics-addr", &metrics]);
     let out = d.join("out").join("jl");
-    let (rc, o, e) = serve.ctl(&["start", cfg.to_str().unwrap()]);
+    let (rc, o, e) = ctl(&serve, &["start", cfg.to_str().unwrap()]);
     assert_eq!(rc, 0, "{o}{e}");
+    // The standby rovers are not followers yet.
+    assert!(o.contains("started jl (3 followers"), "{o}");
     wait_for_commands(&cmd_log, Duration::from_secs(10), |c| {
         c.iter().any(|c| c.rover == "Follower3" && !c.is_stop())
     });
+    let wall = Duration::from_secs_f64(150.0 / TIME_SCALE);
+    // Every view shows the convoy as it is now: standby rovers parked, no series of theirs.
+    let (_, l) = lineup(&serve);
+    assert_eq!(
+        l.iter()
+            .map(|r| (r.0.as_str(), r.1.as_deref(), r.2.as_str()))
+            .collect::<Vec<_>>(),
+        [
+            ("Leader", None, "leader"),
+            ("Rover", Some("Leader"), "following"),
+            ("Follower2", Some("Rover"), "following"),
+            ("Follower3", Some("Follower2"), "following"),
+            ("Spare1", None, "standby"),
+            ("Spare2", None, "standby"),
+        ]
+    );
+    let text = scrape(&metrics);
+    assert_eq!(
+        sample(&text, "convoy_followers{convoy=\"jl\"}"),
+        Some(3.0),
+        "{text}"
+    );
+    assert!(!text.contains("rover=\"Spare1\""), "{text}");
+    // A new band: `/status`, the live view and the roster drive by the one the
+    // Supervisors took (before, status kept the old one once a join came).
+    let (rc, o, e) = ctl(&serve, &["set", "jl", "band.too_far=16"]);
+    assert_eq!(rc, 0, "{o}{e}");
 
     // Refusals: a 4xx, a message naming what was wrong, ctl exit 2; nothing changes.
     let join = "/convoys/jl/join";
@@ -278,24 +357,55 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         assert_eq!(s, status, "{path} {body}: {msg}");
         assert!(msg.contains(says), "{path} {body}: {msg:?} lacks {says:?}");
     }
-    let (rc, _, e) = serve.ctl(&["join", "jl", "Rover"]);
+    let (rc, _, e) = ctl(&serve, &["join", "jl", "Rover"]);
     assert_eq!(rc, 2, "{e}");
     assert!(e.contains("\"Rover\" is already in the convoy"), "{e}");
-    let (rc, _, e) = serve.ctl(&["leave", "jl", "Leader"]);
+    let (rc, _, e) = ctl(&serve, &["leave", "jl", "Leader"]);
     assert_eq!(rc, 2, "{e}");
     assert!(e.contains("cannot leave"), "{e}");
-    let (rc, _, e) = serve.ctl(&["join", "jl", "Spare1", "--after", "Spare1"]);
+    let (rc, _, e) = ctl(&serve, &["join", "jl", "Spare1", "--after", "Spare1"]);
     assert_eq!(rc, 2, "{e}");
     assert!(e.contains("cycle"), "{e}");
 
     // Join at the back, then behind Rover (Follower2 makes room).
-    let (rc, o, e) = serve.ctl(&["join", "jl", "Spare1"]);
+    let (rc, o, e) = ctl(&serve, &["join", "jl", "Spare1"]);
     assert_eq!(rc, 0, "{o}{e}");
     assert!(o.contains("Spare1 joins jl behind Follower3"), "{o}");
+    // The joiner is in every view at once, in gap mode behind the last rover.
+    until(Duration::from_secs(5), "the joiner shown", || {
+        shown_everywhere(&serve, &metrics, "Spare1", "Follower3", "joining")
+    });
+    let (b, _) = lineup(&serve);
+    assert_eq!(
+        (b["followers"].as_u64(), b["band"]["too_far"].as_f64()),
+        (Some(4), Some(16.0)),
+        "{b}"
+    );
+    let (_, snap) = serve.call("GET", "/live/snapshot", None);
+    assert_eq!(snap["convoys"][0]["too_far"], 16.0, "{snap}");
     std::thread::sleep(Duration::from_secs_f64(3.0 / TIME_SCALE));
-    let (rc, o, e) = serve.ctl(&["join", "jl", "Spare2", "--after", "Rover"]);
+    let (rc, o, e) = ctl(&serve, &["join", "jl", "Spare2", "--after", "Rover"]);
     assert_eq!(rc, 0, "{o}{e}");
     assert!(o.contains("Follower2 makes room"), "{o}");
+    // Follower2 falls back behind Rover (whom it steers by until Spare2 is in line).
+    until(
+        Duration::from_secs(5),
+        "the rover making room shown",
+        || {
+            shown_everywhere(&serve, &metrics, "Follower2", "Rover", "making_room")?;
+            shown_everywhere(&serve, &metrics, "Spare2", "Rover", "joining")
+        },
+    );
+    let (rc, o, e) = ctl(&serve, &["status", "jl"]);
+    assert_eq!(rc, 0, "{o}{e}");
+    eprintln!("{o}");
+    for line in [
+        "Spare2       Rover        joining",
+        "Follower2    Rover        making room",
+    ] {
+        assert!(o.contains(line), "ctl status lacks {line:?}:\n{o}");
+    }
+    assert!(!o.contains("standby"), "both spares joined:\n{o}");
     // A rover still making room cannot leave yet.
     let (s, msg) = refused(&serve, leave, json!({"rover": "Follower2"}));
     assert_eq!(s, 409, "{msg}");
@@ -303,7 +413,6 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         msg.contains("still joining, making room or leaving"),
         "{msg}"
     );
-    let wall = Duration::from_secs_f64(150.0 / TIME_SCALE);
     wait_in_band(&out, "Spare1", "Follower3", wall);
     wait_in_band(&out, "Spare2", "Rover", wall);
     wait_in_band(&out, "Follower2", "Spare2", wall);
@@ -319,6 +428,10 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         assert!(Instant::now() < deadline, "the leave was refused: {b}");
         std::thread::sleep(Duration::from_millis(100));
     };
+    // The rover behind re-links to the leaver's leader; the leaver's series stay, `left`.
+    until(Duration::from_secs(5), "the re-linked rover shown", || {
+        shown_everywhere(&serve, &metrics, "Follower3", "Spare2", "relinked")
+    });
     let back_in_band = wait_in_band(&out, "Follower3", "Spare2", wall);
     assert!(
         back_in_band - left_at <= 20.0,
@@ -332,8 +445,55 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
             .find(|c| c.rover == "Follower2")
             .is_some_and(|c| c.is_stop())
     });
+    until(wall, "the leaver shown as left", || {
+        shown_everywhere(&serve, &metrics, "Follower2", "Spare2", "left")?;
+        shown_everywhere(&serve, &metrics, "Follower3", "Spare2", "following")
+    });
+    let text = scrape(&metrics);
+    assert_eq!(
+        sample(&text, "convoy_followers{convoy=\"jl\"}"),
+        Some(4.0),
+        "{text}"
+    );
+    let (rc, o, e) = ctl(&serve, &["status", "jl"]);
+    assert_eq!(rc, 0, "{o}{e}");
+    eprintln!("{o}");
+    for line in [
+        "Follower3    Spare2       following",
+        "Follower2    Spare2       left",
+        "Spare2       Rover        following",
+    ] {
+        assert!(o.contains(line), "ctl status lacks {line:?}:\n{o}");
+    }
+    // `--watch` away from a terminal: a line a second, with who follows whom.
+    let mut watch = convoy()
+        .args(["ctl", "--socket"])
+        .arg(&serve.socket)
+        .args(["status", "jl", "--watch"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(watch.stdout.take().unwrap()),
+        &mut first,
+    )
+    .unwrap();
+    let _ = watch.kill();
+    let _ = watch.wait();
+    for part in [
+        "Follower3>Spare2=",
+        "Spare1>Follower3=",
+        "Follower2>Spare2=",
+        "in band, left)",
+    ] {
+        assert!(
+            first.contains(part),
+            "the watch line lacks {part:?}: {first}"
+        );
+    }
     std::thread::sleep(Duration::from_secs_f64(5.0 / TIME_SCALE));
-    let (rc, o, e) = serve.ctl(&["stop", "jl"]);
+    let (rc, o, e) = ctl(&serve, &["stop", "jl"]);
     assert_eq!(rc, 0, "{o}{e}");
 
     // Nobody too close, no contact, in any record of the run.
@@ -406,6 +566,6 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
             "{r}: command interval p99 {p:.0} ms, Rover's {baseline:.0} ms"
         );
     }
-    let log = std::fs::read_to_string(&serve.log).unwrap();
+    let log = serve.log();
     assert!(!log.contains("panicked"), "{log}");
 }

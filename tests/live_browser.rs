@@ -456,7 +456,7 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
                     .as_u64()
                     .unwrap_or_else(|| panic!("{convoy}/{r}: {drawn}"));
                 let row = browser.eval(&format!(
-                    "(function () {{ var tr = document.querySelector('table[data-convoy-table={convoy}] tr[data-rover={r}]'); return tr ? [tr.cells[4].textContent, tr.cells[5].textContent] : null; }})()"
+                    "(function () {{ var tr = document.querySelector('table[data-convoy-table={convoy}] tr[data-rover={r}]'); return tr ? [tr.cells[5].textContent, tr.cells[6].textContent] : null; }})()"
                 ));
                 let row: Vec<&str> = row
                     .as_array()

@@ -226,8 +226,54 @@ fn stopped_table(rows: &Value) -> String {
     t
 }
 
+/// A follower's role as `status` reads it (`making_room` is "making room").
+fn role_text(role: &str) -> String {
+    match role {
+        "joining" => "joining (gap)".to_string(),
+        "relinked" => "re-linked".to_string(),
+        other => other.replace('_', " "),
+    }
+}
+
+/// The followers of a `status` answer with their figures, in the lineup's order (the
+/// topology's, joiners where they were listed, those that left marked so); the rovers no
+/// one drives yet (standby) apart.
+fn followers_of(body: &Value) -> (Vec<(&Value, &str)>, Vec<&str>) {
+    let figures: Vec<&Value> = body["live"]["followers"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .collect();
+    let Some(lineup) = body["lineup"].as_array() else {
+        // A daemon without `lineup`: its followers as listed.
+        let fs = figures
+            .into_iter()
+            .map(|f| (f, f["role"].as_str().unwrap_or("following")))
+            .collect();
+        return (fs, Vec::new());
+    };
+    let mut shown = Vec::new();
+    let mut standby = Vec::new();
+    for r in lineup {
+        let (name, role) = (
+            r["rover"].as_str().unwrap_or("?"),
+            r["role"].as_str().unwrap_or("?"),
+        );
+        match role {
+            "leader" => {}
+            "standby" => standby.push(name),
+            _ => {
+                if let Some(f) = figures.iter().find(|f| f["rover"].as_str() == Some(name)) {
+                    shown.push((*f, role));
+                }
+            }
+        }
+    }
+    (shown, standby)
+}
+
 /// One line of `status --watch` away from a terminal: the time, the state and each
-/// follower's distance and band share.
+/// follower's distance and band share (and its role when it is not simply following).
 fn status_line(body: &Value) -> String {
     let live = &body["live"];
     let mut t = format!(
@@ -241,13 +287,19 @@ fn status_line(body: &Value) -> String {
         },
         live["elapsed_s"].as_f64().unwrap_or(0.0),
     );
-    for f in live["followers"].as_array().into_iter().flatten() {
+    for (f, role) in followers_of(body).0 {
         let dist = f["distance"]
             .as_f64()
             .map_or("-".to_string(), |d| format!("{d:.2}"));
+        let role = if role == "following" {
+            String::new()
+        } else {
+            format!(", {}", role_text(role))
+        };
         t.push_str(&format!(
-            " {}={} ({:.1}% in band)",
+            " {}>{}={} ({:.1}% in band{role})",
             f["rover"].as_str().unwrap_or("?"),
+            f["leader"].as_str().unwrap_or("?"),
             dist,
             f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0
         ));
@@ -275,25 +327,33 @@ fn status_text(body: &Value) -> String {
             live["period_ms"], body["band"]["too_close"], body["band"]["too_far"]
         ));
     }
-    let Some(followers) = live["followers"].as_array() else {
+    if live["followers"].as_array().is_none() {
         return t;
-    };
+    }
+    let (followers, standby) = followers_of(body);
     t.push_str(&format!(
-        "{:<12} {:<12} {:>9} {:>8} {:>9} {:>12}\n",
-        "rover", "leader", "distance", "in band", "commands", "interval p99"
+        "{:<12} {:<12} {:<14} {:>9} {:>8} {:>9} {:>12}\n",
+        "rover", "follows", "role", "distance", "in band", "commands", "interval p99"
     ));
-    for f in followers {
+    for (f, role) in followers {
         let dist = f["distance"]
             .as_f64()
             .map_or("-".to_string(), |d| format!("{d:.2}"));
         t.push_str(&format!(
-            "{:<12} {:<12} {:>9} {:>7.1}% {:>9} {:>9.1} ms\n",
+            "{:<12} {:<12} {:<14} {:>9} {:>7.1}% {:>9} {:>9.1} ms\n",
             f["rover"].as_str().unwrap_or("?"),
             f["leader"].as_str().unwrap_or("?"),
+            role_text(role),
             dist,
             f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0,
             f["commands"].to_string(),
             f["command_interval"]["p99_ms"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    if !standby.is_empty() {
+        t.push_str(&format!(
+            "standby (join with `ctl join`): {}\n",
+            standby.join(", ")
         ));
     }
     t

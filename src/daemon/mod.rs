@@ -235,6 +235,7 @@ pub fn run_latched(
             standby_writers,
             orders,
             (Arc::clone(&c.estop), Arc::clone(&c.retune)),
+            Arc::clone(&registry),
             joiners_tx,
         );
         let _ = c.roster.set(Arc::new(roster));

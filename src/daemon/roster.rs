@@ -12,11 +12,13 @@ use tracing::info;
 
 use super::worker::{Connector, Worker};
 use super::CONNECT_FOR;
+use crate::band::Band;
 use crate::board::SlotWriter;
-use crate::config::Config;
+use crate::config::{Config, RoverId};
 use crate::link::Link;
-use crate::metrics::{period_on_run_clock_ns, FollowerMetrics};
+use crate::metrics::{period_on_run_clock_ns, FollowerMetrics, Registry};
 use crate::record::Recorder;
+use crate::role::Role;
 use crate::supervisor::lineup::{Join, Lineup, LineupError};
 use crate::supervisor::maneuver::Orders;
 use crate::supervisor::{EstopFlag, Retune, Supervisor};
@@ -72,8 +74,30 @@ pub struct Roster {
     out_dir: PathBuf,
     estop: EstopFlag,
     retune: Arc<Retune>,
+    /// The run's metrics: a joiner's are added, so that it is reported with the others.
+    registry: Arc<Registry>,
     joiners: Sender<Worker>,
     state: Mutex<State>,
+}
+
+/// One rover of the convoy as it is now, for whoever shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Place {
+    pub rover: String,
+    /// Whom it follows in the lineup (`None`: the Leader, a standby rover, one that left).
+    pub follows: Option<String>,
+    pub part: Part,
+}
+
+/// What a rover is in the convoy now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Part {
+    Leader,
+    /// Driven, in this role (its Supervisor's orders say which).
+    Follower(Role),
+    /// In the simulator, parked, driven by nobody until it joins.
+    Standby,
+    Left,
 }
 
 impl Roster {
@@ -83,6 +107,7 @@ impl Roster {
         standby_writers: Vec<SlotWriter>,
         orders: Vec<Arc<Orders>>,
         (estop, retune): (EstopFlag, Arc<Retune>),
+        registry: Arc<Registry>,
         joiners: Sender<Worker>,
     ) -> Self {
         let n = cfg.topology.rovers.len();
@@ -97,6 +122,7 @@ impl Roster {
             out_dir: cfg.run.out.clone(),
             estop,
             retune,
+            registry,
             joiners,
             state: Mutex::new(State {
                 lineup: Lineup::new(&cfg.topology),
@@ -125,7 +151,7 @@ impl Roster {
             }
         };
         let State { lineup, orders, .. } = &mut *st;
-        lineup.join(plan, &self.cfg.band, &mut sup, orders);
+        lineup.join(plan, &self.band(), &mut sup, orders);
         let name = lineup.name(plan.rover).to_string();
         let worker = Worker::new(
             format!("supervisor-{name}"),
@@ -184,11 +210,13 @@ impl Roster {
         };
         let mut sup = Supervisor::new(cfg, plan.rover, writer, recorder);
         sup.set_obstacles(crate::supervisor::known_obstacles(cfg));
-        sup.attach_metrics(Arc::new(FollowerMetrics::new(
+        let metrics = Arc::new(FollowerMetrics::new(
             &name,
             &cfg.topology.get(plan.leader).name,
             period_on_run_clock_ns(cfg),
-        )));
+        ));
+        sup.attach_metrics(Arc::clone(&metrics));
+        self.registry.add(metrics);
         sup.attach_estop(Arc::clone(&self.estop));
         sup.attach_retune(Arc::clone(&self.retune));
         Ok((sup, link))
@@ -208,6 +236,43 @@ impl Roster {
         };
         info!(rover, leader = %change.leader, relinked = ?change.relinked, "leave: pulling out");
         Ok(change)
+    }
+}
+
+impl Roster {
+    /// The band the convoy drives to now: the latest `set` or reload, else the config's.
+    /// (A join sizes its fall-back and its merge room by it.)
+    pub fn band(&self) -> Band {
+        self.retune.latest().map_or(self.cfg.band, |(_, band)| band)
+    }
+
+    /// Every rover of the topology as the convoy is now, in the topology's order: the
+    /// lineup's whom-follows-whom and each driven follower's role.
+    pub fn places(&self) -> Vec<Place> {
+        let st = self.state.lock();
+        let l = &st.lineup;
+        l.rovers()
+            .map(|id| {
+                let part = if id == RoverId::LEADER {
+                    Part::Leader
+                } else if l.has_left(id) {
+                    // Pulling out until its Supervisor has ended.
+                    match st.orders[id.0].role() {
+                        Role::Left => Part::Left,
+                        r => Part::Follower(r),
+                    }
+                } else if l.driven(id) {
+                    Part::Follower(st.orders[id.0].role())
+                } else {
+                    Part::Standby
+                };
+                Place {
+                    rover: l.name(id).to_string(),
+                    follows: l.follows(id).map(|f| l.name(f).to_string()),
+                    part,
+                }
+            })
+            .collect()
     }
 }
 

@@ -12,6 +12,7 @@ use serde::Serialize;
 use super::follower::FollowerState;
 use super::{FollowerMetrics, FollowerSnapshot, Latency, Registry};
 use crate::config::Threading;
+use crate::role::Role;
 
 /// Upper bounds of the histogram buckets, seconds: fine below a period (chain lag, tick
 /// latency), around it (100, 110, 150 ms for the command interval) and well past it.
@@ -212,32 +213,63 @@ pub fn encode_runs(
             &run.registry.started.elapsed().as_secs_f64(),
         )?;
     }
+    // Every follower driven so far (joiners too), with whom it follows and its role now,
+    // read once so that all families of one scrape agree.
+    let now: Vec<Vec<(Arc<FollowerMetrics>, String, Role)>> = runs
+        .iter()
+        .map(|run| {
+            run.registry
+                .all()
+                .into_iter()
+                .map(|m| {
+                    let (leader, role) = m.with_state(|s| (s.leader.clone(), s.role));
+                    (m, leader, role)
+                })
+                .collect()
+        })
+        .collect();
     let mut family = encoder.encode_descriptor(
         "convoy_followers",
-        "Followers in the run.",
+        "Followers in the run now (joiners counted, those that left not).",
         None,
         MetricType::Gauge,
     )?;
-    for run in runs {
-        run_gauge(
-            &mut family,
-            &run.labels,
-            &(run.registry.followers.len() as u64),
-        )?;
+    for (run, followers) in runs.iter().zip(&now) {
+        let driven = followers.iter().filter(|f| f.2 != Role::Left).count();
+        run_gauge(&mut family, &run.labels, &(driven as u64))?;
     }
 
-    // Each follower's labels: the run's, then rover and leader.
+    // Each follower's labels: the run's, then rover and the leader it follows now (a
+    // re-link starts a series under the new leader).
     let series: Vec<(&Arc<FollowerMetrics>, Labels)> = runs
         .iter()
-        .flat_map(|run| {
-            run.registry.followers.iter().map(|m| {
+        .zip(&now)
+        .flat_map(|(run, followers)| {
+            followers.iter().map(|(m, leader, _)| {
                 let mut l = run.labels.clone();
                 l.push(("rover", m.rover.as_str()));
-                l.push(("leader", m.leader.as_str()));
+                l.push(("leader", leader.as_str()));
                 (m, l)
             })
         })
         .collect();
+    // A state set: one series per role, 1 for the one it is in (a leaver stays, `left`).
+    let mut family = encoder.encode_descriptor(
+        "convoy_follower_role",
+        "1 for the follower's part in a join or a leave now (following, joining, making_room, relinked, leaving, left), 0 for the others.",
+        None,
+        MetricType::Gauge,
+    )?;
+    let roles = now.iter().flatten().map(|f| f.2);
+    for ((_, l), role) in series.iter().zip(roles) {
+        for r in Role::ALL {
+            let mut l = l.clone();
+            l.push(("role", r.as_str()));
+            family
+                .encode_family(&l)?
+                .encode_gauge(&u64::from(r == role))?;
+        }
+    }
     for (name, help, value) in GAUGES {
         let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
         for (m, l) in &series {
@@ -315,6 +347,7 @@ mod tests {
             threading: Threading::Threaded,
             lockstep: false,
             followers: vec![m],
+            joined: Default::default(),
         })
     }
 

@@ -9,6 +9,7 @@ use serde::Serialize;
 use super::latency::{Latency, Quantiles};
 use crate::band::BandState;
 use crate::band::Tally;
+use crate::role::Role;
 
 /// A command interval longer than this many periods is a deadline miss.
 pub const DEADLINE_PERIODS: f64 = 1.5;
@@ -49,6 +50,10 @@ pub struct FollowerState {
     /// `steering`, `stopped`: the records' `avoid` column), for the live view.
     pub avoid: Option<&'static str>,
     pub tally: Tally,
+    /// The rover it follows now (a join, a leave or a relink changes it).
+    pub leader: String,
+    /// Its part in a join or a leave now.
+    pub role: Role,
     last_sent_ns: Option<u64>,
 }
 
@@ -58,7 +63,6 @@ pub struct FollowerState {
 #[derive(Debug)]
 pub struct FollowerMetrics {
     pub rover: String,
-    pub leader: String,
     /// One control period on the run clock, ns.
     period_ns: u64,
     state: Mutex<FollowerState>,
@@ -68,7 +72,10 @@ pub struct FollowerMetrics {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FollowerSnapshot {
     pub rover: String,
+    /// The rover it follows now.
     pub leader: String,
+    /// `following`, `joining`, `making_room`, `relinked`, `leaving` or `left`.
+    pub role: &'static str,
     pub commands: u64,
     pub deadline_misses: u64,
     pub stale_stops: u64,
@@ -88,10 +95,10 @@ impl FollowerMetrics {
     pub fn new(rover: &str, leader: &str, period_ns: u64) -> Self {
         Self {
             rover: rover.to_string(),
-            leader: leader.to_string(),
             period_ns,
             state: Mutex::new(FollowerState {
                 distance: f64::NAN,
+                leader: leader.to_string(),
                 ..FollowerState::default()
             }),
         }
@@ -123,6 +130,21 @@ impl FollowerMetrics {
         }
     }
 
+    /// Whom it follows and its part in a join or a leave at this tick (the leader's name
+    /// is copied only when it changed).
+    pub fn on_link(&self, leader: &str, role: Role) {
+        let mut s = self.state.lock();
+        if s.leader != leader {
+            s.leader = leader.to_string();
+        }
+        s.role = role;
+    }
+
+    /// The rover it follows now.
+    pub fn leader(&self) -> String {
+        self.state.lock().leader.clone()
+    }
+
     /// The safety filter's state at this tick (`AvoidState::as_str`).
     pub fn on_avoid(&self, state: &'static str) {
         self.state.lock().avoid = Some(state);
@@ -145,7 +167,8 @@ impl FollowerMetrics {
     pub fn snapshot(&self) -> FollowerSnapshot {
         self.with_state(|s| FollowerSnapshot {
             rover: self.rover.clone(),
-            leader: self.leader.clone(),
+            leader: s.leader.clone(),
+            role: s.role.as_str(),
             commands: s.commands,
             deadline_misses: s.deadline_misses,
             stale_stops: s.stale_stops,

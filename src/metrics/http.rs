@@ -149,6 +149,7 @@ mod tests {
                 "Leader",
                 100_000_000,
             ))],
+            joined: Default::default(),
         });
         let server = MetricsServer::start("127.0.0.1:0".parse().unwrap(), reg).unwrap();
         let addr = server.addr();

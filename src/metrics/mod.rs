@@ -14,6 +14,8 @@ pub mod latency;
 use std::sync::Arc;
 use std::time::Instant;
 
+use parking_lot::Mutex;
+
 pub use follower::{CommandTiming, FollowerMetrics, FollowerSnapshot, DEADLINE_PERIODS};
 pub use latency::{Latency, Quantiles};
 
@@ -26,7 +28,11 @@ pub struct Registry {
     pub period_s: f64,
     pub threading: Threading,
     pub lockstep: bool,
+    /// The followers the run started with, in the topology's order.
     pub followers: Vec<Arc<FollowerMetrics>>,
+    /// Followers that joined while it ran (`convoy serve`'s join), in the order they
+    /// joined: reported with the others from their join on.
+    pub joined: Mutex<Vec<Arc<FollowerMetrics>>>,
 }
 
 impl Registry {
@@ -49,11 +55,25 @@ impl Registry {
             threading: cfg.daemon.threading,
             lockstep: cfg.simulator.lockstep,
             followers,
+            joined: Mutex::default(),
         }
     }
 
+    /// A follower that joined: reported from now on.
+    pub fn add(&self, m: Arc<FollowerMetrics>) {
+        self.joined.lock().push(m);
+    }
+
+    /// Every follower driven in this run so far (those that left too): the ones it
+    /// started with, then the joiners.
+    pub fn all(&self) -> Vec<Arc<FollowerMetrics>> {
+        let mut all = self.followers.clone();
+        all.extend(self.joined.lock().iter().cloned());
+        all
+    }
+
     pub fn snapshots(&self) -> Vec<FollowerSnapshot> {
-        self.followers.iter().map(|m| m.snapshot()).collect()
+        self.all().iter().map(|m| m.snapshot()).collect()
     }
 }
 

@@ -22,7 +22,6 @@ use tracing::{debug, info, warn};
 use crate::httpd::{Reply, Request, Response};
 
 use super::Service;
-use crate::config::RoverId;
 
 const PAGE: &str = include_str!("live.html");
 
@@ -319,8 +318,11 @@ pub struct ConvoyNow {
 #[derive(Debug, Serialize)]
 pub struct RoverNow {
     pub name: String,
-    /// `None` for the Leader.
+    /// Whom it follows now; `None` for the Leader, a standby rover and one that left.
     pub leader: Option<String>,
+    /// `leader`, `standby`, or a follower's role now (`following`, `joining`,
+    /// `making_room`, `relinked`, `leaving`, `left`).
+    pub role: &'static str,
     /// `None` until the rover's first pose is on the board.
     pub pose: Option<PoseNow>,
     /// Followers: the latest distance to the leader and its band state.
@@ -366,15 +368,14 @@ impl Service {
             .map(|(name, c)| {
                 c.reap();
                 let board = c.controls.board.get();
-                let registry = c.registry.get();
+                // Who is in the convoy and whom each follows: the lineup now, not the
+                // config it started with.
                 let rovers = c
-                    .cfg
-                    .topology
-                    .rovers
-                    .iter()
-                    .map(|spec| {
+                    .lineup_now()
+                    .into_iter()
+                    .map(|r| {
                         let pose = board.and_then(|b| {
-                            let p = b.read(spec.id)?;
+                            let p = b.read(c.cfg.topology.by_name(&r.rover)?.id)?;
                             Some(PoseNow {
                                 x: round(p.x, 1000.0),
                                 z: round(p.z, 1000.0),
@@ -383,9 +384,7 @@ impl Service {
                                 age_ms: round(b.age(&p).as_secs_f64() * 1000.0, 10.0),
                             })
                         });
-                        let metrics = registry
-                            .and_then(|r| r.followers.iter().find(|m| m.rover == spec.name));
-                        let (distance, band_state, contacts, avoid) = match metrics {
+                        let (distance, band_state, contacts, avoid) = match &r.metrics {
                             Some(m) => m.with_state(|s| {
                                 (
                                     s.distance.is_finite().then(|| round(s.distance, 1000.0)),
@@ -397,10 +396,14 @@ impl Service {
                             None => (None, None, None, None),
                         };
                         RoverNow {
-                            name: spec.name.clone(),
-                            leader: spec
-                                .follows
-                                .map(|l: RoverId| c.cfg.topology.get(l).name.clone()),
+                            // A rover that left is bound to no leader any more.
+                            leader: if r.in_convoy() {
+                                r.leader.clone()
+                            } else {
+                                None
+                            },
+                            name: r.rover,
+                            role: r.role,
                             pose,
                             distance,
                             band_state,
@@ -409,13 +412,14 @@ impl Service {
                         }
                     })
                     .collect();
+                let band = c.band_now();
                 ConvoyNow {
                     name: name.clone(),
                     state: c.state(),
                     estop: c.controls.estop.load(Ordering::SeqCst),
                     period_ms: c.cfg.control.period_s * 1000.0,
-                    too_close: c.cfg.band.too_close,
-                    too_far: c.cfg.band.too_far,
+                    too_close: band.too_close,
+                    too_far: band.too_far,
                     rovers,
                 }
             })

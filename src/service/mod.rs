@@ -9,6 +9,7 @@
 //! - [`http`]: the listeners (a unix socket, a loopback TCP address with a bearer token).
 //! - [`client`]: the small HTTP client `convoy ctl` talks to them with.
 //! - [`live`]: the live view, `/live` and its server-sent events, on both listeners.
+//! - [`shown`]: what a convoy is now (lineup, roles, band), as every view shows it.
 //! - [`fleet`]: `convoy bench fleet`, many convoys in one service against one alone.
 pub mod api;
 pub mod client;
@@ -17,6 +18,7 @@ pub mod http;
 pub mod live;
 pub mod metrics;
 pub mod set;
+pub mod shown;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -87,9 +89,12 @@ impl ServiceError {
 /// One running convoy.
 struct Convoy {
     config_path: PathBuf,
+    /// The config it started with (and the law `set` and a reload gave it): what `set`
+    /// validates against. What it shows (who follows whom, the band) is read from the run
+    /// itself ([`shown`]), never from here: a join or a leave does not change it.
     cfg: Config,
     /// The config file's table as it runs (with every `set` applied), which `set`
-    /// validates its pairs against.
+    /// validates its pairs against; its `[[rover]]` list is the start's, never shown.
     table: toml::Table,
     shutdown: Arc<AtomicBool>,
     controls: Controls,
@@ -154,7 +159,11 @@ pub struct ConvoyStatus {
     pub info: ConvoyInfo,
     /// The band it drives to now (`set` and a reload change it).
     pub band: BandShown,
-    /// As the metrics endpoint's `/status`; absent while starting.
+    /// Every rover now, in the topology's order: whom it follows and its role (`leader`,
+    /// `standby`, `following`, `joining`, `making_room`, `relinked`, `leaving`, `left`).
+    pub lineup: Vec<shown::LineupEntry>,
+    /// As the metrics endpoint's `/status`, with every follower driven so far (joiners,
+    /// and those that left, `role` = `left`); absent while starting.
     pub live: Option<exposition::Status>,
 }
 
@@ -360,13 +369,26 @@ impl Service {
             .get_mut(name)
             .ok_or_else(|| ServiceError::Unknown(name.to_string()))?;
         c.reap();
+        let lineup = c.lineup_now();
+        let band = c.band_now();
+        let live = c.registry.get().map(|r| {
+            let mut s = exposition::status(r);
+            // The role the orders give now (the Supervisor's own figure lags a tick).
+            for f in &mut s.followers {
+                if let Some(r) = lineup.iter().find(|r| r.rover == f.rover) {
+                    f.role = r.role;
+                }
+            }
+            s
+        });
         Ok(ConvoyStatus {
             info: info_of(name, c),
             band: BandShown {
-                too_close: c.cfg.band.too_close,
-                too_far: c.cfg.band.too_far,
+                too_close: band.too_close,
+                too_far: band.too_far,
             },
-            live: c.registry.get().map(|r| exposition::status(r)),
+            lineup: lineup.iter().map(shown::RoverShown::entry).collect(),
+            live,
         })
     }
 
@@ -536,7 +558,8 @@ fn info_of(name: &str, c: &Convoy) -> ConvoyInfo {
         config: c.config_path.clone(),
         state: c.state(),
         estop: c.controls.estop.load(Ordering::SeqCst),
-        followers: c.cfg.topology.rovers.len().saturating_sub(1),
+        // Driven now: joiners counted, standby rovers and those that left not.
+        followers: c.lineup_now().iter().filter(|r| r.in_convoy()).count(),
         law: c.cfg.control.law.name().to_string(),
         out: c.cfg.run.out.clone(),
     }

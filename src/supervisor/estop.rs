@@ -25,6 +25,11 @@ impl Retune {
         self.generation.fetch_add(1, Ordering::SeqCst);
     }
 
+    /// The latest gains and band published, if any were (else the config's hold).
+    pub fn latest(&self) -> Option<(LawConfig, Band)> {
+        *self.latest.lock()
+    }
+
     /// What was published after generation `seen`, with its generation.
     pub(super) fn newer_than(&self, seen: u64) -> Option<(u64, LawConfig, Band)> {
         let g = self.generation.load(Ordering::SeqCst);

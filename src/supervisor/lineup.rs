@@ -7,6 +7,7 @@ use super::maneuver::{MergeWhen, Order, Orders, SIDE_LANE};
 use super::Supervisor;
 use crate::band::Band;
 use crate::config::{RoverId, Topology};
+use crate::role::Role;
 
 /// Why a join or a leave was refused; each names the rover and what was wrong.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -109,6 +110,16 @@ impl Lineup {
 
     pub fn driven(&self, id: RoverId) -> bool {
         self.driven[id.0]
+    }
+
+    /// Whether `id` left the convoy in this run.
+    pub fn has_left(&self, id: RoverId) -> bool {
+        self.left[id.0]
+    }
+
+    /// Every rover of the topology, in its order (the Leader first, standby rovers last).
+    pub fn rovers(&self) -> impl Iterator<Item = RoverId> {
+        (0..self.names.len()).map(RoverId)
     }
 
     /// The driven rovers that follow `id` now.
@@ -219,20 +230,23 @@ impl Lineup {
     pub fn join(&mut self, j: Join, band: &Band, joiner: &mut Supervisor, orders: &[Arc<Orders>]) {
         let mine = Arc::clone(&orders[j.rover.0]);
         joiner.attach_orders(Arc::clone(&mine));
-        mine.send(Order::Relink {
-            leader: j.leader,
-            name: self.name(j.leader).to_string(),
-            lateral: if j.making_room.is_some() {
-                SIDE_LANE
-            } else {
-                0.0
+        mine.send_as(
+            Order::Relink {
+                leader: j.leader,
+                name: self.name(j.leader).to_string(),
+                lateral: if j.making_room.is_some() {
+                    SIDE_LANE
+                } else {
+                    0.0
+                },
+                merge_when: j.making_room.map(|f| MergeWhen {
+                    making_room: f,
+                    room: room_to_merge(band),
+                }),
+                after_leave: None,
             },
-            merge_when: j.making_room.map(|f| MergeWhen {
-                making_room: f,
-                room: room_to_merge(band),
-            }),
-            after_leave: None,
-        });
+            Role::Joining,
+        );
         if let Some(f) = j.making_room {
             orders[f.0].send(Order::FallBack {
                 extra: band.optimal() + 0.5,

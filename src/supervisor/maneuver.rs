@@ -7,7 +7,7 @@
 //! the rover can stop in what is left of the gap above `too_close` (see [`safe_closing_mps`]),
 //! so the law never approaches faster than that. In a side lane (or pulling out) it is also
 //! shown `lateral` to its right.
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 
 use parking_lot::Mutex;
 
@@ -15,6 +15,7 @@ use crate::band::Band;
 use crate::config::RoverId;
 use crate::control::Seen;
 use crate::plant::RoverParams;
+use crate::role::Role;
 
 /// The share of the rover's braking deceleration (`break(100)`, `RoverParams::brake_decel`)
 /// a closing rover counts on: the other half is the margin for a leader that brakes too.
@@ -122,15 +123,41 @@ pub struct Orders {
     busy: AtomicBool,
     /// Set once it has left (its unit ended).
     gone: AtomicBool,
+    /// The [`Role`] of the latest order (a `Role as u8`), shown while `busy`.
+    role: AtomicU8,
 }
 
 impl Orders {
+    /// Sends `order`, the rover's role shown as that order's kind says (a re-link, a
+    /// fall-back, a leave).
     pub fn send(&self, order: Order) {
+        let role = match order {
+            Order::Relink { .. } => Role::Relinked,
+            Order::FallBack { .. } => Role::MakingRoom,
+            Order::Leave { .. } => Role::Leaving,
+        };
+        self.send_as(order, role);
+    }
+    /// Sends `order` with the role shown until it is carried out (a joiner's first
+    /// re-link is `Joining`).
+    pub fn send_as(&self, order: Order, role: Role) {
+        self.role.store(role as u8, Ordering::SeqCst);
         self.busy.store(true, Ordering::SeqCst);
         self.queue.lock().push(order);
     }
     pub fn busy(&self) -> bool {
         self.busy.load(Ordering::SeqCst)
+    }
+    /// What the rover is doing now: left, the role of the order it carries out, or
+    /// following.
+    pub fn role(&self) -> Role {
+        if self.gone() {
+            Role::Left
+        } else if self.busy() {
+            Role::from_u8(self.role.load(Ordering::SeqCst))
+        } else {
+            Role::Following
+        }
     }
     pub fn gone(&self) -> bool {
         self.gone.load(Ordering::SeqCst)

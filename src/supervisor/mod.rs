@@ -44,6 +44,7 @@ use crate::record::{
     Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SlotColumns, SummaryRow,
     TickRow,
 };
+use crate::role::Role;
 use crate::safety::{AvoidState, Body, Filter, Obstacle};
 use crate::sim::contact::Footprint;
 use crate::wire::{Action, Request};
@@ -754,6 +755,14 @@ impl Supervisor {
             if let Some(t) = decision.tick.as_ref() {
                 m.on_avoid(t.avoid.as_str());
             }
+            // Whom it follows and its part in a join or a leave, for whoever shows the
+            // convoy: as this tick left them (a re-link taken, a maneuver ended).
+            let role = match (&self.orders, self.mode) {
+                (_, Mode::Done) => Role::Left,
+                (Some(o), _) => o.role(),
+                (None, _) => Role::Following,
+            };
+            m.on_link(&self.rows.leader, role);
         }
         // The contact count is asked after the command has gone out, so that neither the
         // command nor the pose the rover behind waits for pays for its round trip.
