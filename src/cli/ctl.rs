@@ -358,3 +358,59 @@ fn status_text(body: &Value) -> String {
     }
     t
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn follower(rover: &str, leader: &str, role: &str) -> Value {
+        json!({"rover": rover, "leader": leader, "role": role, "distance": 13.5,
+               "in_band_fraction": 1.0, "commands": 10, "command_interval": {"p99_ms": 100.0}})
+    }
+
+    #[test]
+    fn status_shows_who_follows_whom_in_the_lineup_s_order_and_the_standby_rovers() {
+        let body = json!({
+            "name": "jl", "state": "running", "estop": false, "law": "predictive",
+            "config": "jl.toml", "band": {"too_close": 12.0, "too_far": 16.0},
+            "lineup": [
+                {"rover": "Leader", "leader": null, "role": "leader"},
+                {"rover": "Rover", "leader": "Leader", "role": "following"},
+                {"rover": "Follower2", "leader": "Rover", "role": "making_room"},
+                {"rover": "Spare1", "leader": null, "role": "standby"},
+                {"rover": "Spare2", "leader": "Rover", "role": "joining"},
+            ],
+            "live": {"elapsed_s": 3.0, "period_ms": 100.0, "followers": [
+                follower("Spare2", "Rover", "joining"),
+                follower("Rover", "Leader", "following"),
+                follower("Follower2", "Rover", "making_room"),
+            ]},
+        });
+        let t = status_text(&body);
+        let rows: Vec<&str> = t.lines().skip(3).collect();
+        assert!(
+            rows[0].starts_with("Rover        Leader       following "),
+            "{t}"
+        );
+        assert!(
+            rows[1].starts_with("Follower2    Rover        making room "),
+            "{t}"
+        );
+        assert!(
+            rows[2].starts_with("Spare2       Rover        joining (gap) "),
+            "{t}"
+        );
+        assert_eq!(rows[3], "standby (join with `ctl join`): Spare1", "{t}");
+        assert!(t.contains("band 12.0..16.0"), "{t}");
+        let line = status_line(&body);
+        assert!(
+            line.contains(" Rover>Leader=13.50 (100.0% in band)"),
+            "{line}"
+        );
+        assert!(
+            line.contains(" Follower2>Rover=13.50 (100.0% in band, making room)"),
+            "{line}"
+        );
+    }
+}

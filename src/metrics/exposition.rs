@@ -469,6 +469,61 @@ mod tests {
     }
 
     #[test]
+    fn a_joiner_is_reported_under_the_leader_it_follows_now_and_a_leaver_marked_left() {
+        let reg = registry("Follower2");
+        let joiner = Arc::new(FollowerMetrics::new("Spare1", "Follower2", 100_000_000));
+        reg.add(Arc::clone(&joiner));
+        let text = Exposition::new(Arc::clone(&reg)).text(Format::Prometheus);
+        let role = |rover: &str, leader: &str, role: &str| {
+            format!("convoy_follower_role{{rover=\"{rover}\",leader=\"{leader}\",role=\"{role}\"}}")
+        };
+        assert_eq!(sample(&text, "convoy_followers"), Some(2.0), "{text}");
+        assert_eq!(
+            sample(&text, &role("Spare1", "Follower2", "following")),
+            Some(1.0)
+        );
+        assert_eq!(
+            sample(&text, &role("Spare1", "Follower2", "joining")),
+            Some(0.0)
+        );
+        // Follower2 re-links to Rover's leader and leaves; Spare1 closes up behind Rover.
+        reg.followers[0].on_link("Leader", Role::Left);
+        joiner.on_link("Rover", Role::Relinked);
+        let text = Exposition::new(Arc::clone(&reg)).text(Format::Prometheus);
+        assert_eq!(sample(&text, "convoy_followers"), Some(1.0), "{text}");
+        assert_eq!(
+            sample(&text, &role("Follower2", "Leader", "left")),
+            Some(1.0)
+        );
+        assert_eq!(
+            sample(&text, &role("Spare1", "Rover", "relinked")),
+            Some(1.0)
+        );
+        assert!(
+            !text.contains("leader=\"Follower2\""),
+            "no series under the old leader:\n{text}"
+        );
+        // Its figures stay (commands so far), under the leader it followed last.
+        assert_eq!(
+            sample(
+                &text,
+                "convoy_follower_commands_total{rover=\"Follower2\",leader=\"Leader\"}"
+            ),
+            Some(3.0)
+        );
+        let s = serde_json::to_value(status(&reg)).unwrap();
+        assert_eq!(s["followers"][1]["rover"], "Spare1");
+        assert_eq!(
+            (
+                s["followers"][1]["leader"].as_str(),
+                s["followers"][1]["role"].as_str()
+            ),
+            (Some("Rover"), Some("relinked"))
+        );
+        assert_declared(&text);
+    }
+
+    #[test]
     fn status_is_json_with_every_follower() {
         let v = serde_json::to_value(status(&registry("Follower2"))).unwrap();
         assert_eq!(v["threading"], "threaded");

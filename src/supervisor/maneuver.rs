@@ -315,6 +315,31 @@ pub fn shape(
 mod tests {
     use super::*;
 
+    #[test]
+    fn the_role_shown_is_the_latest_order_s_until_it_is_carried_out() {
+        let o = Orders::default();
+        assert_eq!(o.role(), Role::Following);
+        o.send(Order::FallBack { extra: 1.0 });
+        assert_eq!(o.role(), Role::MakingRoom);
+        o.send(Order::Leave { behind: None });
+        assert_eq!(o.role(), Role::Leaving);
+        let relink = Order::Relink {
+            leader: RoverId::LEADER,
+            name: "Leader".into(),
+            lateral: 0.0,
+            merge_when: None,
+            after_leave: None,
+        };
+        o.send(relink.clone());
+        assert_eq!(o.role(), Role::Relinked);
+        o.send_as(relink, Role::Joining);
+        assert_eq!(o.role(), Role::Joining);
+        o.set_busy(false);
+        assert_eq!(o.role(), Role::Following);
+        o.set_gone();
+        assert_eq!(o.role(), Role::Left);
+    }
+
     const BAND: Band = Band {
         too_close: 12.0,
         too_far: 15.0,
