@@ -371,7 +371,8 @@ fn status_watch_redraws_each_second_at_a_terminal_and_prints_lines_into_a_pipe()
     tmux.keys(&["q"]);
     tmux.wait_gone(Duration::from_secs(5));
 
-    // Into a pipe: one line a second, each with the time and every follower.
+    // Into a pipe: one line a second, each with the time and every follower (and whom it
+    // follows).
     let mut child = convoy()
         .arg("ctl")
         .arg("--socket")
@@ -389,8 +390,8 @@ fn status_watch_redraws_each_second_at_a_terminal_and_prints_lines_into_a_pipe()
     for l in &got {
         assert!(
             l.starts_with("yard running estop=on t=")
-                && l.contains("Rover=")
-                && l.contains("Follower2="),
+                && l.contains(" Rover>Leader=")
+                && l.contains(" Follower2>Rover="),
             "{l}"
         );
     }
