@@ -623,3 +623,110 @@ fn the_tcp_live_view_takes_the_token_once_then_its_cookie() {
     assert_eq!(status, 200, "{text}");
     assert!(text.contains("\"convoys\":[]"), "{text}");
 }
+
+/// The page's table row of `rover` in `convoy`: its leader and role cells, if it has a row.
+fn table_row(browser: &mut Browser, convoy: &str, rover: &str) -> Option<(String, String)> {
+    let row = browser.eval(&format!(
+        "(function () {{ var tr = document.querySelector('table[data-convoy-table={convoy}] tr[data-rover={rover}]'); return tr ? [tr.cells[1].textContent, tr.cells[2].textContent] : null; }})()"
+    ));
+    let cells = row.as_array()?;
+    Some((
+        cells[0].as_str()?.to_string(),
+        cells[1].as_str()?.to_string(),
+    ))
+}
+
+/// Waits (up to 20 s) until the page shows `rover` of `convoy` following `leader` in
+/// `role`, on its map's state and in its table, and returns what it showed.
+fn page_shows(
+    browser: &mut Browser,
+    convoy: &str,
+    rover: &str,
+    leader: Option<&str>,
+    role: &str,
+    row: Option<(&str, &str)>,
+) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut updates = 0;
+    loop {
+        let state = browser.state(updates);
+        updates = state["updates"].as_u64().unwrap();
+        let drawn = &state["convoys"][convoy]["rovers"][rover];
+        let shown = table_row(browser, convoy, rover);
+        let want_row = row.map(|(l, r)| (l.to_string(), r.to_string()));
+        if drawn["leader"].as_str() == leader && drawn["role"] == role && shown == want_row {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{convoy}/{rover}: drawn {drawn}, table row {shown:?}; wanted {leader:?} {role} {want_row:?}"
+        );
+    }
+}
+
+#[test]
+fn the_live_page_follows_a_join_and_a_leave() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let serve = Serve::start(d);
+    let cfg = write(
+        d,
+        "jl.toml",
+        "[simulator]\nbase_port = 0\ntime_scale = 2\n\
+         [[rover]]\nname = \"Leader\"\n\
+         [[rover]]\nname = \"Rover\"\nfollows = \"Leader\"\n\
+         [[rover]]\nname = \"Follower2\"\nfollows = \"Rover\"\n\
+         [[rover]]\nname = \"Spare1\"\nstandby = true\n",
+    );
+    let (status, body) = serve.call(
+        "POST",
+        "/convoys",
+        Some(json!({"config": cfg.to_str().unwrap()})),
+    );
+    assert_eq!(status, 201, "{body}");
+    let mut browser = Browser::open(&format!("http://{}/live?token={}", serve.tcp, serve.token));
+    // Parked, driven by nobody (no pose of it on the board): not drawn, not in the table.
+    page_shows(
+        &mut browser,
+        "jl",
+        "Follower2",
+        Some("Rover"),
+        "following",
+        Some(("Rover", "following")),
+    );
+    let state = browser.state(0);
+    assert!(
+        state["convoys"]["jl"]["rovers"]["Spare1"].is_null(),
+        "{state}"
+    );
+    assert_eq!(table_row(&mut browser, "jl", "Spare1"), None);
+    let (status, body) = serve.call("POST", "/convoys/jl/join", Some(json!({"rover": "Spare1"})));
+    assert_eq!(status, 200, "{body}");
+    page_shows(
+        &mut browser,
+        "jl",
+        "Spare1",
+        Some("Follower2"),
+        "joining",
+        Some(("Follower2", "joining (gap mode)")),
+    );
+    // Rover leaves: Follower2's row shows the Leader it re-linked to, Rover's row its pull-out.
+    let (status, body) = serve.call("POST", "/convoys/jl/leave", Some(json!({"rover": "Rover"})));
+    assert_eq!(status, 200, "{body}");
+    page_shows(
+        &mut browser,
+        "jl",
+        "Follower2",
+        Some("Leader"),
+        "relinked",
+        Some(("Leader", "re-linked")),
+    );
+    page_shows(
+        &mut browser,
+        "jl",
+        "Rover",
+        Some("Leader"),
+        "leaving",
+        Some(("Leader", "leaving")),
+    );
+}
