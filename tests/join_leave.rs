@@ -84,24 +84,27 @@ fn lineup(serve: &Serve) -> (Value, Vec<(String, Option<String>, String)>) {
     (b, l)
 }
 
-/// Whether every view of the service shows `rover` following `leader` in `role` (the
-/// lineup and the figures of `/status`, the live snapshot, the metrics' role series).
+/// Whether every view of the service shows `rover` following `leader` in the same role,
+/// one of `roles` (the lineup and the figures of `/status`, the live snapshot, the
+/// metrics' role series); a view a tick behind another is looked at again.
 fn shown_everywhere(
     serve: &Serve,
     metrics: &str,
     rover: &str,
     leader: &str,
-    role: &str,
+    roles: &[&str],
 ) -> Result<(), String> {
     let (b, l) = lineup(serve);
-    let want = (
-        rover.to_string(),
-        Some(leader.to_string()),
-        role.to_string(),
-    );
-    if !l.contains(&want) {
-        return Err(format!("/status lineup {l:?} lacks {want:?}"));
-    }
+    let Some(role) = l
+        .iter()
+        .find(|r| r.0 == rover && r.1.as_deref() == Some(leader) && roles.contains(&r.2.as_str()))
+        .map(|r| r.2.clone())
+    else {
+        return Err(format!(
+            "/status lineup {l:?} lacks {rover} behind {leader} in {roles:?}"
+        ));
+    };
+    let role = role.as_str();
     let f = b["live"]["followers"]
         .as_array()
         .and_then(|fs| fs.iter().find(|f| f["rover"] == rover))
@@ -371,9 +374,23 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     let (rc, o, e) = ctl(&serve, &["join", "jl", "Spare1"]);
     assert_eq!(rc, 0, "{o}{e}");
     assert!(o.contains("Spare1 joins jl behind Follower3"), "{o}");
-    // The joiner is in every view at once, in gap mode behind the last rover.
+    // The joiner is in every view at once, in gap mode behind the last rover (it may be
+    // in band already by the time the slowest view is read).
+    let (_, l) = lineup(&serve);
+    let joiner = (
+        "Spare1".to_string(),
+        Some("Follower3".to_string()),
+        "joining".to_string(),
+    );
+    assert!(l.contains(&joiner), "{l:?}");
     until(Duration::from_secs(5), "the joiner shown", || {
-        shown_everywhere(&serve, &metrics, "Spare1", "Follower3", "joining")
+        shown_everywhere(
+            &serve,
+            &metrics,
+            "Spare1",
+            "Follower3",
+            &["joining", "following"],
+        )
     });
     let (b, _) = lineup(&serve);
     assert_eq!(
@@ -392,8 +409,8 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         Duration::from_secs(5),
         "the rover making room shown",
         || {
-            shown_everywhere(&serve, &metrics, "Follower2", "Rover", "making_room")?;
-            shown_everywhere(&serve, &metrics, "Spare2", "Rover", "joining")
+            shown_everywhere(&serve, &metrics, "Follower2", "Rover", &["making_room"])?;
+            shown_everywhere(&serve, &metrics, "Spare2", "Rover", &["joining"])
         },
     );
     let (rc, o, e) = ctl(&serve, &["status", "jl"]);
@@ -429,8 +446,26 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         std::thread::sleep(Duration::from_millis(100));
     };
     // The rover behind re-links to the leaver's leader; the leaver's series stay, `left`.
+    let (_, l) = lineup(&serve);
+    let relinked = (
+        "Follower3".to_string(),
+        Some("Spare2".to_string()),
+        "relinked".to_string(),
+    );
+    let leaving = (
+        "Follower2".to_string(),
+        Some("Spare2".to_string()),
+        "leaving".to_string(),
+    );
+    assert!(l.contains(&relinked) && l.contains(&leaving), "{l:?}");
     until(Duration::from_secs(5), "the re-linked rover shown", || {
-        shown_everywhere(&serve, &metrics, "Follower3", "Spare2", "relinked")
+        shown_everywhere(
+            &serve,
+            &metrics,
+            "Follower3",
+            "Spare2",
+            &["relinked", "following"],
+        )
     });
     let back_in_band = wait_in_band(&out, "Follower3", "Spare2", wall);
     assert!(
@@ -446,8 +481,8 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
             .is_some_and(|c| c.is_stop())
     });
     until(wall, "the leaver shown as left", || {
-        shown_everywhere(&serve, &metrics, "Follower2", "Spare2", "left")?;
-        shown_everywhere(&serve, &metrics, "Follower3", "Spare2", "following")
+        shown_everywhere(&serve, &metrics, "Follower2", "Spare2", &["left"])?;
+        shown_everywhere(&serve, &metrics, "Follower3", "Spare2", &["following"])
     });
     let text = scrape(&metrics);
     assert_eq!(

@@ -215,6 +215,8 @@ impl Roster {
             &cfg.topology.get(plan.leader).name,
             period_on_run_clock_ns(cfg),
         ));
+        // Shown joining from the start, not following until its first tick says so.
+        metrics.on_link(&cfg.topology.get(plan.leader).name, Role::Joining);
         sup.attach_metrics(Arc::clone(&metrics));
         self.registry.add(metrics);
         sup.attach_estop(Arc::clone(&self.estop));
