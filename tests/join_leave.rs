@@ -584,6 +584,13 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         let times = &times[..times.len().saturating_sub(2)];
         let mut gaps: Vec<f64> = times.windows(2).map(|w| 1000.0 * (w[1] - w[0])).collect();
         assert!(gaps.len() > 100, "{r}: {} commands", times.len());
+        // When the long ones were (simulated s), to tell a join's or a leave's from load's.
+        let long: Vec<String> = times
+            .windows(2)
+            .filter(|w| w[1] - w[0] > 0.15)
+            .map(|w| format!("{:.1}", w[0]))
+            .collect();
+        eprintln!("{r}: intervals over 150 ms at {long:?} (the leave at {left_at:.1})");
         gaps.sort_by(f64::total_cmp);
         let p = gaps[(gaps.len() * 99).div_ceil(100) - 1];
         eprintln!(

@@ -289,10 +289,10 @@ pub fn encode_runs(
     for (name, help, get) in HISTOGRAMS {
         let mut family = encoder.encode_descriptor(name, help, None, MetricType::Histogram)?;
         for (m, l) in &series {
-            let (sum, count, buckets) = m.with_state(|s| {
-                let h = get(s);
-                (h.sum_s(), h.count(), buckets(h))
-            });
+            // A copy taken under the lock, read off outside it: the Supervisor takes the
+            // same lock once a tick to record its command.
+            let h = m.with_state(|s| get(s).clone());
+            let (sum, count, buckets) = (h.sum_s(), h.count(), buckets(&h));
             family
                 .encode_family(l)?
                 .encode_histogram::<NoLabelSet>(sum, count, &buckets, None)?;

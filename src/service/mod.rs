@@ -373,10 +373,14 @@ impl Service {
         let band = c.band_now();
         let live = c.registry.get().map(|r| {
             let mut s = exposition::status(r);
-            // The role the orders give now (the Supervisor's own figure lags a tick).
+            // Whom it follows and its role as the orders give them now (the Supervisor's
+            // own figures follow at its next tick).
             for f in &mut s.followers {
                 if let Some(r) = lineup.iter().find(|r| r.rover == f.rover) {
                     f.role = r.role;
+                    if let Some(l) = &r.leader {
+                        f.leader.clone_from(l);
+                    }
                 }
             }
             s

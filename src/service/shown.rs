@@ -18,9 +18,10 @@ use crate::role::Role;
 #[derive(Debug, Clone)]
 pub struct RoverShown {
     pub rover: String,
-    /// Whom it follows now: the leader its Supervisor steers by (a follower that makes
-    /// room follows its old leader until the joiner is in line), else the lineup's. `None`
-    /// for the Leader and standby rovers; a rover that left shows the last it followed.
+    /// Whom it follows now: the lineup's, but for a follower making room (it follows its
+    /// old leader until the joiner is in line) and a leaver, which show the leader their
+    /// Supervisor steers by. `None` for the Leader and standby rovers; a rover that left
+    /// shows the last it followed.
     pub leader: Option<String>,
     /// `leader`, `standby`, or a follower's [`Role`] (`following`, `joining`, ...).
     pub role: &'static str,
@@ -98,7 +99,14 @@ impl Convoy {
                     Part::Leader => (None, "leader"),
                     Part::Standby => (None, "standby"),
                     Part::Left => (steers_by.or(p.follows), Role::Left.as_str()),
-                    Part::Follower(role) => (steers_by.or(p.follows), role.as_str()),
+                    // Still behind its old leader until the joiner is in line (the lineup
+                    // names the joiner already); a leaver is out of the lineup.
+                    Part::Follower(role @ (Role::MakingRoom | Role::Leaving)) => {
+                        (steers_by.or(p.follows), role.as_str())
+                    }
+                    // The lineup's, which an order changes at once (the Supervisor's own
+                    // follows at its next tick).
+                    Part::Follower(role) => (p.follows.or(steers_by), role.as_str()),
                 };
                 RoverShown {
                     rover: p.rover,
