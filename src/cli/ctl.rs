@@ -226,8 +226,54 @@ fn stopped_table(rows: &Value) -> String {
     t
 }
 
+/// A follower's role as `status` reads it (`making_room` is "making room").
+fn role_text(role: &str) -> String {
+    match role {
+        "joining" => "joining (gap)".to_string(),
+        "relinked" => "re-linked".to_string(),
+        other => other.replace('_', " "),
+    }
+}
+
+/// The followers of a `status` answer with their figures, in the lineup's order (the
+/// topology's, joiners where they were listed, those that left marked so); the rovers no
+/// one drives yet (standby) apart.
+fn followers_of(body: &Value) -> (Vec<(&Value, &str)>, Vec<&str>) {
+    let figures: Vec<&Value> = body["live"]["followers"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .collect();
+    let Some(lineup) = body["lineup"].as_array() else {
+        // A daemon without `lineup`: its followers as listed.
+        let fs = figures
+            .into_iter()
+            .map(|f| (f, f["role"].as_str().unwrap_or("following")))
+            .collect();
+        return (fs, Vec::new());
+    };
+    let mut shown = Vec::new();
+    let mut standby = Vec::new();
+    for r in lineup {
+        let (name, role) = (
+            r["rover"].as_str().unwrap_or("?"),
+            r["role"].as_str().unwrap_or("?"),
+        );
+        match role {
+            "leader" => {}
+            "standby" => standby.push(name),
+            _ => {
+                if let Some(f) = figures.iter().find(|f| f["rover"].as_str() == Some(name)) {
+                    shown.push((*f, role));
+                }
+            }
+        }
+    }
+    (shown, standby)
+}
+
 /// One line of `status --watch` away from a terminal: the time, the state and each
-/// follower's distance and band share.
+/// follower's distance and band share (and its role when it is not simply following).
 fn status_line(body: &Value) -> String {
     let live = &body["live"];
     let mut t = format!(
@@ -241,13 +287,19 @@ fn status_line(body: &Value) -> String {
         },
         live["elapsed_s"].as_f64().unwrap_or(0.0),
     );
-    for f in live["followers"].as_array().into_iter().flatten() {
+    for (f, role) in followers_of(body).0 {
         let dist = f["distance"]
             .as_f64()
             .map_or("-".to_string(), |d| format!("{d:.2}"));
+        let role = if role == "following" {
+            String::new()
+        } else {
+            format!(", {}", role_text(role))
+        };
         t.push_str(&format!(
-            " {}={} ({:.1}% in band)",
+            " {}>{}={} ({:.1}% in band{role})",
             f["rover"].as_str().unwrap_or("?"),
+            f["leader"].as_str().unwrap_or("?"),
             dist,
             f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0
         ));
@@ -275,26 +327,90 @@ fn status_text(body: &Value) -> String {
             live["period_ms"], body["band"]["too_close"], body["band"]["too_far"]
         ));
     }
-    let Some(followers) = live["followers"].as_array() else {
+    if live["followers"].as_array().is_none() {
         return t;
-    };
+    }
+    let (followers, standby) = followers_of(body);
     t.push_str(&format!(
-        "{:<12} {:<12} {:>9} {:>8} {:>9} {:>12}\n",
-        "rover", "leader", "distance", "in band", "commands", "interval p99"
+        "{:<12} {:<12} {:<14} {:>9} {:>8} {:>9} {:>12}\n",
+        "rover", "follows", "role", "distance", "in band", "commands", "interval p99"
     ));
-    for f in followers {
+    for (f, role) in followers {
         let dist = f["distance"]
             .as_f64()
             .map_or("-".to_string(), |d| format!("{d:.2}"));
         t.push_str(&format!(
-            "{:<12} {:<12} {:>9} {:>7.1}% {:>9} {:>9.1} ms\n",
+            "{:<12} {:<12} {:<14} {:>9} {:>7.1}% {:>9} {:>9.1} ms\n",
             f["rover"].as_str().unwrap_or("?"),
             f["leader"].as_str().unwrap_or("?"),
+            role_text(role),
             dist,
             f["in_band_fraction"].as_f64().unwrap_or(0.0) * 100.0,
             f["commands"].to_string(),
             f["command_interval"]["p99_ms"].as_f64().unwrap_or(f64::NAN),
         ));
     }
+    if !standby.is_empty() {
+        t.push_str(&format!(
+            "standby (join with `ctl join`): {}\n",
+            standby.join(", ")
+        ));
+    }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn follower(rover: &str, leader: &str, role: &str) -> Value {
+        json!({"rover": rover, "leader": leader, "role": role, "distance": 13.5,
+               "in_band_fraction": 1.0, "commands": 10, "command_interval": {"p99_ms": 100.0}})
+    }
+
+    #[test]
+    fn status_shows_who_follows_whom_in_the_lineup_s_order_and_the_standby_rovers() {
+        let body = json!({
+            "name": "jl", "state": "running", "estop": false, "law": "predictive",
+            "config": "jl.toml", "band": {"too_close": 12.0, "too_far": 16.0},
+            "lineup": [
+                {"rover": "Leader", "leader": null, "role": "leader"},
+                {"rover": "Rover", "leader": "Leader", "role": "following"},
+                {"rover": "Follower2", "leader": "Rover", "role": "making_room"},
+                {"rover": "Spare1", "leader": null, "role": "standby"},
+                {"rover": "Spare2", "leader": "Rover", "role": "joining"},
+            ],
+            "live": {"elapsed_s": 3.0, "period_ms": 100.0, "followers": [
+                follower("Spare2", "Rover", "joining"),
+                follower("Rover", "Leader", "following"),
+                follower("Follower2", "Rover", "making_room"),
+            ]},
+        });
+        let t = status_text(&body);
+        let rows: Vec<&str> = t.lines().skip(3).collect();
+        assert!(
+            rows[0].starts_with("Rover        Leader       following "),
+            "{t}"
+        );
+        assert!(
+            rows[1].starts_with("Follower2    Rover        making room "),
+            "{t}"
+        );
+        assert!(
+            rows[2].starts_with("Spare2       Rover        joining (gap) "),
+            "{t}"
+        );
+        assert_eq!(rows[3], "standby (join with `ctl join`): Spare1", "{t}");
+        assert!(t.contains("band 12.0..16.0"), "{t}");
+        let line = status_line(&body);
+        assert!(
+            line.contains(" Rover>Leader=13.50 (100.0% in band)"),
+            "{line}"
+        );
+        assert!(
+            line.contains(" Follower2>Rover=13.50 (100.0% in band, making room)"),
+            "{line}"
+        );
+    }
 }

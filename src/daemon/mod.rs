@@ -247,6 +247,7 @@ pub fn run_latched(
             standby_writers,
             orders,
             (Arc::clone(&c.estop), Arc::clone(&c.retune)),
+            Arc::clone(&registry),
             joiners_tx,
         )
         .with_watched(watching.watched().cloned());

@@ -12,6 +12,7 @@ use serde::Serialize;
 use super::follower::FollowerState;
 use super::{FollowerMetrics, FollowerSnapshot, Latency, Registry};
 use crate::config::Threading;
+use crate::role::Role;
 
 /// Upper bounds of the histogram buckets, seconds: fine below a period (chain lag, tick
 /// latency), around it (100, 110, 150 ms for the command interval) and well past it.
@@ -212,32 +213,63 @@ pub fn encode_runs(
             &run.registry.started.elapsed().as_secs_f64(),
         )?;
     }
+    // Every follower driven so far (joiners too), with whom it follows and its role now,
+    // read once so that all families of one scrape agree.
+    let now: Vec<Vec<(Arc<FollowerMetrics>, String, Role)>> = runs
+        .iter()
+        .map(|run| {
+            run.registry
+                .all()
+                .into_iter()
+                .map(|m| {
+                    let (leader, role) = m.with_state(|s| (s.leader.clone(), s.role));
+                    (m, leader, role)
+                })
+                .collect()
+        })
+        .collect();
     let mut family = encoder.encode_descriptor(
         "convoy_followers",
-        "Followers in the run.",
+        "Followers in the run now (joiners counted, those that left not).",
         None,
         MetricType::Gauge,
     )?;
-    for run in runs {
-        run_gauge(
-            &mut family,
-            &run.labels,
-            &(run.registry.followers.len() as u64),
-        )?;
+    for (run, followers) in runs.iter().zip(&now) {
+        let driven = followers.iter().filter(|f| f.2 != Role::Left).count();
+        run_gauge(&mut family, &run.labels, &(driven as u64))?;
     }
 
-    // Each follower's labels: the run's, then rover and leader.
+    // Each follower's labels: the run's, then rover and the leader it follows now (a
+    // re-link starts a series under the new leader).
     let series: Vec<(&Arc<FollowerMetrics>, Labels)> = runs
         .iter()
-        .flat_map(|run| {
-            run.registry.followers.iter().map(|m| {
+        .zip(&now)
+        .flat_map(|(run, followers)| {
+            followers.iter().map(|(m, leader, _)| {
                 let mut l = run.labels.clone();
                 l.push(("rover", m.rover.as_str()));
-                l.push(("leader", m.leader.as_str()));
+                l.push(("leader", leader.as_str()));
                 (m, l)
             })
         })
         .collect();
+    // A state set: one series per role, 1 for the one it is in (a leaver stays, `left`).
+    let mut family = encoder.encode_descriptor(
+        "convoy_follower_role",
+        "1 for the follower's part in a join or a leave now (following, joining, making_room, relinked, leaving, left), 0 for the others.",
+        None,
+        MetricType::Gauge,
+    )?;
+    let roles = now.iter().flatten().map(|f| f.2);
+    for ((_, l), role) in series.iter().zip(roles) {
+        for r in Role::ALL {
+            let mut l = l.clone();
+            l.push(("role", r.as_str()));
+            family
+                .encode_family(&l)?
+                .encode_gauge(&u64::from(r == role))?;
+        }
+    }
     for (name, help, value) in GAUGES {
         let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
         for (m, l) in &series {
@@ -257,10 +289,10 @@ pub fn encode_runs(
     for (name, help, get) in HISTOGRAMS {
         let mut family = encoder.encode_descriptor(name, help, None, MetricType::Histogram)?;
         for (m, l) in &series {
-            let (sum, count, buckets) = m.with_state(|s| {
-                let h = get(s);
-                (h.sum_s(), h.count(), buckets(h))
-            });
+            // A copy taken under the lock, read off outside it: the Supervisor takes the
+            // same lock once a tick to record its command.
+            let h = m.with_state(|s| get(s).clone());
+            let (sum, count, buckets) = (h.sum_s(), h.count(), buckets(&h));
             family
                 .encode_family(l)?
                 .encode_histogram::<NoLabelSet>(sum, count, &buckets, None)?;
@@ -315,6 +347,7 @@ mod tests {
             threading: Threading::Threaded,
             lockstep: false,
             followers: vec![m],
+            joined: Default::default(),
         })
     }
 
@@ -433,6 +466,61 @@ mod tests {
         );
         assert_eq!(Format::negotiate(Some("*/*")), Format::Prometheus);
         assert_eq!(Format::negotiate(None), Format::Prometheus);
+    }
+
+    #[test]
+    fn a_joiner_is_reported_under_the_leader_it_follows_now_and_a_leaver_marked_left() {
+        let reg = registry("Follower2");
+        let joiner = Arc::new(FollowerMetrics::new("Spare1", "Follower2", 100_000_000));
+        reg.add(Arc::clone(&joiner));
+        let text = Exposition::new(Arc::clone(&reg)).text(Format::Prometheus);
+        let role = |rover: &str, leader: &str, role: &str| {
+            format!("convoy_follower_role{{rover=\"{rover}\",leader=\"{leader}\",role=\"{role}\"}}")
+        };
+        assert_eq!(sample(&text, "convoy_followers"), Some(2.0), "{text}");
+        assert_eq!(
+            sample(&text, &role("Spare1", "Follower2", "following")),
+            Some(1.0)
+        );
+        assert_eq!(
+            sample(&text, &role("Spare1", "Follower2", "joining")),
+            Some(0.0)
+        );
+        // Follower2 re-links to Rover's leader and leaves; Spare1 closes up behind Rover.
+        reg.followers[0].on_link("Leader", Role::Left);
+        joiner.on_link("Rover", Role::Relinked);
+        let text = Exposition::new(Arc::clone(&reg)).text(Format::Prometheus);
+        assert_eq!(sample(&text, "convoy_followers"), Some(1.0), "{text}");
+        assert_eq!(
+            sample(&text, &role("Follower2", "Leader", "left")),
+            Some(1.0)
+        );
+        assert_eq!(
+            sample(&text, &role("Spare1", "Rover", "relinked")),
+            Some(1.0)
+        );
+        assert!(
+            !text.contains("leader=\"Follower2\""),
+            "no series under the old leader:\n{text}"
+        );
+        // Its figures stay (commands so far), under the leader it followed last.
+        assert_eq!(
+            sample(
+                &text,
+                "convoy_follower_commands_total{rover=\"Follower2\",leader=\"Leader\"}"
+            ),
+            Some(3.0)
+        );
+        let s = serde_json::to_value(status(&reg)).unwrap();
+        assert_eq!(s["followers"][1]["rover"], "Spare1");
+        assert_eq!(
+            (
+                s["followers"][1]["leader"].as_str(),
+                s["followers"][1]["role"].as_str()
+            ),
+            (Some("Rover"), Some("relinked"))
+        );
+        assert_declared(&text);
     }
 
     #[test]
