@@ -118,3 +118,20 @@ fn contacts_agree_between_records_summary_and_episode() {
         eprintln!("{}: {summary} contacts", f.rover);
     }
 }
+
+/// With `[safety] scan` on among rocks, the episode reads each tick's ranges from its World
+/// as the lockstep run's Supervisors read them from the simulator (the same step, the same
+/// noise), and the two agree. A unit of noise on the ranges puts some hits off the rocks'
+/// known edges, where the filter keeps clear of them as of things unknown: the figures are
+/// not those of the same world with the scan off.
+#[test]
+fn episode_matches_lockstep_tcp_run_with_the_scan() {
+    let rocks = "[obstacles]\ndensity = 25\nradius = [1.5, 4.0]\nkeep_clear_of_start = 6\nlateral = 6\nleader_margin = 2\n";
+    let on = agree(
+        &format!("scan_noise_sd = 1.0\n[safety]\nscan = true\n{rocks}"),
+        3,
+        &[3],
+    );
+    let off = agree(&format!("scan_noise_sd = 1.0\n{rocks}"), 3, &[3]);
+    assert_ne!(on, off, "the scan changed nothing");
+}

@@ -13,6 +13,7 @@ pub struct RawSafety {
     pub min_separation: Option<f64>,
     pub radius: Option<f64>,
     pub horizon_s: Option<f64>,
+    pub scan: Option<bool>,
 }
 
 /// The filter's settings. On by default: it leaves the law's command alone unless a
@@ -27,6 +28,10 @@ pub struct SafetyConfig {
     pub radius: f64,
     /// How far ahead the filter predicts, s.
     pub horizon_s: f64,
+    /// Each follower asks its simulator for `scan()` every tick and keeps clear of what
+    /// the rays hit beyond what it knows (off by default: real SimGen has no such action;
+    /// a follower whose simulator does not answer carries on without it).
+    pub scan: bool,
 }
 
 impl Default for SafetyConfig {
@@ -36,6 +41,7 @@ impl Default for SafetyConfig {
             min_separation: 1.0,
             radius: 40.0,
             horizon_s: 8.0,
+            scan: false,
         }
     }
 }
@@ -65,6 +71,7 @@ pub(super) fn safety(raw: Option<RawSafety>) -> Result<SafetyConfig, Invalid> {
         min_separation,
         radius,
         horizon_s,
+        scan: r.scan.unwrap_or(d.scan),
     })
 }
 
@@ -79,6 +86,17 @@ mod tests {
         let off = parse("[safety]\nenabled = false\nradius = 25\n", "t.toml").unwrap();
         assert!(!off.safety.enabled);
         assert_eq!(off.safety.radius, 25.0);
+        assert!(!cfg.safety.scan);
+        assert!(
+            parse("[safety]\nscan = true\n", "t.toml")
+                .unwrap()
+                .safety
+                .scan
+        );
+        let e = parse("[safety]\nscan = \"auto\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("scan"), "{e}");
         for (text, key) in [
             ("[safety]\nmin_separation = -1\n", "safety.min_separation"),
             ("[safety]\nradius = 0\n", "safety.radius"),

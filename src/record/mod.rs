@@ -110,6 +110,27 @@ impl SlotColumns {
     };
 }
 
+/// The `scan` column of a follower that asks for `scan()` (`[safety] scan = true`): the
+/// tick's eight ranges (ray 0 ahead, then clockwise every 45 degrees) joined by `;`, empty
+/// on a tick without a reading. Only such a follower's records have it, after every other
+/// column, so the records of a run without the scan are what they always were.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScanColumn {
+    pub scan: String,
+}
+
+impl ScanColumn {
+    pub fn of(ranges: Option<&[f64]>) -> Self {
+        let scan = ranges.map_or_else(String::new, |r| {
+            r.iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(";")
+        });
+        Self { scan }
+    }
+}
+
 /// The gains of a law, flattened to the recorder's columns.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct GainColumns {
@@ -224,13 +245,7 @@ impl Recorder {
     }
 
     pub fn write(&mut self, row: &TickRow) -> Result<(), RecordError> {
-        self.writer
-            .serialize(row)
-            .map_err(|cause| RecordError::Write {
-                path: self.path.clone(),
-                cause,
-            })?;
-        self.after(row)
+        self.write_full(row, None, None)
     }
 
     /// A slotted follower's row: the [`TickRow`] columns, then the slot's.
@@ -239,12 +254,26 @@ impl Recorder {
         row: &TickRow,
         slot: &SlotColumns,
     ) -> Result<(), RecordError> {
-        self.writer
-            .serialize((row, slot))
-            .map_err(|cause| RecordError::Write {
-                path: self.path.clone(),
-                cause,
-            })?;
+        self.write_full(row, Some(slot), None)
+    }
+
+    /// A row with the columns only some followers have: a slot's, then the scan's.
+    pub fn write_full(
+        &mut self,
+        row: &TickRow,
+        slot: Option<&SlotColumns>,
+        scan: Option<&ScanColumn>,
+    ) -> Result<(), RecordError> {
+        let written = match (slot, scan) {
+            (None, None) => self.writer.serialize(row),
+            (Some(slot), None) => self.writer.serialize((row, slot)),
+            (None, Some(scan)) => self.writer.serialize((row, scan)),
+            (Some(slot), Some(scan)) => self.writer.serialize((row, slot, scan)),
+        };
+        written.map_err(|cause| RecordError::Write {
+            path: self.path.clone(),
+            cause,
+        })?;
         self.after(row)
     }
 

@@ -12,6 +12,8 @@
 //! this rover wrong (docs/control.md says why). If the backups keep a command safe, one of
 //! them is still safe a tick later, so the filter always has a way out while the
 //! predictions hold.
+pub mod scan;
+
 use crate::config::SafetyConfig;
 use crate::control::Command;
 use crate::plant::RoverParams;

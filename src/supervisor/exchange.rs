@@ -4,7 +4,7 @@
 use crate::control::Command;
 use crate::link::{Link, LinkError};
 use crate::record::{Health, RecordError};
-use crate::wire::{Action, Request};
+use crate::wire::{Action, Reply, Request};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TickError {
@@ -38,6 +38,24 @@ pub(super) fn values<const N: usize>(
         expected: N,
         got: v.len(),
     })
+}
+
+/// The sample phase with `scan()` (`[safety] scan`): all three requests go out before any
+/// reply is read (one round trip, as GPS and compass alone), and the pose's two replies
+/// are read first; [`Link::reply`] then takes the scan's, after the pose is published, so
+/// a simulator that leaves `scan()` unanswered costs the pose nothing.
+pub(super) fn request_pose_and_scan(
+    link: &mut Link,
+    gps: &Request,
+    compass: &Request,
+    scan: &Request,
+) -> Result<(Reply, Reply), LinkError> {
+    link.send(gps)?;
+    link.send(compass)?;
+    link.send(scan)?;
+    let a = link.reply(gps)?;
+    let b = link.reply(compass)?;
+    Ok((a, b))
 }
 
 /// Adds what one tick's exchange went through to a channel's counters.

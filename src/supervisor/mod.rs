@@ -19,7 +19,7 @@ use tracing::{debug, info, warn};
 
 pub use estop::{EstopFlag, Retune};
 use estop::{Hold, Latch};
-use exchange::{count, values};
+use exchange::{count, request_pose_and_scan, values};
 pub use exchange::{set_power, TickError};
 use maneuver::{Mode, Order, Orders, Shaped};
 pub use observer::LeaderObserver;
@@ -41,11 +41,13 @@ use crate::link::{Link, LinkError};
 use crate::metrics::{CommandTiming, FollowerMetrics};
 use crate::motion::MotionEstimate;
 use crate::record::{
-    Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, SlotColumns, SummaryRow,
-    TickRow,
+    Controlled, GainColumns, Health, RecordError, Recorder, RowHeader, ScanColumn, SlotColumns,
+    SummaryRow, TickRow,
 };
+use crate::safety::scan::ScanMemory;
 use crate::safety::{AvoidState, Body, Filter, Obstacle};
 use crate::sim::contact::Footprint;
+use crate::sim::scene::SCAN_RAYS;
 use crate::wire::{Action, Request};
 
 /// Records are flushed at least this often, so a crash or a kill loses little.
@@ -130,6 +132,22 @@ fn body_of(p: &Pose) -> Body {
     }
 }
 
+/// A follower's sweep (`[safety] scan`): what it asks, this tick's reading, and the hits
+/// its filter remembers.
+struct Sweep {
+    request: Request,
+    /// This tick's ranges, from the sample phase (or an episode's World), until `decide`.
+    ranges: Option<[f64; SCAN_RAYS]>,
+    /// The ranges the last decided tick had, for its row.
+    last: Option<[f64; SCAN_RAYS]>,
+    memory: ScanMemory,
+    /// The simulator has answered `scan()` at least once.
+    answered: bool,
+    /// It failed to answer before it ever had: it has no such action (real SimGen), and
+    /// is not asked again.
+    refused: bool,
+}
+
 /// One follower's control loop state.
 pub struct Supervisor {
     leader: RoverId,
@@ -191,6 +209,8 @@ pub struct Supervisor {
     /// Bodies off the board the filter keeps clear of too (the World's intruders in an
     /// in-process episode), as of this tick.
     extra_bodies: Vec<Body>,
+    /// `scan()` each tick, and what the filter makes of it (`None`: `[safety] scan` off).
+    sweep: Option<Sweep>,
     avoid_ticks: u64,
     /// Ticks in avoidance that were in band ([`Figures::avoid_in_band_ticks`]).
     avoid_in_band_ticks: u64,
@@ -316,6 +336,21 @@ impl Supervisor {
             }),
             obstacles: Vec::new(),
             extra_bodies: Vec::new(),
+            sweep: cfg.safety.scan.then(|| {
+                let fp = Footprint::UNITY;
+                Sweep {
+                    request: Request::call(spec.name.clone(), Action::Scan),
+                    ranges: None,
+                    last: None,
+                    memory: ScanMemory::new(
+                        cfg.simulator.scan_noise_sd,
+                        fp.half_length.hypot(fp.half_width),
+                        fp.centre_behind,
+                    ),
+                    answered: false,
+                    refused: false,
+                }
+            }),
             avoid_ticks: 0,
             avoid_in_band_ticks: 0,
             ttc_ticks: [0; 3],
@@ -515,20 +550,28 @@ impl Supervisor {
         self.extra_bodies.extend_from_slice(bodies);
     }
 
+    /// This tick's `scan()` ranges, read by whoever drives the Supervisor without a link (an
+    /// in-process episode, from its World); ignored with `[safety] scan` off.
+    pub fn set_scan(&mut self, ranges: [f64; SCAN_RAYS]) {
+        if let Some(sweep) = self.sweep.as_mut() {
+            sweep.ranges = Some(ranges);
+        }
+    }
+
     /// The safety filter on the law's `command`: every other rover on the board, the
-    /// obstacles. When it sends something else, the law is told, so that its integrals
-    /// stay where they were and its model of the wheels takes what was really sent.
-    fn guard(&mut self, own: &Pose, command: Command) -> (Command, AvoidState, Option<f64>) {
+    /// obstacles, and the scan's hits that neither explains. When it sends something else,
+    /// the law is told, so that its integrals stay where they were and its model of the
+    /// wheels takes what was really sent.
+    fn guard(
+        &mut self,
+        own: &Pose,
+        t: f64,
+        ranges: Option<[f64; SCAN_RAYS]>,
+        command: Command,
+    ) -> (Command, AvoidState, Option<f64>) {
         let Some(filter) = self.safety.as_mut() else {
             return (command, AvoidState::None, None);
         };
-        // A law that brakes (`break(x)`) is left to: nothing the filter would send instead
-        // slows the rover harder.
-        if command.brake.is_some() {
-            // Its prediction next tick starts from what the wheels were told.
-            filter.sent(command);
-            return (command, AvoidState::None, None);
-        }
         let me = self.writer.id();
         let others: Vec<Body> = (0..self.board.len())
             .map(RoverId)
@@ -537,7 +580,29 @@ impl Supervisor {
             .map(|p| body_of(&p))
             .chain(self.extra_bodies.iter().copied())
             .collect();
-        let v = filter.filter(&body_of(own), command, &others, &self.obstacles);
+        // Taken on every tick the law drove, braking or not, so that the memory is the
+        // same whatever the law did.
+        let scanned: Option<Vec<Obstacle>> = self.sweep.as_mut().map(|sweep| {
+            if let Some(r) = ranges {
+                sweep
+                    .memory
+                    .add(t, &body_of(own), &r, &others, &self.obstacles);
+            }
+            self.obstacles
+                .iter()
+                .copied()
+                .chain(sweep.memory.obstacles())
+                .collect()
+        });
+        // A law that brakes (`break(x)`) is left to: nothing the filter would send instead
+        // slows the rover harder.
+        if command.brake.is_some() {
+            // Its prediction next tick starts from what the wheels were told.
+            filter.sent(command);
+            return (command, AvoidState::None, None);
+        }
+        let obstacles = scanned.as_deref().unwrap_or(&self.obstacles);
+        let v = filter.filter(&body_of(own), command, &others, obstacles);
         if v.command != command {
             self.controller.overridden(v.command);
         }
@@ -642,12 +707,51 @@ impl Supervisor {
         // arrival is not seen: with a message gap it comes while the compass request waits.)
         let now = clock.now();
         self.tick_started_ns = Some(now.ns);
-        // Both requests go out before either reply is read: one round trip, not two.
-        let (gps, compass) = link.request_two(&self.gps, &self.compass)?;
+        let scan = self.sweep.as_mut().filter(|s| !s.refused).map(|s| {
+            s.ranges = None;
+            s.request.clone()
+        });
+        // Both (or all three) requests go out before any reply is read: one round trip.
+        let (gps, compass) = match &scan {
+            Some(scan) => request_pose_and_scan(link, &self.gps, &self.compass, scan)?,
+            None => link.request_two(&self.gps, &self.compass)?,
+        };
         let [x, z] = values::<2>(&gps.values, "GPS()")?;
         let [heading] = values::<1>(&compass.values, "getCompass()")?;
         self.feed(x, z, heading, now);
+        if let Some(scan) = scan {
+            self.read_scan(link, &scan);
+        }
         Ok(())
+    }
+
+    /// Reads the reply to this tick's `scan()`, already asked. A failure costs this tick's
+    /// scan (and is counted), never the tick; one before any answer at all means the
+    /// simulator has no such action (real SimGen leaves it unanswered): it is said once,
+    /// and the follower carries on without the scan, on the board's poses alone.
+    fn read_scan(&mut self, link: &mut Link, scan: &Request) {
+        let read = link
+            .reply(scan)
+            .map_err(TickError::from)
+            .and_then(|r| values::<SCAN_RAYS>(&r.values, "scan()"));
+        let Some(sweep) = self.sweep.as_mut() else {
+            return;
+        };
+        match read {
+            Ok(ranges) => {
+                sweep.ranges = Some(ranges);
+                sweep.answered = true;
+            }
+            Err(e) if !sweep.answered => {
+                sweep.refused = true;
+                warn!(rover = %self.rows.rover, error = %e, "the simulator does not answer scan(): carrying on without it (poses and known obstacles only)");
+                count(&mut self.health, link, &Err(e));
+            }
+            Err(e) => {
+                debug!(rover = %self.rows.rover, error = %e, "no scan this tick");
+                count(&mut self.health, link, &Err(e));
+            }
+        }
     }
 
     /// Reads the simulator's contact count, when it is ours. A failure costs this tick's
@@ -773,11 +877,12 @@ impl Supervisor {
                 ..r
             });
             let slot_columns = self.slot.is_some().then(|| slot_columns(&decision));
+            let scan_column = self
+                .sweep
+                .as_ref()
+                .map(|s| ScanColumn::of(s.last.as_ref().map(|r| r.as_slice())));
             if let (Some(row), Some(r)) = (row, self.recorder.as_mut()) {
-                match &slot_columns {
-                    Some(c) => r.write_with_slot(&row, c)?,
-                    None => r.write(&row)?,
-                }
+                r.write_full(&row, slot_columns.as_ref(), scan_column.as_ref())?;
                 self.rows_since_flush += 1;
                 // The first row of a stop is flushed at once: whatever happens next, the
                 // records up to the trouble are on disk.
@@ -800,6 +905,10 @@ impl Supervisor {
     pub fn decide(&mut self, leader: Option<Pose>, now: Stamp) -> Decision {
         let sampled = self.sampled.take();
         let unread = self.unread.take();
+        let ranges = self.sweep.as_mut().and_then(|s| {
+            s.last = s.ranges.take();
+            s.last
+        });
         // The leader's path grows whenever its pose is known, stopped tick or not.
         if let (Some((_, path)), Some(l)) = (self.slot.as_mut(), leader) {
             path.push(l.x, l.z, l.heading_deg);
@@ -883,7 +992,7 @@ impl Supervisor {
             // A leaver's last tick: STOP, whatever the law says.
             out.command = Command::STOP;
         }
-        let (command, avoid, ttc_s) = self.guard(&own, out.command);
+        let (command, avoid, ttc_s) = self.guard(&own, t, ranges, out.command);
         let (band_distance, band_error) = match &slot {
             Some(st) => {
                 // The records keep the leader itself: where it is and how far.

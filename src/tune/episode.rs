@@ -142,6 +142,11 @@ pub fn run_episode(cfg: &Config) -> EpisodeResult {
         for (id, _, sup) in sups.iter_mut() {
             let (x, z) = world.gps(*id);
             sup.feed(x, z, world.compass(*id), now);
+            // As a lockstep run's Supervisor reads it in its sample phase: the same
+            // World, the same step, so the same ranges and noise.
+            if cfg.safety.scan {
+                sup.set_scan(world.scan(*id, 0));
+            }
             if !intruder_bodies.is_empty() {
                 sup.set_extra_bodies(&intruder_bodies);
             }
@@ -250,10 +255,14 @@ pub fn run_batch(jobs: &[Config]) -> Vec<EpisodeResult> {
 /// seed draws) and their Leader's drive (`eval --leader-spread`) but not its GPS rate, and
 /// run a law that is written over lanes, in an empty world (a scene of rocks, terrain and
 /// intruders is stepped lane by lane in scalar code, so it gains nothing from lanes), with no
-/// follower in a slot (the path history a slot is measured on is written for one episode).
+/// follower in a slot (the path history a slot is measured on is written for one episode),
+/// and no follower that scans (`[safety] scan`: its Supervisor keeps what the scan saw).
 pub fn lanes_can_share(jobs: &[Config]) -> bool {
     let first = &jobs[0];
     if !matches!(first.control.law, LawConfig::Predictive(_)) || !first.scene.is_empty() {
+        return false;
+    }
+    if first.safety.scan {
         return false;
     }
     if first.topology.rovers.iter().any(|r| r.slot.is_some()) {
