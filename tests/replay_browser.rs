@@ -1,7 +1,8 @@
 //! The replay page in a real headless Chromium: no console errors, the right number of
 //! rovers, the scrubber moves them to where the records say, and a screenshot; in a world
 //! with a scene, the rocks, terrain, intruder, slots and the safety filter's state are drawn
-//! where `scene.json` and the records put them (read back from the page's canvas).
+//! where `scene.json` and the records put them (read back from the page's canvas), and so
+//! are a scanning follower's rays.
 //!
 //! `CONVOY_UPDATE_SCREENSHOT=1 cargo test --test replay_browser` also copies the screenshot
 //! to docs/replay.png, the one the README shows.
@@ -351,6 +352,125 @@ fn replay_page_draws_the_scene_slots_and_the_filter() {
     if rover_row[rai] == "none" {
         assert!(rover.get("avoid_ring_rgb").is_none(), "{rover}");
     }
+}
+
+/// A lockstep run with `[safety] scan = true`: the Leader drives straight up +z, its
+/// follower behind it, past a rock to their right.
+const SCAN_CONFIG: &str = r#"
+[simulator]
+lockstep = true
+[safety]
+scan = true
+[run]
+duration_s = 12
+seed = 2
+[scenario]
+repeat = true
+jitter = 0.0
+[[scenario.segment]]
+speed = 2.5
+turn_rate_dps = 0.0
+duration_s = 60.0
+[[rover]]
+name = "Leader"
+[[rover]]
+name = "Rover"
+follows = "Leader"
+[[obstacle]]
+x = 7
+z = 9
+radius = 2
+"#;
+
+#[test]
+fn replay_page_draws_the_scan_rays() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, _) = run_to_end(dir.path(), "scan.toml", SCAN_CONFIG);
+    let (h, rows) = read_csv(&out.join("records/Rover.csv"));
+    let (ti, xi, zi, hi, si) = (
+        col(&h, "time"),
+        col(&h, "follower_world_cs_x"),
+        col(&h, "follower_world_cs_z"),
+        col(&h, "follower_compass_heading"),
+        col(&h, "scan"),
+    );
+    let ranges =
+        |r: &Vec<String>| -> Vec<f64> { r[si].split(';').map(|x| x.parse().unwrap()).collect() };
+    // A tick (on the replay's 0.1 s grid) on which a ray to the right hit the rock.
+    let row = rows
+        .iter()
+        .filter(|r| !r[si].is_empty())
+        .find(|r| ranges(r)[1] < 10.0 || ranges(r)[2] < 10.0)
+        .expect("the rock was never on the Rover's right-hand rays");
+    let t: f64 = format!("{:.1}", row[ti].parse::<f64>().unwrap())
+        .parse()
+        .unwrap();
+    let row = rows
+        .iter()
+        .find(|r| (r[ti].parse::<f64>().unwrap() - t).abs() < 1e-6)
+        .unwrap();
+    let recorded = ranges(row);
+    let (state, _) = page_state(&out.join("replay.html"), &format!("t={t}&follow=0"), None);
+    let scan = &state["positions"]["Rover"]["scan"];
+    let shown: Vec<f64> = scan["ranges"].as_array().unwrap().iter().map(num).collect();
+    assert_eq!(shown.len(), 8, "{scan}");
+    for (a, b) in shown.iter().zip(&recorded) {
+        assert!(
+            (a - b).abs() < 1e-3,
+            "drawn {shown:?}, recorded {recorded:?}"
+        );
+    }
+    // Each hit drawn where its ray from the recorded pose ends, in the hit colour, and the
+    // right-hand one on the rock's edge.
+    let (x, z, heading): (f64, f64, f64) = (
+        row[xi].parse().unwrap(),
+        row[zi].parse().unwrap(),
+        row[hi].parse().unwrap(),
+    );
+    let hits = scan["hits"].as_array().unwrap();
+    assert_eq!(
+        hits.len(),
+        recorded.iter().filter(|&&r| r < 10.0).count(),
+        "{scan}"
+    );
+    let mut on_rock = 0;
+    for hit in hits {
+        let k = num(&hit["k"]);
+        let a = (heading + 45.0 * k).to_radians();
+        let r = recorded[k as usize];
+        let (ex, ez) = (x + r * a.sin(), z + r * a.cos());
+        assert!(
+            (num(&hit["x"]) - ex).hypot(num(&hit["z"]) - ez) < 0.01,
+            "ray {k} drawn to {hit}, recorded ({ex}, {ez})"
+        );
+        assert_eq!(hit["rgb"], state["colours"]["scan_hit"], "{hit}");
+        if ((ex - 7.0).hypot(ez - 9.0) - 2.0).abs() < 0.05 {
+            on_rock += 1;
+        }
+    }
+    assert!(on_rock >= 1, "no hit on the rock's edge: {scan}");
+    // A tick without a hit (once the rock is behind) draws none.
+    let on_grid = |r: &Vec<String>| {
+        let u = r[ti].parse::<f64>().unwrap() * 10.0;
+        (u - u.round()).abs() < 1e-6
+    };
+    let clear = rows
+        .iter()
+        .filter(|r| r[ti].parse::<f64>().unwrap() > t + 1.0 && on_grid(r))
+        .find(|r| ranges(r).iter().all(|&x| x == 10.0))
+        .expect("the rock is never out of sight");
+    let clear_t = format!("{:.1}", clear[ti].parse::<f64>().unwrap());
+    let (later, _) = page_state(
+        &out.join("replay.html"),
+        &format!("t={clear_t}&follow=0"),
+        None,
+    );
+    let later_scan = &later["positions"]["Rover"]["scan"];
+    assert_eq!(
+        later_scan["hits"].as_array().unwrap().len(),
+        0,
+        "{later_scan}"
+    );
 }
 
 /// The harness itself: a page whose script fails must be reported, not pass quietly.

@@ -9,6 +9,7 @@ use super::{write_file, AnalysisError};
 use crate::band::BandState;
 use crate::record::scene::SceneFile;
 use crate::record::SummaryRow;
+use crate::sim::scene::SCAN_RAYS;
 
 const TEMPLATE: &str = include_str!("replay.html");
 const DATA_SLOT: &str = "/*REPLAY_DATA*/";
@@ -64,6 +65,10 @@ struct RoverData {
     slot_x: Option<Vec<Option<f64>>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     slot_z: Option<Vec<Option<f64>>>,
+    /// Followers that scanned (`[safety] scan`): the eight ranges per sample, from the
+    /// rover's GPS point at its heading + 45 k degrees (`null` where it has no reading).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    scan: Option<Vec<Option<[f64; SCAN_RAYS]>>>,
 }
 
 /// Millimetre precision is plenty on screen and keeps the page small.
@@ -100,6 +105,7 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
             .and_then(|_| run.followers.iter().find(|f| f.rover == track.name));
         let mut avoid = None;
         let (mut slot_x, mut slot_z) = (None, None);
+        let mut scan = None;
         let (state, dev, band) = match follower {
             Some(f) => {
                 let ticks: Vec<_> = f
@@ -120,6 +126,9 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
                 if ticks.iter().any(|t| t.slot.is_some()) {
                     slot_x = Some(ticks.iter().map(|t| t.slot.map(|s| mm(s.x))).collect());
                     slot_z = Some(ticks.iter().map(|t| t.slot.map(|s| mm(s.z))).collect());
+                }
+                if ticks.iter().any(|t| t.scan.is_some()) {
+                    scan = Some(ticks.iter().map(|t| t.scan.map(|r| r.map(mm))).collect());
                 }
                 let band = ticks.first().map(|t| BandData {
                     too_close: t.band.too_close,
@@ -165,6 +174,7 @@ pub fn render(run: &RunData) -> Result<String, AnalysisError> {
             avoid,
             slot_x,
             slot_z,
+            scan,
         });
     }
     if rovers.len() < 2 {

@@ -8,6 +8,7 @@ use super::AnalysisError;
 use crate::band::{Band, BandState};
 use crate::record::scene::SceneFile;
 use crate::record::SummaryRow;
+use crate::sim::scene::SCAN_RAYS;
 
 /// One control tick of one follower, as recorded.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,6 +35,9 @@ pub struct Tick {
     /// A slotted follower's slot (`slot_x`, `slot_z`) and its signed distance from it
     /// (`slot_error`); `None` for a follower without a slot.
     pub slot: Option<SlotReading>,
+    /// The tick's `scan()` ranges (`scan` column: ray 0 ahead, then every 45 degrees
+    /// clockwise); `None` where the column is empty or missing.
+    pub scan: Option<[f64; SCAN_RAYS]>,
 }
 
 /// What the safety filter did on a tick, as the `avoid` column says.
@@ -131,6 +135,7 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
     let contacts = t.optional_column("contacts");
     let avoid = t.optional_column("avoid");
     let ttc = t.optional_column("ttc");
+    let scan = t.optional_column("scan");
     let slot = match (
         t.optional_column("slot_x"),
         t.optional_column("slot_z"),
@@ -207,9 +212,30 @@ pub fn read_records(path: &Path) -> Result<Vec<Tick>, AnalysisError> {
                 }),
                 _ => None,
             },
+            scan: match scan {
+                Some(c) if !t.text(r, c).is_empty() => Some(
+                    parse_scan(t.text(r, c))
+                        .ok_or_else(|| t.bad(r, c, "not 8 ranges (0 or more) joined by ';'"))?,
+                ),
+                _ => None,
+            },
         });
     }
     Ok(out)
+}
+
+/// A `scan` cell: eight finite ranges, 0 or more, joined by `;`.
+fn parse_scan(text: &str) -> Option<[f64; SCAN_RAYS]> {
+    let mut out = [0.0; SCAN_RAYS];
+    let mut parts = text.split(';');
+    for r in out.iter_mut() {
+        let v: f64 = parts.next()?.trim().parse().ok()?;
+        if !(v.is_finite() && v >= 0.0) {
+            return None;
+        }
+        *r = v;
+    }
+    parts.next().is_none().then_some(out)
 }
 
 /// Hops from the root for every rover named in `pairs` (rover, leader); the root is the one
@@ -458,5 +484,22 @@ mod tests {
         // No leader heading column: the Leader's heading is its direction of motion (north).
         assert_eq!(tracks[0].points[0].heading_deg, 0.0);
         assert_eq!(run.duration_s(), 0.1);
+    }
+
+    #[test]
+    fn scan_cells_are_eight_ranges_or_an_error() {
+        assert_eq!(
+            parse_scan("10;10;3.5;10;10;10;10;0"),
+            Some([10.0, 10.0, 3.5, 10.0, 10.0, 10.0, 10.0, 0.0])
+        );
+        for bad in [
+            "1;2;3",
+            "1;2;3;4;5;6;7;8;9",
+            "1;2;3;4;5;6;7;x",
+            "1;2;3;4;5;6;7;-1",
+            "NaN;1;1;1;1;1;1;1",
+        ] {
+            assert_eq!(parse_scan(bad), None, "{bad}");
+        }
     }
 }
