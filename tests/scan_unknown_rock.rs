@@ -182,3 +182,24 @@ fn a_simulator_without_scan_is_asked_once_and_driven_without_it() {
     assert!(ticks.len() > 50, "{} ticks", ticks.len());
     assert!(stopped <= 3, "{stopped} of {} ticks stopped", ticks.len());
 }
+
+/// The same world as one config, in process: `[safety] known_rocks = false` keeps the rock
+/// from the filter, and the episode's World answers the scan as `convoy sim` does. Scan on:
+/// no rock contact; off: one.
+#[test]
+fn in_an_episode_unknown_rocks_are_seen_only_with_the_scan() {
+    let episode = |scan: bool| {
+        let text = format!(
+            "[safety]\nknown_rocks = false\nscan = {scan}\n{WORLD}[[obstacle]]\nx = 7\nz = 32\nradius = 1.5\n{}",
+            rovers(None)
+        );
+        let cfg = convoy::config::parse(&text, "inline").unwrap();
+        convoy::tune::run_episode(&cfg)
+    };
+    let blind = episode(false);
+    assert!(blind.rock_contacts > 0, "{blind:?}");
+    let seeing = episode(true);
+    assert_eq!(seeing.rock_contacts, 0, "{seeing:?}");
+    assert_eq!(seeing.contacts, 0, "{seeing:?}");
+    assert!(seeing.followers[0].avoid_ticks > 0, "{seeing:?}");
+}

@@ -14,6 +14,7 @@ pub struct RawSafety {
     pub radius: Option<f64>,
     pub horizon_s: Option<f64>,
     pub scan: Option<bool>,
+    pub known_rocks: Option<bool>,
 }
 
 /// The filter's settings. On by default: it leaves the law's command alone unless a
@@ -32,6 +33,10 @@ pub struct SafetyConfig {
     /// the rays hit beyond what it knows (off by default: real SimGen has no such action;
     /// a follower whose simulator does not answer carries on without it).
     pub scan: bool,
+    /// The filters are told the config's rocks (`[[obstacle]]`, `[obstacles]`): what a
+    /// follower knows of the ground before it starts. Off: they know none, as on ground
+    /// nobody surveyed, and only the scan (if on) shows them (the simulator still has them).
+    pub known_rocks: bool,
 }
 
 impl Default for SafetyConfig {
@@ -42,6 +47,7 @@ impl Default for SafetyConfig {
             radius: 40.0,
             horizon_s: 8.0,
             scan: false,
+            known_rocks: true,
         }
     }
 }
@@ -72,6 +78,7 @@ pub(super) fn safety(raw: Option<RawSafety>) -> Result<SafetyConfig, Invalid> {
         radius,
         horizon_s,
         scan: r.scan.unwrap_or(d.scan),
+        known_rocks: r.known_rocks.unwrap_or(d.known_rocks),
     })
 }
 
@@ -87,6 +94,9 @@ mod tests {
         assert!(!off.safety.enabled);
         assert_eq!(off.safety.radius, 25.0);
         assert!(!cfg.safety.scan);
+        assert!(cfg.safety.known_rocks);
+        let blind = parse("[safety]\nknown_rocks = false\n", "t.toml").unwrap();
+        assert!(!blind.safety.known_rocks);
         assert!(
             parse("[safety]\nscan = true\n", "t.toml")
                 .unwrap()

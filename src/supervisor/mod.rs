@@ -271,7 +271,11 @@ fn distance_to_path(path: &[(f64, f64)], x: f64, z: f64) -> f64 {
 /// Every rock of `cfg`'s scene (written and drawn from its seed), as the safety filter
 /// takes them: what a follower knows of the ground before it starts. Against an external
 /// simulator the drawn field is the one of the daemon's own seed, so give both one seed.
+/// None with `[safety] known_rocks = false`.
 pub fn known_obstacles(cfg: &Config) -> Vec<Obstacle> {
+    if !cfg.safety.known_rocks {
+        return Vec::new();
+    }
     crate::sim::scene::obstacles(cfg)
         .iter()
         .map(|c| Obstacle {
