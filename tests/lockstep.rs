@@ -97,6 +97,43 @@ fn sequential_and_threaded_agree_in_lockstep() {
     assert_eq!(t, s);
 }
 
+/// With `[safety] scan = true` and noisy ranges among rocks, two runs of one seed still
+/// give the same bytes (the scan column included), and sequential equals threaded.
+#[test]
+fn the_scan_keeps_lockstep_runs_byte_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = |threading: &str| {
+        write(
+            dir.path(),
+            &format!("scan-{threading}.toml"),
+            &format!(
+                "[simulator]\nbase_port = 0\nscan_noise_sd = 0.3\n[safety]\nscan = true\n\
+                 [obstacles]\ndensity = 25\nradius = [1.5, 4.0]\nkeep_clear_of_start = 6\nlateral = 6\n\
+                 [daemon]\nthreading = \"{threading}\"\n[run]\nduration_s = 20\nseed = 11\n{}",
+                chain_rovers(3, None)
+            ),
+        )
+    };
+    let threaded = cfg("threaded");
+    let a = files(&run(dir.path(), "a", &threaded, &[]));
+    let b = files(&run(dir.path(), "b", &threaded, &[]));
+    let s = files(&run(dir.path(), "s", &cfg("sequential"), &[]));
+    assert_eq!(a, b, "two runs of one seed differ");
+    assert_eq!(a, s, "sequential differs from threaded");
+    let rover = String::from_utf8_lossy(&a[1].1).to_string();
+    assert!(
+        rover.lines().next().unwrap().ends_with(",scan"),
+        "no scan column"
+    );
+    assert!(
+        rover
+            .lines()
+            .skip(1)
+            .any(|l| l.rsplit(',').next().unwrap().split(';').any(|r| r != "10")),
+        "nothing ever on the rays"
+    );
+}
+
 /// The same run against `convoy sim --lockstep` in another process gives the same bytes.
 #[test]
 fn external_lockstep_simulator_matches_embedded() {
