@@ -26,7 +26,7 @@ use tracing::warn;
 use crate::plant::{RoverParams, RoverPreset};
 
 pub use record::{Record, RecordError};
-pub use replay::{ErrorSummary, Prepared};
+pub use replay::{CommandDelay, ErrorSummary, Prepared};
 pub use report::Report;
 
 /// A Unity scene whose records `calibrate` reads when given no paths: the folder (relative
@@ -36,6 +36,10 @@ pub struct Scene {
     pub name: &'static str,
     pub dir: &'static str,
     pub rover: RoverPreset,
+    /// When the scene's control loop really sent each row's command (see [`CommandDelay`]).
+    pub delay: CommandDelay,
+    /// Replay with the yaw rate warm-started from the model (see [`Prepared::warm_yaw`]).
+    pub warm_yaw: bool,
 }
 
 /// The pair scene (one Leader, one follower) and the 4-follower convoy scene.
@@ -44,11 +48,15 @@ pub const SCENES: [Scene; 2] = [
         name: "pair",
         dir: "../shared/unity-records/master",
         rover: RoverPreset::Unity,
+        delay: CommandDelay::NONE,
+        warm_yaw: false,
     },
     Scene {
         name: "convoy",
         dir: "../shared/unity-records/convoy",
         rover: RoverPreset::UnityConvoy,
+        delay: CommandDelay::NONE,
+        warm_yaw: false,
     },
 ];
 

@@ -9,11 +9,39 @@ use crate::sim::PHYSICS_STEP_S;
 /// The two prediction horizons, s.
 pub const HORIZONS_S: [f64; 2] = [1.0, 5.0];
 
-/// A record ready to replay: its rows and their real sample times.
+/// A record ready to replay: its rows, their real sample times, and when the rover really
+/// received each row's command.
 #[derive(Debug, Clone)]
 pub struct Prepared {
     pub record: Record,
     pub ticks: TickTimes,
+    /// How late after its row's sample the command reached the rover (zero: at the sample,
+    /// as the pair scene's records show; the convoy scene's are later, see
+    /// [`CommandDelay`]).
+    pub delay: CommandDelay,
+    /// Start each prediction's yaw rate from the model run over the second before it, not
+    /// from the last two ticks' heading changes: with the convoy loop's 0.38 s ticks the
+    /// yaw settles (lag 0.1-0.2 s) several times between two samples, so a finite difference
+    /// over the ticks before the start says little about the yaw rate at the start.
+    pub warm_yaw: bool,
+}
+
+/// When a row's command was really sent, after the row's sample: `seconds` plus `ticks` of
+/// the tick that follows the row. A property of the scene's control loop (what the client
+/// did between reading a follower's pose and commanding it), not of the rover, so it is
+/// kept apart from the rover's `dead_time_s`: the rover's own answer to a command it has
+/// received is the same in every scene.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct CommandDelay {
+    pub seconds: f64,
+    pub ticks: f64,
+}
+
+impl CommandDelay {
+    pub const NONE: CommandDelay = CommandDelay {
+        seconds: 0.0,
+        ticks: 0.0,
+    };
 }
 
 impl Prepared {
@@ -23,7 +51,12 @@ impl Prepared {
     /// clocks, not a fit.
     pub fn new(record: Record) -> Prepared {
         let ticks = timing::reconstruct(&record);
-        let mut best = Prepared { record, ticks };
+        let mut best = Prepared {
+            record,
+            ticks,
+            delay: CommandDelay::NONE,
+            warm_yaw: false,
+        };
         if best.ticks.source != timing::PeriodSource::Nominal {
             return best;
         }
@@ -33,6 +66,8 @@ impl Prepared {
         let other = Prepared {
             ticks: timing::reconstruct_with(&best.record, p, timing::PeriodSource::RunLength),
             record: best.record.clone(),
+            delay: CommandDelay::NONE,
+            warm_yaw: false,
         };
         let score = |x: &Prepared| {
             let e = replay(x, &RoverParams::UNITY, 2);
@@ -86,18 +121,53 @@ fn initial_state(p: &Prepared, k: usize) -> RoverState {
     }
 }
 
-/// The first row whose command a replay from row `k` queues before it starts: every command
-/// sent within `history_s` (still waiting out the dead time), and always row k - 1's, the
-/// command in effect at the start. `DiffDrive::new` starts with the wheels at rest, so with
-/// ticks longer than `history_s` (0.18 s: every convoy record, pair `delta_time` 0.25 and 1)
-/// dropping it ran the first dead time of every replay at zero power.
-fn first_queued_row(p: &Prepared, k: usize, history_s: f64) -> usize {
-    let t0 = p.ticks.time_s(k);
-    let mut i = k - 1;
-    while i > 0 && t0 - p.ticks.time_s(i - 1) <= history_s {
+/// The physics step at which each row's command reached the rover (its sample's step when
+/// there is no delay). Never before the row's own sample, never after the next row's.
+fn command_steps(p: &Prepared) -> Vec<i64> {
+    let steps = &p.ticks.steps;
+    let n = steps.len();
+    (0..n)
+        .map(|j| {
+            let tick = if j + 1 < n {
+                steps[j + 1] - steps[j]
+            } else {
+                (p.ticks.period_s / PHYSICS_STEP_S).round() as i64
+            };
+            let late = p.delay.seconds / PHYSICS_STEP_S + p.delay.ticks * tick as f64;
+            steps[j] + (late.round() as i64).clamp(0, tick.max(0))
+        })
+        .collect()
+}
+
+/// The first row whose command a replay starting at step `s0` queues before it starts:
+/// every command sent within `history_s` (still waiting out the dead time), and always the
+/// last one sent before `s0`, the command in effect at the start. `DiffDrive::new` starts
+/// with the wheels at rest, so with ticks longer than `history_s` (0.18 s: every convoy
+/// record, pair `delta_time` 0.25 and 1) dropping it ran the first dead time of every
+/// replay at zero power.
+fn first_queued_row(cmd: &[i64], s0: i64, history_s: f64) -> usize {
+    let sent_before = cmd.partition_point(|&c| c < s0);
+    let mut i = sent_before.saturating_sub(1);
+    while i > 0 && (s0 - cmd[i - 1]) as f64 * PHYSICS_STEP_S <= history_s {
         i -= 1;
     }
     i
+}
+
+/// How far back a warm start begins: the yaw lag (0.1-0.22 s) has forgotten the starting
+/// guess long before this.
+pub const WARM_S: f64 = 1.0;
+
+/// The row a warm start from row `k` begins at: the latest at least `WARM_S` earlier (row 2
+/// at the earliest, which needs two rows before it), or `k` itself when there is none.
+fn warm_row(steps: &[i64], k: usize) -> usize {
+    let back = (WARM_S / PHYSICS_STEP_S).round() as i64;
+    let j = steps[..k].partition_point(|&s| s <= steps[k] - back);
+    if j == 0 || j - 1 < 2 {
+        k
+    } else {
+        j - 1
+    }
 }
 
 fn wheels(r: &super::record::Row) -> Wheels {
@@ -120,6 +190,7 @@ pub fn replay(p: &Prepared, params: &RoverParams, stride: usize) -> Vec<StartErr
     // Commands older than this cannot still be waiting out the dead time; the last one sent
     // before the start is queued whatever its age (see `first_queued_row`).
     let history_s = params.dead_time_s + 2.0 * PHYSICS_STEP_S;
+    let cmd = command_steps(p);
     let mut out = Vec::new();
     let mut k = 2;
     while k < n {
@@ -147,20 +218,33 @@ pub fn replay(p: &Prepared, params: &RoverParams, stride: usize) -> Vec<StartErr
             k += stride.max(1);
             continue;
         };
-        let mut rover = DiffDrive::new(*params, initial_state(p, k));
-        let i = first_queued_row(p, k, history_s);
-        for (j, row) in rows.iter().enumerate().take(k).skip(i) {
-            rover.command(p.ticks.time_s(j), wheels(row));
+        // With a warm start the model runs from an earlier row, and at row k takes the
+        // recorded pose and speed but keeps the yaw rate the past commands gave it.
+        let k0 = if p.warm_yaw { warm_row(steps, k) } else { k };
+        let mut rover = DiffDrive::new(*params, initial_state(p, k0));
+        let s0 = steps[k];
+        let mut next_row = first_queued_row(&cmd, steps[k0], history_s);
+        while next_row < n && cmd[next_row] < steps[k0] {
+            rover.command(
+                cmd[next_row] as f64 * PHYSICS_STEP_S,
+                wheels(&rows[next_row]),
+            );
+            next_row += 1;
         }
         let last = targets[1].unwrap_or(first);
         let mut err = StartError {
             position: [f64::NAN; 2],
             heading_deg: [f64::NAN; 2],
         };
-        let mut next_row = k;
-        let mut s = steps[k];
+        let mut s = steps[k0];
         loop {
-            while next_row < n && steps[next_row] == s {
+            if s == s0 && k0 != k {
+                rover.state = RoverState {
+                    yaw_rate_dps: rover.state.yaw_rate_dps,
+                    ..initial_state(p, k)
+                };
+            }
+            while next_row < n && cmd[next_row] == s {
                 rover.command(s as f64 * PHYSICS_STEP_S, wheels(&rows[next_row]));
                 next_row += 1;
             }
@@ -244,6 +328,18 @@ mod tests {
         steps_per_tick: impl Fn(usize) -> i64,
         command: impl Fn(usize) -> (f64, f64),
     ) -> Prepared {
+        model_record_late(rows_n, delta_time, steps_per_tick, command, 0)
+    }
+
+    /// The same, with each command reaching the rover `late` physics steps after its row's
+    /// sample (within the tick).
+    fn model_record_late(
+        rows_n: usize,
+        delta_time: f64,
+        steps_per_tick: impl Fn(usize) -> i64,
+        command: impl Fn(usize) -> (f64, f64),
+        late: i64,
+    ) -> Prepared {
         let params = RoverParams::UNITY;
         let mut rover = DiffDrive::new(params, RoverState::default());
         let mut rows = Vec::new();
@@ -263,15 +359,15 @@ mod tests {
                 right: r,
             });
             steps.push(s);
-            rover.command(
-                s as f64 * PHYSICS_STEP_S,
-                Wheels {
-                    left: l,
-                    right: r,
-                    brake: 0.0,
-                },
-            );
-            for _ in 0..steps_per_tick(k) {
+            let wheels = Wheels {
+                left: l,
+                right: r,
+                brake: 0.0,
+            };
+            for i in 0..steps_per_tick(k) {
+                if i == late {
+                    rover.command(s as f64 * PHYSICS_STEP_S, wheels);
+                }
                 rover.step(s as f64 * PHYSICS_STEP_S, PHYSICS_STEP_S);
                 s += 1;
             }
@@ -319,12 +415,73 @@ mod tests {
     #[test]
     fn replay_keeps_the_command_in_effect_at_a_start_with_long_ticks() {
         let p = model_record(60, 0.1, |_| 18, |_| (100.0, 100.0));
-        let queued = first_queued_row(&p, 10, RoverParams::UNITY.dead_time_s + 0.04);
+        let cmd = command_steps(&p);
+        let queued = first_queued_row(
+            &cmd,
+            p.ticks.steps[10],
+            RoverParams::UNITY.dead_time_s + 0.04,
+        );
         assert_eq!(queued, 9, "the command in effect at row 10 is row 9's");
         let sum = ErrorSummary::of(&replay(&p, &RoverParams::UNITY, 1));
         assert!(sum.starts > 40, "{sum:?}");
         // Dropping row k-1's command lost 0.065 units at 1 s and 0.22 at 5 s here.
         assert!(sum.position_1s_median < 0.02, "{sum:?}");
         assert!(sum.position_5s_median < 0.1, "{sum:?}");
+    }
+
+    /// A record whose commands reached the rover late (as a loop that reads a pose, then
+    /// serves other rovers before commanding this one, would make) replays far better
+    /// with the matching `CommandDelay` than with none: the delay knob moves the commands
+    /// where they were applied.
+    #[test]
+    fn a_command_delay_replays_a_late_record() {
+        let steer = |k: usize| {
+            if k % 6 < 3 {
+                (90.0, 40.0)
+            } else {
+                (40.0, 90.0)
+            }
+        };
+        let mut p = model_record_late(80, 0.1, |_| 18, steer, 9);
+        let none = ErrorSummary::of(&replay(&p, &RoverParams::UNITY, 1));
+        p.delay = CommandDelay {
+            seconds: 0.0,
+            ticks: 0.5,
+        };
+        let matched = ErrorSummary::of(&replay(&p, &RoverParams::UNITY, 1));
+        assert!(matched.starts > 40, "{matched:?}");
+        // What is left is the starting yaw rate's finite-difference guess.
+        assert!(matched.heading_1s_median_deg < 0.3, "{matched:?}");
+        assert!(
+            none.heading_1s_median_deg > 3.0 * matched.heading_1s_median_deg,
+            "{none:?} vs {matched:?}"
+        );
+    }
+
+    /// A warm start replays the model's own record at least as well (its yaw rate comes
+    /// from the commands, which made the record), and only looks back: it never needs a
+    /// row after the start.
+    #[test]
+    fn a_warm_yaw_start_replays_the_models_own_record() {
+        let steer = |k: usize| {
+            if k % 4 < 2 {
+                (90.0, 40.0)
+            } else {
+                (40.0, 90.0)
+            }
+        };
+        let mut p = model_record(80, 0.1, |_| 18, steer);
+        let cold = ErrorSummary::of(&replay(&p, &RoverParams::UNITY, 1));
+        p.warm_yaw = true;
+        let warm = ErrorSummary::of(&replay(&p, &RoverParams::UNITY, 1));
+        assert_eq!(warm.starts, cold.starts);
+        assert!(
+            warm.heading_1s_median_deg < 0.5 * cold.heading_1s_median_deg,
+            "{warm:?} vs {cold:?}"
+        );
+        let steps = &p.ticks.steps;
+        assert_eq!(warm_row(steps, 2), 2, "no row 1 s before row 2");
+        let j = warm_row(steps, 20);
+        assert!(j < 20 && steps[20] - steps[j] >= 50 && steps[20] - steps[j + 1] < 50);
     }
 }

@@ -1,10 +1,10 @@
 //! `convoy referee` and `convoy calibrate`: a judge from outside the daemon, and the rover
 //! model against Unity's records. (`replay` and `report` need no more than a call.)
-use super::args::{CalibrateArgs, RefereeArgs};
+use super::args::{CalibrateArgs, OnOff, RefereeArgs};
 use super::{bad, install_signals, print_out, validate, Failure};
 use std::path::PathBuf;
 
-use crate::calibrate::{self, Prepared, RecordSet};
+use crate::calibrate::{self, CommandDelay, Prepared, RecordSet};
 use crate::config::{self, LeaderConfig};
 use crate::plant::{RoverParams, RoverPreset};
 
@@ -55,7 +55,31 @@ fn rover_named(flag: &str, name: &str, first_guess: bool) -> Result<RoverParams,
 }
 
 /// A record set to load: its name, its rover's name and constants, and its paths.
-type SetSpec = (String, String, RoverParams, Vec<PathBuf>);
+type SetSpec = (
+    String,
+    String,
+    RoverParams,
+    Vec<PathBuf>,
+    CommandDelay,
+    bool,
+);
+
+/// The command delay a set is replayed with: the scene's, unless the command line says.
+fn command_delay(a: &CalibrateArgs, scene: CommandDelay) -> Result<CommandDelay, Failure> {
+    let seconds = a.command_delay.unwrap_or(scene.seconds);
+    let ticks = a.command_delay_ticks.unwrap_or(scene.ticks);
+    if !(0.0..=1.0).contains(&seconds) {
+        return Err(bad(format!(
+            "--command-delay {seconds}: must be within 0 to 1 s"
+        )));
+    }
+    if !(0.0..=1.0).contains(&ticks) {
+        return Err(bad(format!(
+            "--command-delay-ticks {ticks}: must be within 0 to 1 (a share of the next tick)"
+        )));
+    }
+    Ok(CommandDelay { seconds, ticks })
+}
 
 /// The record sets `convoy calibrate` works on: the PATHS as one set, or the scenes' sets.
 fn record_sets(a: &CalibrateArgs) -> Result<Vec<SetSpec>, Failure> {
@@ -72,6 +96,8 @@ fn record_sets(a: &CalibrateArgs) -> Result<Vec<SetSpec>, Failure> {
             rover.to_string(),
             params,
             a.paths.clone(),
+            CommandDelay::NONE,
+            false,
         )]);
     }
     if a.rover.is_some() {
@@ -100,6 +126,8 @@ fn record_sets(a: &CalibrateArgs) -> Result<Vec<SetSpec>, Failure> {
                 s.rover.name().to_string(),
                 s.rover.params(),
                 vec![validate::calibration_records(s.dir)],
+                s.delay,
+                s.warm_yaw,
             )
         })
         .collect())
@@ -114,10 +142,16 @@ impl CalibrateJob {
         let from = rover_named("--from", a.from.as_deref().unwrap_or("first-guess"), true)?;
         let mut sets = Vec::new();
         let mut skipped = Vec::new();
-        for (name, rover_name, rover, paths) in record_sets(&a)? {
-            let (records, mut skip) = calibrate::load_all(&paths).map_err(|e| {
+        for (name, rover_name, rover, paths, scene_delay, scene_warm) in record_sets(&a)? {
+            let (mut records, mut skip) = calibrate::load_all(&paths).map_err(|e| {
                 Failure::BadInput(anyhow::Error::new(e).context("cannot read the records"))
             })?;
+            let delay = command_delay(&a, scene_delay)?;
+            let warm_yaw = a.warm_yaw.map_or(scene_warm, |w| w == OnOff::On);
+            for r in &mut records {
+                r.delay = delay;
+                r.warm_yaw = warm_yaw;
+            }
             if records.is_empty() {
                 return Err(bad(format!(
                     "no usable record under {}",

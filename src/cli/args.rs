@@ -390,6 +390,24 @@ pub struct CalibrateArgs {
     /// Take the Leader's [leader] settings from this config instead of the defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Replay every set as if each row's command reached the rover this many seconds after
+    /// the row's sample [default: each scene's own, 0 for PATHS].
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub command_delay: Option<f64>,
+    /// ... plus this fraction (0 to 1) of the tick that follows the row.
+    #[arg(long, value_name = "FRACTION", allow_negative_numbers = true)]
+    pub command_delay_ticks: Option<f64>,
+    /// Start each prediction's yaw rate from the model run over the second before it
+    /// (on: `on`, off: `off`) [default: each scene's own].
+    #[arg(long, value_name = "on|off")]
+    pub warm_yaw: Option<OnOff>,
+}
+
+/// A switch given on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
 }
 
 #[derive(Debug, Subcommand)]
