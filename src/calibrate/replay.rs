@@ -148,7 +148,10 @@ fn command_steps(p: &Prepared) -> Vec<i64> {
 fn first_queued_row(cmd: &[i64], s0: i64, history_s: f64) -> usize {
     let sent_before = cmd.partition_point(|&c| c < s0);
     let mut i = sent_before.saturating_sub(1);
-    while i > 0 && (s0 - cmd[i - 1]) as f64 * PHYSICS_STEP_S <= history_s {
+    // Times as products, not a product of the difference: the boundary case (a command
+    // exactly `history_s` old) is decided as it always was.
+    let t = |s: i64| s as f64 * PHYSICS_STEP_S;
+    while i > 0 && t(s0) - t(cmd[i - 1]) <= history_s {
         i -= 1;
     }
     i
