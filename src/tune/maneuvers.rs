@@ -62,6 +62,21 @@ pub struct JoinLeaveResult {
     /// Joiners that reached normal following, and leavers that stopped.
     pub joined: usize,
     pub left: usize,
+    /// The leaver's closest distance (true positions, every physics step) to any other
+    /// rover from the leave until its STOP, and the rover it was, units.
+    pub leaver_closest: Option<(f64, String)>,
+    /// The same from its STOP to the end of the episode (the chain passing it, stopped).
+    pub leaver_closest_stopped: Option<(f64, String)>,
+    /// The rover behind the leaver: s from the leave to in band with its new leader (None:
+    /// no leave, or never in band).
+    pub leave_relink_in_band_s: Option<f64>,
+}
+
+/// Keeps the smaller of `at` and (`d`, `to`).
+fn closer(at: &mut Option<(f64, String)>, d: f64, to: &str) {
+    if at.as_ref().is_none_or(|(m, _)| d < *m) {
+        *at = Some((d, to.to_string()));
+    }
 }
 
 /// The script for `cfg`: its first standby rover joins at the back, its second behind the
@@ -145,7 +160,13 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
         relinks: Vec::new(),
         joined: 0,
         left: 0,
+        leaver_closest: None,
+        leaver_closest_stopped: None,
+        leave_relink_in_band_s: None,
     };
+    // The leaver, whether it has stopped, and the rover behind it with when it re-linked.
+    let mut leaver: Option<(RoverId, bool)> = None;
+    let mut behind_leaver: Option<(RoverId, f64)> = None;
     let mut leaders: Vec<Option<RoverId>> = cfg.topology.rovers.iter().map(|r| r.follows).collect();
     // The open re-link of each rover: index into `result.relinks`.
     let mut open: Vec<Option<usize>> = vec![None; n];
@@ -167,6 +188,8 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
                 }
                 Step::Leave { rover } => lineup.plan_leave(rover, busy).map(|plan| {
                     lineup.leave(plan, &orders);
+                    leaver = Some((plan.rover, false));
+                    behind_leaver = plan.behind.map(|b| (b, t));
                 }),
             };
             if let Err(e) = outcome {
@@ -205,6 +228,11 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
                 result.too_close_ticks += 1;
             }
             if state == Some(BandState::InBand) {
+                if let (Some((b, at)), Some((l, _))) = (behind_leaver, leaver) {
+                    if b == id && sup.leader() != l && result.leave_relink_in_band_s.is_none() {
+                        result.leave_relink_in_band_s = Some(t - at);
+                    }
+                }
                 if let Some(k) = open[id.0].take() {
                     let r = &mut result.relinks[k];
                     r.in_band_after_s = Some(t - r.at_s);
@@ -218,10 +246,26 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
                 // Its last command was STOP; nobody drives it from now on.
                 driven[id.0] = false;
                 result.left += 1;
+                if let Some((l, stopped)) = leaver.as_mut() {
+                    *stopped |= *l == id;
+                }
             }
         }
         for _ in 0..steps {
             world.step(PHYSICS_STEP_S);
+            if let Some((l, stopped)) = leaver {
+                let me = world.state(l);
+                for k in (0..n).map(RoverId).filter(|&k| k != l) {
+                    let o = world.state(k);
+                    let d = (o.x - me.x).hypot(o.z - me.z);
+                    let at = if stopped {
+                        &mut result.leaver_closest_stopped
+                    } else {
+                        &mut result.leaver_closest
+                    };
+                    closer(at, d, world.name(k));
+                }
+            }
         }
     }
     result.joined = script
@@ -269,6 +313,16 @@ pub struct JoinLeaveSummary {
     pub join_in_band_s: Describe,
     pub episodes_all_joined: usize,
     pub episodes_leaver_stopped: usize,
+    /// The leaver's closest distance to any rover while it pulls out, over the episodes,
+    /// and the episodes where that was under the band's `too_close`.
+    pub leaver_closest: Describe,
+    pub episodes_leaver_too_close: usize,
+    /// The same once it has stopped (the chain passes it).
+    pub leaver_closest_stopped: Describe,
+    /// The rover behind the leaver, s from the leave to in band (never: infinite, left out
+    /// of the figures but counted in `leave_relinks_over_20_s`).
+    pub leave_relink_in_band_s: Describe,
+    pub leave_relinks_over_20_s: usize,
     pub results: Vec<JoinLeaveResult>,
 }
 
@@ -299,6 +353,7 @@ pub fn summarize(
             .collect();
         Describe::of(&v).unwrap_or(Describe::EMPTY)
     };
+    let of = |v: Vec<f64>| Describe::of(&v).unwrap_or(Describe::EMPTY);
     JoinLeaveSummary {
         seeds,
         episodes: results.len(),
@@ -317,6 +372,34 @@ pub fn summarize(
         join_in_band_s: times(&joins),
         episodes_all_joined: results.iter().filter(|r| r.joined == joiners.len()).count(),
         episodes_leaver_stopped: results.iter().filter(|r| r.left >= 1).count(),
+        leaver_closest: of(results
+            .iter()
+            .filter_map(|r| r.leaver_closest.as_ref().map(|c| c.0))
+            .collect()),
+        episodes_leaver_too_close: results
+            .iter()
+            .filter(|r| {
+                r.leaver_closest
+                    .as_ref()
+                    .is_some_and(|c| c.0 < cfg.band.too_close)
+            })
+            .count(),
+        leaver_closest_stopped: of(results
+            .iter()
+            .filter_map(|r| r.leaver_closest_stopped.as_ref().map(|c| c.0))
+            .collect()),
+        leave_relink_in_band_s: of(results
+            .iter()
+            .filter_map(|r| r.leave_relink_in_band_s)
+            .collect()),
+        leave_relinks_over_20_s: results
+            .iter()
+            .filter(|r| r.leaver_closest.is_some())
+            .filter(|r| {
+                r.leave_relink_in_band_s
+                    .is_none_or(|s| s > RELINK_IN_BAND_S)
+            })
+            .count(),
         results,
     }
 }
@@ -358,6 +441,18 @@ pub fn table(s: &JoinLeaveSummary) -> String {
         s.episodes,
         s.episodes_leaver_stopped,
         s.episodes
+    );
+    let m = |x: &Describe| format!("{:.1}/{:.1}/{:.1}", x.min, x.p25, x.p50);
+    out += &format!(
+        "leaver's closest to any rover (units, min/p25/p50): pulling out {}, under too_close in {} episodes; stopped {}\n",
+        m(&s.leaver_closest),
+        s.episodes_leaver_too_close,
+        m(&s.leaver_closest_stopped)
+    );
+    out += &format!(
+        "the rover behind the leaver in band after (s, p50/p75/max): {}; over {RELINK_IN_BAND_S} s: {}\n",
+        d(&s.leave_relink_in_band_s),
+        s.leave_relinks_over_20_s
     );
     out
 }
