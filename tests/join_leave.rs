@@ -103,9 +103,9 @@ name = "Spare2"
 standby = true
 "#;
 
-/// The rows of `rover`'s records so far: (time, leader, band_state, contacts).
-/// Closest a leaver may come to its old leader while it pulls out, units.
-const LEAVER_SEPARATION: f64 = 5.0;
+/// Closest a leaver may come to its old leader while it pulls out, units: the band's
+/// `too_close` (the config's default band).
+const LEAVER_SEPARATION: f64 = 12.0;
 
 /// A rover's record rows: time, leader, band state, contacts, distance to its leader.
 fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String, f64)> {
@@ -340,9 +340,9 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     for r in ["Rover", "Follower2", "Follower3", "Spare1", "Spare2"] {
         let rs = rows(&out, r);
         assert!(!rs.is_empty(), "no records of {r}");
-        // A leaver is out of the chain from the leave on: the band no longer binds it to its
-        // old leader (pulling out on a bend it may pass 11.3 units from it); what binds it is
-        // the separation no two rovers may go under (issue 13's 5 units) and no contact.
+        // A leaver is out of the chain from the leave on: its band state no longer counts,
+        // but it pulls out and stops no nearer its old leader than the band's `too_close`
+        // (docs/control.md, "Join and leave"), and touches nobody.
         let leaving = |x: &&(f64, String, String, String, f64)| r == "Follower2" && x.0 >= left_at;
         let close: Vec<_> = rs
             .iter()

@@ -41,11 +41,22 @@ pub const IN_LANE: f64 = 3.0;
 const MERGE_MPS: f64 = 0.5;
 /// A leaver drives in the pull-out lane this long (simulated s) before its last STOP.
 const PULL_OUT_S: f64 = 3.0;
-/// The pull-out lane is this far right of the leader's line, units: further out than the
-/// side lane, so that the safety filters of the rovers that pass the stopped leaver (on a
-/// bend, predicted on arcs) do not brake for it (at 5 units one did, and the rover behind
-/// it came too close).
-pub const PULL_OUT_LANE: f64 = 8.0;
+/// The pull-out lane is the band's `too_close` and this much off the chain's line, units,
+/// and a leaver stops once `PULL_OUT_CLEAR` off the chain's path: then no rover of the
+/// chain, passing it, comes within `too_close` of it (at a lane of 8 the rover behind
+/// passed it at 8, and pulling out it came within 11.3 of its old leader).
+const PULL_OUT_LANE: f64 = 2.0;
+pub const PULL_OUT_CLEAR: f64 = 1.0;
+/// The rover behind a leaver keeps this much beyond `too_close` from it while it pulls out
+/// (over 50 seeds at 0.5: 9 of 46 leavers came under `too_close` of it, 12 re-links took
+/// over 20 s; at 1.0, 1 and 22: docs/control.md, "Join and leave").
+const PASS_CLEAR: f64 = 1.0;
+/// A leaver is shown its lane at most this far beyond where it is, units: shown the whole
+/// lane at once, it held `optimal` to a point 8 off its leader's line while still on it,
+/// i.e. it drove up to within sqrt(optimal² - 8²) along the line, 10.9 on a straight.
+/// Shown `lead` beyond its offset `l`, it keeps sqrt(optimal² + l² - lead²) from its old
+/// leader: the lead is the most that keeps that at `too_close + PULL_OUT_CLEAR`.
+const PULL_OUT_MAX_LEAD: f64 = 9.0;
 /// A leaver that has not got out of the lane by then stops where it is.
 const PULL_OUT_MAX_S: f64 = 30.0;
 
@@ -214,14 +225,22 @@ pub fn shape(
             // only once most of the pull-out lane away from it (stopped on a bend where the
             // path curved toward it, it held the rover behind, whose safety filter would
             // not pass it), or after `PULL_OUT_MAX_S` whatever.
-            let out = blocked_at >= PULL_OUT_LANE * 0.75;
+            let clear = band.too_close + PULL_OUT_CLEAR;
+            let out = blocked_at >= clear;
             let t = now_s - since_s;
             let done = (out && t >= PULL_OUT_S) || t >= PULL_OUT_MAX_S;
+            // Its offset off the chain's line (through its leader, across `away`).
+            let l = ((own.0 - leader.x) * away.0 + (own.1 - leader.z) * away.1).max(0.0);
+            let lead = (optimal * optimal + l * l - clear * clear)
+                .max(0.0)
+                .sqrt()
+                .min(PULL_OUT_MAX_LEAD);
+            let lateral = (l + lead).min(band.too_close + PULL_OUT_LANE);
             Shaped {
-                // The leader shown `PULL_OUT_LANE` off the chain's line, on the side `away`.
+                // The leader shown `lateral` off the chain's line, on the side `away`.
                 leader: Seen {
-                    x: leader.x + PULL_OUT_LANE * away.0,
-                    z: leader.z + PULL_OUT_LANE * away.1,
+                    x: leader.x + lateral * away.0,
+                    z: leader.z + lateral * away.1,
                     ..leader
                 },
                 mode: if done { Mode::Done } else { mode },
@@ -236,8 +255,8 @@ pub fn shape(
             blocker,
         } => {
             let gap = if gap.is_finite() { gap } else { gap_ref };
-            // A leaver still in the lane is kept at the optimal distance, as a leader.
-            let room = (gap - band.too_close).min(blocked_at - optimal);
+            // A leaver not yet out of the lane is kept `PASS_CLEAR` beyond `too_close`.
+            let room = (gap - band.too_close).min(blocked_at - band.too_close - PASS_CLEAR);
             let blocker = blocker.filter(|_| blocked_at.is_finite());
             let (gap_ref, speed_add) = if target < gap_ref {
                 let rate = MAX_CLOSING_MPS.min(safe_closing_mps(room, period_s));
@@ -371,8 +390,8 @@ mod tests {
         assert!(ticks >= 133, "{ticks}");
     }
 
-    /// Behind a leaver still in its lane at the optimal distance, a re-linked follower is
-    /// shown no closer leader; once the leaver is out, it closes.
+    /// Behind a leaver still in its lane, `PASS_CLEAR` beyond `too_close`, a re-linked
+    /// follower is shown no closer leader; once the leaver is out, it closes.
     #[test]
     fn a_leaver_in_the_lane_holds_the_gap() {
         let optimal = BAND.optimal();
@@ -383,7 +402,7 @@ mod tests {
             merge_when: None,
             blocker: Some(RoverId(2)),
         };
-        let s = step(mode, 100.0, 27.0, optimal, 0.0, false);
+        let s = step(mode, 100.0, 27.0, BAND.too_close + PASS_CLEAR, 0.0, false);
         assert_eq!(s.leader.speed, 2.0, "no closing speed");
         assert!(matches!(s.mode, Mode::Gap { gap_ref, blocker: Some(_), .. } if gap_ref == 27.0));
         let s = step(mode, 100.0, 27.0, f64::INFINITY, 0.0, false);
@@ -409,17 +428,68 @@ mod tests {
         assert_eq!(mode, Mode::Follow);
     }
 
+    /// Pulling out, a leaver that holds `optimal` to the leader it is shown keeps
+    /// `too_close + PULL_OUT_CLEAR` from its old leader wherever it is between the chain's
+    /// line and the lane, and is shown the lane's end once near it.
+    #[test]
+    fn a_leaver_is_shown_no_point_that_draws_it_near_its_old_leader() {
+        let optimal = BAND.optimal();
+        let clear = BAND.too_close + PULL_OUT_CLEAR;
+        let mode = Mode::Leaving { since_s: 0.0 };
+        let lane = BAND.too_close + PULL_OUT_LANE;
+        let mut widest: f64 = 0.0;
+        for k in 0..=140 {
+            let l = f64::from(k) * 0.1;
+            // The leaver `l` to the right of the leader's line, `optimal` behind it.
+            let s = shape(
+                mode,
+                ahead(100.0, 2.0),
+                (l, 100.0 - optimal),
+                (1.0, 0.0),
+                optimal,
+                l,
+                &BAND,
+                optimal,
+                0.1,
+                1.0,
+                false,
+            );
+            let shown = s.leader.x;
+            assert!(
+                shown >= l - 1e-9 && shown <= lane + 1e-9,
+                "l {l}: shown {shown}"
+            );
+            // Where holding `optimal` to the shown point puts it nearest the leader: on
+            // the circle around it, at its own offset `l` (the law steers at the point).
+            let along = (optimal * optimal - (shown - l).powi(2)).sqrt();
+            let to_old = (along.powi(2) + l * l).sqrt();
+            assert!(
+                to_old >= clear - 1e-6,
+                "l {l}: {to_old} from its old leader"
+            );
+            widest = widest.max(shown);
+        }
+        assert!(
+            (widest - lane).abs() < 1e-9,
+            "never shown the lane: {widest}"
+        );
+    }
+
     /// A leaver pulls out; it stops once clear of the chain's path and past the pull-out
     /// time, and not while still near the path (unless that takes `PULL_OUT_MAX_S`).
     #[test]
     fn a_leaver_pulls_out_then_stops_only_once_clear() {
         let optimal = BAND.optimal();
+        let clear = BAND.too_close + PULL_OUT_CLEAR;
         let mode = Mode::Leaving { since_s: 10.0 };
         let s = step(mode, 50.0, optimal, 1.0, 12.0, false);
-        assert!(!s.stop && (s.leader.x - PULL_OUT_LANE).abs() < 1e-9);
+        assert!(
+            !s.stop && s.leader.x > 0.0,
+            "shown its leader to the side `away`"
+        );
         let s = step(mode, 50.0, optimal, 1.0, 20.0, false);
         assert!(!s.stop, "still on the path");
-        let s = step(mode, 50.0, optimal, PULL_OUT_LANE, 20.0, false);
+        let s = step(mode, 50.0, optimal, clear, 20.0, false);
         assert!(s.stop);
         assert_eq!(s.mode, Mode::Done);
         let s = step(mode, 50.0, optimal, 1.0, 10.0 + PULL_OUT_MAX_S, false);

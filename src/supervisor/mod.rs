@@ -221,6 +221,11 @@ pub struct Supervisor {
     leave_side: f64,
 }
 
+/// A leaver moving slower than this (units/s) has stopped: the rover behind passes it.
+const LEAVER_STOPPED_MPS: f64 = 0.2;
+/// Sine of the angle between the leader's heading and the line to it from the rover behind a
+/// leaver above which the chain is on a bend (3 degrees): the leaver pulls out to its outside.
+const BEND_SIN: f64 = 0.052;
 /// A joiner keeps this many ticks of its leader's path while it waits to hand over.
 const JOINER_TRAIL: usize = 200;
 /// A joiner is in line once this near its leader's path, units.
@@ -954,13 +959,15 @@ impl Supervisor {
                 ..
             }
         );
-        // A leaver still ahead in this rover's lane (less than a side lane off its line).
+        // A leaver still ahead and pulling out, less than `too_close` and the margin off
+        // this rover's line (once stopped, the safety filter passes it wherever it is).
+        let clear = self.rows.band.too_close + maneuver::PULL_OUT_CLEAR;
         let blocked_at = match self.mode {
             Mode::Gap {
                 blocker: Some(b), ..
             } => self.board.read(b).map_or(f64::INFINITY, |p| {
                 let v = leader_in_follower_frame(own.x, own.z, own.heading_deg, p.x, p.z);
-                if v.z > 0.0 && v.x.abs() < maneuver::IN_LANE {
+                if v.z > 0.0 && v.x.abs() < clear && p.speed.abs() > LEAVER_STOPPED_MPS {
                     v.distance
                 } else {
                     f64::INFINITY
@@ -998,14 +1005,27 @@ impl Supervisor {
             self.leave_behind.and_then(|b| self.board.read(b)),
         ) {
             (Mode::Leaving { .. }, Some(b)) => {
-                // Across the line from the rover behind to the leader, on the side the
-                // leaver is already on (chosen once: right when on the line).
+                // Across the line from the rover behind to the leader, on the outside of
+                // the bend the leader is driving (the side its heading turns away from),
+                // else on the side the leaver is already on (right when on the line).
+                // Chosen once: changing sides would cross the chain's path. On the inside
+                // of a bend, it pulled out toward where its old leader was going.
                 let (dx, dz) = (leader.x - b.x, leader.z - b.z);
                 let d = dx.hypot(dz).max(1e-6);
                 let (nx, nz) = (dz / d, -dx / d);
                 if self.leave_side == 0.0 {
+                    let h = leader.heading_deg.to_radians();
+                    let turn = h.sin() * nx + h.cos() * nz;
                     let side = (own.x - b.x) * nx + (own.z - b.z) * nz;
-                    self.leave_side = if side < 0.0 { -1.0 } else { 1.0 };
+                    self.leave_side = if turn > BEND_SIN {
+                        -1.0
+                    } else if turn < -BEND_SIN {
+                        1.0
+                    } else if side < 0.0 {
+                        -1.0
+                    } else {
+                        1.0
+                    };
                 }
                 (self.leave_side * nx, self.leave_side * nz)
             }
