@@ -67,6 +67,9 @@ pub struct JoinLeaveResult {
     pub leaver_closest: Option<(f64, String)>,
     /// The same from its STOP to the end of the episode (the chain passing it, stopped).
     pub leaver_closest_stopped: Option<(f64, String)>,
+    /// The leaver's closest distance to the leader it followed, from the leave until its
+    /// STOP (the band's relation: it must stay outside `too_close` of it), units.
+    pub leaver_to_old_leader: Option<f64>,
     /// The rover behind the leaver: s from the leave to in band with its new leader (None:
     /// no leave, or never in band).
     pub leave_relink_in_band_s: Option<f64>,
@@ -162,10 +165,12 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
         left: 0,
         leaver_closest: None,
         leaver_closest_stopped: None,
+        leaver_to_old_leader: None,
         leave_relink_in_band_s: None,
     };
     // The leaver, whether it has stopped, and the rover behind it with when it re-linked.
     let mut leaver: Option<(RoverId, bool)> = None;
+    let mut old_leader: Option<RoverId> = None;
     let mut behind_leaver: Option<(RoverId, f64)> = None;
     let mut leaders: Vec<Option<RoverId>> = cfg.topology.rovers.iter().map(|r| r.follows).collect();
     // The open re-link of each rover: index into `result.relinks`.
@@ -189,6 +194,7 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
                 Step::Leave { rover } => lineup.plan_leave(rover, busy).map(|plan| {
                     lineup.leave(plan, &orders);
                     leaver = Some((plan.rover, false));
+                    old_leader = Some(plan.leader);
                     behind_leaver = plan.behind.map(|b| (b, t));
                 }),
             };
@@ -264,6 +270,10 @@ pub fn run_join_leave(cfg: &Config, script: &[(f64, Step)]) -> JoinLeaveResult {
                         &mut result.leaver_closest
                     };
                     closer(at, d, world.name(k));
+                    if !stopped && Some(k) == old_leader {
+                        let m = result.leaver_to_old_leader.get_or_insert(d);
+                        *m = m.min(d);
+                    }
                 }
             }
         }
@@ -317,6 +327,10 @@ pub struct JoinLeaveSummary {
     /// and the episodes where that was under the band's `too_close`.
     pub leaver_closest: Describe,
     pub episodes_leaver_too_close: usize,
+    /// The leaver's closest to the leader it followed while it pulls out, and the episodes
+    /// where that was under `too_close`.
+    pub leaver_to_old_leader: Describe,
+    pub episodes_leaver_too_close_to_old_leader: usize,
     /// The same once it has stopped (the chain passes it).
     pub leaver_closest_stopped: Describe,
     /// The rover behind the leaver, s from the leave to in band (never: infinite, left out
@@ -384,6 +398,17 @@ pub fn summarize(
                     .is_some_and(|c| c.0 < cfg.band.too_close)
             })
             .count(),
+        leaver_to_old_leader: of(results
+            .iter()
+            .filter_map(|r| r.leaver_to_old_leader)
+            .collect()),
+        episodes_leaver_too_close_to_old_leader: results
+            .iter()
+            .filter(|r| {
+                r.leaver_to_old_leader
+                    .is_some_and(|d| d < cfg.band.too_close)
+            })
+            .count(),
         leaver_closest_stopped: of(results
             .iter()
             .filter_map(|r| r.leaver_closest_stopped.as_ref().map(|c| c.0))
@@ -448,6 +473,11 @@ pub fn table(s: &JoinLeaveSummary) -> String {
         m(&s.leaver_closest),
         s.episodes_leaver_too_close,
         m(&s.leaver_closest_stopped)
+    );
+    out += &format!(
+        "leaver's closest to the leader it followed (units, min/p25/p50): {}, under too_close in {} episodes\n",
+        m(&s.leaver_to_old_leader),
+        s.episodes_leaver_too_close_to_old_leader
     );
     out += &format!(
         "the rover behind the leaver in band after (s, p50/p75/max): {}; over {RELINK_IN_BAND_S} s: {}\n",
