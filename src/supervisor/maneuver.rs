@@ -41,16 +41,17 @@ pub const IN_LANE: f64 = 3.0;
 const MERGE_MPS: f64 = 0.5;
 /// A leaver drives in the pull-out lane this long (simulated s) before its last STOP.
 const PULL_OUT_S: f64 = 3.0;
-/// The pull-out lane is the band's `too_close` and this much off the chain's line, units,
-/// and a leaver stops once `PULL_OUT_CLEAR` off the chain's path: then no rover of the
-/// chain, passing it, comes within `too_close` of it (at a lane of 8 the rover behind
-/// passed it at 8, and pulling out it came within 11.3 of its old leader).
-const PULL_OUT_LANE: f64 = 2.0;
-pub const PULL_OUT_CLEAR: f64 = 1.0;
-/// The rover behind a leaver keeps this much beyond `too_close` from it while it pulls out
-/// (over 50 seeds at 0.5: 9 of 46 leavers came under `too_close` of it, 12 re-links took
-/// over 20 s; at 1.0, 1 and 22: docs/control.md, "Join and leave").
-const PASS_CLEAR: f64 = 1.0;
+/// The pull-out lane is this far off the chain's line, units, and a leaver stops once
+/// `PULL_OUT_OUT` off the chain's path: further out than the side lane, so that the safety
+/// filters of the rovers that pass the stopped leaver (on a bend, predicted on arcs) do not
+/// brake for it. The chain passes a stopped leaver as traffic passes a car on the shoulder;
+/// the band binds a follower to the rover it follows, which the leaver no longer is to
+/// anyone (a lane of `too_close + 2` kept every passing rover 12 off, but then the rover
+/// behind could not be in band again within 20 s in 22 of 46 leaves: docs/control.md).
+const PULL_OUT_LANE: f64 = 8.0;
+const PULL_OUT_OUT: f64 = 6.0;
+/// Pulling out, a leaver keeps `too_close` and this much from the leader it followed.
+const PULL_OUT_CLEAR: f64 = 1.0;
 /// A leaver is shown its lane at most this far beyond where it is, units: shown the whole
 /// lane at once, it held `optimal` to a point 8 off its leader's line while still on it,
 /// i.e. it drove up to within sqrt(optimal² - 8²) along the line, 10.9 on a straight.
@@ -226,7 +227,7 @@ pub fn shape(
             // path curved toward it, it held the rover behind, whose safety filter would
             // not pass it), or after `PULL_OUT_MAX_S` whatever.
             let clear = band.too_close + PULL_OUT_CLEAR;
-            let out = blocked_at >= clear;
+            let out = blocked_at >= PULL_OUT_OUT;
             let t = now_s - since_s;
             let done = (out && t >= PULL_OUT_S) || t >= PULL_OUT_MAX_S;
             // Its offset off the chain's line (through its leader, across `away`).
@@ -235,7 +236,7 @@ pub fn shape(
                 .max(0.0)
                 .sqrt()
                 .min(PULL_OUT_MAX_LEAD);
-            let lateral = (l + lead).min(band.too_close + PULL_OUT_LANE);
+            let lateral = (l + lead).min(PULL_OUT_LANE);
             Shaped {
                 // The leader shown `lateral` off the chain's line, on the side `away`.
                 leader: Seen {
@@ -255,8 +256,9 @@ pub fn shape(
             blocker,
         } => {
             let gap = if gap.is_finite() { gap } else { gap_ref };
-            // A leaver not yet out of the lane is kept `PASS_CLEAR` beyond `too_close`.
-            let room = (gap - band.too_close).min(blocked_at - band.too_close - PASS_CLEAR);
+            // A leaver still in the lane, moving, is kept at the optimal distance, as a
+            // leader.
+            let room = (gap - band.too_close).min(blocked_at - optimal);
             let blocker = blocker.filter(|_| blocked_at.is_finite());
             let (gap_ref, speed_add) = if target < gap_ref {
                 let rate = MAX_CLOSING_MPS.min(safe_closing_mps(room, period_s));
@@ -390,7 +392,7 @@ mod tests {
         assert!(ticks >= 133, "{ticks}");
     }
 
-    /// Behind a leaver still in its lane, `PASS_CLEAR` beyond `too_close`, a re-linked
+    /// Behind a leaver still in its lane at the optimal distance, a re-linked
     /// follower is shown no closer leader; once the leaver is out, it closes.
     #[test]
     fn a_leaver_in_the_lane_holds_the_gap() {
@@ -402,7 +404,7 @@ mod tests {
             merge_when: None,
             blocker: Some(RoverId(2)),
         };
-        let s = step(mode, 100.0, 27.0, BAND.too_close + PASS_CLEAR, 0.0, false);
+        let s = step(mode, 100.0, 27.0, BAND.optimal(), 0.0, false);
         assert_eq!(s.leader.speed, 2.0, "no closing speed");
         assert!(matches!(s.mode, Mode::Gap { gap_ref, blocker: Some(_), .. } if gap_ref == 27.0));
         let s = step(mode, 100.0, 27.0, f64::INFINITY, 0.0, false);
@@ -436,9 +438,9 @@ mod tests {
         let optimal = BAND.optimal();
         let clear = BAND.too_close + PULL_OUT_CLEAR;
         let mode = Mode::Leaving { since_s: 0.0 };
-        let lane = BAND.too_close + PULL_OUT_LANE;
+        let lane = PULL_OUT_LANE;
         let mut widest: f64 = 0.0;
-        for k in 0..=140 {
+        for k in 0..=80 {
             let l = f64::from(k) * 0.1;
             // The leaver `l` to the right of the leader's line, `optimal` behind it.
             let s = shape(

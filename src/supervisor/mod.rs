@@ -959,15 +959,15 @@ impl Supervisor {
                 ..
             }
         );
-        // A leaver still ahead and pulling out, less than `too_close` and the margin off
-        // this rover's line (once stopped, the safety filter passes it wherever it is).
-        let clear = self.rows.band.too_close + maneuver::PULL_OUT_CLEAR;
+        // A leaver still ahead in this rover's lane and moving (once stopped, the safety
+        // filter passes it wherever it is).
         let blocked_at = match self.mode {
             Mode::Gap {
                 blocker: Some(b), ..
             } => self.board.read(b).map_or(f64::INFINITY, |p| {
                 let v = leader_in_follower_frame(own.x, own.z, own.heading_deg, p.x, p.z);
-                if v.z > 0.0 && v.x.abs() < clear && p.speed.abs() > LEAVER_STOPPED_MPS {
+                if v.z > 0.0 && v.x.abs() < maneuver::IN_LANE && p.speed.abs() > LEAVER_STOPPED_MPS
+                {
                     v.distance
                 } else {
                     f64::INFINITY
