@@ -27,6 +27,7 @@ pub struct RawObstacleField {
     pub lateral: Option<f64>,
     pub path_s: Option<f64>,
     pub leader_margin: Option<f64>,
+    pub beside_every: Option<f64>,
 }
 
 /// `[[terrain]]` as written.
@@ -84,6 +85,10 @@ pub struct ObstacleField {
     /// How long a stretch of the Leader's path is drawn over, s (`None`: the run's duration,
     /// 60 s when it runs until a signal).
     pub path_s: Option<f64>,
+    /// One rock beside the route (its edge 3.6-4.5 units off it, clear of the Leader's
+    /// margin) in every stretch of this many units, before the rest are drawn: a floor
+    /// on the rocks every rover passes (`None`: none placed so).
+    pub beside_every: Option<f64>,
 }
 
 /// A patch of ground on which rovers are slower: top speed and accelerations scaled by
@@ -293,12 +298,24 @@ pub(super) fn scene(
                     )
                 })
                 .transpose()?;
+            let beside_every = f
+                .beside_every
+                .map(|d| {
+                    at_most(
+                        "obstacles.beside_every",
+                        positive("obstacles.beside_every", Some(d), 20.0)?,
+                        1000.0,
+                        " (units)",
+                    )
+                })
+                .transpose()?;
             scene.field = Some(ObstacleField {
                 amount,
                 radius,
                 keep_clear_of_start,
                 lateral,
                 path_s,
+                beside_every,
             });
         }
     }

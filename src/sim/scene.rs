@@ -13,6 +13,17 @@ use crate::config::{Circle, Config, FieldAmount, IntruderSpec, LeaderConfig, Ter
 
 /// Keeps the field's generator apart from the Leader drive's, the plants' and the sensors'.
 const FIELD_SALT: u64 = 0xbb67_ae85_84ca_a73b;
+/// Keeps the generator of the rocks beside the route apart from the rest of the field's.
+const BESIDE_SALT: u64 = 0x3c6e_f372_fe94_f82b ^ FIELD_SALT;
+/// A rock beside the route keeps this much more than the Leader's margin from it, units
+/// (with 0.1 two such rocks either side made a tunnel the Leader's arcs stalled in)...
+const BESIDE_SPARE_U: f64 = 0.7;
+/// ... and comes this much nearer it than MET_WITHIN, units (a rover a little off the
+/// route still meets it).
+const BESIDE_MET_SPARE_U: f64 = 0.2;
+/// Draws per stretch for its rock beside the route (a stretch crowded by a start, a
+/// crossing or a written rock may get none).
+const BESIDE_TRIES: usize = 30;
 /// Two drawn rocks' edges at least this far apart, units: a gap a rover might squeeze into
 /// but not get wedged in (twice a rover's reach).
 const MIN_ROCK_GAP: f64 = 3.3;
@@ -186,12 +197,61 @@ fn draw_field(
             ((i.x, i.z), (sin, cos), i.speed * seconds)
         })
         .collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed ^ FIELD_SALT);
-    let mut rocks: Vec<Circle> = Vec::with_capacity(n);
     let (lo, hi) = field.radius;
+    let place = |s: f64, off: f64, radius: f64| {
+        let ((px, pz), (tx, tz)) = path.point(s);
+        // To the right of the path: (tz, -tx) for a compass heading.
+        Circle {
+            x: px + tz * off,
+            z: pz - tx * off,
+            radius,
+        }
+    };
+    let fits = |c: &Circle, rocks: &[Circle]| {
+        let near_start = starts
+            .iter()
+            .any(|&(x, z)| (x - c.x).hypot(z - c.z) - c.radius < clear);
+        let on_a_crossing = lines.iter().any(|&((x0, z0), (dx, dz), len)| {
+            let along = ((c.x - x0) * dx + (c.z - z0) * dz).clamp(0.0, len);
+            let (px, pz) = (x0 + dx * along, z0 + dz * along);
+            (c.x - px).hypot(c.z - pz) < c.radius + START_LINE_CLEAR
+        });
+        let near_rock = rocks
+            .iter()
+            .chain(written)
+            .any(|o| (o.x - c.x).hypot(o.z - c.z) - o.radius - c.radius < MIN_ROCK_GAP);
+        !near_start && !on_a_crossing && !near_rock
+    };
+    let mut rocks: Vec<Circle> = Vec::with_capacity(n);
+    if let Some(every) = field.beside_every {
+        // First one rock beside the path in each stretch of `every` units, its edge
+        // between the Leader's margin (it need not swerve) and MET_WITHIN of the path
+        // (a rover on it meets the rock): a floor on the rocks every rover passes.
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed ^ BESIDE_SALT);
+        let edge_lo = BODY_RADIUS + cfg.scene.leader_margin + BESIDE_SPARE_U;
+        let edge_hi = MET_WITHIN - BESIDE_MET_SPARE_U;
+        let edge_lo = edge_lo.min(edge_hi);
+        let stretches = (length / every).ceil() as usize;
+        for k in 0..stretches {
+            let from = k as f64 * every;
+            let to = (from + every).min(length);
+            for _ in 0..BESIDE_TRIES {
+                let s = rng.gen_range(from..=to);
+                let radius = if hi > lo { rng.gen_range(lo..=hi) } else { lo };
+                let edge = rng.gen_range(edge_lo..=edge_hi);
+                let side = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+                let c = place(s, side * (radius + edge), radius);
+                if fits(&c, &rocks) {
+                    rocks.push(c);
+                    break;
+                }
+            }
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed ^ FIELD_SALT);
     // Crowded strips place fewer: at most this many tries per rock.
     for _ in 0..n * 50 {
-        if rocks.len() == n {
+        if rocks.len() >= n {
             break;
         }
         let s = rng.gen_range(0.0..=length);
@@ -204,29 +264,8 @@ fn draw_field(
             let edge = START_LINE_CLEAR + k * (MET_WITHIN - START_LINE_CLEAR);
             off = off.signum() * (radius + edge);
         }
-        let ((px, pz), (tx, tz)) = path.point(s);
-        // To the right of the path: (tz, -tx) for a compass heading.
-        let c = Circle {
-            x: px + tz * off,
-            z: pz - tx * off,
-            radius,
-        };
-        let near_start = starts
-            .iter()
-            .any(|&(x, z)| (x - c.x).hypot(z - c.z) - c.radius < clear);
-        let on_a_crossing = lines.iter().any(|&((x0, z0), (dx, dz), len)| {
-            let along = ((c.x - x0) * dx + (c.z - z0) * dz).clamp(0.0, len);
-            let (px, pz) = (x0 + dx * along, z0 + dz * along);
-            (c.x - px).hypot(c.z - pz) < c.radius + START_LINE_CLEAR
-        });
-        if on_a_crossing {
-            continue;
-        }
-        let near_rock = rocks
-            .iter()
-            .chain(written)
-            .any(|o| (o.x - c.x).hypot(o.z - c.z) - o.radius - c.radius < MIN_ROCK_GAP);
-        if !near_start && !near_rock {
+        let c = place(s, off, radius);
+        if fits(&c, &rocks) {
             rocks.push(c);
         }
     }
@@ -296,6 +335,16 @@ const AVOID_TURN_FACTOR: f64 = 2.5;
 const CANDIDATES: usize = 13;
 /// An arc that keeps less than the margin but this much, units, is driven slowly.
 const SQUEEZE_U: f64 = 0.5;
+
+/// A hazard moving faster than this, units/s, is a mover the Leader may give way to.
+const MOVER_SPEED: f64 = 0.05;
+/// How far along its arc the Leader looks for a mover's lane, units.
+const YIELD_LOOK_U: f64 = 40.0;
+/// The Leader crosses a mover's lane only if it is out of it this long before the mover
+/// comes, s.
+const YIELD_GAP_S: f64 = 2.0;
+/// The Leader giving way stops this short of the mover's lane, units.
+const YIELD_STOP_U: f64 = 0.5;
 
 /// Pure pursuit back to the route looks this far ahead along it, at least, units.
 const PURSUIT_MIN_U: f64 = 8.0;
@@ -409,8 +458,23 @@ impl LeaderSteer {
         let behind = Footprint::UNITY.centre_behind;
         let stop = self.speed * self.speed / (2.0 * AVOID_DECEL * grip);
         let look = self.speed.max(1.0) * HORIZON_S + stop;
+        // Movers crossing the way ahead: the Leader gives way to each it cannot pass well
+        // before it comes (held to a speed it can stop at the mover's lane from), and
+        // leaves those to this rule rather than to the arcs (which would swerve).
+        let mut cap = f64::INFINITY;
+        let yields: Vec<bool> = hazards
+            .iter()
+            .map(|o| {
+                let give = self.give_way(pose, behind, want_turn, o, grip);
+                cap = cap.min(give.unwrap_or(f64::INFINITY));
+                give.is_some()
+            })
+            .collect();
         let near: Vec<Hazard> = hazards
             .iter()
+            .zip(&yields)
+            .filter(|(_, y)| !**y)
+            .map(|(o, _)| o)
             .filter(|o| {
                 let reach = look
                     + o.radius
@@ -421,10 +485,10 @@ impl LeaderSteer {
             })
             .copied()
             .collect();
-        let top = (grip * self.max_speed).min(want_speed);
+        let top = (grip * self.max_speed).min(want_speed).min(cap);
         let mut target = top;
         let mut turn = want_turn;
-        self.avoiding = false;
+        self.avoiding = cap.is_finite();
         if !near.is_empty() {
             let v = self.speed;
             let now = Self::clearance(pose, behind, 0.0, 0.0, 0.0, &near);
@@ -499,6 +563,90 @@ impl LeaderSteer {
             self.off_route = true;
         }
         (self.speed, turn)
+    }
+
+    /// The speed, units/s, a Leader at `pose` turning at `turn_dps` holds to give way to
+    /// the mover `o`, if it must: its arc crosses the mover's lane (the strip of the
+    /// mover's line `o.radius` + [`BODY_RADIUS`] + margin either side) and it would not be
+    /// out of it [`YIELD_GAP_S`] before the mover reaches the crossing, yet it can still
+    /// stop short of the lane. The speed is the one it can stop at the lane's edge from
+    /// (0 there) until the mover has passed. `None`: no mover, no crossing, a crossing it
+    /// clears in time, or one it is committed to (too near to stop: it drives on and the
+    /// arcs look after it), or a lane it drives along (the arcs again).
+    fn give_way(
+        &self,
+        pose: &RoverState,
+        behind: f64,
+        turn_dps: f64,
+        o: &Hazard,
+        grip: f64,
+    ) -> Option<f64> {
+        let u = o.velocity.0.hypot(o.velocity.1);
+        if u.is_nan() || u <= MOVER_SPEED {
+            return None;
+        }
+        let (dx, dz) = (o.velocity.0 / u, o.velocity.1 / u);
+        let half = o.radius + BODY_RADIUS + self.margin;
+        // Along the arc: where the Leader's box centre enters and leaves the lane, and the
+        // stretch of the mover's line it covers meanwhile.
+        let ds = 0.4;
+        let v = self.speed.max(1.0);
+        let dh = turn_dps.to_radians() / v * ds;
+        let (mut x, mut z, mut h) = (pose.x, pose.z, pose.heading_deg.to_radians());
+        let (mut s, mut turned) = (0.0, 0.0);
+        let mut inside: Option<(f64, f64, f64)> = None;
+        let mut out = None;
+        while s <= YIELD_LOOK_U && turned <= 2.0 {
+            let (sin, cos) = h.sin_cos();
+            let (rx, rz) = (x - sin * behind - o.x, z - cos * behind - o.z);
+            let along = rx * dx + rz * dz;
+            let across = rx * dz - rz * dx;
+            if across.abs() < half {
+                inside = Some(match inside {
+                    None => (s, along, along),
+                    Some((s_in, lo, hi)) => (s_in, lo.min(along), hi.max(along)),
+                });
+            } else if inside.is_some() {
+                out = Some(s);
+                break;
+            }
+            x += sin * ds;
+            z += cos * ds;
+            h += dh;
+            turned += dh.abs();
+            s += ds;
+        }
+        let ((s_in, lo, hi), s_out) = (inside?, out?);
+        // The mover holds the crossing from when its front reaches the stretch until its
+        // back has left it, s from now.
+        let (t_a, t_b) = ((lo - half) / u, (hi + half) / u);
+        if t_b <= 0.0 || s_in <= 0.0 {
+            // Passed; or the Leader is in the lane already: out of it, not stopping in it.
+            return None;
+        }
+        // Time to be out of the lane speeding up to the top speed.
+        let (a, vmax) = (self.accel * grip, (self.max_speed * grip).max(1e-3));
+        let v0 = self.speed.min(vmax);
+        let ramp = (vmax - v0) / a.max(1e-9);
+        let ramp_len = (v0 + vmax) / 2.0 * ramp;
+        let t_out = if s_out <= ramp_len {
+            // v0 t + a t^2 / 2 = s_out.
+            (-v0 + (v0 * v0 + 2.0 * a * s_out).sqrt()) / a.max(1e-9)
+        } else {
+            ramp + (s_out - ramp_len) / vmax
+        };
+        if t_out + YIELD_GAP_S <= t_a {
+            return None;
+        }
+        let b = AVOID_DECEL * grip;
+        let room = s_in - YIELD_STOP_U;
+        // The lane's edge is known to a step of the arc (`ds`), and the speed lags the cap
+        // by a physics step: only beyond that is the Leader too near to stop.
+        if self.speed * self.speed / (2.0 * b) > room.max(0.0) + ds + self.speed * 0.1 {
+            // Too near to stop short: committed.
+            return None;
+        }
+        Some((2.0 * b * room.max(0.0)).sqrt())
     }
 
     /// The turn rate, deg/s, that steers a Leader at `pose` back onto its route (pure
@@ -665,6 +813,30 @@ mod tests {
     }
 
     #[test]
+    fn rocks_beside_the_route_leave_no_stretch_without_one() {
+        let text = "[obstacles]\ndensity = 8\nbeside_every = 15\n[convoy]\nfollowers = 8\n[run]\nseed = 3\n";
+        let cfg = config::parse(text, "t").unwrap();
+        let rocks = obstacles(&cfg);
+        let plan = leader_plan(&cfg);
+        // Along the route (past the Leader's keep-clear of its start), in any 30 units (so
+        // a whole stretch of 15) a rock whose edge is 4.1..4.9 off the route: met from
+        // it, and clear of the Leader's margin.
+        let path = Polyline::new(plan);
+        let mut s = 15.0;
+        while s + 30.0 <= path.length() {
+            let beside = rocks.iter().any(|c| {
+                (0..=60).any(|k| {
+                    let ((x, z), _) = path.point(s + f64::from(k) * 0.5);
+                    let edge = (c.x - x).hypot(c.z - z) - c.radius;
+                    (4.1..=4.9).contains(&edge)
+                })
+            });
+            assert!(beside, "no rock beside the route within {s}..{}", s + 30.0);
+            s += 15.0;
+        }
+    }
+
+    #[test]
     fn the_field_is_seeded_dense_and_clear_of_the_starts() {
         let text = "[obstacles]\ndensity = 8\nkeep_clear_of_start = 6\n[convoy]\nfollowers = 8\n[run]\nseed = 3\n";
         let cfg = config::parse(text, "t").unwrap();
@@ -768,6 +940,77 @@ mod tests {
             steered * 2 > seeds,
             "only {steered} of {seeds} Leaders steered"
         );
+    }
+
+    /// A Leader driving north at 3 u/s from the origin and a mover crossing from the west
+    /// at 3 u/s along z = 20, starting `west` units off; per step, the Leader's speed, its
+    /// box centre's distance to the mover's and both positions.
+    fn crossing(west: f64) -> Vec<(f64, f64, (f64, f64), (f64, f64))> {
+        let cfg = config::default_config();
+        let mut steer = LeaderSteer::new(&cfg.leader, 2.0, Vec::new());
+        // Already at its speed (the drive's ramp is slow).
+        steer.speed = 3.0;
+        let start = RoverState {
+            speed: 3.0,
+            ..at(0.0, 0.0, 0.0)
+        };
+        let mut lead = DiffDrive::new(cfg.simulator.rover.params(), start);
+        let dt = PHYSICS_STEP_S;
+        let mut out = Vec::new();
+        for i in 0..1500 {
+            let t = i as f64 * dt;
+            let mover = (-west + 3.0 * t, 20.0);
+            let hazard = Hazard {
+                x: mover.0,
+                z: mover.1,
+                radius: BODY_RADIUS,
+                velocity: (3.0, 0.0),
+            };
+            let (v, w) = steer.step(&lead.state, (3.0, 0.0), &[hazard], 1.0, dt);
+            lead.drive_kinematic(v, w, dt);
+            let s = lead.state;
+            let (cx, cz) = (s.x, s.z - FP.centre_behind);
+            out.push((v, (cx - mover.0).hypot(cz - mover.1), (s.x, s.z), mover));
+        }
+        out
+    }
+
+    #[test]
+    fn the_leader_gives_way_to_a_crosser_it_cannot_pass_in_time() {
+        // The mover reaches the crossing in 6.7 s, the Leader would be there in 6.7 s too:
+        // it slows (to a stop if need be) short of the mover's lane, lets it pass, then
+        // drives on.
+        let run = crossing(20.0);
+        let closest = run.iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
+        assert!(closest > 2.0 * BODY_RADIUS + 2.0, "came {closest} apart");
+        // When the mover is at the crossing the Leader is held well below the 3 u/s of
+        // its wish.
+        let crossed = run.iter().find(|r| (r.3).0 >= 0.0).unwrap();
+        assert!(crossed.0 < 2.0, "did not slow: {crossed:?}");
+        // It enters the lane only once the mover is past.
+        let entered = run
+            .iter()
+            .find(|r| (r.2).1 - FP.centre_behind > 20.0 - 5.0)
+            .unwrap();
+        assert!(
+            (entered.3).0 > 5.0,
+            "entered the lane with the mover at {:?}",
+            entered.3
+        );
+        assert!(
+            (run[run.len() - 1].2).1 > 30.0,
+            "it drove on: {:?}",
+            run[run.len() - 1].2
+        );
+    }
+
+    #[test]
+    fn the_leader_crosses_ahead_of_a_crosser_far_off() {
+        // The mover comes 60 units off, in 20 s: the Leader crosses without slowing.
+        let run = crossing(60.0);
+        assert!(run.iter().all(|r| r.0 <= 3.0 + 1e-9));
+        let ramped = run.iter().position(|r| r.0 >= 3.0).unwrap();
+        assert!(run[ramped..].iter().all(|r| r.0 == 3.0), "it slowed");
     }
 
     #[test]

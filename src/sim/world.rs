@@ -654,9 +654,11 @@ impl<R: Real> World<R> {
                 for r in &self.rovers[self.convoy_len..] {
                     let s = r.state.lane(k);
                     let (sin, cos) = s.heading_deg.to_radians().sin_cos();
+                    // The circle that holds its box is about the box's centre.
+                    let behind = Footprint::UNITY.centre_behind;
                     hazards.push(Hazard {
-                        x: s.x,
-                        z: s.z,
+                        x: s.x - sin * behind,
+                        z: s.z - cos * behind,
                         radius: scene::BODY_RADIUS,
                         velocity: (s.speed * sin, s.speed * cos),
                     });
