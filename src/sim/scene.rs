@@ -942,10 +942,13 @@ mod tests {
         );
     }
 
+    /// The Leader's speed, its box centre's distance to the mover's, its position, the mover's.
+    type CrossingStep = (f64, f64, (f64, f64), (f64, f64));
+
     /// A Leader driving north at 3 u/s from the origin and a mover crossing from the west
     /// at 3 u/s along z = 20, starting `west` units off; per step, the Leader's speed, its
     /// box centre's distance to the mover's and both positions.
-    fn crossing(west: f64) -> Vec<(f64, f64, (f64, f64), (f64, f64))> {
+    fn crossing(west: f64) -> Vec<CrossingStep> {
         let cfg = config::default_config();
         let mut steer = LeaderSteer::new(&cfg.leader, 2.0, Vec::new());
         // Already at its speed (the drive's ramp is slow).
