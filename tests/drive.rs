@@ -120,3 +120,66 @@ fn drive_refuses_an_unknown_rover_and_a_pipe() {
         "{o:?}"
     );
 }
+
+/// The processes whose command line holds `marker` (a test's own temporary path).
+fn processes_with(marker: &str) -> Vec<u32> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+        if text.contains(" drive ") && text.contains(marker) {
+            found.push(pid);
+        }
+    }
+    found
+}
+
+/// Its window closed (the tmux server killed: the terminal hangs up) while driving at 30:
+/// `convoy drive` ends and the rover's last command is a stop. (crossterm's poll, on a
+/// hung-up terminal, read end-of-file forever at full CPU and never returned.)
+#[test]
+fn a_terminal_that_hangs_up_stops_the_rover_and_ends_drive() {
+    let dir = tempfile::tempdir().unwrap();
+    let ports = free_ports(2);
+    let port = |n: &str| if n == "Leader" { ports[0] } else { ports[1] };
+    let cfg = write(
+        dir.path(),
+        "drive.toml",
+        &format!(
+            "[simulator]\nmode = \"external\"\ntime_scale = 1\n{}",
+            chain_rovers(1, Some(&port))
+        ),
+    );
+    let log = dir.path().join("commands.csv");
+    let _sim = SimProcess::start(&cfg, &["--command-log", log.to_str().unwrap()]);
+    let cmd = format!(
+        "RUST_LOG=warn {} drive Rover {}",
+        env!("CARGO_BIN_EXE_convoy"),
+        cfg.display()
+    );
+    let tmux = Tmux::start("drive-hangup", 100, 12, &cmd);
+    tmux.wait_for_text("convoy drive: Rover", Duration::from_secs(10));
+    tmux.keys(&["Up", "Up", "Up"]);
+    tmux.wait_for_text("power L 30 R 30", Duration::from_secs(5));
+    let marker = cfg.to_string_lossy().to_string();
+    assert!(
+        !processes_with(&marker).is_empty(),
+        "no drive process found"
+    );
+
+    let _ = tmux.run(&["kill-server"]);
+    let start = Instant::now();
+    while !processes_with(&marker).is_empty() {
+        assert!(
+            start.elapsed() < Duration::from_secs(3),
+            "convoy drive still runs 3 s after its terminal hung up"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    wait_for_commands(&log, Duration::from_secs(3), |_| {
+        last_of(&log, "Rover").is_some_and(|c| c.is_stop())
+    });
+}

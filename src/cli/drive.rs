@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use crossterm::event::{self, Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use crossterm::{cursor, queue, style, terminal};
 
-use super::{bad, install_signals, runtime, validate, Failure};
+use super::{bad, runtime, validate, Failure};
 use crate::config::{Config, RoverId};
 use crate::control::Command;
 use crate::drive::{nearest, Key, Stick, View};
@@ -54,7 +54,7 @@ impl DriveJob {
         if !std::io::stdin().is_terminal() || !std::io::stdout().is_terminal() {
             return Err(bad("convoy drive needs a terminal (it reads arrow keys)"));
         }
-        let shutdown = install_signals()?;
+        let shutdown = quit_signals()?;
         let mut wheel = Wheel::connect(&self.cfg, self.rover).map_err(runtime(format!(
             "cannot reach the simulator for {}",
             self.cfg.topology.get(self.rover).name
@@ -66,6 +66,20 @@ impl DriveJob {
         drop(screen);
         result.map_err(runtime("terminal"))
     }
+}
+
+/// SIGHUP, SIGINT and SIGTERM each only end the loop, so that the rover is always sent its
+/// stop: a terminal that hangs up sends SIGHUP more than once (the kernel to the foreground
+/// group, tmux to its panes), and the daemon's handler exits at once on a second signal.
+/// (In raw mode Ctrl-C is a key, not a signal.)
+fn quit_signals() -> Result<std::sync::Arc<AtomicBool>, Failure> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let flag = std::sync::Arc::new(AtomicBool::new(false));
+    for sig in [SIGHUP, SIGINT, SIGTERM] {
+        signal_hook::flag::register(sig, std::sync::Arc::clone(&flag))
+            .map_err(runtime("cannot install the signal handler"))?;
+    }
+    Ok(flag)
 }
 
 /// The loop: keys in, one command and one view per control period.
@@ -85,8 +99,19 @@ fn drive(
         // Keys until the next tick; a burst of presses all count.
         loop {
             let left = next.saturating_duration_since(Instant::now());
-            if left.is_zero() || !event::poll(left)? {
-                break;
+            // Waited on here, not in crossterm: on a terminal that has hung up (its window
+            // closed, its tmux server killed) crossterm's poll reads end-of-file forever
+            // and never returns, and the rover would go on at the last powers it was given.
+            match terminal_input(left) {
+                Input::None => break,
+                Input::HungUp => {
+                    tracing::warn!("the terminal hung up: the rover is stopped");
+                    return Ok(());
+                }
+                Input::Ready => {}
+            }
+            if !event::poll(Duration::ZERO)? {
+                continue;
             }
             if let Event::Key(k) = event::read()? {
                 match key_of(k).map(|key| stick.on_key(key)) {
@@ -101,6 +126,36 @@ fn drive(
         }
     }
     Ok(())
+}
+
+/// What the terminal has for us within a wait.
+pub(super) enum Input {
+    None,
+    Ready,
+    HungUp,
+}
+
+/// Waits up to `within` for the terminal (standard input) to have bytes, or to hang up.
+pub(super) fn terminal_input(within: Duration) -> Input {
+    let mut fd = libc::pollfd {
+        fd: libc::STDIN_FILENO,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = libc::c_int::try_from(within.as_millis()).unwrap_or(libc::c_int::MAX);
+    // SAFETY: one valid pollfd, its count 1, for the duration of the call.
+    let n = unsafe { libc::poll(&mut fd, 1, ms) };
+    if n < 0 {
+        // Interrupted by a signal: the caller's loop looks at its flags and waits again.
+        return Input::None;
+    }
+    if fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+        Input::HungUp
+    } else if fd.revents & libc::POLLIN != 0 {
+        Input::Ready
+    } else {
+        Input::None
+    }
 }
 
 /// The driver's keys: arrows (or WASD), space stops, q / Esc / Ctrl-C quit.

@@ -156,6 +156,11 @@ fn init_tracing(json: bool) {
     let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        // A log line that cannot be written (stderr a terminal that hung up, a closed pipe)
+        // is lost, and nothing else: tracing-subscriber would report it with `eprintln!`,
+        // which panics on the same broken stderr, and a panic in `convoy drive` left its
+        // rover at the last powers it was given.
+        .log_internal_errors(false)
         .with_thread_names(true);
     let _ = if json {
         fmt.json().try_init()

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use serde_json::Value;
 
-use super::drive::Screen;
+use super::drive::{terminal_input, Input, Screen};
 use super::{emit, Failure};
 
 const EVERY: Duration = Duration::from_secs(1);
@@ -47,10 +47,17 @@ pub fn run(
             .draw(&lines)
             .map_err(|e| Failure::Runtime(anyhow::anyhow!("the terminal: {e}")))?;
         while let Some(left) = EVERY.checked_sub(started.elapsed()) {
-            if !event::poll(left)
+            // The wait is ours, not crossterm's, which never returns on a terminal that
+            // has hung up (it reads end-of-file forever): then the view ends.
+            match terminal_input(left) {
+                Input::None => break,
+                Input::HungUp => return Ok(()),
+                Input::Ready => {}
+            }
+            if !event::poll(Duration::ZERO)
                 .map_err(|e| Failure::Runtime(anyhow::anyhow!("the terminal: {e}")))?
             {
-                break;
+                continue;
             }
             if let Ok(Event::Key(k)) = event::read() {
                 let ctrl_c =
