@@ -6,8 +6,6 @@
 //! within 20 s, the command interval p99 within 110 ms at a 100 ms period.
 mod common;
 
-use std::io::{Read, Write};
-use std::net::TcpStream;
 use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -17,33 +15,6 @@ use common::*;
 use serde_json::{json, Value};
 
 const TIME_SCALE: f64 = 5.0;
-
-/// `convoy ctl --socket SOCKET ARGS...`: exit code, stdout, stderr.
-fn ctl(serve: &Serve, args: &[&str]) -> (i32, String, String) {
-    let o = convoy()
-        .arg("ctl")
-        .arg("--socket")
-        .arg(&serve.socket)
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stdout).to_string(),
-        String::from_utf8_lossy(&o.stderr).to_string(),
-    )
-}
-
-/// `GET /metrics` of the service's metrics endpoint.
-fn scrape(addr: &str) -> String {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
-        .unwrap();
-    let mut text = String::new();
-    s.read_to_string(&mut text).unwrap();
-    text
-}
 
 /// The value of the series `NAME{LABELS}` in a scrape.
 fn sample(text: &str, series: &str) -> Option<f64> {
@@ -89,7 +60,6 @@ fn lineup(serve: &Serve) -> (Value, Vec<(String, Option<String>, String)>) {
 /// metrics' role series); a view a tick behind another is looked at again.
 fn shown_everywhere(
     serve: &Serve,
-    metrics: &str,
     rover: &str,
     leader: &str,
     roles: &[&str],
@@ -125,7 +95,7 @@ fn shown_everywhere(
     if r["leader"] != live_leader || r["role"] != role {
         return Err(format!("the live snapshot's {rover}: {r}"));
     }
-    let text = scrape(metrics);
+    let text = serve.scrape("/metrics");
     let series = format!(
         "convoy_follower_role{{convoy=\"jl\",rover=\"{rover}\",leader=\"{leader}\",role=\"{role}\"}}"
     );
@@ -255,7 +225,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     let metrics = format!("127.0.0.1:{}", free_ports(1)[0]);
     let serve = Serve::start(d, &["--metrics-addr", &metrics]);
     let out = d.join("out").join("jl");
-    let (rc, o, e) = ctl(&serve, &["start", cfg.to_str().unwrap()]);
+    let (rc, o, e) = serve.ctl(&["start", cfg.to_str().unwrap()]);
     assert_eq!(rc, 0, "{o}{e}");
     // The standby rovers are not followers yet.
     assert!(o.contains("started jl (3 followers"), "{o}");
@@ -278,7 +248,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
             ("Spare2", None, "standby"),
         ]
     );
-    let text = scrape(&metrics);
+    let text = serve.scrape("/metrics");
     assert_eq!(
         sample(&text, "convoy_followers{convoy=\"jl\"}"),
         Some(3.0),
@@ -287,7 +257,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     assert!(!text.contains("rover=\"Spare1\""), "{text}");
     // A new band: `/status`, the live view and the roster drive by the one the
     // Supervisors took (before, status kept the old one once a join came).
-    let (rc, o, e) = ctl(&serve, &["set", "jl", "band.too_far=16"]);
+    let (rc, o, e) = serve.ctl(&["set", "jl", "band.too_far=16"]);
     assert_eq!(rc, 0, "{o}{e}");
 
     // Refusals: a 4xx, a message naming what was wrong, ctl exit 2; nothing changes.
@@ -360,18 +330,18 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         assert_eq!(s, status, "{path} {body}: {msg}");
         assert!(msg.contains(says), "{path} {body}: {msg:?} lacks {says:?}");
     }
-    let (rc, _, e) = ctl(&serve, &["join", "jl", "Rover"]);
+    let (rc, _, e) = serve.ctl(&["join", "jl", "Rover"]);
     assert_eq!(rc, 2, "{e}");
     assert!(e.contains("\"Rover\" is already in the convoy"), "{e}");
-    let (rc, _, e) = ctl(&serve, &["leave", "jl", "Leader"]);
+    let (rc, _, e) = serve.ctl(&["leave", "jl", "Leader"]);
     assert_eq!(rc, 2, "{e}");
     assert!(e.contains("cannot leave"), "{e}");
-    let (rc, _, e) = ctl(&serve, &["join", "jl", "Spare1", "--after", "Spare1"]);
+    let (rc, _, e) = serve.ctl(&["join", "jl", "Spare1", "--after", "Spare1"]);
     assert_eq!(rc, 2, "{e}");
     assert!(e.contains("cycle"), "{e}");
 
     // Join at the back, then behind Rover (Follower2 makes room).
-    let (rc, o, e) = ctl(&serve, &["join", "jl", "Spare1"]);
+    let (rc, o, e) = serve.ctl(&["join", "jl", "Spare1"]);
     assert_eq!(rc, 0, "{o}{e}");
     assert!(o.contains("Spare1 joins jl behind Follower3"), "{o}");
     // The joiner is in every view at once, in gap mode behind the last rover (it may be
@@ -384,13 +354,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     );
     assert!(l.contains(&joiner), "{l:?}");
     until(Duration::from_secs(5), "the joiner shown", || {
-        shown_everywhere(
-            &serve,
-            &metrics,
-            "Spare1",
-            "Follower3",
-            &["joining", "following"],
-        )
+        shown_everywhere(&serve, "Spare1", "Follower3", &["joining", "following"])
     });
     let (b, _) = lineup(&serve);
     assert_eq!(
@@ -401,7 +365,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     let (_, snap) = serve.call("GET", "/live/snapshot", None);
     assert_eq!(snap["convoys"][0]["too_far"], 16.0, "{snap}");
     std::thread::sleep(Duration::from_secs_f64(3.0 / TIME_SCALE));
-    let (rc, o, e) = ctl(&serve, &["join", "jl", "Spare2", "--after", "Rover"]);
+    let (rc, o, e) = serve.ctl(&["join", "jl", "Spare2", "--after", "Rover"]);
     assert_eq!(rc, 0, "{o}{e}");
     assert!(o.contains("Follower2 makes room"), "{o}");
     // Follower2 falls back behind Rover (whom it steers by until Spare2 is in line).
@@ -409,11 +373,11 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         Duration::from_secs(5),
         "the rover making room shown",
         || {
-            shown_everywhere(&serve, &metrics, "Follower2", "Rover", &["making_room"])?;
-            shown_everywhere(&serve, &metrics, "Spare2", "Rover", &["joining"])
+            shown_everywhere(&serve, "Follower2", "Rover", &["making_room"])?;
+            shown_everywhere(&serve, "Spare2", "Rover", &["joining"])
         },
     );
-    let (rc, o, e) = ctl(&serve, &["status", "jl"]);
+    let (rc, o, e) = serve.ctl(&["status", "jl"]);
     assert_eq!(rc, 0, "{o}{e}");
     eprintln!("{o}");
     for line in [
@@ -459,13 +423,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     );
     assert!(l.contains(&relinked) && l.contains(&leaving), "{l:?}");
     until(Duration::from_secs(5), "the re-linked rover shown", || {
-        shown_everywhere(
-            &serve,
-            &metrics,
-            "Follower3",
-            "Spare2",
-            &["relinked", "following"],
-        )
+        shown_everywhere(&serve, "Follower3", "Spare2", &["relinked", "following"])
     });
     let back_in_band = wait_in_band(&out, "Follower3", "Spare2", wall);
     assert!(
@@ -481,16 +439,16 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
             .is_some_and(|c| c.is_stop())
     });
     until(wall, "the leaver shown as left", || {
-        shown_everywhere(&serve, &metrics, "Follower2", "Spare2", &["left"])?;
-        shown_everywhere(&serve, &metrics, "Follower3", "Spare2", &["following"])
+        shown_everywhere(&serve, "Follower2", "Spare2", &["left"])?;
+        shown_everywhere(&serve, "Follower3", "Spare2", &["following"])
     });
-    let text = scrape(&metrics);
+    let text = serve.scrape("/metrics");
     assert_eq!(
         sample(&text, "convoy_followers{convoy=\"jl\"}"),
         Some(4.0),
         "{text}"
     );
-    let (rc, o, e) = ctl(&serve, &["status", "jl"]);
+    let (rc, o, e) = serve.ctl(&["status", "jl"]);
     assert_eq!(rc, 0, "{o}{e}");
     eprintln!("{o}");
     for line in [
@@ -528,7 +486,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         );
     }
     std::thread::sleep(Duration::from_secs_f64(5.0 / TIME_SCALE));
-    let (rc, o, e) = ctl(&serve, &["stop", "jl"]);
+    let (rc, o, e) = serve.ctl(&["stop", "jl"]);
     assert_eq!(rc, 0, "{o}{e}");
 
     // Nobody too close, no contact, in any record of the run.

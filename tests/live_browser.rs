@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use common::serve::Serve;
 use common::*;
-use convoy::service::client::{self, Endpoint};
 use serde_json::{json, Value};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
@@ -28,93 +28,21 @@ const COLOURS: [(&str, &str); 3] = [
     ("too_close", "#d62839"),
 ];
 
-/// A running `convoy serve` and where it listens.
-struct Serve {
-    child: Child,
-    socket: PathBuf,
-    tcp: String,
-    token: String,
-    log: PathBuf,
-}
-
-impl Serve {
-    fn start(dir: &Path) -> Serve {
-        let run = dir.join("run");
-        let log = dir.join("serve.log");
-        let mut child = convoy()
-            .env("RUST_LOG", "info")
-            .arg("serve")
-            .arg("--socket")
-            .arg(run.join("control.sock"))
-            .arg("--tcp")
-            .arg("127.0.0.1:0")
-            .arg("--token-file")
-            .arg(run.join("token"))
-            .arg("--out")
-            .arg(dir.join("out"))
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let (mut socket, mut tcp) = (None, None);
-        while tcp.is_none() {
-            let Some(Ok(line)) = lines.next() else {
-                panic!("serve exited:\n{}", std::fs::read_to_string(&log).unwrap());
-            };
-            let parts: Vec<&str> = line.split_whitespace().collect();
-            match parts[..] {
-                ["control", "unix", p] => socket = Some(PathBuf::from(p)),
-                ["control", "tcp", a, "token", f] => {
-                    tcp = Some((a.to_string(), std::fs::read_to_string(f).unwrap()))
-                }
-                _ => {}
-            }
-        }
-        let (tcp, token) = tcp.unwrap();
-        Serve {
-            child,
-            socket: socket.unwrap(),
-            tcp,
-            token: token.trim().to_string(),
-            log,
-        }
-    }
-
-    fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-        let a = client::call(
-            &Endpoint::Unix(self.socket.clone()),
-            method,
-            path,
-            body.as_ref(),
-        )
-        .unwrap();
-        (a.status, a.body)
-    }
-
-    /// Every follower's band state in `/status` (`ctl status NAME --json`).
-    fn bands(&self, convoy: &str) -> Vec<(String, Option<String>)> {
-        let (status, body) = self.call("GET", &format!("/convoys/{convoy}"), None);
-        assert_eq!(status, 200, "{body}");
-        body["live"]["followers"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|f| {
-                (
-                    f["rover"].as_str().unwrap().to_string(),
-                    f["band_state"].as_str().map(str::to_string),
-                )
-            })
-            .collect()
-    }
-}
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// Every follower's band state in `/status` (`ctl status NAME --json`).
+fn bands(serve: &Serve, convoy: &str) -> Vec<(String, Option<String>)> {
+    let (status, body) = serve.call("GET", &format!("/convoys/{convoy}"), None);
+    assert_eq!(status, 200, "{body}");
+    body["live"]["followers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["rover"].as_str().unwrap().to_string(),
+                f["band_state"].as_str().map(str::to_string),
+            )
+        })
+        .collect()
 }
 
 /// Chromium headless with tests/replay_browser.rs's flags, driven over the DevTools
@@ -384,7 +312,7 @@ fn tcp(serve: &Serve) -> TcpStream {
 fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let serve = Serve::start(d);
+    let serve = Serve::start(d, &[]);
     let yard = write(
         d,
         "yard.toml",
@@ -419,12 +347,12 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
     let mut states = Vec::new();
     let mut shots = Vec::new();
     for _ in 0..2 {
-        let before = [serve.bands("yard"), serve.bands("tight")];
+        let before = [bands(&serve, "yard"), bands(&serve, "tight")];
         let seen = states
             .last()
             .map_or(0, |s: &Value| s["updates"].as_u64().unwrap());
         let state = browser.state(seen);
-        let after = [serve.bands("yard"), serve.bands("tight")];
+        let after = [bands(&serve, "yard"), bands(&serve, "tight")];
         shots.push(browser.screenshot());
         for (i, convoy) in ["yard", "tight"].into_iter().enumerate() {
             compared.extend(colours_match_status(&state, convoy, &before[i], &after[i]));
@@ -524,7 +452,7 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
 #[test]
 fn streams_are_bounded_never_hold_up_the_api_and_end_with_their_client() {
     let dir = tempfile::tempdir().unwrap();
-    let serve = Serve::start(dir.path());
+    let serve = Serve::start(dir.path(), &[]);
     let events = "GET /live/events HTTP/1.1\r\nHost: localhost\r\n\r\n";
     let mut open: Vec<UnixStream> = (0..8)
         .map(|i| {
@@ -569,7 +497,7 @@ fn streams_are_bounded_never_hold_up_the_api_and_end_with_their_client() {
 #[test]
 fn the_tcp_live_view_takes_the_token_once_then_its_cookie() {
     let dir = tempfile::tempdir().unwrap();
-    let serve = Serve::start(dir.path());
+    let serve = Serve::start(dir.path(), &[]);
     let host = format!("Host: {}\r\n", serve.tcp);
     let get = |path: &str, extra: &str| {
         raw(
@@ -668,7 +596,7 @@ fn page_shows(
 fn the_live_page_follows_a_join_and_a_leave() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let serve = Serve::start(d);
+    let serve = Serve::start(d, &[]);
     let cfg = write(
         d,
         "jl.toml",

@@ -4,112 +4,18 @@
 //! the convoys driving on; ctl's exit codes; SIGHUP reload; the dead man's switch.
 mod common;
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::net::TcpStream;
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use common::proxy::sim_time;
+use common::serve::Serve;
 use common::*;
 use convoy::service::client::{self, Endpoint};
 use serde_json::{json, Value};
-
-/// A running `convoy serve` and where it listens.
-struct Serve {
-    child: Child,
-    socket: PathBuf,
-    tcp: String,
-    token_file: PathBuf,
-    log: PathBuf,
-}
-
-impl Serve {
-    fn start(dir: &Path, config: Option<&Path>) -> Serve {
-        let run = dir.join("run");
-        let log = dir.join("serve.log");
-        let mut cmd = convoy();
-        cmd.env("RUST_LOG", "info")
-            .arg("serve")
-            .arg("--socket")
-            .arg(run.join("control.sock"))
-            .arg("--tcp")
-            .arg("127.0.0.1:0")
-            .arg("--token-file")
-            .arg(run.join("token"))
-            .arg("--out")
-            .arg(dir.join("out"));
-        if let Some(c) = config {
-            cmd.arg(c);
-        }
-        let mut child = cmd
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let (mut socket, mut tcp, mut token_file) = (None, None, None);
-        while tcp.is_none() {
-            let Some(Ok(line)) = lines.next() else {
-                panic!("serve exited:\n{}", std::fs::read_to_string(&log).unwrap());
-            };
-            let parts: Vec<&str> = line.split_whitespace().collect();
-            match parts[..] {
-                ["control", "unix", p] => socket = Some(PathBuf::from(p)),
-                ["control", "tcp", a, "token", f] => {
-                    tcp = Some(a.to_string());
-                    token_file = Some(PathBuf::from(f));
-                }
-                _ => {}
-            }
-        }
-        Serve {
-            child,
-            socket: socket.unwrap(),
-            tcp: tcp.unwrap(),
-            token_file: token_file.unwrap(),
-            log,
-        }
-    }
-
-    fn unix(&self) -> Endpoint {
-        Endpoint::Unix(self.socket.clone())
-    }
-
-    fn call(&self, method: &str, path: &str, body: Option<Value>) -> (u16, Value) {
-        let a = client::call(&self.unix(), method, path, body.as_ref()).unwrap();
-        (a.status, a.body)
-    }
-
-    /// `convoy ctl --socket S ARGS...`: exit code, stdout, stderr.
-    fn ctl(&self, args: &[&str]) -> (i32, String, String) {
-        let o = convoy()
-            .arg("ctl")
-            .arg("--socket")
-            .arg(&self.socket)
-            .args(args)
-            .output()
-            .unwrap();
-        (
-            o.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&o.stdout).to_string(),
-            String::from_utf8_lossy(&o.stderr).to_string(),
-        )
-    }
-
-    fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-}
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn embedded_config(dir: &Path, name: &str, followers: usize) -> PathBuf {
     write(
@@ -206,7 +112,7 @@ fn two_convoys_started_listed_estopped_released_and_stopped() {
     let d = dir.path();
     let (sim, ext_cfg, cmd_log) = external(d, 2, "");
     let emb_cfg = embedded_config(d, "emb.toml", 2);
-    let serve = Serve::start(d, None);
+    let serve = Serve::start(d, &[]);
 
     // The socket and the token are the owner's only.
     let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
@@ -476,7 +382,7 @@ fn sighup_applies_the_band_at_once_and_refuses_an_invalid_file() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let (sim, cfg, cmd_log) = external(d, 1, "");
-    let serve = Serve::start(d, Some(&cfg));
+    let serve = Serve::start(d, &[cfg.to_str().unwrap()]);
     let rovers = followers(1);
     wait_all(&cmd_log, &rovers, 0.0, |c| !c.is_stop());
     let original = std::fs::read_to_string(&cfg).unwrap();
@@ -541,7 +447,7 @@ fn the_dead_mans_switch_stops_every_rover_when_no_operator_calls() {
     let d = dir.path();
     let (sim, cfg, cmd_log) = external(d, 2, "[daemon]\ndeadman_ms = 1500");
     let rovers = followers(2);
-    let serve = Serve::start(d, Some(&cfg));
+    let serve = Serve::start(d, &[cfg.to_str().unwrap()]);
     // Driving first, then stopped with no call to the API at all.
     wait_all(&cmd_log, &rovers, 0.0, |c| !c.is_stop());
     let t = sim_time(&sim.addrs["Leader"]);
@@ -576,7 +482,7 @@ fn a_convoy_that_cannot_reach_its_simulator_is_refused_with_the_reason() {
             )
         ),
     );
-    let serve = Serve::start(d, None);
+    let serve = Serve::start(d, &[]);
     let (rc, out, err) = serve.ctl(&["start", cfg.to_str().unwrap()]);
     assert_eq!(rc, 2, "{out}{err}");
     assert!(

@@ -4,108 +4,15 @@
 //! `ctl status --watch` at a real terminal (tmux) and into a pipe.
 mod common;
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use common::serve::Serve;
 use common::tmux::Tmux;
 use common::*;
 use serde_json::Value;
-
-/// A running `convoy serve` on a socket of the test's own.
-struct Serve {
-    child: Child,
-    socket: PathBuf,
-    metrics: Option<String>,
-    log: PathBuf,
-}
-
-impl Serve {
-    fn start(dir: &Path, extra: &[&str]) -> Serve {
-        Self::start_with(dir, extra, extra.contains(&"--metrics-addr"))
-    }
-
-    /// Waits for the `metrics` line too when `wants_metrics`.
-    fn start_with(dir: &Path, extra: &[&str], wants_metrics: bool) -> Serve {
-        let log = dir.join("serve.log");
-        let socket = dir.join("run").join("control.sock");
-        let mut child = convoy()
-            .env("RUST_LOG", "info")
-            .arg("serve")
-            .arg("--socket")
-            .arg(&socket)
-            .arg("--out")
-            .arg(dir.join("out"))
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let mut metrics = None;
-        let mut unix = false;
-        while !unix || (wants_metrics && metrics.is_none()) {
-            let Some(Ok(line)) = lines.next() else {
-                panic!("serve exited:\n{}", std::fs::read_to_string(&log).unwrap());
-            };
-            if line.starts_with("control unix ") {
-                unix = true;
-            }
-            if let Some(url) = line.strip_prefix("metrics http://") {
-                metrics = Some(url.trim_end_matches("/metrics").to_string());
-            }
-        }
-        Serve {
-            child,
-            socket,
-            metrics,
-            log,
-        }
-    }
-
-    fn ctl(&self, args: &[&str]) -> (i32, String, String) {
-        let o = convoy()
-            .arg("ctl")
-            .arg("--socket")
-            .arg(&self.socket)
-            .args(args)
-            .output()
-            .unwrap();
-        (
-            o.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&o.stdout).to_string(),
-            String::from_utf8_lossy(&o.stderr).to_string(),
-        )
-    }
-
-    /// GET on the metrics endpoint: the body of a 200, or a panic.
-    fn scrape(&self, path: &str) -> String {
-        let addr = self
-            .metrics
-            .as_deref()
-            .expect("serve has no metrics endpoint");
-        let mut s = TcpStream::connect(addr).unwrap();
-        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-        write!(
-            s,
-            "GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
-        )
-        .unwrap();
-        let mut text = String::new();
-        s.read_to_string(&mut text).unwrap();
-        assert!(text.starts_with("HTTP/1.1 200"), "{text}");
-        text.split_once("\r\n\r\n").unwrap().1.to_string()
-    }
-}
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn embedded(dir: &Path, name: &str, followers: usize) -> PathBuf {
     write(

@@ -1,5 +1,6 @@
-//! A `convoy serve` process for the service's fuzz and soak tests: its unix socket and its
-//! token-gated loopback TCP listener, raw requests on either, and its log.
+//! A `convoy serve` process for the service's process-level tests: its unix socket, its
+//! token-gated loopback TCP listener and metrics endpoint, API calls, `ctl` runs, scrapes
+//! and raw requests, and its log.
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{Shutdown, TcpStream};
 use std::os::unix::net::UnixStream;
@@ -18,6 +19,10 @@ pub struct Serve {
     pub socket: PathBuf,
     pub tcp: String,
     pub token: String,
+    pub token_file: PathBuf,
+    /// The metrics endpoint's `ADDR` from serve's `metrics http://ADDR/metrics` line, when
+    /// start waited for it.
+    pub metrics: Option<String>,
     pub log: PathBuf,
 }
 
@@ -30,8 +35,15 @@ pub enum Via {
 
 impl Serve {
     /// Starts `convoy serve` with its socket, TCP listener, token and records under `dir`,
-    /// logging at info to `dir/serve.log`; `extra` goes after the listener flags.
+    /// logging at info to `dir/serve.log`; `extra` goes after the listener flags (a config
+    /// path too). Waits for the metrics endpoint when `--metrics-addr` is among `extra`.
     pub fn start(dir: &Path, extra: &[&str]) -> Serve {
+        Self::start_with(dir, extra, extra.contains(&"--metrics-addr"))
+    }
+
+    /// As `start`, waiting for the `metrics` line too when `wants_metrics` (for a metrics
+    /// address named by the config rather than by a flag).
+    pub fn start_with(dir: &Path, extra: &[&str], wants_metrics: bool) -> Serve {
         let run = dir.join("run");
         let log = dir.join("serve.log");
         let mut child = convoy()
@@ -51,8 +63,8 @@ impl Serve {
             .spawn()
             .unwrap();
         let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let (mut socket, mut tcp, mut token_file) = (None, None, None);
-        while tcp.is_none() {
+        let (mut socket, mut tcp, mut token_file, mut metrics) = (None, None, None, None);
+        while tcp.is_none() || (wants_metrics && metrics.is_none()) {
             let Some(Ok(line)) = lines.next() else {
                 panic!("serve exited:\n{}", std::fs::read_to_string(&log).unwrap());
             };
@@ -63,15 +75,23 @@ impl Serve {
                     tcp = Some(a.to_string());
                     token_file = Some(PathBuf::from(f));
                 }
+                ["metrics", url] => {
+                    if let Some(a) = url.strip_prefix("http://") {
+                        metrics = Some(a.trim_end_matches("/metrics").to_string());
+                    }
+                }
                 _ => {}
             }
         }
-        let token = std::fs::read_to_string(token_file.unwrap()).unwrap();
+        let token_file = token_file.unwrap();
+        let token = std::fs::read_to_string(&token_file).unwrap();
         Serve {
             child,
             socket: socket.unwrap(),
             tcp: tcp.unwrap(),
             token: token.trim().to_string(),
+            token_file,
+            metrics,
             log,
         }
     }
@@ -86,6 +106,41 @@ impl Serve {
         )
         .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
         (a.status, a.body)
+    }
+
+    /// `convoy ctl --socket SOCKET ARGS...`: exit code, stdout, stderr.
+    pub fn ctl(&self, args: &[&str]) -> (i32, String, String) {
+        let o = convoy()
+            .arg("ctl")
+            .arg("--socket")
+            .arg(&self.socket)
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stdout).to_string(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    }
+
+    /// GET `path` on the metrics endpoint: the body of a 200, or a panic.
+    pub fn scrape(&self, path: &str) -> String {
+        let addr = self
+            .metrics
+            .as_deref()
+            .expect("serve has no metrics endpoint (start it with --metrics-addr)");
+        let mut s = TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        write!(
+            s,
+            "GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut text = String::new();
+        s.read_to_string(&mut text).unwrap();
+        assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+        text.split_once("\r\n\r\n").unwrap().1.to_string()
     }
 
     /// Writes `bytes` on a fresh connection, half-closes it when `hang_up` (a client that
