@@ -14,7 +14,18 @@ use common::serve::Serve;
 use common::*;
 use serde_json::{json, Value};
 
-const TIME_SCALE: f64 = 5.0;
+/// The run's time scale: 5 in CI; `CONVOY_JOIN_LEAVE_TIME_SCALE=1` runs it in real time
+/// (150 s), where the command log's 20 ms steps are not a fifth of a wall-clock jitter.
+fn time_scale() -> f64 {
+    match std::env::var("CONVOY_JOIN_LEAVE_TIME_SCALE") {
+        Ok(v) => v
+            .parse::<f64>()
+            .ok()
+            .filter(|s| *s >= 1.0)
+            .unwrap_or_else(|| panic!("CONVOY_JOIN_LEAVE_TIME_SCALE={v:?}: a number >= 1")),
+        Err(_) => 5.0,
+    }
+}
 
 /// The value of the series `NAME{LABELS}` in a scrape.
 fn sample(text: &str, series: &str) -> Option<f64> {
@@ -198,7 +209,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
         &format!("[simulator]\nbase_port = 0\n{world}{ROVERS}"),
     );
     let cmd_log = d.join("commands.csv");
-    let scale = TIME_SCALE.to_string();
+    let scale = time_scale().to_string();
     let sim = SimProcess::start(
         &sim_cfg,
         &[
@@ -220,7 +231,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     let cfg = write(
         d,
         "jl.toml",
-        &format!("[simulator]\nmode = \"external\"\ntime_scale = {TIME_SCALE}\n{world}{rovers}"),
+        &format!("[simulator]\nmode = \"external\"\ntime_scale = {scale}\n{world}{rovers}"),
     );
     let metrics = format!("127.0.0.1:{}", free_ports(1)[0]);
     let serve = Serve::start(d, &["--metrics-addr", &metrics]);
@@ -232,7 +243,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     wait_for_commands(&cmd_log, Duration::from_secs(10), |c| {
         c.iter().any(|c| c.rover == "Follower3" && !c.is_stop())
     });
-    let wall = Duration::from_secs_f64(150.0 / TIME_SCALE);
+    let wall = Duration::from_secs_f64(150.0 / time_scale());
     // Every view shows the convoy as it is now: standby rovers parked, no series of theirs.
     let (_, l) = lineup(&serve);
     assert_eq!(
@@ -364,7 +375,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
     );
     let (_, snap) = serve.call("GET", "/live/snapshot", None);
     assert_eq!(snap["convoys"][0]["too_far"], 16.0, "{snap}");
-    std::thread::sleep(Duration::from_secs_f64(3.0 / TIME_SCALE));
+    std::thread::sleep(Duration::from_secs_f64(3.0 / time_scale()));
     let (rc, o, e) = serve.ctl(&["join", "jl", "Spare2", "--after", "Rover"]);
     assert_eq!(rc, 0, "{o}{e}");
     assert!(o.contains("Follower2 makes room"), "{o}");
@@ -485,7 +496,7 @@ fn join_at_back_join_after_and_leave_through_the_api_never_too_close() {
             "the watch line lacks {part:?}: {first}"
         );
     }
-    std::thread::sleep(Duration::from_secs_f64(5.0 / TIME_SCALE));
+    std::thread::sleep(Duration::from_secs_f64(5.0 / time_scale()));
     let (rc, o, e) = serve.ctl(&["stop", "jl"]);
     assert_eq!(rc, 0, "{o}{e}");
 
