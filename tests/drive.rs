@@ -2,7 +2,7 @@
 //! types arrow keys with send-keys and reads the screen with capture-pane.
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use common::tmux::Tmux;
@@ -12,29 +12,36 @@ fn last_of(log: &Path, rover: &str) -> Option<Cmd> {
     commands(log).into_iter().rev().find(|c| c.rover == rover)
 }
 
-#[test]
-fn arrow_keys_drive_the_rover_and_q_leaves_it_stopped() {
-    let dir = tempfile::tempdir().unwrap();
+/// A `convoy sim` (a Leader and Rover, real time, its command log in `dir`) and `convoy
+/// drive Rover` at a tmux terminal named `session`, its screen up: the simulator, the
+/// config, the command log and the terminal.
+fn drive_rover(dir: &Path, session: &'static str) -> (SimProcess, PathBuf, PathBuf, Tmux) {
     let ports = free_ports(2);
     let port = |n: &str| if n == "Leader" { ports[0] } else { ports[1] };
     let cfg = write(
-        dir.path(),
+        dir,
         "drive.toml",
         &format!(
             "[simulator]\nmode = \"external\"\ntime_scale = 1\n{}",
             chain_rovers(1, Some(&port))
         ),
     );
-    let log = dir.path().join("commands.csv");
-    let _sim = SimProcess::start(&cfg, &["--command-log", log.to_str().unwrap()]);
-
+    let log = dir.join("commands.csv");
+    let sim = SimProcess::start(&cfg, &["--command-log", log.to_str().unwrap()]);
     let cmd = format!(
         "RUST_LOG=warn {} drive Rover {}",
         env!("CARGO_BIN_EXE_convoy"),
         cfg.display()
     );
-    let tmux = Tmux::start("drive", 100, 12, &cmd);
+    let tmux = Tmux::start(session, 100, 12, &cmd);
     tmux.wait_for_text("convoy drive: Rover", Duration::from_secs(10));
+    (sim, cfg, log, tmux)
+}
+
+#[test]
+fn arrow_keys_drive_the_rover_and_q_leaves_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_sim, _cfg, log, tmux) = drive_rover(dir.path(), "drive");
 
     // Five presses of Up: forward power 50 on both wheels.
     tmux.keys(&["Up", "Up", "Up", "Up", "Up"]);
@@ -143,25 +150,7 @@ fn processes_with(marker: &str) -> Vec<u32> {
 #[test]
 fn a_terminal_that_hangs_up_stops_the_rover_and_ends_drive() {
     let dir = tempfile::tempdir().unwrap();
-    let ports = free_ports(2);
-    let port = |n: &str| if n == "Leader" { ports[0] } else { ports[1] };
-    let cfg = write(
-        dir.path(),
-        "drive.toml",
-        &format!(
-            "[simulator]\nmode = \"external\"\ntime_scale = 1\n{}",
-            chain_rovers(1, Some(&port))
-        ),
-    );
-    let log = dir.path().join("commands.csv");
-    let _sim = SimProcess::start(&cfg, &["--command-log", log.to_str().unwrap()]);
-    let cmd = format!(
-        "RUST_LOG=warn {} drive Rover {}",
-        env!("CARGO_BIN_EXE_convoy"),
-        cfg.display()
-    );
-    let tmux = Tmux::start("drive-hangup", 100, 12, &cmd);
-    tmux.wait_for_text("convoy drive: Rover", Duration::from_secs(10));
+    let (_sim, cfg, log, tmux) = drive_rover(dir.path(), "drive-hangup");
     tmux.keys(&["Up", "Up", "Up"]);
     tmux.wait_for_text("power L 30 R 30", Duration::from_secs(5));
     let marker = cfg.to_string_lossy().to_string();

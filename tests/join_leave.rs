@@ -6,10 +6,10 @@
 //! within 20 s, the command interval p99 within 110 ms at a 100 ms period.
 mod common;
 
-use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use common::rows::{rows, wait_in_band};
 use common::serve::Serve;
 use common::*;
 use serde_json::{json, Value};
@@ -139,58 +139,6 @@ standby = true
 /// Closest a leaver may come to its old leader while it pulls out, units: the band's
 /// `too_close` (the config's default band).
 const LEAVER_SEPARATION: f64 = 12.0;
-
-/// A rover's record rows: time, leader, band state, contacts, distance to its leader.
-fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String, f64)> {
-    let path = out.join("records").join(format!("{rover}.csv"));
-    if !path.exists() {
-        return Vec::new();
-    }
-    let (h, rows) = read_csv(&path);
-    if h.is_empty() {
-        // Created, its header not written yet.
-        return Vec::new();
-    }
-    let (t, l, b, c, d) = (
-        col(&h, "time"),
-        col(&h, "leader"),
-        col(&h, "band_state"),
-        col(&h, "contacts"),
-        col(&h, "distance"),
-    );
-    rows.iter()
-        .filter(|r| r.len() == h.len())
-        .map(|r| {
-            (
-                r[t].parse().unwrap_or(f64::NAN),
-                r[l].clone(),
-                r[b].clone(),
-                r[c].clone(),
-                r[d].parse().unwrap_or(f64::NAN),
-            )
-        })
-        .collect()
-}
-
-/// Waits (at most `within` of wall time) until `rover`'s records have a row in band
-/// with `leader`, and returns its time.
-fn wait_in_band(out: &Path, rover: &str, leader: &str, within: Duration) -> f64 {
-    let deadline = Instant::now() + within;
-    loop {
-        if let Some(r) = rows(out, rover)
-            .iter()
-            .find(|r| r.1 == leader && r.2 == "in_band")
-        {
-            return r.0;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{rover} never in band behind {leader}; last rows {:?}",
-            rows(out, rover).iter().rev().take(3).collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
 
 /// The refused request's status and message.
 fn refused(serve: &Serve, path: &str, body: Value) -> (u16, String) {

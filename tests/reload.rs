@@ -11,6 +11,7 @@ mod common;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use common::rows::rows;
 use common::serve::Serve;
 use common::*;
 use serde_json::json;
@@ -87,52 +88,14 @@ fn wait_log(serve: &Serve, what: &str, n: usize, within: Duration) {
     }
 }
 
-/// A rover's record rows: time, leader, band state, contacts.
-fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String)> {
-    let path = out.join("records").join(format!("{rover}.csv"));
-    if !path.exists() {
-        return Vec::new();
-    }
-    let (h, rows) = read_csv(&path);
-    if h.is_empty() {
-        return Vec::new();
-    }
-    let (t, l, b, c) = (
-        col(&h, "time"),
-        col(&h, "leader"),
-        col(&h, "band_state"),
-        col(&h, "contacts"),
-    );
-    rows.iter()
-        .filter(|r| r.len() == h.len())
-        .map(|r| {
-            (
-                r[t].parse().unwrap_or(f64::NAN),
-                r[l].clone(),
-                r[b].clone(),
-                r[c].clone(),
-            )
-        })
-        .collect()
-}
-
 /// Waits until `rover`'s records have a row in band behind `leader`; returns its time.
 fn wait_in_band(out: &Path, rover: &str, leader: &str) -> f64 {
-    let deadline = Instant::now() + Duration::from_secs_f64(150.0 / TIME_SCALE);
-    loop {
-        if let Some(r) = rows(out, rover)
-            .iter()
-            .find(|r| r.1 == leader && r.2 == "in_band")
-        {
-            return r.0;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{rover} never in band behind {leader}; last rows {:?}",
-            rows(out, rover).iter().rev().take(3).collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    rows::wait_in_band(
+        out,
+        rover,
+        leader,
+        Duration::from_secs_f64(150.0 / TIME_SCALE),
+    )
 }
 
 /// Every follower still commanded, none stopped: the last command of each after `since`.

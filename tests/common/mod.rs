@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 pub mod netns;
 pub mod proxy;
+pub mod rows;
 pub mod serve;
 pub mod tmux;
 
