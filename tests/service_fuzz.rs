@@ -783,15 +783,6 @@ fn snapshot(serve: &Serve, names: &[&str]) -> Vec<(Vec<u64>, Value, Value, Value
         .collect()
 }
 
-fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
-    match std::env::var(key) {
-        Ok(v) => v
-            .parse()
-            .unwrap_or_else(|_| panic!("{key}={v:?}: not a number")),
-        Err(_) => default,
-    }
-}
-
 #[test]
 fn random_and_malformed_requests_are_refused_and_the_convoys_drive_on() {
     // More cases, never fewer than CI's.

@@ -60,15 +60,6 @@ fn sample(pid: u32) -> Sample {
     }
 }
 
-fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
-    match std::env::var(key) {
-        Ok(v) => v
-            .parse()
-            .unwrap_or_else(|_| panic!("{key}={v:?}: not a number")),
-        Err(_) => default,
-    }
-}
-
 /// The first and last quarters' maxima of the samples after the warm-up.
 fn quarters(xs: &[u64]) -> (u64, u64) {
     let after = &xs[xs.len() / 5..];

@@ -276,3 +276,14 @@ pub fn last_commands(path: &Path, rovers: &[&str]) -> Vec<Cmd> {
         std::thread::sleep(Duration::from_millis(10));
     }
 }
+
+/// A test's knob from the environment (`CONVOY_...`), else `default`; a value that does not
+/// parse fails the test, naming it.
+pub fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
+    match std::env::var(key) {
+        Ok(v) => v
+            .parse()
+            .unwrap_or_else(|_| panic!("{key}={v:?}: not a number")),
+        Err(_) => default,
+    }
+}
