@@ -12,15 +12,14 @@ mod common;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::os::unix::net::UnixStream;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::PathBuf;
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use common::serve::Serve;
 use common::*;
 use serde_json::{json, Value};
 
-const CHROMIUM: &str = "/usr/bin/chromium";
 /// The page's colours of the band states (live.html's STATE_COLOURS).
 const COLOURS: [(&str, &str); 3] = [
     ("in_band", "#2b9348"),
@@ -62,32 +61,14 @@ impl Browser {
     fn open(url: &str) -> Browser {
         use std::os::fd::AsRawFd;
         use std::os::unix::process::CommandExt;
-        assert!(
-            Path::new(CHROMIUM).exists(),
-            "{CHROMIUM} is missing: the live page test needs Debian's chromium \
-             (`bash tests/run.sh` installs it: apt-get install -y chromium)"
-        );
         let profile = tempfile::tempdir().unwrap();
         let (their_in, to) = std::io::pipe().unwrap();
         let (from, their_out) = std::io::pipe().unwrap();
         let (fd_in, fd_out) = (their_in.as_raw_fd(), their_out.as_raw_fd());
-        let mut cmd = Command::new(CHROMIUM);
-        cmd.args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--hide-scrollbars",
-            "--window-size=1280,800",
-            "--remote-debugging-pipe",
-        ])
-        .arg(format!("--user-data-dir={}", profile.path().display()))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
+        let mut cmd = headless_chromium(profile.path(), "the live page test");
+        cmd.args(["--window-size=1280,800", "--remote-debugging-pipe"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
         // SAFETY: fcntl and dup2 are async-signal-safe; they only put the two pipe ends on
         // the fds Chromium speaks the protocol on, by way of fds above both (either end
         // may itself be 3 or 4).

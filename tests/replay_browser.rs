@@ -9,34 +9,13 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use common::*;
 
-const CHROMIUM: &str = "/usr/bin/chromium";
-
 fn chromium(args: &[&str], url: &str) -> (String, String) {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: the replay test needs Debian's chromium \
-         (`bash tests/run.sh` installs it: apt-get install -y chromium)"
-    );
     let profile = tempfile::tempdir().unwrap();
-    let out = Command::new(CHROMIUM)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--hide-scrollbars",
-            "--enable-logging=stderr",
-            "--v=0",
-        ])
-        .arg(format!("--user-data-dir={}", profile.path().display()))
+    let out = headless_chromium(profile.path(), "the replay test")
+        .args(["--enable-logging=stderr", "--v=0"])
         .args(args)
         .arg(url)
         .output()

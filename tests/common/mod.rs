@@ -287,3 +287,29 @@ pub fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
         Err(_) => default,
     }
 }
+
+/// Headless Chromium with the flags every browser test wants (no sandbox, GPU, network
+/// chatter or first-run UI) and its own profile in `profile`; fails, saying how to install
+/// it, when Debian's chromium is missing.
+pub fn headless_chromium(profile: &Path, what: &str) -> Command {
+    const CHROMIUM: &str = "/usr/bin/chromium";
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: {what} needs Debian's chromium \
+         (`bash tests/run.sh` installs it: apt-get install -y chromium)"
+    );
+    let mut cmd = Command::new(CHROMIUM);
+    cmd.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--hide-scrollbars",
+    ])
+    .arg(format!("--user-data-dir={}", profile.display()));
+    cmd
+}
