@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use super::{col, read_csv};
+use super::col;
 
 /// A rover's record rows: time, leader, band state, contacts, distance to its leader.
 pub fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String, f64)> {
@@ -11,7 +11,7 @@ pub fn rows(out: &Path, rover: &str) -> Vec<(f64, String, String, String, f64)> 
     if !path.exists() {
         return Vec::new();
     }
-    let (h, rows) = read_csv(&path);
+    let (h, rows) = read_growing(&path);
     if h.is_empty() {
         // Created, its header not written yet.
         return Vec::new();
@@ -55,4 +55,23 @@ pub fn wait_in_band(out: &Path, rover: &str, leader: &str, within: Duration) -> 
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// Reads a records file that is still being written: its last line may be cut off
+/// mid-row (a row shorter than the header, left out by `rows`), which the strict reader
+/// refuses with an error.
+fn read_growing(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let Ok(mut rdr) = csv::ReaderBuilder::new().flexible(true).from_path(path) else {
+        return (Vec::new(), Vec::new());
+    };
+    let headers = rdr
+        .headers()
+        .map(|h| h.iter().map(String::from).collect())
+        .unwrap_or_default();
+    let rows = rdr
+        .records()
+        .filter_map(Result::ok)
+        .map(|r| r.iter().map(String::from).collect())
+        .collect();
+    (headers, rows)
 }
