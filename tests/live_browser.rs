@@ -298,8 +298,12 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
         d,
         "yard.toml",
         &format!(
-            "[simulator]\nbase_port = 0\ntime_scale = 2\n{}",
-            chain_rovers(3, None)
+            // An intruder behind the start line, driving away from the convoy's path: the
+            // convoy watches it (`[watch] intruders` is on by default) and the page draws it.
+            "[simulator]\nbase_port = 0\ntime_scale = 2\n{}\n{}",
+            chain_rovers(3, None),
+            "[[intruder]]\nname = \"Intruder1\"\nx = -30.0\nz = -60.0\nheading_deg = 270.0\nspeed = 2.0\n"
+
         ),
     );
     // Its followers start about 14 apart, well inside 20: too close, and held there.
@@ -346,6 +350,14 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
         for r in yard_rovers {
             position(&state, "yard", r);
         }
+        // The watched rover: drawn in its colour, on `yard`'s map only.
+        let drawn = &state["convoys"]["yard"]["watched"]["Intruder1"];
+        assert_eq!(drawn["pixel"], "#ff6f00", "the intruder as drawn: {state}");
+        assert_eq!(
+            state["convoys"]["tight"]["watched"],
+            json!({}),
+            "tight watches nobody"
+        );
         // Each follower's contacts and what the safety filter did, on the map's state and
         // in its row of the table.
         for (convoy, followers) in [
@@ -395,6 +407,16 @@ fn the_live_page_shows_the_convoys_moving_in_their_band_colours() {
             "yard/{r} moved {moved} units between the two reads"
         );
     }
+    // The intruder drives west (2 u/s, time scale 2, 1.5 s wall apart): x falls, z stays.
+    let at = |s: &Value| {
+        let w = &s["convoys"]["yard"]["watched"]["Intruder1"];
+        (w["x"].as_f64().unwrap(), w["z"].as_f64().unwrap())
+    };
+    let (a, b) = (at(&states[0]), at(&states[1]));
+    assert!(
+        a.0 - b.0 > 3.0 && (a.1 - b.1).abs() < 0.5 && (a.1 + 60.0).abs() < 0.5,
+        "the watched intruder from {a:?} to {b:?}"
+    );
     // The held followers stay where they are (the Leader of `tight` drives on).
     for r in ["Rover", "Follower2"] {
         let (a, b) = (

@@ -226,6 +226,11 @@ impl Roster {
         self
     }
 
+    /// The rovers the run watches, for whoever shows them (`None`: it watches none).
+    pub fn watched(&self) -> Option<&crate::supervisor::watcher::Watched> {
+        self.watched.as_ref()
+    }
+
     /// Joins the standby rover `rover` at the back of the chain, or behind `after` (the
     /// rover that followed `after` falls back, the joiner comes up in the side lane and
     /// moves over, then that rover re-links to it).

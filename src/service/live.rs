@@ -313,6 +313,15 @@ pub struct ConvoyNow {
     pub too_close: f64,
     pub too_far: f64,
     pub rovers: Vec<RoverNow>,
+    /// Rovers the convoy does not drive but keeps clear of (`[watch]`: its intruders, a
+    /// rover at a human's wheel), each while its filters still avoid it.
+    pub watched: Vec<WatchedNow>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct WatchedNow {
+    pub name: String,
+    pub pose: PoseNow,
 }
 
 #[derive(Debug, Serialize)]
@@ -355,6 +364,18 @@ fn round(v: f64, per_unit: f64) -> f64 {
     (v * per_unit).round() / per_unit
 }
 
+impl PoseNow {
+    fn of(p: &crate::board::Pose, board: &crate::board::Board) -> PoseNow {
+        PoseNow {
+            x: round(p.x, 1000.0),
+            z: round(p.z, 1000.0),
+            heading: round(p.heading_deg, 100.0),
+            speed: round(p.speed, 1000.0),
+            age_ms: round(board.age(p).as_secs_f64() * 1000.0, 10.0),
+        }
+    }
+}
+
 impl Service {
     /// What the live view shows of every convoy now: read from the pose boards (lock-free)
     /// and each follower's metrics, never waiting on a Supervisor.
@@ -376,13 +397,7 @@ impl Service {
                     .map(|r| {
                         let pose = board.and_then(|b| {
                             let p = b.read(c.cfg.topology.by_name(&r.rover)?.id)?;
-                            Some(PoseNow {
-                                x: round(p.x, 1000.0),
-                                z: round(p.z, 1000.0),
-                                heading: round(p.heading_deg, 100.0),
-                                speed: round(p.speed, 1000.0),
-                                age_ms: round(b.age(&p).as_secs_f64() * 1000.0, 10.0),
-                            })
+                            Some(PoseNow::of(&p, b))
                         });
                         let (distance, band_state, contacts, avoid) = match &r.metrics {
                             Some(m) => m.with_state(|s| {
@@ -412,6 +427,18 @@ impl Service {
                         }
                     })
                     .collect();
+                // A watcher stamps its poses on the run's clock, the pose board's.
+                let watched = match (board, c.controls.roster.get().and_then(|r| r.watched())) {
+                    (Some(b), Some(w)) => w
+                        .latest(b.now_ns())
+                        .into_iter()
+                        .map(|(name, p)| WatchedNow {
+                            name: name.to_string(),
+                            pose: PoseNow::of(&p, b),
+                        })
+                        .collect(),
+                    _ => Vec::new(),
+                };
                 let band = c.band_now();
                 ConvoyNow {
                     name: name.clone(),
@@ -421,6 +448,7 @@ impl Service {
                     too_close: band.too_close,
                     too_far: band.too_far,
                     rovers,
+                    watched,
                 }
             })
             .collect();

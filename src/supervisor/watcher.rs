@@ -33,6 +33,8 @@ const TRACK_SAMPLE_S: f64 = 0.1;
 #[derive(Clone)]
 pub struct Watched {
     board: Arc<Board>,
+    /// Slot `i` of `board` is `names[i]`'s.
+    names: Arc<[String]>,
     /// In the units poses are stamped in (wall ns in real time, simulated ns in lockstep).
     forget_ns: u64,
     /// Stamp units per simulated second, to carry a pose forward over its age.
@@ -42,7 +44,7 @@ pub struct Watched {
 impl std::fmt::Debug for Watched {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Watched")
-            .field("rovers", &self.board.len())
+            .field("rovers", &self.names)
             .field("forget_ns", &self.forget_ns)
             .finish()
     }
@@ -71,6 +73,17 @@ impl Watched {
                 })
             })
     }
+
+    /// Every watched rover's latest pose as it was sampled, by name, for whoever shows
+    /// them (the live view): those the filters still avoid at `now_ns`, no others.
+    pub fn latest(&self, now_ns: u64) -> Vec<(&str, Pose)> {
+        self.names
+            .iter()
+            .enumerate()
+            .filter_map(|(i, name)| Some((name.as_str(), self.board.read(RoverId(i))?)))
+            .filter(|(_, p)| now_ns.saturating_sub(p.sampled_ns) <= self.forget_ns)
+            .collect()
+    }
 }
 
 /// `cfg`'s watched rovers: what the Supervisors read, and one watcher per rover (none,
@@ -84,6 +97,7 @@ pub fn for_config(cfg: &Config) -> (Option<Watched>, Vec<Watcher>) {
     let ns_per_s = stamp_ns_per_sim_s(cfg);
     let watched = Watched {
         board,
+        names: names.iter().cloned().collect(),
         forget_ns: (cfg.watch.forget_after_s * ns_per_s).round() as u64,
         ns_per_s,
     };
@@ -278,6 +292,11 @@ mod tests {
             "{later:?}"
         );
         assert_eq!(w.bodies(at(1.6).ns + 1).count(), 0);
+        // Shown by name while avoided, with the pose as sampled; not once forgotten.
+        let shown = w.latest(at(1.6).ns);
+        assert_eq!(shown.len(), 1);
+        assert_eq!((shown[0].0, shown[0].1.z), ("Human", 0.3));
+        assert!(w.latest(at(1.6).ns + 1).is_empty());
         let track = v[0].track();
         let t = track.lock();
         assert_eq!((t.t.clone(), t.z.clone()), (vec![1.0, 1.1], vec![0.0, 0.3]));
