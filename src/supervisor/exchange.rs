@@ -85,6 +85,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn replies_with_absurd_values_are_bad_replies() {
+        assert!(values::<2>(&[1.0, 2.0], "GPS()").is_ok());
+        assert!(matches!(
+            values::<2>(&[1.7e308, 0.0], "GPS()"),
+            Err(TickError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            values::<1>(&[1.0, 2.0], "getCompass()"),
+            Err(TickError::Shape { .. })
+        ));
+    }
+
+    #[test]
     fn a_brake_goes_out_as_break_and_powers_as_set_lr_power() {
         let power = set_power("Rover", Command::power(40, -3)).to_string();
         assert_eq!(power, "Rover,setLRPower(40,-3)");
