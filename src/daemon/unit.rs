@@ -7,8 +7,7 @@ use crate::clock::Clock;
 use crate::config::RoverId;
 use crate::link::{Link, LinkError};
 use crate::record::{RecordError, SummaryRow};
-use crate::supervisor::watcher::Watcher;
-use crate::supervisor::{LeaderObserver, Supervisor, TickError};
+use crate::supervisor::{Polled, Supervisor, TickError};
 
 /// A Supervisor's row of the run summary, and whether its records were flushed.
 pub type Finished = (SummaryRow, Result<(), RecordError>);
@@ -46,28 +45,29 @@ pub trait Unit: Send {
     fn finish(self: Box<Self>, link: Option<&mut Link>) -> Option<Finished>;
 }
 
-impl Unit for LeaderObserver {
+/// A rover it only polls (the Leader's observer, a watched rover's poller): it samples,
+/// never acts, and drives nothing it must stop.
+impl<P: Polled> Unit for P {
     fn name(&self) -> &str {
-        LeaderObserver::name(self)
+        self.poller().name()
     }
 
     fn slot(&self) -> RoverId {
-        RoverId::LEADER
+        Polled::slot(self)
     }
 
     fn connected(&mut self, link: &mut Link) -> Result<(), LinkError> {
-        self.reconnected();
-        // A restarted simulator waits for `ready` again before the Leader drives.
-        self.start(link)
+        self.poller_mut().reconnected();
+        self.greet(link)
     }
 
     fn forget_motion(&mut self) {
-        LeaderObserver::forget_motion(self);
+        self.poller_mut().forget_motion();
     }
 
     fn sample(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
         match link {
-            Some(l) => self.tick(l, clock),
+            Some(l) => self.poll(l, clock),
             None => Ok(()),
         }
     }
@@ -77,59 +77,15 @@ impl Unit for LeaderObserver {
     }
 
     fn finish(self: Box<Self>, _: Option<&mut Link>) -> Option<Finished> {
-        let h = self.health();
+        let h = self.poller().health();
         if !h.is_clean() {
             info!(
-                leader = self.name(),
+                rover = self.name(),
                 bad_replies = h.bad_replies,
                 timeouts = h.timeouts,
                 reconnects = h.reconnects,
-                "the Leader's channel had trouble"
-            );
-        }
-        None
-    }
-}
-
-/// A watched rover's poller: it samples, never acts, and drives nothing it must stop.
-impl Unit for Watcher {
-    fn name(&self) -> &str {
-        Watcher::name(self)
-    }
-
-    fn slot(&self) -> RoverId {
-        Watcher::slot(self)
-    }
-
-    fn connected(&mut self, _: &mut Link) -> Result<(), LinkError> {
-        self.reconnected();
-        Ok(())
-    }
-
-    fn forget_motion(&mut self) {
-        Watcher::forget_motion(self);
-    }
-
-    fn sample(&mut self, link: Option<&mut Link>, clock: &dyn Clock) -> Result<(), TickError> {
-        match link {
-            Some(l) => self.tick(l, clock),
-            None => Ok(()),
-        }
-    }
-
-    fn act(&mut self, _: Option<&mut Link>, _: &dyn Clock) -> Result<(), TickError> {
-        Ok(())
-    }
-
-    fn finish(self: Box<Self>, _: Option<&mut Link>) -> Option<Finished> {
-        let h = self.health();
-        if !h.is_clean() {
-            info!(
-                watched = self.name(),
-                bad_replies = h.bad_replies,
-                timeouts = h.timeouts,
-                reconnects = h.reconnects,
-                "a watched rover's channel had trouble"
+                "{} had trouble",
+                self.channel()
             );
         }
         None

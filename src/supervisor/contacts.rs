@@ -38,7 +38,7 @@ impl Supervisor {
             Ok(_) => self.health.bad_replies += 1,
             Err(e) => {
                 debug!(rover = %self.rows.rover, error = %e, "no contact count this tick");
-                count(&mut self.health, link, &Err(e));
+                count(&mut self.health, link, &Err::<(), _>(e));
             }
         }
     }

@@ -59,7 +59,7 @@ pub(super) fn request_pose_and_scan(
 }
 
 /// Adds what one tick's exchange went through to a channel's counters.
-pub(super) fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
+pub(super) fn count<T>(health: &mut Health, link: &mut Link, result: &Result<T, TickError>) {
     health.bad_replies += link.take_skipped();
     match result {
         Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,

@@ -19,6 +19,7 @@ mod join_leave;
 pub mod lineup;
 pub mod maneuver;
 mod observer;
+mod poller;
 pub mod predict;
 mod relink;
 mod sweep;
@@ -39,6 +40,7 @@ pub use figures::{Figures, TTC_BINS_S};
 pub use guard::known_obstacles;
 use maneuver::{Mode, Order, Orders};
 pub use observer::LeaderObserver;
+pub use poller::{GpsPoller, Polled};
 pub use relink::Liveness;
 use relink::Relink;
 use sweep::Sweep;
@@ -318,7 +320,7 @@ impl Supervisor {
         self.health.reconnects += 1;
     }
 
-    /// As [`LeaderObserver::forget_motion`].
+    /// As [`GpsPoller::forget_motion`].
     pub fn forget_motion(&mut self) {
         self.motion = MotionEstimate::default();
     }

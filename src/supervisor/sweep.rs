@@ -54,11 +54,11 @@ impl Supervisor {
             Err(e) if !sweep.answered => {
                 sweep.refused = true;
                 warn!(rover = %self.rows.rover, error = %e, "the simulator does not answer scan(): carrying on without it (poses and known obstacles only)");
-                count(&mut self.health, link, &Err(e));
+                count(&mut self.health, link, &Err::<(), _>(e));
             }
             Err(e) => {
                 debug!(rover = %self.rows.rover, error = %e, "no scan this tick");
-                count(&mut self.health, link, &Err(e));
+                count(&mut self.health, link, &Err::<(), _>(e));
             }
         }
     }

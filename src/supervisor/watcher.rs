@@ -8,17 +8,15 @@ use std::sync::Arc;
 use parking_lot::Mutex;
 use tracing::{info, warn};
 
-use super::exchange::{count, values, TickError};
+use super::exchange::TickError;
+use super::poller::{GpsPoller, Polled};
 use super::watchdog::stamp_ns_per_sim_s;
-use crate::board::{Board, Pose, SlotWriter};
+use crate::board::{Board, Pose};
 use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId};
 use crate::link::{Link, LinkError};
-use crate::motion::MotionEstimate;
 use crate::record::scene::IntruderPath;
-use crate::record::Health;
 use crate::safety::Body;
-use crate::wire::{Action, Request};
 
 /// After a fix that failed (a rover the simulator does not know, or not yet), the next
 /// attempt waits this long, simulated s: an unknown name gets no reply at all, so every
@@ -92,13 +90,11 @@ pub fn for_config(cfg: &Config) -> (Option<Watched>, Vec<Watcher>) {
         .zip(writers)
         .enumerate()
         .map(|(i, (name, writer))| Watcher {
-            name: name.clone(),
+            // Before it has moved its heading is unknown (0); a standing rover's heading
+            // does not matter to the filter.
+            poller: GpsPoller::new(name.clone(), writer, 0.0),
             // Past every rover of the topology, so past every doorbell: nobody waits for it.
             slot: RoverId(cfg.topology.rovers.len() + i),
-            writer,
-            motion: MotionEstimate::default(),
-            gps: Request::call(name.clone(), Action::Gps),
-            health: Health::default(),
             retry_at_s: None,
             track: Arc::new(Mutex::new(IntruderPath {
                 name: name.clone(),
@@ -114,12 +110,8 @@ pub fn for_config(cfg: &Config) -> (Option<Watched>, Vec<Watcher>) {
 
 /// Polls one watched rover's GPS and publishes its pose.
 pub struct Watcher {
-    name: String,
+    poller: GpsPoller,
     slot: RoverId,
-    writer: SlotWriter,
-    motion: MotionEstimate,
-    gps: Request,
-    health: Health,
     /// While its fixes fail: when (simulated s) to ask again. The failure was logged once
     /// when it began; it is not logged again until the rover has answered in between.
     retry_at_s: Option<f64>,
@@ -129,7 +121,7 @@ pub struct Watcher {
 
 impl Watcher {
     pub fn name(&self) -> &str {
-        &self.name
+        self.poller.name()
     }
 
     /// Its slot number, past the topology's (see [`for_config`]).
@@ -137,23 +129,9 @@ impl Watcher {
         self.slot
     }
 
-    pub fn health(&self) -> Health {
-        self.health
-    }
-
     /// The track it observed so far, shared: the daemon writes it to `scene.json` at the end.
     pub fn track(&self) -> Arc<Mutex<IntruderPath>> {
         Arc::clone(&self.track)
-    }
-
-    /// A new connection: the simulator may have restarted, so motion starts afresh.
-    pub fn reconnected(&mut self) {
-        self.health.reconnects += 1;
-        self.motion = MotionEstimate::default();
-    }
-
-    pub fn forget_motion(&mut self) {
-        self.motion = MotionEstimate::default();
     }
 
     /// One period: ask for its GPS (unless a failure is being waited out) and publish.
@@ -164,12 +142,12 @@ impl Watcher {
         if self.retry_at_s.is_some_and(|at| now_s < at) {
             return Ok(());
         }
-        let result = self.poll(link, clock);
-        count(&mut self.health, link, &result);
+        let result = self.poller.tick(link, clock);
         match result {
-            Ok(()) => {
+            Ok((pose, now)) => {
+                self.extend_track(&pose, now);
                 if self.retry_at_s.take().is_some() {
-                    info!(rover = %self.name, "watched rover answers its GPS again");
+                    info!(rover = %self.name(), "watched rover answers its GPS again");
                 }
                 Ok(())
             }
@@ -178,53 +156,57 @@ impl Watcher {
             }
             Err(e) => {
                 if self.retry_at_s.is_none() {
-                    warn!(rover = %self.name, error = %e, retry_every_s = RETRY_S,
+                    warn!(rover = %self.name(), error = %e, retry_every_s = RETRY_S,
                         "no fix of a watched rover (is it in the simulator?): the filters avoid its last pose until it ages out; retrying");
                 }
                 self.retry_at_s = Some(now_s + RETRY_S);
                 // The next fix comes after a gap of unknown length.
-                self.motion = MotionEstimate::default();
+                self.poller.forget_motion();
                 Ok(())
             }
         }
     }
 
-    fn poll(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
-        let reply = link.request(&self.gps)?;
-        let now = clock.now();
-        let [x, z] = values::<2>(&reply.values, "GPS()")?;
-        self.feed(x, z, now);
-        Ok(())
-    }
-
     /// A fix in: the pose published and the track extended.
     pub fn feed(&mut self, x: f64, z: f64, now: Stamp) {
-        let pose = self.observe(x, z, now);
-        self.writer.publish(pose);
+        let pose = self.poller.feed(x, z, now);
+        self.extend_track(&pose, now);
+    }
+
+    fn extend_track(&self, pose: &Pose, now: Stamp) {
         let mut t = self.track.lock();
         if t.t
             .last()
             .is_none_or(|&last| now.sim_s - last >= TRACK_SAMPLE_S - 1e-9)
         {
             t.t.push(mm(now.sim_s));
-            t.x.push(mm(x));
-            t.z.push(mm(z));
+            t.x.push(mm(pose.x));
+            t.z.push(mm(pose.z));
             t.h.push(mm(pose.heading_deg));
         }
     }
+}
 
-    /// The pure part: a fix in, the pose out. Before it has moved its heading is unknown
-    /// (0); a standing rover's heading does not matter to the filter.
-    pub fn observe(&mut self, x: f64, z: f64, now: Stamp) -> Pose {
-        self.motion.update(x, z, now.sim_s);
-        Pose {
-            x,
-            z,
-            heading_deg: self.motion.heading_deg().unwrap_or(0.0),
-            speed: self.motion.speed,
-            sampled_ns: now.ns,
-            intent_accel: 0.0,
-        }
+/// A watched rover's poller: it samples, never acts, and drives nothing it must stop.
+impl Polled for Watcher {
+    fn poller(&self) -> &GpsPoller {
+        &self.poller
+    }
+
+    fn poller_mut(&mut self) -> &mut GpsPoller {
+        &mut self.poller
+    }
+
+    fn slot(&self) -> RoverId {
+        self.slot
+    }
+
+    fn poll(&mut self, link: &mut Link, clock: &dyn Clock) -> Result<(), TickError> {
+        self.tick(link, clock)
+    }
+
+    fn channel(&self) -> &'static str {
+        "a watched rover's channel"
     }
 }
 
