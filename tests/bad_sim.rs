@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::proxy::{Proxy, Tamper};
+use common::proxy::{proxied_chain, Tamper};
 use common::*;
 
 /// What the proxy does to every eighth GPS reply of Rover, in turn. Spaced so that no more
@@ -67,23 +67,12 @@ fn bad_replies_are_logged_counted_and_survived() {
     let log = dir.path().join("commands.csv");
     let sim = SimProcess::start(&sim_cfg, &["--command-log", log.to_str().unwrap()]);
     let done = Arc::new(AtomicUsize::new(0));
-    let proxy = Proxy::start(
-        sim.addrs["Rover"].parse().unwrap(),
-        Some(tamper(Arc::clone(&done))),
-    );
-    let ports = |n: &str| {
-        if n == "Rover" {
-            proxy.addr.port()
-        } else {
-            sim.port(n)
-        }
-    };
+    let (_proxy, rovers) = proxied_chain(&sim, "Rover", 2, Some(tamper(Arc::clone(&done))));
     let run_cfg = write(
         dir.path(),
         "run.toml",
         &format!(
-            "[simulator]\nmode = \"external\"\ntime_scale = 2\n[daemon]\nio_timeout_ms = 200\n[run]\nduration_s = 0\n{}",
-            chain_rovers(2, Some(&ports))
+            "[simulator]\nmode = \"external\"\ntime_scale = 2\n[daemon]\nio_timeout_ms = 200\n[run]\nduration_s = 0\n{rovers}",
         ),
     );
     let out = dir.path().join("out");

@@ -8,7 +8,7 @@
 //! running convoy as they were, and other API calls answered meanwhile).
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use common::rows::rows;
@@ -111,6 +111,28 @@ fn all_driving(cmd_log: &Path, rovers: &[&str]) {
     });
 }
 
+/// Both tests' start: `convoy serve` on `NAME.toml` (Rover behind the Leader, Follower2
+/// behind Rover, Spare1 and Spare2 standing by; each rover on the port `port` gives), once
+/// both followers are commanded. Gives the server, its config file and the convoy's records.
+fn serve_chain(
+    d: &Path,
+    name: &str,
+    port: &impl Fn(&str) -> u16,
+    cmd_log: &Path,
+) -> (Serve, PathBuf, PathBuf) {
+    let start = [
+        ("Rover", Some("Leader")),
+        ("Follower2", Some("Rover")),
+        ("Spare1", None),
+        ("Spare2", None),
+    ];
+    let cfg = write(d, &format!("{name}.toml"), &convoy_cfg(&start, port, ""));
+    let serve = Serve::start(d, &[cfg.to_str().unwrap()]);
+    let out = d.join("out").join(name);
+    all_driving(cmd_log, &["Rover", "Follower2"]);
+    (serve, cfg, out)
+}
+
 #[test]
 fn sighup_joins_a_follower_the_file_adds_and_leaves_one_it_drops_and_refuses_what_it_cannot() {
     let dir = tempfile::tempdir().unwrap();
@@ -124,16 +146,7 @@ fn sighup_joins_a_follower_the_file_adds_and_leaves_one_it_drops_and_refuses_wha
             9
         }
     };
-    let start = [
-        ("Rover", Some("Leader")),
-        ("Follower2", Some("Rover")),
-        ("Spare1", None),
-        ("Spare2", None),
-    ];
-    let cfg = write(d, "rl.toml", &convoy_cfg(&start, port, ""));
-    let serve = Serve::start(d, &[cfg.to_str().unwrap()]);
-    let out = d.join("out").join("rl");
-    all_driving(&cmd_log, &["Rover", "Follower2"]);
+    let (serve, cfg, out) = serve_chain(d, "rl", &port, &cmd_log);
 
     // Refused whole, logged, nothing changed: an invalid file, then valid files that join
     // and leave cannot reach (a new Leader, a re-ordered chain, a branch, a new rover).
@@ -341,16 +354,7 @@ fn a_join_whose_simulator_refuses_leaves_the_lineup_and_the_convoy_as_they_were(
         l.local_addr().unwrap().port()
     };
     let port = |n: &str| if n == "Spare1" { refusing } else { sim.port(n) };
-    let start = [
-        ("Rover", Some("Leader")),
-        ("Follower2", Some("Rover")),
-        ("Spare1", None),
-        ("Spare2", None),
-    ];
-    let cfg = write(d, "lf.toml", &convoy_cfg(&start, port, ""));
-    let serve = Serve::start(d, &[cfg.to_str().unwrap()]);
-    let out = d.join("out").join("lf");
-    all_driving(&cmd_log, &["Rover", "Follower2"]);
+    let (serve, cfg, out) = serve_chain(d, "lf", &port, &cmd_log);
 
     // Spare1's join connects on a thread of its own; meanwhile the API answers, and a
     // join that takes none of the rovers it holds goes through.

@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use common::proxy::{Proxy, Tamper};
+use common::proxy::{proxied_chain, Tamper};
 use common::*;
 
 /// Leader straight up +z at 2.5 u/s; the follower in a slot 10 behind, 6 to the right, on
@@ -149,21 +149,13 @@ fn a_simulator_without_scan_is_asked_once_and_driven_without_it() {
         }
         line.to_vec()
     });
-    let proxy = Proxy::start(sim.addrs["Rover"].parse().unwrap(), Some(tamper));
-    let ports = |n: &str| {
-        if n == "Rover" {
-            proxy.addr.port()
-        } else {
-            sim.port(n)
-        }
-    };
+    let (_proxy, rovers) = proxied_chain(&sim, "Rover", 1, Some(tamper));
     let run_cfg = write(
         dir.path(),
         "run.toml",
         &format!(
             "[simulator]\nmode = \"external\"\ntime_scale = 2\n[daemon]\nio_timeout_ms = 200\n\
-             [safety]\nscan = true\n[run]\nduration_s = 8\n{}",
-            chain_rovers(1, Some(&ports))
+             [safety]\nscan = true\n[run]\nduration_s = 8\n{rovers}",
         ),
     );
     let out = dir.path().join("out");

@@ -6,7 +6,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::proxy::{sim_time, Proxy};
+use common::proxy::{proxied_chain, sim_time};
 use common::*;
 use convoy::control::SeedGains;
 use convoy::control::{Observation, SeedLaw};
@@ -27,21 +27,13 @@ fn a_stale_leader_stops_its_follower_within_one_period() {
     );
     let log = dir.path().join("commands.csv");
     let sim = SimProcess::start(&sim_cfg, &["--command-log", log.to_str().unwrap()]);
-    let proxy = Proxy::start(sim.addrs["Leader"].parse().unwrap(), None);
-    let ports = |n: &str| {
-        if n == "Leader" {
-            proxy.addr.port()
-        } else {
-            sim.port(n)
-        }
-    };
+    let (proxy, rovers) = proxied_chain(&sim, "Leader", 2, None);
     let run_cfg = write(
         dir.path(),
         "run.toml",
         &format!(
-            "[simulator]\nmode = \"external\"\n[control]\nlaw = \"seed\"\n[daemon]\nstale_after_ms = {}\n[run]\nduration_s = 0\n{}",
+            "[simulator]\nmode = \"external\"\n[control]\nlaw = \"seed\"\n[daemon]\nstale_after_ms = {}\n[run]\nduration_s = 0\n{rovers}",
             STALE_S * 1000.0,
-            chain_rovers(2, Some(&ports))
         ),
     );
     let out = dir.path().join("out");

@@ -150,3 +150,19 @@ pub fn sim_time(addr: &str) -> f64 {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("bad time reply {line:?}"))
 }
+
+/// A proxy in front of `rover`'s channel of `sim` (its replies through `tamper`, if any),
+/// and the `[[rover]]` lines of a chain of `followers` on `sim` with that rover's channel
+/// through the proxy and every other one direct.
+pub fn proxied_chain(
+    sim: &super::SimProcess,
+    rover: &str,
+    followers: usize,
+    tamper: Option<Tamper>,
+) -> (Proxy, String) {
+    let proxy = Proxy::start(sim.addrs[rover].parse().unwrap(), tamper);
+    let port = proxy.addr.port();
+    let ports = |n: &str| if n == rover { port } else { sim.port(n) };
+    let rovers = super::chain_rovers(followers, Some(&ports));
+    (proxy, rovers)
+}
