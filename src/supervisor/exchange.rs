@@ -59,7 +59,7 @@ pub(super) fn request_pose_and_scan(
 }
 
 /// Adds what one tick's exchange went through to a channel's counters.
-pub(super) fn count(health: &mut Health, link: &mut Link, result: &Result<(), TickError>) {
+pub(super) fn count<T>(health: &mut Health, link: &mut Link, result: &Result<T, TickError>) {
     health.bad_replies += link.take_skipped();
     match result {
         Err(TickError::Link(LinkError::Timeout { .. })) => health.timeouts += 1,
@@ -83,6 +83,19 @@ pub fn set_power(name: &str, c: Command) -> Request {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn replies_with_absurd_values_are_bad_replies() {
+        assert!(values::<2>(&[1.0, 2.0], "GPS()").is_ok());
+        assert!(matches!(
+            values::<2>(&[1.7e308, 0.0], "GPS()"),
+            Err(TickError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            values::<1>(&[1.0, 2.0], "getCompass()"),
+            Err(TickError::Shape { .. })
+        ));
+    }
 
     #[test]
     fn a_brake_goes_out_as_break_and_powers_as_set_lr_power() {
