@@ -258,12 +258,22 @@ mod tests {
 
     /// Sends `bytes`, hangs up its side if `hang_up`, and reads the answer: status and body.
     fn ask(addr: SocketAddr, bytes: &[u8], hang_up: bool) -> (u16, String) {
+        answer(send(addr, bytes, hang_up))
+    }
+
+    /// A connection with `bytes` sent on it (the request, as far as the test writes it).
+    fn send(addr: SocketAddr, bytes: &[u8], hang_up: bool) -> TcpStream {
         let mut s = TcpStream::connect(addr).unwrap();
         s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
         let _ = s.write_all(bytes);
         if hang_up {
             s.shutdown(Shutdown::Write).unwrap();
         }
+        s
+    }
+
+    /// The status and body the server answers on `s`.
+    fn answer(mut s: TcpStream) -> (u16, String) {
         let mut out = Vec::new();
         let _ = s.read_to_end(&mut out);
         let text = String::from_utf8_lossy(&out).into_owned();
@@ -428,11 +438,14 @@ mod tests {
     #[test]
     fn past_the_connection_bound_a_503_at_once_then_room_again() {
         let (_server, addr) = echo(LIMITS);
-        // Four requests being answered (half a second each) hold the four places.
+        // Four requests being answered (half a second each) hold the four places. They
+        // connect first, from this thread: the listener accepts in the order the kernel
+        // queued the connections, so the fifth is counted after them however slow the
+        // machine is to run the threads that read their answers.
         let held: Vec<_> = (0..4)
-            .map(|_| std::thread::spawn(move || ask(addr, b"GET /slow HTTP/1.1\r\n\r\n", false)))
+            .map(|_| send(addr, b"GET /slow HTTP/1.1\r\n\r\n", false))
+            .map(|s| std::thread::spawn(move || answer(s)))
             .collect();
-        std::thread::sleep(Duration::from_millis(150));
         let (status, body) = ask(addr, b"GET /x HTTP/1.1\r\n\r\n", false);
         assert_eq!(status, 503, "{body}");
         assert!(error_of(&body).contains("4 connections"), "{body}");
