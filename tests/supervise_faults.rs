@@ -176,6 +176,18 @@ struct Setup {
     _turn: std::sync::MutexGuard<'static, ()>,
 }
 
+/// A failed run keeps its directory (records, summaries, the simulator's log, each host's
+/// stdout and stderr) and says where: a flake is then read from its own records, not
+/// guessed at from a rerun that passes. `CONVOY_FAULTS_KEEP=1` keeps every run's.
+impl Drop for Setup {
+    fn drop(&mut self) {
+        if std::thread::panicking() || std::env::var_os("CONVOY_FAULTS_KEEP").is_some() {
+            self.dir.disable_cleanup(true);
+            eprintln!("records of this run kept in {}", self.dir.path().display());
+        }
+    }
+}
+
 impl Setup {
     /// Every ordered pair of hosts (i, j) gets a relay on i's outside address to j's Zenoh
     /// listener, and host i connects to j only through it.
