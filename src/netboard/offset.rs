@@ -10,6 +10,17 @@
 //! A sample stamped more than the tolerance ahead of the corrected clock is refused as from
 //! the future, and does not move the measure; only a run of [`STEP_RUN`] such samples in a
 //! row (a sender's clock that stepped, or one ahead from the start) makes it measure anew.
+//!
+//! Where the measure says the sender is behind (a correction forward), the corrected clock
+//! is only as good as the flights seen so far, and the first may well have been late: a
+//! TCP retransmission holds a segment 200 ms at least, and a session coming up queues. A
+//! sample faster than that is then no sample from the future but a faster flight, and it
+//! lowers the least delay (ages can only grow by it: the safe side); it is refused only if
+//! it is ahead of this host's own clock by more than the tolerance. Refusing it instead
+//! kept the late flight as the measure: with the clocks in agreement, every on-time pose
+//! was refused as 100-200 ms in the future, and only late ones were taken, their ages
+//! understated by the late flight (tests/supervise_faults.rs: a follower stopped 1.7 s at
+//! the start through 10 % loss, and fell out of its band).
 
 /// One-second windows kept for the least delay.
 const WINDOWS: usize = 10;
@@ -79,7 +90,10 @@ impl ClockOffset {
         // Any u64 from the wire: in i128, then held to i64, so no stamp can overflow.
         let delay = (i128::from(arrival_ns) - i128::from(published_ns))
             .clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64;
-        let correction = self.correction_ns(tolerance_ns);
+        // Against the corrected clock where the sender is ahead of ours (its stamps moved
+        // back), against our own where it is behind or agrees: a faster flight than the
+        // least seen is no stamp from the future (module doc).
+        let correction = self.correction_ns(tolerance_ns).min(0);
         let ahead = correction.saturating_sub(delay);
         if ahead > tolerance_ns {
             self.ahead_run += 1;
@@ -150,6 +164,75 @@ mod tests {
             Verdict::Accept {
                 correction_ns: 1003 * MS
             }
+        );
+    }
+
+    #[test]
+    fn a_late_first_flight_is_no_clock_offset() {
+        // Clocks in agreement; the first pose through was held by a TCP retransmission
+        // (200 ms), the rest flew 20-25 ms with one more held now and then (as in
+        // tests/supervise_faults.rs, where the on-time ones were refused as 195-200 ms in
+        // the future). Every one is taken, and from the first on-time one no correction.
+        let flight = |i: usize| match i {
+            0 => 222 * MS,
+            i if i % 10 == 7 => 221 * MS,
+            i => (20 + (i % 6) as i64) * MS,
+        };
+        let v = run(0, 60, flight);
+        assert!(
+            v.iter().all(|v| matches!(v, Verdict::Accept { .. })),
+            "{v:?}"
+        );
+        assert_eq!(
+            v[0],
+            Verdict::Accept {
+                correction_ns: 222 * MS
+            }
+        );
+        assert!(
+            v[2..]
+                .iter()
+                .all(|v| *v == Verdict::Accept { correction_ns: 0 }),
+            "{v:?}"
+        );
+    }
+
+    #[test]
+    fn a_sender_behind_whose_first_flight_was_late_is_measured_by_the_next() {
+        // A second behind, the first pose held 200 ms: the next, on time, lowers the
+        // correction to its own flight, not refused as 200 ms in the future.
+        let v = run(-1000 * MS, 20, |i| if i == 0 { 203 * MS } else { 3 * MS });
+        assert_eq!(
+            v[0],
+            Verdict::Accept {
+                correction_ns: 1203 * MS
+            }
+        );
+        assert!(
+            v[1..].iter().all(|v| *v
+                == Verdict::Accept {
+                    correction_ns: 1003 * MS
+                }),
+            "{v:?}"
+        );
+    }
+
+    #[test]
+    fn a_sender_behind_that_jumps_ahead_is_still_refused() {
+        // Measured a second behind; then stamps half a second ahead of this host's own
+        // clock: from the future by any measure, refused until a run of them re-measures.
+        let mut o = ClockOffset::default();
+        let t = 10_000_000_000u64;
+        assert_eq!(
+            o.judge(t - 1_003_000_000, t, TOL),
+            Verdict::Accept {
+                correction_ns: 1003 * MS
+            }
+        );
+        let v = o.judge(t + 600_000_000, t + 100_000_000, TOL);
+        assert!(
+            matches!(v, Verdict::Future { ahead_ns } if ahead_ns == 500 * MS),
+            "{v:?}"
         );
     }
 
