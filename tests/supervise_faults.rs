@@ -291,6 +291,32 @@ fn summary(out: &Path) -> Vec<(String, f64, f64, f64)> {
         .collect()
 }
 
+/// The `future` count of a supervise's `poses refused: ...` line.
+fn refused_as_future(stdout: &str) -> u64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("poses refused:"))
+        .unwrap_or_else(|| panic!("no `poses refused` line in:\n{stdout}"));
+    line.split([',', '('])
+        .find_map(|part| part.trim().strip_prefix("future ")?.parse().ok())
+        .unwrap_or_else(|| panic!("no future count in {line:?}"))
+}
+
+/// Per follower of a summary.csv: (name, watchdog stops, stale ticks).
+fn watchdog_figures(out: &Path) -> Vec<(String, u64, u64)> {
+    let (h, rows) = read_csv(&out.join("summary.csv"));
+    rows.iter()
+        .map(|r| {
+            let num = |c: &str| r[col(&h, c)].parse::<u64>().unwrap();
+            (
+                r[col(&h, "rover")].clone(),
+                num("watchdog_stops"),
+                num("stale_ticks"),
+            )
+        })
+        .collect()
+}
+
 /// `schedule started at unix N ns` of a supervise's stdout.
 fn started_unix_ns(stdout: &str) -> u64 {
     stdout
@@ -343,6 +369,15 @@ const LOSSY: Faults = Faults {
     rto: Duration::from_millis(200),
 };
 
+/// What the faults do, as the records show: a held chunk holds everything behind it on its
+/// link, so a pose is now and then 220-235 ms in flight, and at the tick two periods on the
+/// freshest pose may be 305-335 ms old, past the 300 ms watchdog: a one-tick stop (1-3 per
+/// follower in a quiet 20 s run, 7-20 with the machine loaded), which the band leaves out
+/// and which costs it nothing. What made this test flaky was a first pose held so, taken
+/// by the clock measure for a sender 220 ms behind: every on-time pose after it was then
+/// refused as from the future, for up to 2 s, and the follower stopped and fell out of its
+/// band (Follower2 83 % in band, Follower3 too close). Hence the check that no host
+/// refused a pose as from the future, beside the band.
 #[test]
 fn a_chain_through_delay_and_loss_keeps_its_band() {
     const SECONDS: f64 = 20.0;
@@ -373,8 +408,26 @@ fn a_chain_through_delay_and_loss_keeps_its_band() {
         "the relays did not carry the run: {chunks} chunks, {held} held"
     );
     for (i, out) in outs.iter().enumerate() {
-        for l in out.lines().filter(|l| l.starts_with("pose latency")) {
+        for l in out
+            .lines()
+            .filter(|l| l.starts_with("pose latency") || l.starts_with("poses refused"))
+        {
             eprintln!("host {i}: {l}");
+        }
+    }
+    // The hosts share one clock: no flight is negative, so no pose is from the future. One
+    // refused as such is the clock measure taking a late flight (a held segment) for the
+    // sender's offset, which stopped a follower for seconds (netboard/offset.rs).
+    for (i, out) in outs.iter().enumerate() {
+        assert_eq!(
+            refused_as_future(out),
+            0,
+            "host {i} refused poses as from the future, with one clock for all:\n{out}"
+        );
+    }
+    for n in names {
+        for (rover, stops, stale) in watchdog_figures(&s.path().join(n)) {
+            eprintln!("{rover}: {stops} watchdog stops, {stale} stale ticks");
         }
     }
     let mut got = Vec::new();
