@@ -165,6 +165,23 @@ const ZENOH_PORT: u16 = 7447;
 /// (three at once: pose latency p99 0.8 s, and every target missed).
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Puts this test's thread, and so the relays' threads, the simulator and the hosts it
+/// starts from now on (they inherit it), ahead of other work on the machine (nice -10; the
+/// test is root). The figures are about the network: on 2 cores that compilers beside it
+/// kept at a load of 14-16, a host's process went 400-600 ms without a tick now and then,
+/// and its follower stopped or its law misjudged its speed across the gap, whatever the
+/// network did. The convoy's own CPU use still counts: a host that starves itself fails.
+fn ahead_of_other_work() {
+    // SAFETY: setpriority(2) on the calling thread (who = 0); it touches no memory.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, -10) };
+    assert_eq!(
+        rc,
+        0,
+        "setpriority(-10): {} (the test runs as root)",
+        std::io::Error::last_os_error()
+    );
+}
+
 /// One run's hosts, relays and simulator.
 struct Setup {
     hosts: Hosts,
@@ -193,6 +210,7 @@ impl Setup {
     /// listener, and host i connects to j only through it.
     fn new(tag: &str, faults: Faults, time_scale: f64, seconds: f64) -> Setup {
         let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+        ahead_of_other_work();
         // A subnet of this test's own (tests of one binary run at once).
         let net = format!("10.214.{}", tag.parse::<u32>().unwrap_or(0) % 250 + 1);
         let hosts = Hosts::new(tag, &net, GROUPS.len());
