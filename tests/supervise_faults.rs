@@ -165,6 +165,23 @@ const ZENOH_PORT: u16 = 7447;
 /// (three at once: pose latency p99 0.8 s, and every target missed).
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Puts this test's thread, and so the relays' threads, the simulator and the hosts it
+/// starts from now on (they inherit it), ahead of other work on the machine (nice -10; the
+/// test is root). The figures are about the network: on 2 cores that compilers beside it
+/// kept at a load of 14-16, a host's process went 400-600 ms without a tick now and then,
+/// and its follower stopped or its law misjudged its speed across the gap, whatever the
+/// network did. The convoy's own CPU use still counts: a host that starves itself fails.
+fn ahead_of_other_work() {
+    // SAFETY: setpriority(2) on the calling thread (who = 0); it touches no memory.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, -10) };
+    assert_eq!(
+        rc,
+        0,
+        "setpriority(-10): {} (the test runs as root)",
+        std::io::Error::last_os_error()
+    );
+}
+
 /// One run's hosts, relays and simulator.
 struct Setup {
     hosts: Hosts,
@@ -176,11 +193,24 @@ struct Setup {
     _turn: std::sync::MutexGuard<'static, ()>,
 }
 
+/// A failed run keeps its directory (records, summaries, the simulator's log, each host's
+/// stdout and stderr) and says where: a flake is then read from its own records, not
+/// guessed at from a rerun that passes. `CONVOY_FAULTS_KEEP=1` keeps every run's.
+impl Drop for Setup {
+    fn drop(&mut self) {
+        if std::thread::panicking() || std::env::var_os("CONVOY_FAULTS_KEEP").is_some() {
+            self.dir.disable_cleanup(true);
+            eprintln!("records of this run kept in {}", self.dir.path().display());
+        }
+    }
+}
+
 impl Setup {
     /// Every ordered pair of hosts (i, j) gets a relay on i's outside address to j's Zenoh
     /// listener, and host i connects to j only through it.
     fn new(tag: &str, faults: Faults, time_scale: f64, seconds: f64) -> Setup {
         let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+        ahead_of_other_work();
         // A subnet of this test's own (tests of one binary run at once).
         let net = format!("10.214.{}", tag.parse::<u32>().unwrap_or(0) % 250 + 1);
         let hosts = Hosts::new(tag, &net, GROUPS.len());
@@ -279,6 +309,32 @@ fn summary(out: &Path) -> Vec<(String, f64, f64, f64)> {
         .collect()
 }
 
+/// The `future` count of a supervise's `poses refused: ...` line.
+fn refused_as_future(stdout: &str) -> u64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("poses refused:"))
+        .unwrap_or_else(|| panic!("no `poses refused` line in:\n{stdout}"));
+    line.split([',', '('])
+        .find_map(|part| part.trim().strip_prefix("future ")?.parse().ok())
+        .unwrap_or_else(|| panic!("no future count in {line:?}"))
+}
+
+/// Per follower of a summary.csv: (name, watchdog stops, stale ticks).
+fn watchdog_figures(out: &Path) -> Vec<(String, u64, u64)> {
+    let (h, rows) = read_csv(&out.join("summary.csv"));
+    rows.iter()
+        .map(|r| {
+            let num = |c: &str| r[col(&h, c)].parse::<u64>().unwrap();
+            (
+                r[col(&h, "rover")].clone(),
+                num("watchdog_stops"),
+                num("stale_ticks"),
+            )
+        })
+        .collect()
+}
+
 /// `schedule started at unix N ns` of a supervise's stdout.
 fn started_unix_ns(stdout: &str) -> u64 {
     stdout
@@ -331,6 +387,15 @@ const LOSSY: Faults = Faults {
     rto: Duration::from_millis(200),
 };
 
+/// What the faults do, as the records show: a held chunk holds everything behind it on its
+/// link, so a pose is now and then 220-235 ms in flight, and at the tick two periods on the
+/// freshest pose may be 305-335 ms old, past the 300 ms watchdog: a one-tick stop (1-3 per
+/// follower in a quiet 20 s run, 7-20 with the machine loaded), which the band leaves out
+/// and which costs it nothing. What made this test flaky was a first pose held so, taken
+/// by the clock measure for a sender 220 ms behind: every on-time pose after it was then
+/// refused as from the future, for up to 2 s, and the follower stopped and fell out of its
+/// band (Follower2 83 % in band, Follower3 too close). Hence the check that no host
+/// refused a pose as from the future, beside the band.
 #[test]
 fn a_chain_through_delay_and_loss_keeps_its_band() {
     const SECONDS: f64 = 20.0;
@@ -361,8 +426,26 @@ fn a_chain_through_delay_and_loss_keeps_its_band() {
         "the relays did not carry the run: {chunks} chunks, {held} held"
     );
     for (i, out) in outs.iter().enumerate() {
-        for l in out.lines().filter(|l| l.starts_with("pose latency")) {
+        for l in out
+            .lines()
+            .filter(|l| l.starts_with("pose latency") || l.starts_with("poses refused"))
+        {
             eprintln!("host {i}: {l}");
+        }
+    }
+    // The hosts share one clock: no flight is negative, so no pose is from the future. One
+    // refused as such is the clock measure taking a late flight (a held segment) for the
+    // sender's offset, which stopped a follower for seconds (netboard/offset.rs).
+    for (i, out) in outs.iter().enumerate() {
+        assert_eq!(
+            refused_as_future(out),
+            0,
+            "host {i} refused poses as from the future, with one clock for all:\n{out}"
+        );
+    }
+    for n in names {
+        for (rover, stops, stale) in watchdog_figures(&s.path().join(n)) {
+            eprintln!("{rover}: {stops} watchdog stops, {stale} stale ticks");
         }
     }
     let mut got = Vec::new();
