@@ -2,6 +2,10 @@
 //! publishes of its follower and the observer of the Leader.
 use crate::real::Real;
 
+/// Fixes closer in time than this (simulated s) give no speed of their own; well under the
+/// control period (0.1 s) and the Leader's GPS refresh (0.25 s).
+pub const MIN_DT_S: f64 = 0.05;
+
 /// Speed (and heading) from two successive position samples; on lanes, of four episodes'
 /// rovers sampled at the same instants.
 #[derive(Debug, Clone, Copy)]
@@ -50,7 +54,13 @@ impl<R: Real> MotionEstimate<R> {
         let moved = !same;
         let (dx, dz) = (x - lx, z - lz);
         let fresh = (dx * dx + dz * dz).sqrt() / dt;
-        self.speed = R::select(moved & dt.gt(zero), fresh, speed);
+        // A fix that moved this soon after the last one is not divided by the interval: a
+        // poll held up and then followed at once by the next (a starved machine) reads a
+        // whole GPS refresh's motion over a fraction of a millisecond (1,596 u/s was seen,
+        // and the rover behind spun on it). The speed stays; the fix is the start of the
+        // next interval.
+        let timed = moved & !dt.lt(R::splat(MIN_DT_S));
+        self.speed = R::select(timed & dt.gt(zero), fresh, speed);
         self.moved = (
             R::select(moved, dx, self.moved.0),
             R::select(moved, dz, self.moved.1),
@@ -71,5 +81,27 @@ impl MotionEstimate {
         let (dx, dz) = self.moved;
         self.has_moved
             .then(|| dx.atan2(dz).to_degrees().rem_euclid(360.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fix_right_after_another_waits_for_the_next_interval() {
+        let mut m = MotionEstimate::<f64>::default();
+        m.update(0.0, 0.0, 0.0);
+        m.update(0.0, 0.75, 0.25);
+        assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
+        // A refresh read 0.3 ms after the last poll: no 2,500 u/s.
+        m.update(0.0, 1.5, 0.2503);
+        assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
+        // It starts the next interval: the next refresh is timed from it.
+        m.update(0.0, 1.5, 0.35);
+        assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
+        m.update(0.0, 2.25, 0.5003);
+        assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
+        assert_eq!(m.heading_deg(), Some(0.0));
     }
 }
