@@ -440,12 +440,16 @@ impl LeaderSteer {
     }
 
     /// This step's speed and turn rate for a Leader at `pose` whose drive asks for `want`,
-    /// among `hazards`, on ground of `grip`.
+    /// among `hazards` (rocks and intruders), on ground of `grip`. `convoy`: the convoy's
+    /// rovers in front of the Leader (where its drive loops back over its own chain), which
+    /// the arcs keep clear of as of any rover, and which are never given way to as movers
+    /// (they follow the Leader: waiting for them would hold the convoy).
     pub fn step(
         &mut self,
         pose: &RoverState,
         want: (f64, f64),
         hazards: &[Hazard],
+        convoy: &[Hazard],
         grip: f64,
         dt: f64,
     ) -> (f64, f64) {
@@ -475,6 +479,7 @@ impl LeaderSteer {
             .zip(&yields)
             .filter(|(_, y)| !**y)
             .map(|(o, _)| o)
+            .chain(convoy)
             .filter(|o| {
                 let reach = look
                     + o.radius
@@ -519,8 +524,25 @@ impl LeaderSteer {
                         }
                     }
                 }
+                // Slowing or stopping is no way out where a mover will run into the
+                // Leader (it does not avoid): there it drives on at its top speed, along
+                // the arc that, driven so, stays clearest.
+                let in_way = best.is_none() && self.in_a_movers_way(pose, behind, hazards);
                 match best {
                     Some((_, w)) => turn = w,
+                    None if in_way => {
+                        target = (grip * self.max_speed).min(cap);
+                        let fast = |w: f64| Self::clearance(pose, behind, target, w, look, &near);
+                        let mut out = (f64::NEG_INFINITY, 0.0);
+                        for k in 0..CANDIDATES {
+                            let w = -self.max_turn_dps + step * k as f64;
+                            let c = fast(w);
+                            if c > out.0 {
+                                out = (c, w);
+                            }
+                        }
+                        turn = out.1;
+                    }
                     // No arc keeps the margin, but the most open one keeps some: slowly
                     // along it (a gap narrower than the margin wants, passed with care).
                     None if most.0 >= SQUEEZE_U => {
@@ -546,6 +568,17 @@ impl LeaderSteer {
             }
         } else {
             self.side = 0.0;
+        }
+        // The arcs may drive another arc than the wish's: the movers' lanes it crosses are
+        // given way to as well (the wish's may have missed a lane the driven arc enters).
+        if turn != want_turn {
+            for (o, _) in hazards.iter().zip(&yields).filter(|(_, y)| !**y) {
+                if let Some(c) = self.give_way(pose, behind, turn, o, grip) {
+                    cap = cap.min(c);
+                    target = target.min(c);
+                    self.avoiding = true;
+                }
+            }
         }
         let up = self.accel * grip * dt;
         let down = AVOID_DECEL * grip * dt;
@@ -616,7 +649,11 @@ impl LeaderSteer {
             turned += dh.abs();
             s += ds;
         }
-        let ((s_in, lo, hi), s_out) = (inside?, out?);
+        // An arc that enters the lane and does not leave it within the look runs along
+        // it: it is not out of the lane in time (before this, such an arc was left to the
+        // arcs, and the Leader drove on in the lane just ahead of the mover).
+        let (s_in, lo, hi) = inside?;
+        let s_out = out.unwrap_or(f64::INFINITY);
         // The mover holds the crossing from when its front reaches the stretch until its
         // back has left it, s from now.
         let (t_a, t_b) = ((lo - half) / u, (hi + half) / u);
@@ -629,7 +666,9 @@ impl LeaderSteer {
         let v0 = self.speed.min(vmax);
         let ramp = (vmax - v0) / a.max(1e-9);
         let ramp_len = (v0 + vmax) / 2.0 * ramp;
-        let t_out = if s_out <= ramp_len {
+        let t_out = if !s_out.is_finite() {
+            f64::INFINITY
+        } else if s_out <= ramp_len {
             // v0 t + a t^2 / 2 = s_out.
             (-v0 + (v0 * v0 + 2.0 * a * s_out).sqrt()) / a.max(1e-9)
         } else {
@@ -647,6 +686,27 @@ impl LeaderSteer {
             return None;
         }
         Some((2.0 * b * room.max(0.0)).sqrt())
+    }
+
+    /// Whether a Leader at `pose` stands where a mover of `hazards` is coming: its box
+    /// centre within the mover's lane (both bodies' radii and half the margin either side
+    /// of its line) ahead of it, not passed yet. A mover does not avoid: standing there,
+    /// the Leader is run into.
+    fn in_a_movers_way(&self, pose: &RoverState, behind: f64, hazards: &[Hazard]) -> bool {
+        let (sin, cos) = pose.heading_deg.to_radians().sin_cos();
+        let (cx, cz) = (pose.x - sin * behind, pose.z - cos * behind);
+        hazards.iter().any(|o| {
+            let u = o.velocity.0.hypot(o.velocity.1);
+            if u.is_nan() || u <= MOVER_SPEED {
+                return false;
+            }
+            let (dx, dz) = (o.velocity.0 / u, o.velocity.1 / u);
+            let (rx, rz) = (cx - o.x, cz - o.z);
+            let along = rx * dx + rz * dz;
+            let across = rx * dz - rz * dx;
+            let reach = o.radius + BODY_RADIUS;
+            across.abs() < reach + 0.5 * self.margin && along > -reach && along < YIELD_LOOK_U
+        })
     }
 
     /// The turn rate, deg/s, that steers a Leader at `pose` back onto its route (pure
@@ -969,7 +1029,7 @@ mod tests {
                 radius: BODY_RADIUS,
                 velocity: (3.0, 0.0),
             };
-            let (v, w) = steer.step(&lead.state, (3.0, 0.0), &[hazard], 1.0, dt);
+            let (v, w) = steer.step(&lead.state, (3.0, 0.0), &[hazard], &[], 1.0, dt);
             lead.drive_kinematic(v, w, dt);
             let s = lead.state;
             let (cx, cz) = (s.x, s.z - FP.centre_behind);
@@ -1005,6 +1065,42 @@ mod tests {
             "it drove on: {:?}",
             run[run.len() - 1].2
         );
+    }
+
+    #[test]
+    fn the_leader_gives_way_to_a_lane_its_arc_runs_along() {
+        // Heading 80 at 3 u/s, the Leader's straight arc enters the lane of a mover coming
+        // from the west along z = 6 some 6 units on and stays in it past the 40 units it
+        // looks: it would drive just ahead of the mover, which does not avoid. It holds
+        // short of the lane instead (before: left to the arcs, which, boxed in by rocks,
+        // stopped it in the lane to be run into).
+        let cfg = config::default_config();
+        let mut steer = LeaderSteer::new(&cfg.leader, 2.0, Vec::new());
+        steer.speed = 3.0;
+        let pose = RoverState {
+            speed: 3.0,
+            ..at(0.0, 0.0, 80.0)
+        };
+        let mover = Hazard {
+            x: -15.0,
+            z: 6.0,
+            radius: BODY_RADIUS,
+            velocity: (3.0, 0.0),
+        };
+        let behind = FP.centre_behind;
+        // Held to the speed it stops 0.5 short of the lane from (it enters 6 units on).
+        let cap = steer.give_way(&pose, behind, 0.0, &mover, 1.0);
+        let stops_in = cap.map(|c| c * c / (2.0 * AVOID_DECEL));
+        assert!(stops_in.is_some_and(|d| d < 6.0), "{cap:?}");
+        // The same mover already past (east of the Leader's stretch of its lane): no cap.
+        let passed = Hazard { x: 80.0, ..mover };
+        assert_eq!(steer.give_way(&pose, behind, 0.0, &passed, 1.0), None);
+        // Standing in the lane ahead of the mover, the Leader is in its way; beside the
+        // lane, or behind the mover, it is not.
+        let lane = at(0.0, 6.0, 80.0);
+        assert!(steer.in_a_movers_way(&lane, behind, &[mover]));
+        assert!(!steer.in_a_movers_way(&at(0.0, 12.0, 80.0), behind, &[mover]));
+        assert!(!steer.in_a_movers_way(&lane, behind, &[passed]));
     }
 
     #[test]

@@ -663,8 +663,28 @@ impl<R: Real> World<R> {
                         velocity: (s.speed * sin, s.speed * cos),
                     });
                 }
+                // The convoy's own rovers in front of the Leader (a rover behind is the one
+                // behind's to keep clear of, as in the followers' safety filter).
+                let (ls, lc) = lead.heading_deg.to_radians().sin_cos();
+                let behind = Footprint::UNITY.centre_behind;
+                let (lx, lz) = (lead.x - ls * behind, lead.z - lc * behind);
+                let ahead: Vec<Hazard> = self.rovers[1..self.convoy_len]
+                    .iter()
+                    .map(|r| {
+                        let s = r.state.lane(k);
+                        let (sin, cos) = s.heading_deg.to_radians().sin_cos();
+                        Hazard {
+                            x: s.x - sin * behind,
+                            z: s.z - cos * behind,
+                            radius: scene::BODY_RADIUS,
+                            velocity: (s.speed * sin, s.speed * cos),
+                        }
+                    })
+                    .filter(|h| (h.x - lx) * ls + (h.z - lz) * lc > 0.0)
+                    .collect();
                 let grip = scene::friction_at(&sc.terrain, lead.x, lead.z);
-                out[k] = steer.step(&lead, (speed.lane(k), turn.lane(k)), &hazards, grip, dt);
+                let want = (speed.lane(k), turn.lane(k));
+                out[k] = steer.step(&lead, want, &hazards, &ahead, grip, dt);
             }
             let (speed, turn) = (R::from_fn(|k| out[k].0), R::from_fn(|k| out[k].1));
             self.rovers[0].drive_kinematic(speed, turn, dt);
