@@ -424,6 +424,26 @@ mod tests {
         );
     }
 
+    /// Unset, the gap's clamp below the optimal is `headway_max` (symmetric), for both kinds
+    /// of leader; each can be set on its own; a bad one is named.
+    #[test]
+    fn headway_min_defaults_to_headway_max() {
+        let gains = |text: &str| match parse(text, "t").unwrap().control.law {
+            crate::control::LawConfig::Predictive(g) => g,
+            other => panic!("{other:?}"),
+        };
+        let g = gains("[control.predictive]\nheadway_max = 0.7\n");
+        assert_eq!((g.headway_min, g.headway_min_head), (0.7, 0.7));
+        let g = gains("[control.predictive]\nheadway_min = 0\nintent_cap = 1\n");
+        assert_eq!(
+            (g.headway_min, g.headway_min_head, g.intent_cap),
+            (0.0, 0.55, 1.0)
+        );
+        assert!(err("[control.predictive]\nheadway_min_head = -1\n")
+            .contains("control.predictive.headway_min_head = -1"),);
+        assert!(err("[control.predictive]\nintent_cap = 2\n").contains("intent_cap"));
+    }
+
     #[test]
     fn bad_threading() {
         assert_eq!(

@@ -147,6 +147,9 @@ pub struct RawPredictiveGains {
     pub headway_s: Option<f64>,
     pub headway_v_ref: Option<f64>,
     pub headway_max: Option<f64>,
+    pub headway_min: Option<f64>,
+    pub headway_min_head: Option<f64>,
+    pub intent_cap: Option<f64>,
     pub brake_max: Option<f64>,
     pub brake_margin: Option<f64>,
 }

@@ -451,6 +451,18 @@ fn predictive_gains(raw: Option<RawPredictiveGains>) -> Result<PredictiveGains, 
             g.headway_max,
             d.headway_max,
         )?,
+        // Unset, the clamp is symmetric: as far below the optimal as `headway_max` above.
+        headway_min: non_negative(
+            "control.predictive.headway_min",
+            g.headway_min,
+            g.headway_max.unwrap_or(d.headway_min),
+        )?,
+        headway_min_head: non_negative(
+            "control.predictive.headway_min_head",
+            g.headway_min_head,
+            g.headway_max.unwrap_or(d.headway_min_head),
+        )?,
+        intent_cap: fraction("control.predictive.intent_cap", g.intent_cap, d.intent_cap)?,
         brake_max: at_most(
             "control.predictive.brake_max",
             non_negative("control.predictive.brake_max", g.brake_max, d.brake_max)?,

@@ -51,8 +51,20 @@ pub struct PredictiveGains {
     pub headway_s: f64,
     /// The speed at which the spacing kept is the optimal one, units/s.
     pub headway_v_ref: f64,
-    /// Largest departure of the spacing kept from the optimal one, units.
+    /// Largest departure of the spacing kept above the optimal one (more room), units.
     pub headway_max: f64,
+    /// Largest departure below it (less room), units, for a follower whose leader is a
+    /// follower and for the head Leader's follower: with `headway_max`, an asymmetric clamp
+    /// of the gap. The head Leader's follower starts 14.03 behind a Leader that drives off
+    /// at once and needs the room to close in when slow; the rovers behind start with
+    /// their leaders, and less room at the start is a smaller start transient to pass on.
+    pub headway_min: f64,
+    pub headway_min_head: f64,
+    /// Share (0..=1) of the intent published for the rover behind that is capped at what
+    /// full power gives the nominal rover at this speed; 0: the acceleration asked for, as
+    /// it is. Capped, a follower at full power (the start) does not hand on more than it
+    /// can do, and the wanted accelerations do not pile up down the chain.
+    pub intent_cap: f64,
     /// Largest `break(x)` strength the law sends, 0..=100; 0: it never brakes, it only
     /// lowers (or reverses) the wheel power.
     pub brake_max: f64,
@@ -84,6 +96,9 @@ impl Default for PredictiveGains {
             headway_s: 0.8,
             headway_v_ref: 2.45,
             headway_max: 0.55,
+            headway_min: 0.55,
+            headway_min_head: 0.55,
+            intent_cap: 0.0,
             brake_max: 100.0,
             brake_margin: 1.0,
         }
@@ -406,8 +421,14 @@ impl<R: Real> PredictiveLaw<R> {
         let e_rate = v_lead_los - v_own_los;
         // Where the spacing will be when this command takes effect.
         // The spacing policy: a little more room at speed, a little less when slow.
-        let gap = (c(g.headway_s) * (self.speed - c(g.headway_v_ref)))
-            .clamp(c(-g.headway_max), c(g.headway_max));
+        let gap = (c(g.headway_s) * (self.speed - c(g.headway_v_ref))).clamp(
+            c(-if obs.leader_is_follower {
+                g.headway_min
+            } else {
+                g.headway_min_head
+            }),
+            c(g.headway_max),
+        );
         let e_pred = e - gap + e_rate * c(PLANT.dead_time_s);
         self.held = (self.i_e, self.i_theta);
 
@@ -424,6 +445,11 @@ impl<R: Real> PredictiveLaw<R> {
         };
         let a_des = (v_des - self.speed) / c(g.t_v) + c(g.k_a) * a_ff;
         self.intent = a_des;
+        if g.intent_cap > 0.0 {
+            let full = ((c(PLANT.top_speed) - self.speed) / c(PLANT.tau_up_s))
+                .clamp(c(0.0), c(PLANT.max_accel));
+            self.intent = a_des - c(g.intent_cap) * (a_des - a_des.min(full));
+        }
         let tau_a = R::select(
             (self.speed + a_des).abs().gt(self.speed.abs()),
             c(PLANT.tau_up_s),
@@ -573,6 +599,51 @@ mod tests {
             cmds[35..].iter().any(|c| c.left < 0 && c.right < 0),
             "{cmds:?}"
         );
+    }
+
+    /// Far behind and at rest, the law asks for more than full power gives; with
+    /// `intent_cap` the intent it publishes is what full power gives, without it as asked.
+    #[test]
+    fn intent_cap_publishes_what_full_power_gives() {
+        let intent = |cap: f64| {
+            let g = PredictiveGains {
+                intent_cap: cap,
+                ..PredictiveGains::default()
+            };
+            let mut law = PredictiveLaw::<f64>::new(g, 13.5, 0.1);
+            law.step(&obs(0.0, 20.0, 0.0));
+            law.intent_accel()
+        };
+        let full = (PLANT.top_speed / PLANT.tau_up_s).min(PLANT.max_accel);
+        assert!(intent(0.0) > full + 1.0, "{} vs {full}", intent(0.0));
+        assert!(
+            (intent(1.0) - full).abs() < 1e-9,
+            "{} vs {full}",
+            intent(1.0)
+        );
+    }
+
+    /// `headway_min` and `headway_min_head` bound the gap below the optimal spacing, each
+    /// for its kind of leader: at rest the spacing kept is the optimal less that bound.
+    #[test]
+    fn the_gap_below_the_optimal_is_clamped_per_kind_of_leader() {
+        let g = PredictiveGains {
+            headway_min: 0.0,
+            headway_min_head: 0.55,
+            ..PredictiveGains::default()
+        };
+        // At rest and exactly at the optimal spacing: behind a follower (no gap) the law
+        // holds still; behind the head Leader (the spacing kept is 12.95) it closes in.
+        let at = |leader_is_follower: bool| {
+            let mut law = PredictiveLaw::<f64>::new(g, 13.5, 0.1);
+            let o = Observation {
+                leader_is_follower,
+                ..obs(0.0, 13.5, 0.0)
+            };
+            law.step(&o).diag.v_without_angle
+        };
+        assert!(at(true).abs() < 1e-9, "{}", at(true));
+        assert!(at(false) > 0.2, "{}", at(false));
     }
 
     #[test]
