@@ -1,4 +1,5 @@
 //! Control laws: pure `step(observation) -> command` functions, no I/O and no clocks.
+pub mod detour;
 pub mod frame;
 pub mod law;
 pub mod path;

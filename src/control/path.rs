@@ -77,6 +77,12 @@ impl PathHistory {
         self.head.map(|h| h.s)
     }
 
+    /// Arc length of the newest stored point (the head may be up to `min_spacing` beyond
+    /// it): what lies behind it no longer changes as the leader drives on.
+    pub fn newest_stored_arc(&self) -> Option<f64> {
+        self.points.back().map(|p| p.s)
+    }
+
     /// The leader's newest pose; a non-finite one is ignored.
     pub fn push(&mut self, x: f64, z: f64, heading_deg: f64) {
         if !(x.is_finite() && z.is_finite() && heading_deg.is_finite()) {

@@ -33,6 +33,7 @@ use crate::band::{BandState, Score, Tally};
 use crate::board::{Board, Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
+use crate::control::detour::{Rock, SlotPlan};
 use crate::control::trail::Trail;
 use crate::control::{
     leader_in_follower_frame, Command, Controller, Diagnostics, LawConfig, Observation,
@@ -195,6 +196,9 @@ pub struct Supervisor {
     /// The leader's path a follower without a slot steers along among rocks
     /// ([`Supervisor::set_obstacles`]); `None`: it steers at its leader.
     trail: Option<Trail>,
+    /// A slotted follower's way past the rocks ([`Supervisor::set_obstacles`]); `None`:
+    /// its slot keeps its offset throughout.
+    detour: Option<SlotPlan>,
     /// The band's optimal distance: how far ahead of a slot the law is shown its leader.
     optimal: f64,
     /// Closest distance to the leader of the ticks the law drove (for a slotted follower;
@@ -335,6 +339,7 @@ impl Supervisor {
             tick_contacts: None,
             slot: spec.slot.map(|s| (s, PathHistory::new(s.behind))),
             trail: None,
+            detour: None,
             optimal: cfg.band.optimal(),
             min_leader_distance: f64::INFINITY,
             latch: None,
@@ -554,6 +559,21 @@ impl Supervisor {
         if self.slot.is_none() && !obstacles.is_empty() {
             self.trail.get_or_insert_with(Trail::new);
         }
+        // A slotted follower plans its slot's offset round the rocks instead.
+        self.detour = match &self.slot {
+            Some((slot, _)) if !obstacles.is_empty() => Some(SlotPlan::new(
+                *slot,
+                obstacles
+                    .iter()
+                    .map(|o| Rock {
+                        x: o.x,
+                        z: o.z,
+                        radius: o.radius,
+                    })
+                    .collect(),
+            )),
+            _ => None,
+        };
         self.obstacles = obstacles;
     }
 
@@ -940,6 +960,9 @@ impl Supervisor {
         // The leader's path grows whenever its pose is known, stopped tick or not.
         if let (Some((_, path)), Some(l)) = (self.slot.as_mut(), leader) {
             path.push(l.x, l.z, l.heading_deg);
+            if let (Some(plan), Some((own, _))) = (self.detour.as_mut(), &sampled) {
+                plan.update(path, own.x, own.z);
+            }
         }
         if let (Some(trail), Some(l)) = (self.trail.as_mut(), leader) {
             trail.push(l.x, l.z, l.heading_deg);
@@ -985,7 +1008,10 @@ impl Supervisor {
         let slot = self
             .slot
             .as_ref()
-            .and_then(|(slot, path)| slot.locate(path))
+            .and_then(|(slot, path)| match &self.detour {
+                Some(plan) => plan.locate(path),
+                None => slot.locate(path),
+            })
             .map(|point| SlotTick {
                 point,
                 error: point.error_of(own.x, own.z),
@@ -1011,7 +1037,10 @@ impl Supervisor {
             obs.steer = self
                 .slot
                 .as_ref()
-                .and_then(|(slot, path)| slot.steer_point(path));
+                .and_then(|(slot, path)| match &self.detour {
+                    Some(plan) => plan.steer_point(path, own.x, own.z),
+                    None => slot.steer_point(path),
+                });
         } else if let Some(trail) = &self.trail {
             obs.steer = trail.steer_point(own.x, own.z);
         }
