@@ -651,10 +651,7 @@ impl<R: Real> World<R> {
                         velocity: (0.0, 0.0),
                     })
                     .collect();
-                // Every other rover, its own convoy's too: a Leader whose route turns back
-                // through its formation (a wedge among rocks) drove into followers its
-                // filter had stopped, since a stopped rover cannot get out of the way.
-                for r in &self.rovers[1..] {
+                for r in &self.rovers[self.convoy_len..] {
                     let s = r.state.lane(k);
                     let (sin, cos) = s.heading_deg.to_radians().sin_cos();
                     // The circle that holds its box is about the box's centre.
