@@ -96,6 +96,9 @@ impl Supervisor {
         // The leader's path grows whenever its pose is known, stopped tick or not.
         if let (Some((_, path)), Some(l)) = (self.slot.as_mut(), leader) {
             path.push(l.x, l.z, l.heading_deg);
+            if let (Some(plan), Some((own, _))) = (self.detour.as_mut(), &sampled) {
+                plan.update(path, own.x, own.z);
+            }
         }
         if let (Some(trail), Some(l)) = (self.trail.as_mut(), leader) {
             trail.push(l.x, l.z, l.heading_deg);
@@ -141,7 +144,10 @@ impl Supervisor {
         let slot = self
             .slot
             .as_ref()
-            .and_then(|(slot, path)| slot.locate(path))
+            .and_then(|(slot, path)| match &self.detour {
+                Some(plan) => plan.locate(path),
+                None => slot.locate(path),
+            })
             .map(|point| SlotTick {
                 point,
                 error: point.error_of(own.x, own.z),
@@ -167,7 +173,10 @@ impl Supervisor {
             obs.steer = self
                 .slot
                 .as_ref()
-                .and_then(|(slot, path)| slot.steer_point(path));
+                .and_then(|(slot, path)| match &self.detour {
+                    Some(plan) => plan.steer_point(path, own.x, own.z),
+                    None => slot.steer_point(path),
+                });
         } else if let Some(trail) = &self.trail {
             obs.steer = trail.steer_point(own.x, own.z);
         }

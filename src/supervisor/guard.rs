@@ -4,6 +4,7 @@
 use super::{watcher, Supervisor, TTC_BINS_S};
 use crate::board::Pose;
 use crate::config::{Config, RoverId};
+use crate::control::detour::{Rock, SlotPlan};
 use crate::control::trail::Trail;
 use crate::control::Command;
 use crate::safety::{AvoidState, Body, Obstacle};
@@ -46,6 +47,21 @@ impl Supervisor {
         if self.slot.is_none() && !obstacles.is_empty() {
             self.trail.get_or_insert_with(Trail::new);
         }
+        // A slotted follower plans its slot's offset round the rocks instead.
+        self.detour = match &self.slot {
+            Some((slot, _)) if !obstacles.is_empty() => Some(SlotPlan::new(
+                *slot,
+                obstacles
+                    .iter()
+                    .map(|o| Rock {
+                        x: o.x,
+                        z: o.z,
+                        radius: o.radius,
+                    })
+                    .collect(),
+            )),
+            _ => None,
+        };
         self.obstacles = obstacles;
     }
 

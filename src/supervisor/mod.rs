@@ -51,6 +51,7 @@ use crate::band::Score;
 use crate::board::{Board, Pose, SlotWriter};
 use crate::clock::{Clock, Stamp};
 use crate::config::{Config, RoverId, SimMode};
+use crate::control::detour::SlotPlan;
 use crate::control::trail::Trail;
 use crate::control::{Command, Controller, LawConfig, PathHistory, PredictiveGains, Slot};
 use crate::link::{Link, LinkError};
@@ -111,6 +112,9 @@ pub struct Supervisor {
     /// The leader's path a follower without a slot steers along among rocks
     /// ([`Supervisor::set_obstacles`]); `None`: it steers at its leader.
     trail: Option<Trail>,
+    /// A slotted follower's way past the rocks ([`Supervisor::set_obstacles`]); `None`:
+    /// its slot keeps its offset throughout.
+    detour: Option<SlotPlan>,
     /// The band's optimal distance: how far ahead of a slot the law is shown its leader.
     optimal: f64,
     /// Closest distance to the leader of the ticks the law drove (for a slotted follower;
@@ -201,6 +205,7 @@ impl Supervisor {
             tick_contacts: None,
             slot: spec.slot.map(|s| (s, PathHistory::new(s.behind))),
             trail: None,
+            detour: None,
             optimal: cfg.band.optimal(),
             min_leader_distance: f64::INFINITY,
             latch: None,
