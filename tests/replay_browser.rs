@@ -169,13 +169,15 @@ fn replay_page_plays_the_run_in_chromium() {
 }
 
 /// A lockstep run of a chain with two slotted followers through a rock field, a terrain
-/// patch on the route and an intruder crossing it.
+/// patch beside the route (where no track lies over its centre) and an intruder crossing
+/// the route.
 const SCENE_CONFIG: &str = r#"
 [simulator]
 lockstep = true
+base_port = 0
 [run]
 duration_s = 20
-seed = 1
+seed = 2
 [[rover]]
 name = "Leader"
 [[rover]]
@@ -195,7 +197,7 @@ radius = [1.5, 4.0]
 keep_clear_of_start = 6
 lateral = 8
 [[terrain]]
-x = 1
+x = 16
 z = 30
 radius = 6
 friction = 0.6
@@ -233,18 +235,27 @@ fn replay_page_draws_the_scene_slots_and_the_filter() {
     let rocks = scene["obstacles"].as_array().unwrap().len();
     assert!(rocks >= 5, "the field has {rocks} rocks");
 
-    // A tick on which Left's filter acted, from its records.
-    let (h, rows) = read_csv(&out.join("records/Left.csv"));
+    // A tick on which a slotted follower's filter acted, from its records (its slot's
+    // detour round the rocks spares it most of them).
+    let (slotted, h, row) = ["Left", "Right"]
+        .into_iter()
+        .find_map(|name| {
+            let (h, rows) = read_csv(&out.join(format!("records/{name}.csv")));
+            let ai = col(&h, "avoid");
+            let row = rows
+                .into_iter()
+                .find(|r| r[ai] != "none" && r[ai].parse::<f64>().is_err())?;
+            Some((name, h, row))
+        })
+        .expect(
+            "no slotted follower avoided anything: the scene no longer tests the filter's colours",
+        );
     let (ti, ai, sx, sz) = (
         col(&h, "time"),
         col(&h, "avoid"),
         col(&h, "slot_x"),
         col(&h, "slot_z"),
     );
-    let row = rows
-        .iter()
-        .find(|r| r[ai] != "none" && r[ai].parse::<f64>().is_err())
-        .expect("Left never avoided anything: the scene no longer tests the filter's colours");
     let t: f64 = format!("{:.1}", row[ti].parse::<f64>().unwrap())
         .parse()
         .unwrap();
@@ -271,7 +282,7 @@ fn replay_page_draws_the_scene_slots_and_the_filter() {
         drawn.len(),
         colours["rock"]
     );
-    // The terrain patch (under a faint band circle, perhaps).
+    // The terrain patch.
     let patch = &state["drawn"]["terrain"][0];
     let (want, got) = (
         colours["terrain"].as_str().unwrap(),
@@ -301,14 +312,24 @@ fn replay_page_draws_the_scene_slots_and_the_filter() {
         "intruder at {i}, its path at t={t}: {}",
         path["x"][k]
     );
-    // Later it has crossed some way east (3 units/s from 4 s on).
-    let (later, _) = page_state(&html, "t=15&follow=0", None);
-    let j = &later["drawn"]["intruders"]["Intruder1"];
-    assert!(num(&j["x"]) > -40.0 + 25.0, "the intruder at 15 s: {j}");
-    assert!(num(&j["px"]) > num(&i["px"]) + 10.0, "{i} then {j}");
+    // It crosses east (3 units/s from 4 s on): drawn further right at 15 s than at 6 s.
+    let at = |when: &str| {
+        let (s, _) = page_state(&html, &format!("t={when}&follow=0"), None);
+        s["drawn"]["intruders"]["Intruder1"].clone()
+    };
+    let (early, later) = (at("6"), at("15"));
+    assert!(
+        num(&later["x"]) > -40.0 + 25.0,
+        "the intruder at 15 s: {later}"
+    );
+    assert!(
+        num(&later["px"]) > num(&early["px"]) + 10.0,
+        "{early} then {later}"
+    );
 
-    // Left: its avoidance state as recorded, a ring in that state's colour, and its slot.
-    let left = &state["positions"]["Left"];
+    // That follower: its avoidance state as recorded, a ring in that state's colour, and
+    // its slot.
+    let left = &state["positions"][slotted];
     assert_eq!(left["avoid"].as_str(), Some(row[ai].as_str()), "{left}");
     assert_eq!(
         left["avoid_ring_rgb"],
