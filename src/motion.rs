@@ -51,16 +51,16 @@ impl<R: Real> MotionEstimate<R> {
         // The Leader's GPS repeats between 4 Hz refreshes: keep the last estimate, but a
         // rover that has not moved for a second has stopped.
         let speed = R::select(same & dt.gt(R::splat(1.0)), zero, self.speed);
-        let moved = !same;
-        let (dx, dz) = (x - lx, z - lz);
-        let fresh = (dx * dx + dz * dz).sqrt() / dt;
         // A fix that moved this soon after the last one is not divided by the interval: a
         // poll held up and then followed at once by the next (a starved machine) reads a
         // whole GPS refresh's motion over a fraction of a millisecond (1,596 u/s was seen,
-        // and the rover behind spun on it). The speed stays; the fix is the start of the
-        // next interval.
-        let timed = moved & !dt.lt(R::splat(MIN_DT_S));
-        self.speed = R::select(timed & dt.gt(zero), fresh, speed);
+        // and the rover behind spun on it). It waits: the last fix stays, and a later
+        // sample's interval spans the motion (so a control period under MIN_DT_S still
+        // has a speed, over two or three ticks).
+        let moved = !same & !dt.lt(R::splat(MIN_DT_S));
+        let (dx, dz) = (x - lx, z - lz);
+        let fresh = (dx * dx + dz * dz).sqrt() / dt;
+        self.speed = R::select(moved & dt.gt(zero), fresh, speed);
         self.moved = (
             R::select(moved, dx, self.moved.0),
             R::select(moved, dz, self.moved.1),
@@ -97,11 +97,23 @@ mod tests {
         // A refresh read 0.3 ms after the last poll: no 2,500 u/s.
         m.update(0.0, 1.5, 0.2503);
         assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
-        // It starts the next interval: the next refresh is timed from it.
+        // The next sample's interval spans the motion since the last divided fix.
         m.update(0.0, 1.5, 0.35);
-        assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
-        m.update(0.0, 2.25, 0.5003);
+        assert!((m.speed - 7.5).abs() < 1e-9, "{}", m.speed);
+        m.update(0.0, 2.25, 0.6);
         assert!((m.speed - 3.0).abs() < 1e-9, "{}", m.speed);
         assert_eq!(m.heading_deg(), Some(0.0));
+    }
+
+    #[test]
+    fn a_period_under_the_floor_still_has_a_speed() {
+        // 20 ms ticks, 2 u/s along +x: a speed every third tick, over 60 ms.
+        let mut m = MotionEstimate::<f64>::default();
+        for k in 0..=6 {
+            let t = 0.02 * f64::from(k);
+            m.update(2.0 * t, 0.0, t);
+        }
+        assert!((m.speed - 2.0).abs() < 1e-9, "{}", m.speed);
+        assert_eq!(m.heading_deg(), Some(90.0));
     }
 }
